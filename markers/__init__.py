@@ -1,0 +1,14 @@
+"""What a robot carries: marker families, structure geometry, id map, textures, sheets.
+
+Depends on nothing else of fidtrack.
+"""
+
+from .errors import FamilyError, FidtrackError, SpecError, UsageError
+from .families import MarkerFamily, available_families, canonical_name, get_family
+from .structure import CORNER_ORDER, FaceId, StructureSpec, load_structure
+
+__all__ = [
+    "CORNER_ORDER", "FaceId", "FamilyError", "FidtrackError", "MarkerFamily", "SpecError",
+    "StructureSpec", "UsageError", "available_families", "canonical_name", "get_family",
+    "load_structure",
+]

@@ -1,0 +1,20 @@
+"""The synthetic camera: pyrender scenes of robots with structures, ground truth per frame.
+
+The only package that imports pyrender / OpenGL, and only when a renderer is
+made (:func:`render.platform.choose_platform` runs first).
+"""
+
+from .effects import Effects, apply_effects
+from .errors import GLUnavailableError, RenderError
+from .world import Box, LooseMarker, Robot, World
+
+__all__ = ["Box", "Effects", "GLUnavailableError", "LooseMarker", "RenderError", "Robot", "SceneRenderer",
+           "World", "apply_effects"]
+
+
+def __getattr__(name):
+    if name == "SceneRenderer":
+        from .renderer import SceneRenderer
+
+        return SceneRenderer
+    raise AttributeError(name)

@@ -1,0 +1,13 @@
+"""Errors of the synthetic camera."""
+
+from markers.errors import FidtrackError
+
+
+class RenderError(FidtrackError):
+    """The renderer cannot do what was asked."""
+
+
+class GLUnavailableError(RenderError):
+    """No headless OpenGL platform could be started on this machine."""
+
+    exit_code = 3

@@ -1,0 +1,104 @@
+"""Render a scenario to a folder: PNG images plus ``truth.jsonl``, written as it goes, resumable.
+
+``DIR/render.json`` records the settings; a rerun into the same folder with the
+same settings skips the frames already in ``truth.jsonl`` (a truncated last
+line from a killed run is dropped and rendered again). Different settings are
+refused rather than mixed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from markers.errors import UsageError
+from markers.structure import StructureSpec
+from vision.camera import CameraModel
+
+from .effects import Effects
+from .scenarios import DEFAULT_COUNT, scenario_world
+
+
+def _done_frames(truth_path: Path) -> set[str]:
+    """Frames already written; rewrites the file without a torn last line."""
+    if not truth_path.exists():
+        return set()
+    good, names = [], set()
+    with truth_path.open("rb") as fh:
+        for raw in fh:
+            try:
+                rec = json.loads(raw)
+            except ValueError:
+                continue
+            good.append(raw if raw.endswith(b"\n") else raw + b"\n")
+            names.add(rec["image"])
+    tmp = truth_path.with_suffix(".jsonl.tmp")
+    tmp.write_bytes(b"".join(good))
+    os.replace(tmp, truth_path)
+    return names
+
+
+def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, camera: CameraModel,
+                  spec: StructureSpec, effects: Effects | None = None, supersample: int = 2,
+                  progress: bool = False, renderer=None) -> dict:
+    """Render ``count`` frames of ``scenario`` into ``out``; returns a summary dict."""
+    import cv2
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    count = DEFAULT_COUNT.get(scenario, 50) if count is None else int(count)
+    if count < 0:
+        raise UsageError(f"--count must be >= 0, got {count}")
+    effects = effects or Effects()
+    settings = {"scenario": scenario, "seed": int(seed), "camera": camera.to_dict(), "structure": spec.to_dict(),
+                "effects": asdict(effects), "supersample": int(supersample)}
+    meta = out / "render.json"
+    if meta.exists():
+        old = json.loads(meta.read_text())
+        old_settings = {k: old.get(k) for k in settings}
+        if json.loads(json.dumps(settings)) != old_settings:
+            raise UsageError(f"{out} holds a render with other settings (see {meta}); choose another --out")
+    meta.write_text(json.dumps({**settings, "count": max(count, json.loads(meta.read_text()).get("count", 0))
+                                if meta.exists() else count}, indent=1))
+    truth_path = out / "truth.jsonl"
+    done = _done_frames(truth_path)
+    todo = [i for i in range(count) if f"{scenario}_{i:06d}.png" not in done]
+    own = renderer is None
+    if own and todo:
+        from .renderer import SceneRenderer
+
+        renderer = SceneRenderer(camera, supersample=supersample)
+    bar = None
+    if progress and todo:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="frame", desc=f"render {scenario}")
+    timings = []
+    try:
+        with truth_path.open("a") as fh:
+            for i in todo:
+                world = scenario_world(scenario, i, seed, camera, spec)
+                rng = np.random.default_rng([seed, i, 1])
+                frame = renderer.render(world, effects, rng)
+                name = f"{world.name}.png"
+                cv2.imwrite(str(out / name), cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR),
+                            [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                rec = {"image": name, "frame": i, "ok": True, "scenario": scenario, "width": camera.width,
+                       "height": camera.height, "K": camera.K.tolist(), "T_B_C": camera.T_B_C.tolist(),
+                       **frame.truth}
+                fh.write(json.dumps(rec) + "\n")
+                fh.flush()
+                timings.append(frame.timings)
+                if bar:
+                    bar.update()
+    finally:
+        if bar:
+            bar.close()
+        if own and renderer is not None:
+            renderer.close()
+    return {"out": str(out), "frames": count, "rendered": len(todo), "skipped": count - len(todo),
+            "truth": str(truth_path)}

@@ -1,0 +1,76 @@
+"""Rigid transforms and the planar relative state.
+
+``T_a_b`` is a 4x4 matrix taking coordinates in frame b to frame a:
+``p_a = T_a_b @ p_b``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: OpenGL camera frame (x right, y up, z back) <-> OpenCV camera frame (x right, y down, z forward).
+#: Its own inverse: T_gl_cv = T_cv_gl.
+T_GL_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def wrap_angle(a):
+    """Wrap angles to (-pi, pi]."""
+    a = np.asarray(a, dtype=float)
+    w = np.mod(a + np.pi, 2 * np.pi) - np.pi
+    w = np.where(w == -np.pi, np.pi, w)
+    return float(w) if w.ndim == 0 else w
+
+
+def rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def make_T(R: np.ndarray | None = None, t=None) -> np.ndarray:
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    if t is not None:
+        T[:3, 3] = np.asarray(t, float).reshape(3)
+    return T
+
+
+def planar_T(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
+    """``T_world_body`` of a robot standing at (x, y) with heading ``yaw``."""
+    return make_T(rot_z(yaw), (x, y, z))
+
+
+def inv_T(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid 4x4 transform."""
+    R, t = T[:3, :3], T[:3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ t
+    return out
+
+
+def apply_T(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (N, 3) points."""
+    p = np.asarray(p, float)
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def yaw_of(T: np.ndarray) -> float:
+    """Rotation about z of a transform (robots stand upright)."""
+    return math.atan2(T[1, 0], T[0, 0])
+
+
+def planar_from_T(T_B2_B1: np.ndarray) -> tuple[float, float, float]:
+    """``(e12, alpha12, theta12)`` of leader 1 in follower frame B2.
+
+    ``e12 = hypot(x, y)``, ``alpha12 = atan2(y, x)``, ``theta12 = yaw(T_B2_B1)``.
+    """
+    x, y = T_B2_B1[0, 3], T_B2_B1[1, 3]
+    return math.hypot(x, y), math.atan2(y, x), float(wrap_angle(yaw_of(T_B2_B1)))
+
+
+def T_from_planar(e12: float, alpha12: float, theta12: float) -> np.ndarray:
+    """``T_B2_B1`` for a leader at distance ``e12``, bearing ``alpha12``, relative heading ``theta12``."""
+    return planar_T(e12 * math.cos(alpha12), e12 * math.sin(alpha12), theta12)
