@@ -30,9 +30,9 @@ def _aruco_names() -> tuple[str, ...]:
     import cv2
 
     names = [n for n in dir(cv2.aruco) if n.startswith("DICT_") and "APRILTAG" not in n]
-    # OpenCV exposes both DICT_ARUCO_MIP_36h12 and DICT_ARUCO_MIP_36H12: keep one spelling
+    # OpenCV exposes both DICT_ARUCO_MIP_36h12 and DICT_ARUCO_MIP_36H12: keep the documented one
     seen, out = set(), []
-    for n in sorted(names):
+    for n in sorted(names, key=lambda n: (n.upper(), n == n.upper())):
         key = n.upper()
         if key not in seen:
             seen.add(key)

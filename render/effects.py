@@ -53,10 +53,11 @@ def apply_effects(img: np.ndarray, fx: Effects, rng: np.random.Generator | None 
 
     out = img.astype(np.float32)
     if fx.exposure != 1 or fx.gamma != 1:
-        out = 255.0 * np.clip(out / 255.0 * fx.exposure, 0, 1) ** (1.0 / fx.gamma)
+        out = 255.0 * np.clip(out * (fx.exposure / 255.0), 0, 1) ** (1.0 / fx.gamma)
     if fx.blur_sigma > 0:
         out = cv2.GaussianBlur(out, (0, 0), fx.blur_sigma)
     if fx.noise_sigma > 0:
         rng = rng if rng is not None else np.random.default_rng()
-        out = out + rng.normal(0.0, fx.noise_sigma, out.shape).astype(np.float32)
+        noise = rng.standard_normal(out.shape, dtype=np.float32)
+        out = cv2.scaleAdd(noise, float(fx.noise_sigma), out)
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)

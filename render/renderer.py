@@ -11,6 +11,7 @@ canvas and remapped through the distortion model.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -38,6 +39,7 @@ class Frame:
     timings: dict = field(default_factory=dict)
 
 
+@functools.lru_cache(maxsize=1)
 def _k_camera_class():
     pr = import_pyrender()
 
@@ -95,29 +97,35 @@ class SceneRenderer:
 
     def __init__(self, camera: CameraModel, supersample: int = 2, near: float = 0.02, far: float = 60.0,
                  ambient: float = 0.35, light: float = 3.0):
-        self.camera = camera
         self.supersample = int(supersample)
         if self.supersample < 1:
             raise RenderError("supersample must be >= 1")
         self.near, self.far = near, far
         self.ambient, self.light = ambient, light
+        platform = choose_platform()
+        self._pr = import_pyrender()
+        self._r = None
+        self.set_camera(camera)
+        try:
+            self._r = self._pr.OffscreenRenderer(self._render_cam.width, self._render_cam.height)
+        except Exception as e:  # pyrender raises a variety of errors when no context can be made
+            raise GLUnavailableError(
+                f"cannot create an OpenGL context on platform {platform!r} ({type(e).__name__}: {e}); "
+                "install Mesa's EGL (libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6)") from None
+
+    def set_camera(self, camera: CameraModel) -> None:
+        """Switch to another camera, keeping the one OpenGL context (resized if needed)."""
+        self.camera = camera
         self._hi = camera.scaled(self.supersample)
         if self._hi.has_distortion:
             self._render_cam, self._map_x, self._map_y = _padded_pinhole(self._hi)
         else:
             self._render_cam, self._map_x, self._map_y = self._hi, None, None
-        platform = choose_platform()
-        pr = import_pyrender()
-        self._pr = pr
-        try:
-            self._r = pr.OffscreenRenderer(self._render_cam.width, self._render_cam.height)
-        except Exception as e:  # pyrender raises a variety of errors when no context can be made
-            raise GLUnavailableError(
-                f"cannot create an OpenGL context on platform {platform!r} ({type(e).__name__}: {e}); "
-                "install Mesa's EGL (libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6)") from None
-        KCamera = _k_camera_class()
-        P = self._render_cam.projection_matrix(near, far)
-        self._pr_camera = KCamera(P, self._render_cam.width, self._render_cam.height, near, far)
+        P = self._render_cam.projection_matrix(self.near, self.far)
+        self._pr_camera = _k_camera_class()(P, self._render_cam.width, self._render_cam.height, self.near, self.far)
+        if self._r is not None:
+            self._r.viewport_width = self._render_cam.width
+            self._r.viewport_height = self._render_cam.height
 
     # ---- scene building --------------------------------------------------
     def build_scene(self, world: World):

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import os
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
@@ -19,7 +21,7 @@ from markers.errors import UsageError
 from markers.structure import StructureSpec
 from vision.camera import CameraModel
 
-from .effects import Effects
+from .effects import Effects, apply_effects
 from .scenarios import DEFAULT_COUNT, scenario_world
 
 
@@ -77,22 +79,34 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="frame", desc=f"render {scenario}")
-    timings = []
+    def write(image, rng, name, rec, fh):
+        # image first, then its truth line: a line in truth.jsonl always has its image on disk
+        image = apply_effects(image, effects, rng)
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
+                               [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE])
+        (out / name).write_bytes(buf.tobytes())
+        fh.write(json.dumps(rec) + "\n")
+        fh.flush()
+
+    pending: deque = deque()
     try:
-        with truth_path.open("a") as fh:
+        # one writer thread: effects and PNG encoding (mostly GIL-free) overlap the next GL pass
+        with truth_path.open("a") as fh, ThreadPoolExecutor(max_workers=1) as pool:
             for i in todo:
                 world = scenario_world(scenario, i, seed, camera, spec)
                 rng = np.random.default_rng([seed, i, 1])
-                frame = renderer.render(world, effects, rng)
+                frame = renderer.render(world)
                 name = f"{world.name}.png"
-                cv2.imwrite(str(out / name), cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR),
-                            [cv2.IMWRITE_PNG_COMPRESSION, 1])
                 rec = {"image": name, "frame": i, "ok": True, "scenario": scenario, "width": camera.width,
                        "height": camera.height, "K": camera.K.tolist(), "T_B_C": camera.T_B_C.tolist(),
                        **frame.truth}
-                fh.write(json.dumps(rec) + "\n")
-                fh.flush()
-                timings.append(frame.timings)
+                pending.append(pool.submit(write, frame.image, rng, name, rec, fh))
+                while len(pending) > 3 or (pending and pending[0].done()):
+                    pending.popleft().result()
+                    if bar:
+                        bar.update()
+            while pending:
+                pending.popleft().result()
                 if bar:
                     bar.update()
     finally:

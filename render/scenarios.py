@@ -119,7 +119,9 @@ def random_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec, ma
         T = make_T(card_rotation(face_dir), (x, y, rng.uniform(0.1, 0.4)))
         loose.append(LooseMarker(T_W_M=T, marker_id=bad_ids[k % len(bad_ids)], family=spec.family,
                                  code_size=spec.code_size, card_size=spec.face_width))
-        boxes.append(Box(T_W_O=planar_T(x, y, face_dir, T[2, 3] / 2 - 0.001), extents=(0.02, 0.02, T[2, 3] - 0.05),
+        # a post behind the card (along the card's +z, away from its front), up to the card's centre
+        back = T[:3, 2] * 0.011
+        boxes.append(Box(T_W_O=planar_T(x + back[0], y + back[1], face_dir, T[2, 3] / 2), extents=(0.02, 0.02, T[2, 3]),
                          color=(0.3, 0.3, 0.3)))
     return World(robots=tuple(robots), boxes=tuple(boxes), loose_markers=tuple(loose), name=f"random_{i:06d}")
 

@@ -252,16 +252,33 @@ class CameraModel:
         yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
         return np.stack([xd, yd], axis=-1)
 
-    def undistort_normalised(self, xy_d: np.ndarray) -> np.ndarray:
-        """Invert :meth:`distort` on (N, 2) normalised coordinates (iterative, to ~1e-12)."""
+    def undistort_normalised(self, xy_d: np.ndarray, tol: float = 1e-13, max_iter: int = 50) -> np.ndarray:
+        """Invert :meth:`distort` on (N, 2) normalised coordinates.
+
+        Newton's method on ``distort(xy) = xy_d`` with a central-difference
+        Jacobian, started at ``xy_d``; converges to ``tol`` in a few steps for
+        any physical lens. Points where it does not converge give NaN.
+        """
         xy_d = np.asarray(xy_d, float).reshape(-1, 2)
         if not self.has_distortion or xy_d.size == 0:
             return xy_d.copy()
-        import cv2
-
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
-        out = cv2.undistortPointsIter(xy_d.reshape(-1, 1, 2), np.eye(3), self.dist, None, None, crit)
-        return out.reshape(-1, 2)
+        xy = xy_d.copy()
+        h = 1e-7
+        ex, ey = np.array([h, 0.0]), np.array([0.0, h])
+        for _ in range(max_iter):
+            r = self.distort(xy) - xy_d
+            if np.nanmax(np.abs(r)) < tol:
+                break
+            jx = (self.distort(xy + ex) - self.distort(xy - ex)) / (2 * h)
+            jy = (self.distort(xy + ey) - self.distort(xy - ey)) / (2 * h)
+            det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                dx = (jy[:, 1] * r[:, 0] - jy[:, 0] * r[:, 1]) / det
+                dy = (-jx[:, 1] * r[:, 0] + jx[:, 0] * r[:, 1]) / det
+            xy = xy - np.column_stack([dx, dy])
+        bad = ~(np.abs(self.distort(xy) - xy_d).max(axis=1) < 1e-9)
+        xy[bad] = np.nan
+        return xy
 
     def project(self, points_C) -> np.ndarray:
         """Project (N, 3) points in the camera frame to (N, 2) pixels.
