@@ -3,9 +3,14 @@
 For every robot: ``T_cam_robot``, the planar ``(e12, alpha12, theta12)`` seen
 from the follower, and every populated face with its projected code corners
 (TL, TR, BR, BL, OpenCV pixels) and visibility. A face is ``visible`` when it
-faces the camera, its four corners are inside the image, and none of a grid of
-points over its code is hidden in the depth buffer (occlusion-aware).
-``span_px`` is the shortest projected side of the code.
+faces the camera at a view angle (between its outward normal and the ray to
+the camera) of at most :data:`MAX_VIEW_ANGLE_DEG`, its four corners are
+inside the image, and none of a grid of points over its code is hidden in the
+depth buffer (occlusion-aware). Beyond that angle a code is foreshortened to
+under 40 % of its width: physically in sight, not legible (DESIGN: "a follower
+behind the leader sees 1 to 3 faces"). ``facing``, ``view_angle_deg``,
+``visible_fraction`` and ``in_image`` keep the raw facts; ``span_px`` is the
+shortest projected side of the code.
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ from vision.transforms import apply_T, inv_T, planar_from_T
 
 from .world import World
 
+#: faces seen more obliquely than this are not counted as visible (cos 65 deg = 0.42)
+MAX_VIEW_ANGLE_DEG = 65.0
 _GRID = np.linspace(-0.48, 0.48, 7)  # sample points over the code square, fraction of its side
 
 
@@ -54,13 +61,14 @@ def _marker_truth(corners_C: np.ndarray, normal_C: np.ndarray, camera: CameraMod
     if facing and depth is not None and np.all(corners_C[:, 2] > 0):
         frac = float(_depth_visibility(_square_samples(corners_C), depth, depth_cam).mean())
     sides = np.linalg.norm(uv - np.roll(uv, -1, axis=0), axis=1)
+    angle = float(np.degrees(np.arccos(np.clip(cosang, -1, 1))))
     return {
         "corners": np.round(uv, 4).tolist() if np.all(np.isfinite(uv)) else None,
-        "visible": bool(facing and inside and frac == 1.0),
+        "visible": bool(facing and angle <= MAX_VIEW_ANGLE_DEG and inside and frac == 1.0),
         "visible_fraction": round(frac, 4),
         "in_image": inside,
         "facing": bool(facing),
-        "view_angle_deg": round(float(np.degrees(np.arccos(np.clip(cosang, -1, 1)))), 3),
+        "view_angle_deg": round(angle, 3),
         "span_px": round(float(np.min(sides)), 3) if np.all(np.isfinite(sides)) else 0.0,
     }
 
