@@ -1,0 +1,176 @@
+"""Marker decoders behind one interface: OpenCV ArUco, AprilTag 3, and the hybrid of both.
+
+Every backend returns :class:`RawMarker` records with corners in fidtrack's
+conventions: order TL, TR, BR, BL of the code as printed, pixel centres at
+integer coordinates (OpenCV). AprilTag 3 reports corners counter-clockwise
+from the tag's own bottom-left, with the centre of the top-left pixel at
+(0.5, 0.5); :data:`APRILTAG_TO_FIDTRACK` and the -0.5 shift convert, here
+and nowhere else.
+
+* ``opencv``: ``cv2.aruco.ArucoDetector`` (every ArUco dictionary and
+  OpenCV's AprilTag dictionaries), no corner refinement of its own.
+* ``apriltag3``: pupil-apriltags on the whole image (AprilTag families).
+* ``hybrid``: OpenCV finds candidate quads and decodes most of them; each
+  candidate it rejected is decoded again by AprilTag 3 on a small crop. On
+  the real photos this recovers the small tags OpenCV alone misses, at a
+  fraction of a full AprilTag 3 pass (see the README's backend table).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from markers.errors import FamilyError
+from markers.families import MarkerFamily
+
+#: AprilTag 3 corner k -> fidtrack corner order (TL, TR, BR, BL)
+APRILTAG_TO_FIDTRACK = (1, 0, 3, 2)
+#: families pupil-apriltags can decode
+APRILTAG3_FAMILIES = ("tag16h5", "tag25h9", "tag36h11")
+BACKENDS = ("opencv", "apriltag3", "hybrid")
+
+
+@dataclass
+class RawMarker:
+    """A decoded marker before registry lookup.
+
+    ``quality`` is backend-specific: OpenCV's confidence in [0, 1]
+    (``quality_kind = "confidence"``) or AprilTag 3's decision margin
+    (``"decision_margin"``); ``hamming`` is the number of corrected bits where
+    the backend reports it.
+    """
+
+    marker_id: int
+    corners: np.ndarray
+    quality: float
+    quality_kind: str
+    hamming: int | None
+    backend: str
+
+
+def default_backend(family: MarkerFamily) -> str:
+    """The backend chosen per family by the measurements in the README (hybrid where AprilTag 3 can help)."""
+    return "hybrid" if family.name in APRILTAG3_FAMILIES else "opencv"
+
+
+class OpenCVBackend:
+    name = "opencv"
+
+    def __init__(self, family: MarkerFamily, **params):
+        import cv2
+
+        p = cv2.aruco.DetectorParameters()
+        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE  # fidtrack refines by edges
+        p.perspectiveRemovePixelPerCell = 8  # measured: one more small real tag than the default 4
+        for k, v in params.items():
+            if not hasattr(p, k):
+                raise FamilyError(f"unknown OpenCV detector parameter {k!r}")
+            setattr(p, k, v)
+        self.family = family
+        self._det = cv2.aruco.ArucoDetector(family.opencv_dictionary(), p)
+        self._with_conf = hasattr(self._det, "detectMarkersWithConfidence")
+
+    def detect_with_rejected(self, gray: np.ndarray) -> tuple[list[RawMarker], list[np.ndarray]]:
+        if self._with_conf:
+            corners, ids, conf, rejected = self._det.detectMarkersWithConfidence(gray)
+            conf = np.asarray(conf, float).ravel() if conf is not None and len(conf) else None
+        else:  # pragma: no cover - OpenCV < 4.12
+            corners, ids, rejected = self._det.detectMarkers(gray)
+            conf = None
+        out = []
+        if ids is not None:
+            for k, (i, c) in enumerate(zip(ids.ravel(), corners)):
+                out.append(RawMarker(int(i), c.reshape(4, 2).astype(np.float64),
+                                     float(conf[k]) if conf is not None else float("nan"), "confidence", None,
+                                     self.name))
+        return out, [r.reshape(4, 2).astype(np.float64) for r in rejected]
+
+    def detect(self, gray: np.ndarray) -> list[RawMarker]:
+        return self.detect_with_rejected(gray)[0]
+
+
+class AprilTag3Backend:
+    name = "apriltag3"
+
+    def __init__(self, family: MarkerFamily, quad_decimate: float = 1.0, nthreads: int = 1,
+                 refine_edges: bool = True, decode_sharpening: float = 0.25, quad_sigma: float = 0.0):
+        if family.name not in APRILTAG3_FAMILIES:
+            raise FamilyError(f"AprilTag 3 (pupil-apriltags) cannot decode {family.name}; "
+                              f"it decodes {', '.join(APRILTAG3_FAMILIES)}; use backend 'opencv'")
+        import pupil_apriltags
+
+        self.family = family
+        self._det = pupil_apriltags.Detector(families=family.name, nthreads=int(nthreads),
+                                             quad_decimate=float(quad_decimate), quad_sigma=float(quad_sigma),
+                                             refine_edges=int(bool(refine_edges)),
+                                             decode_sharpening=float(decode_sharpening))
+
+    def detect(self, gray: np.ndarray, offset=(0.0, 0.0)) -> list[RawMarker]:
+        out = []
+        for d in self._det.detect(np.ascontiguousarray(gray)):
+            c = np.asarray(d.corners, np.float64)[list(APRILTAG_TO_FIDTRACK)] - 0.5 + np.asarray(offset, float)
+            out.append(RawMarker(int(d.tag_id), c, float(d.decision_margin), "decision_margin", int(d.hamming),
+                                 self.name))
+        return out
+
+
+def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker]) -> list[tuple[int, int, int, int]]:
+    """Crop boxes around rejected candidates (40 % margin), merged, skipping decoded markers' insides."""
+    H, W = shape[:2]
+    centres = [m.corners.mean(0) for m in found]
+    spans = [np.ptp(m.corners, axis=0).max() for m in found]
+    boxes = []
+    for q in rejected:
+        c = q.mean(0)
+        if any(np.linalg.norm(c - mc) < 0.5 * sp for mc, sp in zip(centres, spans)):
+            continue  # the inner square of a marker already decoded
+        lo, hi = q.min(0), q.max(0)
+        m = 0.4 * float((hi - lo).max()) + 4
+        boxes.append([max(0, int(lo[0] - m)), max(0, int(lo[1] - m)), min(W, int(hi[0] + m) + 1),
+                      min(H, int(hi[1] + m) + 1)])
+    merged = True
+    while merged and len(boxes) > 1:  # merge overlapping boxes so no tag is cut by a crop edge
+        merged = False
+        out = []
+        for b in boxes:
+            for o in out:
+                if b[0] < o[2] and o[0] < b[2] and b[1] < o[3] and o[1] < b[3]:
+                    o[:] = [min(o[0], b[0]), min(o[1], b[1]), max(o[2], b[2]), max(o[3], b[3])]
+                    merged = True
+                    break
+            else:
+                out.append(list(b))
+        boxes = out
+    return [tuple(b) for b in boxes if b[2] - b[0] >= 8 and b[3] - b[1] >= 8]
+
+
+class HybridBackend:
+    name = "hybrid"
+
+    def __init__(self, family: MarkerFamily, opencv: dict | None = None, apriltag3: dict | None = None):
+        self.family = family
+        self._cv = OpenCVBackend(family, **(opencv or {}))
+        self._at = AprilTag3Backend(family, **(apriltag3 or {}))
+
+    def detect(self, gray: np.ndarray) -> list[RawMarker]:
+        found, rejected = self._cv.detect_with_rejected(gray)
+        for x0, y0, x1, y1 in _boxes_for(rejected, gray.shape, found):
+            for m in self._at.detect(gray[y0:y1, x0:x1], offset=(x0, y0)):
+                m.backend = self.name
+                found.append(m)
+        return found
+
+
+def make_backend(name: str, family: MarkerFamily, **options):
+    """A backend by name (``opencv``, ``apriltag3``, ``hybrid``, or ``auto`` for the family's default)."""
+    if name == "auto":
+        name = default_backend(family)
+    if name == "opencv":
+        return OpenCVBackend(family, **options)
+    if name == "apriltag3":
+        return AprilTag3Backend(family, **options)
+    if name == "hybrid":
+        return HybridBackend(family, **options)
+    raise FamilyError(f"unknown detector backend {name!r}; use one of auto, {', '.join(BACKENDS)}")
