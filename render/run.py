@@ -9,7 +9,6 @@ refused rather than mixed.
 from __future__ import annotations
 
 import json
-import os
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
@@ -20,28 +19,10 @@ import numpy as np
 from markers.errors import UsageError
 from markers.structure import StructureSpec
 from vision.camera import CameraModel
+from vision.jsonl import load_done
 
 from .effects import Effects, apply_effects
 from .scenarios import DEFAULT_COUNT, scenario_world
-
-
-def _done_frames(truth_path: Path) -> set[str]:
-    """Frames already written; rewrites the file without a torn last line."""
-    if not truth_path.exists():
-        return set()
-    good, names = [], set()
-    with truth_path.open("rb") as fh:
-        for raw in fh:
-            try:
-                rec = json.loads(raw)
-            except ValueError:
-                continue
-            good.append(raw if raw.endswith(b"\n") else raw + b"\n")
-            names.add(rec["image"])
-    tmp = truth_path.with_suffix(".jsonl.tmp")
-    tmp.write_bytes(b"".join(good))
-    os.replace(tmp, truth_path)
-    return names
 
 
 def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, camera: CameraModel,
@@ -67,7 +48,7 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
     meta.write_text(json.dumps({**settings, "count": max(count, json.loads(meta.read_text()).get("count", 0))
                                 if meta.exists() else count}, indent=1))
     truth_path = out / "truth.jsonl"
-    done = _done_frames(truth_path)
+    done = load_done(truth_path)[1]
     todo = [i for i in range(count) if f"{scenario}_{i:06d}.png" not in done]
     own = renderer is None
     if own and todo:

@@ -12,6 +12,7 @@ from markers.errors import FidtrackError
 
 #: command -> (module in vision.commands, one-line help)
 COMMANDS = {
+    "detect": ("detect_cmd", "decode faces in image files and folders (one JSON line per image)"),
     "render": ("render_cmd", "render synthetic scenes with ground truth (truth.jsonl)"),
     "markers": ("markers_cmd", "write a printable sheet of a structure's faces (SVG or PDF)"),
     "demo": ("demo_cmd", "run the main job on the embedded default and write a report"),
