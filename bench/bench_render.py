@@ -40,7 +40,7 @@ def main() -> None:
         for rep in range(a.repeats):
             t0 = time.perf_counter()
             for sc in scenes:
-                r._r.render(sc)
+                r.render_scene(sc)
             bare.append(time.perf_counter() - t0)
             with tempfile.TemporaryDirectory() as d:
                 t0 = time.perf_counter()

@@ -4,11 +4,14 @@ Codes are textured at one texel per code cell with nearest filtering (no
 mip-map blur); cell edges are then exact in the image whatever the distance.
 Each face panel is a white frame around the code square, sharing its corner
 vertices, so nothing overlaps and nothing z-fights.
+
+Meshes and textures bind to the OpenGL context that first draws them, so these
+builders are not cached here: each :class:`~render.renderer.SceneRenderer`
+caches its own.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -30,7 +33,6 @@ def _material(color=(1.0, 1.0, 1.0), texture=None):
     return pr.MetallicRoughnessMaterial(**kw)
 
 
-@functools.lru_cache(maxsize=4096)
 def _code_texture(family: str, marker_id: int):
     pr = import_pyrender()
     code = get_family(family).code_image(marker_id, 1)
@@ -67,7 +69,6 @@ def face_primitives(spec: StructureSpec, robot_id: int, face_index: int):
             frame_primitive(spec.face_corners(face_index), code, n)]
 
 
-@functools.lru_cache(maxsize=256)
 def robot_mesh(spec: StructureSpec, robot_id: int, body_color=(0.25, 0.27, 0.3)):
     """One mesh: body box, grey prism (1 mm inside the faces), and the populated face panels."""
     import trimesh
@@ -91,7 +92,6 @@ def robot_mesh(spec: StructureSpec, robot_id: int, body_color=(0.25, 0.27, 0.3))
     return pr.Mesh(primitives=prims)
 
 
-@functools.lru_cache(maxsize=256)
 def box_mesh(extents: tuple, color: tuple):
     import trimesh
 
@@ -99,7 +99,6 @@ def box_mesh(extents: tuple, color: tuple):
     return pr.Mesh.from_trimesh(trimesh.creation.box(extents=extents), material=_material(color), smooth=False)
 
 
-@functools.lru_cache(maxsize=1024)
 def loose_marker_mesh(family: str, marker_id: int, code_size: float, card_size: float):
     """A card in its own frame (x right, y down, z into the card), code centred."""
     pr = import_pyrender()
@@ -109,7 +108,6 @@ def loose_marker_mesh(family: str, marker_id: int, code_size: float, card_size: 
     return pr.Mesh(primitives=[code_primitive(sq(s), n, family, marker_id), frame_primitive(sq(c), sq(s), n)])
 
 
-@functools.lru_cache(maxsize=8)
 def ground_mesh(color: tuple, size: float = 40.0):
     pr = import_pyrender()
     h = size / 2

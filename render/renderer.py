@@ -79,11 +79,49 @@ def _padded_pinhole(cam: CameraModel) -> tuple[CameraModel, np.ndarray, np.ndarr
     return pin, map_x, map_y
 
 
+class _GLContext:
+    """The process's one OffscreenRenderer, shared by every SceneRenderer (reference-counted).
+
+    pyrender's EGL platform terminates the EGL display when a renderer is
+    deleted, which breaks every other renderer of the process; one shared
+    context avoids that, and meshes and textures (bound to the context that
+    first drew them) are cached here.
+    """
+
+    _current: "_GLContext | None" = None
+
+    def __init__(self, pr, width: int, height: int):
+        self.r = pr.OffscreenRenderer(width, height)
+        self.refs = 0
+        self.meshes: dict = {}
+
+    @classmethod
+    def acquire(cls, pr, width: int, height: int) -> "_GLContext":
+        if cls._current is None:
+            cls._current = cls(pr, width, height)
+        cls._current.refs += 1
+        return cls._current
+
+    def use(self, width: int, height: int):
+        if (self.r.viewport_width, self.r.viewport_height) != (width, height):
+            self.r.viewport_width, self.r.viewport_height = width, height
+        return self.r
+
+    def release(self) -> None:
+        self.refs -= 1
+        if self.refs <= 0 and _GLContext._current is self:
+            _GLContext._current = None
+            self.meshes.clear()
+            self.r.delete()
+
+
 class SceneRenderer:
     """Renders :class:`~render.world.World` frames through a :class:`~vision.camera.CameraModel`.
 
-    Keep one per process (creating OffscreenRenderers repeatedly is slow and
-    has failed for others); call :meth:`close` or use it as a context manager.
+    All SceneRenderers of a process share one OpenGL context (creating
+    OffscreenRenderers repeatedly is slow and has failed for others); call
+    :meth:`close` or use it as a context manager, and the context goes when the
+    last one closes.
 
     Parameters
     ----------
@@ -104,17 +142,21 @@ class SceneRenderer:
         self.ambient, self.light = ambient, light
         platform = choose_platform()
         self._pr = import_pyrender()
-        self._r = None
+        self._ctx = None
         self.set_camera(camera)
         try:
-            self._r = self._pr.OffscreenRenderer(self._render_cam.width, self._render_cam.height)
+            self._ctx = _GLContext.acquire(self._pr, self._render_cam.width, self._render_cam.height)
         except Exception as e:  # pyrender raises a variety of errors when no context can be made
             raise GLUnavailableError(
                 f"cannot create an OpenGL context on platform {platform!r} ({type(e).__name__}: {e}); "
                 "install Mesa's EGL (libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6)") from None
 
-    def set_camera(self, camera: CameraModel) -> None:
-        """Switch to another camera, keeping the one OpenGL context (resized if needed)."""
+    def set_camera(self, camera: CameraModel, supersample: int | None = None) -> None:
+        """Switch to another camera (and supersampling), keeping the one OpenGL context (resized if needed)."""
+        if supersample is not None:
+            if int(supersample) < 1:
+                raise RenderError("supersample must be >= 1")
+            self.supersample = int(supersample)
         self.camera = camera
         self._hi = camera.scaled(self.supersample)
         if self._hi.has_distortion:
@@ -123,22 +165,20 @@ class SceneRenderer:
             self._render_cam, self._map_x, self._map_y = self._hi, None, None
         P = self._render_cam.projection_matrix(self.near, self.far)
         self._pr_camera = _k_camera_class()(P, self._render_cam.width, self._render_cam.height, self.near, self.far)
-        if self._r is not None:
-            self._r.viewport_width = self._render_cam.width
-            self._r.viewport_height = self._render_cam.height
 
     # ---- scene building --------------------------------------------------
     def build_scene(self, world: World):
         """A pyrender.Scene for ``world`` (meshes are cached and shared between frames)."""
         pr = self._pr
         scene = pr.Scene(ambient_light=np.full(3, self.ambient), bg_color=(*world.background, 1.0))
-        scene.add(meshes.ground_mesh(tuple(world.ground_color)))
+        scene.add(self._mesh(meshes.ground_mesh, tuple(world.ground_color)))
         for rb in world.robots:
-            scene.add(meshes.robot_mesh(rb.spec, rb.robot_id, tuple(rb.body_color)), pose=rb.T_W_B)
+            scene.add(self._mesh(meshes.robot_mesh, rb.spec, rb.robot_id, tuple(rb.body_color)), pose=rb.T_W_B)
         for bx in world.boxes:
-            scene.add(meshes.box_mesh(tuple(bx.extents), tuple(bx.color)), pose=bx.T_W_O)
+            scene.add(self._mesh(meshes.box_mesh, tuple(bx.extents), tuple(bx.color)), pose=bx.T_W_O)
         for lm in world.loose_markers:
-            scene.add(meshes.loose_marker_mesh(lm.family, lm.marker_id, lm.code_size, lm.card_size), pose=lm.T_W_M)
+            scene.add(self._mesh(meshes.loose_marker_mesh, lm.family, lm.marker_id, lm.code_size, lm.card_size),
+                      pose=lm.T_W_M)
         T_W_C = world.T_W_follower @ self.camera.T_B_C
         T_W_gl = T_W_C @ T_GL_CV
         scene.add(self._pr_camera, pose=T_W_gl)
@@ -150,10 +190,22 @@ class SceneRenderer:
         scene.add(pr.DirectionalLight(color=np.ones(3), intensity=self.light * 0.4), pose=T_W_C @ T_GL_CV @ key)
         return scene
 
+    def _mesh(self, build, *key):
+        cache = self._ctx.meshes
+        k = (build.__name__, *key)
+        m = cache.get(k)
+        if m is None:
+            if len(cache) > 2000:  # random clutter makes many one-off boxes: keep the cache bounded
+                cache.clear()
+            m = cache[k] = build(*key)
+        return m
+
     # ---- rendering -------------------------------------------------------
     def render_scene(self, scene) -> tuple[np.ndarray, np.ndarray]:
         """Raw pyrender pass: (colour, depth) of the render camera."""
-        return self._r.render(scene)
+        if self._ctx is None:
+            raise RenderError("this renderer is closed")
+        return self._ctx.use(self._render_cam.width, self._render_cam.height).render(scene)
 
     def finish(self, color: np.ndarray) -> np.ndarray:
         """Render-camera colour -> output image (distortion remap, block average)."""
@@ -182,10 +234,10 @@ class SceneRenderer:
                      timings={"scene": t1 - t0, "gl": t2 - t1, "image": t3 - t2, "truth": t4 - t3})
 
     def close(self) -> None:
-        r = getattr(self, "_r", None)
-        if r is not None:
-            r.delete()
-            self._r = None
+        ctx = getattr(self, "_ctx", None)
+        if ctx is not None:
+            self._ctx = None
+            ctx.release()
 
     def __enter__(self):
         return self

@@ -24,7 +24,7 @@ def test_import_vision_never_imports_gl():
     assert _imports_gl("import vision, vision.cli, vision.camera, vision.calib_io, vision.refine, markers") == []
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["render", "--help"], ["markers", "--help"]])
+@pytest.mark.parametrize("argv", [["--help"], ["render", "--help"], ["markers", "--help"], ["detect", "--help"]])
 def test_help_never_imports_gl(argv):
     code = ("from vision.cli import main\n"
             f"try:\n    main({argv!r})\nexcept SystemExit:\n    pass\n")
