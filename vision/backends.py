@@ -116,13 +116,17 @@ class AprilTag3Backend:
         return out
 
 
-def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker]) -> list[tuple[int, int, int, int]]:
-    """Crop boxes around rejected candidates (40 % margin), merged, skipping decoded markers' insides."""
+def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker],
+               min_side: float = 6.0) -> list[tuple[int, int, int, int]]:
+    """Crop boxes around rejected candidates (40 % margin), merged, skipping decoded markers' insides and
+    candidates with a side under ``min_side`` px (too small to hold a decodable code)."""
     H, W = shape[:2]
     centres = [m.corners.mean(0) for m in found]
     spans = [np.ptp(m.corners, axis=0).max() for m in found]
     boxes = []
     for q in rejected:
+        if np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1).min() < min_side:
+            continue
         c = q.mean(0)
         if any(np.linalg.norm(c - mc) < 0.5 * sp for mc, sp in zip(centres, spans)):
             continue  # the inner square of a marker already decoded
@@ -156,7 +160,7 @@ class HybridBackend:
 
     def detect(self, gray: np.ndarray) -> list[RawMarker]:
         found, rejected = self._cv.detect_with_rejected(gray)
-        for x0, y0, x1, y1 in _boxes_for(rejected, gray.shape, found):
+        for x0, y0, x1, y1 in _boxes_for(rejected, gray.shape, found, min_side=0.8 * self.family.cells):
             for m in self._at.detect(gray[y0:y1, x0:x1], offset=(x0, y0)):
                 m.backend = self.name
                 found.append(m)

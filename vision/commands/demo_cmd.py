@@ -1,9 +1,10 @@
 """``fidtrack demo``: the main job on the embedded default, as far as it exists.
 
 Now: renders a small set of scenes (envelope sweep and random multi-robot
-scenes) with ground truth, draws the true face corners and ids on them, and
-writes ``report.md`` with what was rendered. Later stages (detection, pose,
-tracking) add their sections here as they land.
+scenes) with ground truth, detects and groups the faces, and writes
+``report.md`` with the ground truth, the detection figures (recall, corner
+error against the camera model, time per frame) and annotated frames. Later
+stages (pose, tracking) add their sections here as they land.
 """
 
 from __future__ import annotations
@@ -16,24 +17,6 @@ from pathlib import Path
 def add_arguments(p):
     p.add_argument("--out", default="fidtrack-demo", help="report folder (default: ./fidtrack-demo)")
     p.add_argument("--seed", type=int, default=0)
-
-
-def _annotate(img, rec):
-    import cv2
-    import numpy as np
-
-    out = cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
-    out = cv2.cvtColor(out, cv2.COLOR_RGB2BGR)
-    for m in rec["markers"]:
-        if not m["visible"] or m["corners"] is None:
-            continue
-        c = np.asarray(m["corners"])
-        col = (0, 200, 0) if m.get("robot_id") is not None else (0, 0, 230)
-        cv2.polylines(out, [np.rint(c * 4).astype(np.int32)], True, col, 1, cv2.LINE_AA, shift=2)
-        cv2.circle(out, tuple(np.rint(c[0]).astype(int)), 3, (255, 0, 0), -1)
-        cv2.putText(out, str(m["marker_id"]), tuple(np.rint(c.mean(0)).astype(int)), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.4, col, 1, cv2.LINE_AA)
-    return out
 
 
 def run(args) -> int:
@@ -56,23 +39,52 @@ def run(args) -> int:
             render_to_dir(out / name, name, n, args.seed, cam, spec, Effects(noise_sigma=2.0, blur_sigma=0.5),
                           renderer=r)
     elapsed = time.perf_counter() - t0
+    from markers.registry import Registry
+    from vision.annotate import annotate
+    from vision.detect import Detector
+    from vision.grouping import group_faces
+
+    registry = Registry(spec)
+    det = Detector(registry=registry)
     lines = ["# fidtrack demo", "", f"Camera: {cam.width}x{cam.height}, fx = {cam.K[0, 0]:g} px; structure "
-             f"{spec.name} ({spec.faces_per_robot} faces, {spec.family}, code {spec.code_size * 1000:g} mm).",
-             f"Rendered {sum(sets.values())} frames in {elapsed:.1f} s.", ""]
+             f"{spec.name} ({spec.faces_per_robot} faces, {spec.family}, code {spec.code_size * 1000:g} mm); "
+             f"detector backend {det.backend_name}.",
+             f"Rendered {sum(sets.values())} frames (noise sigma 2, blur 0.5 px) in {elapsed:.1f} s.", ""]
     tiles = []
     for name in sets:
-        lines += [f"## {name}", "", "| frame | robot | e12 (m) | alpha12 (deg) | theta12 (deg) | visible faces |",
-                  "|---|---|---|---|---|---|"]
+        lines += [f"## {name}", "", "| frame | robot | e12 (m) | alpha12 (deg) | theta12 (deg) | visible faces "
+                  "| decoded faces | flagged |", "|---|---|---|---|---|---|---|---|"]
+        visible = decoded = 0
+        errs, ms, unknown = [], [], 0
         for raw in (out / name / "truth.jsonl").read_text().splitlines():
             rec = json.loads(raw)
             img = cv2.imread(str(out / name / rec["image"]))
-            tiles.append(_annotate(img, rec))
+            t1 = time.perf_counter()
+            d = det.detect(img)
+            groups = {g.robot_id: g for g in group_faces(d.faces, registry, cam)}
+            ms.append(1000 * (time.perf_counter() - t1))
+            got = {f.marker_id: f for f in d.faces}
+            unknown += len(d.unknown)
+            for m in rec["markers"]:
+                if m["visible"] and m["robot_id"] is not None:
+                    visible += 1
+                    if m["marker_id"] in got:
+                        decoded += 1
+                        errs += list(np.linalg.norm(got[m["marker_id"]].corners - np.asarray(m["corners"]), axis=1))
+            tiles.append(annotate(img, [f.to_dict() for f in d.faces]))
             for rb in rec["robots"]:
                 p = rb["planar"]
+                g = groups.get(rb["robot_id"])
                 lines.append(f"| {rec['image']} | {rb['robot_id']} | {p['e12']:.3f} | "
                              f"{np.degrees(p['alpha12']):.1f} | {np.degrees(p['theta12']):.1f} | "
-                             f"{', '.join(map(str, rb['faces'])) or '-'} |")
-        lines.append("")
+                             f"{', '.join(map(str, rb['faces'])) or '-'} | "
+                             f"{', '.join(map(str, g.face_indices)) if g else '-'} | "
+                             f"{', '.join(str(f.face_index) for f, _ in g.flagged) if g and g.flagged else '-'} |")
+        lines += ["", f"Detection: {decoded} of {visible} visible robot faces decoded "
+                  f"({100 * decoded / max(visible, 1):.1f} %), {unknown} unknown (distractor) ids; corner error "
+                  f"against the camera model median {np.median(errs) if errs else float('nan'):.3f} px, "
+                  f"95th percentile {np.percentile(errs, 95) if errs else float('nan'):.3f} px; "
+                  f"{np.mean(ms):.1f} ms per frame (detection + grouping).", ""]
     h, w = tiles[0].shape[:2]
     cols = 6
     rows = -(-len(tiles) // cols)
@@ -82,7 +94,7 @@ def run(args) -> int:
         sheet[rr * h // 2:(rr + 1) * h // 2, cc * w // 2:(cc + 1) * w // 2] = cv2.resize(t, (w // 2, h // 2),
                                                                                        interpolation=cv2.INTER_AREA)
     cv2.imwrite(str(out / "frames.png"), sheet)
-    lines += ["## Frames", "", "True code corners (green: robot faces, red: distractors; blue dot: corner TL).",
+    lines += ["## Frames", "", "Detected faces (green: robot faces, red: unknown ids; blue dot: corner TL).",
               "", "![frames](frames.png)", ""]
     (out / "report.md").write_text("\n".join(lines))
     print(f"demo report: {(out / 'report.md').resolve()}")

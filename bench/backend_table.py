@@ -1,0 +1,100 @@
+"""Backend table: recall, corner error and time of each detector backend, rendered envelope and real photos.
+
+Corner error: rendered frames against the camera model's projected corners;
+real photos against the AprilTag 3 reference in ../shared/data/real
+(converted to fidtrack's corner order and pixel convention). ``refine`` is
+fidtrack's edge-fit stage; without it each backend's own corners are used
+(OpenCV: none / CORNER_REFINE_SUBPIX; AprilTag 3: its refine_edges).
+
+    python bench/backend_table.py [--frames 144]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "duckietown"
+
+
+def rendered(n):
+    import cv2
+
+    from markers.structure import load_structure
+    from render.effects import Effects, apply_effects
+    from render.renderer import SceneRenderer
+    from render.scenarios import envelope_world
+    from vision.camera import CameraModel
+
+    cam, spec = CameraModel.default(), load_structure()
+    out = []
+    with SceneRenderer(cam) as r:
+        for i in range(n):
+            fr = r.render(envelope_world(i, 0, cam, spec))
+            img = apply_effects(fr.image, Effects(noise_sigma=2.0, blur_sigma=0.5), np.random.default_rng([0, i, 1]))
+            out.append((cv2.cvtColor(img, cv2.COLOR_RGB2GRAY),
+                        {m["marker_id"]: np.asarray(m["corners"]) for m in fr.truth["markers"] if m["visible"]}))
+    return out
+
+
+def real():
+    import cv2
+
+    out = []
+    for line in (REAL / "reference_apriltag3.jsonl").read_text().splitlines():
+        ref = json.loads(line)
+        out.append((cv2.imread(str(REAL / ref["image"]), cv2.IMREAD_GRAYSCALE),
+                    {t["id"]: np.asarray(t["corners"])[[1, 0, 3, 2]] - 0.5 for t in ref["detections"]}))
+    return out
+
+
+def measure(det, frames):
+    t, errs, found, total = 0.0, [], 0, 0
+    for g, truth in frames:
+        t0 = time.perf_counter()
+        faces = det.detect(g).faces
+        t += time.perf_counter() - t0
+        got = {f.marker_id: f.corners for f in faces}
+        for i, c in truth.items():
+            total += 1
+            if i in got:
+                found += 1
+                errs += list(np.linalg.norm(got[i] - c, axis=1))
+    return found / total, np.median(errs), np.percentile(errs, 95), 1000 * t / len(frames)
+
+
+def main():
+    import cv2
+
+    from vision.detect import Detector
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=144)
+    a = ap.parse_args()
+    sets = {"rendered envelope (noise 2, blur 0.5)": rendered(a.frames)}
+    if REAL.is_dir():
+        sets["real Duckietown photos (56 tags)"] = real()
+    configs = [
+        ("opencv", True, {}), ("opencv", False, {}),
+        ("opencv", False, {"cornerRefinementMethod": cv2.aruco.CORNER_REFINE_SUBPIX}),
+        ("apriltag3", True, {}), ("apriltag3", False, {}),
+        ("hybrid", True, {}),
+    ]
+    for name, frames in sets.items():
+        print(f"\n{name}, family tag36h11\n")
+        print("| backend | corner refinement | recall | corner error median (px) | p95 (px) | ms / frame |")
+        print("|---|---|---|---|---|---|")
+        for backend, refine, opts in configs:
+            det = Detector(family="tag36h11", backend=backend, refine=refine, backend_options=opts)
+            rec, med, p95, ms = measure(det, frames)
+            how = "fidtrack edge fit" if refine else ("SUBPIX" if opts else ("refine_edges" if backend == "apriltag3"
+                                                                             else "none"))
+            print(f"| {backend} | {how} | {rec:.3f} | {med:.3f} | {p95:.3f} | {ms:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
