@@ -42,9 +42,7 @@ def test_rendered_envelope_default_settings(renderer, spec):
 
 
 def test_marker_free_frames_give_no_detection(renderer, spec):
-    """1,000 rendered clutter frames and the real photos with their tags painted out: no id at all."""
-    import cv2
-
+    """1,000 rendered clutter frames: no id at all."""
     cam = CameraModel.default()
     renderer.set_camera(cam, supersample=1)  # antialiasing does not matter here; speed does
     det = Detector(registry=spec)
@@ -57,8 +55,12 @@ def test_marker_free_frames_give_no_detection(renderer, spec):
     finally:
         renderer.set_camera(cam, supersample=2)
     assert hits == []
-    if not REAL.is_dir():
-        pytest.skip(f"real photos not present at {REAL} (../shared/data/real): the rendered part passed")
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="real photos live in ../shared/data/real (not in this checkout)")
+def test_real_photos_with_their_tags_painted_out_give_no_detection():
+    import cv2
+
     for line in (REAL / "reference_apriltag3.jsonl").read_text().splitlines():
         ref = json.loads(line)
         img = cv2.imread(str(REAL / ref["image"]), cv2.IMREAD_GRAYSCALE)

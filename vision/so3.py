@@ -1,0 +1,43 @@
+"""Rotation helpers: hat, exp and log of SO(3), rotation distance."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def hat(w) -> np.ndarray:
+    """Skew-symmetric matrix ``[w]x`` of a 3-vector (``hat(a) @ b == cross(a, b)``)."""
+    x, y, z = np.asarray(w, float).reshape(3)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def exp_so3(w) -> np.ndarray:
+    """Rodrigues: rotation matrix of the rotation vector ``w`` (radians)."""
+    w = np.asarray(w, float).reshape(3)
+    th = float(np.linalg.norm(w))
+    K = hat(w)
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+def log_so3(R) -> np.ndarray:
+    """Rotation vector of a rotation matrix (inverse of :func:`exp_so3`)."""
+    R = np.asarray(R, float)
+    c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
+    th = float(np.arccos(c))
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-7:
+        return 0.5 * v
+    if np.pi - th < 1e-5:  # near pi: from the symmetric part
+        A = (R + np.eye(3)) / 2
+        k = int(np.argmax(np.diag(A)))
+        axis = A[:, k] / np.sqrt(max(A[k, k], 1e-300))
+        axis *= np.sign(axis @ v) if axis @ v != 0 else 1.0
+        return th * axis / np.linalg.norm(axis)
+    return th / (2 * np.sin(th)) * v
+
+
+def rotation_angle(Ra, Rb) -> float:
+    """Angle (radians) of ``Ra^T Rb``."""
+    return float(np.arccos(np.clip((np.trace(np.asarray(Ra).T @ np.asarray(Rb)) - 1) / 2, -1.0, 1.0)))
