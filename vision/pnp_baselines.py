@@ -2,7 +2,9 @@
 
 SQPNP (globally optimal for the algebraic cost), IPPE (planar points, both
 solutions), IPPE_SQUARE (one square code, both solutions) and ITERATIVE
-(Levenberg-Marquardt on the reprojection error). OpenCV ignores K's skew, so
+(Levenberg-Marquardt on the reprojection error, run on with
+``solvePnPRefineLM`` and strict criteria, since OpenCV's default stopping
+leaves it ~1e-6 rad short of the optimum). OpenCV ignores K's skew, so
 the points are passed as undistorted pixels of the skew-free K
 (``diag(fx, fy)``, principal point): the cost equals fidtrack's pixel cost
 whenever the camera has no skew.
@@ -50,6 +52,9 @@ def opencv_pnp(object_pts, image_xy, method: str = "sqpnp", A: np.ndarray | None
             ok, rv, tv = cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
         else:
             ok, rv, tv = cv2.solvePnP(P, uv, K, None, kw["rvec"], kw["tvec"], True, cv2.SOLVEPNP_ITERATIVE)
+        if ok:  # OpenCV's LM stops early (~1e-6 rad); run it on to convergence with strict criteria
+            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)
+            rv, tv = cv2.solvePnPRefineLM(P, uv, K, None, rv, tv, crit)
         sols = [(rv, tv)] if ok else []
     else:
         try:

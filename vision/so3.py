@@ -39,5 +39,7 @@ def log_so3(R) -> np.ndarray:
 
 
 def rotation_angle(Ra, Rb) -> float:
-    """Angle (radians) of ``Ra^T Rb``."""
-    return float(np.arccos(np.clip((np.trace(np.asarray(Ra).T @ np.asarray(Rb)) - 1) / 2, -1.0, 1.0)))
+    """Angle (radians) of ``Ra^T Rb``, accurate near 0 (atan2 of the skew and symmetric parts)."""
+    R = np.asarray(Ra).T @ np.asarray(Rb)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return float(np.arctan2(np.linalg.norm(v) / 2, (np.trace(R) - 1) / 2))

@@ -1,0 +1,161 @@
+"""Pose solvers: exactness, common optimum, degenerate input, efficiency against the CRLB."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vision.camera import CameraModel
+from vision.crlb import crlb, pose_error
+from vision.errors import GeometryError
+from vision.lowe import lowe, residuals_and_jacobian
+from vision.pnp_baselines import opencv_pnp
+from vision.pra import pra
+from vision.solvers import SOLVERS, solve_normalised, solve_pose
+from vision.so3 import exp_so3, rotation_angle
+from vision.transforms import inv_T, planar_T
+
+
+def setup(spec, faces=(1, 2, 3), x=1.2, y=0.1, yaw=0.3):
+    cam = CameraModel.default()
+    T = inv_T(cam.T_B_C) @ planar_T(x, y, yaw)
+    P = np.concatenate([spec.code_corners(f) for f in faces])
+    q = P @ T[:3, :3].T + T[:3, 3]
+    return cam, T, P, q[:, :2] / q[:, 2:]
+
+
+def test_jacobian_matches_finite_differences(spec):
+    from vision.lowe import apply_update
+
+    cam, T, P, x = setup(spec)
+    A = cam.K[:2, :2]
+    r0, J = residuals_and_jacobian(T, P, x + 0.001, A)
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = 1e-7
+        rp, _ = residuals_and_jacobian(apply_update(T, e), P, x + 0.001, A)
+        rm, _ = residuals_and_jacobian(apply_update(T, -e), P, x + 0.001, A)
+        np.testing.assert_allclose((rp - rm) / 2e-7, J[:, k], rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize("faces", [(2,), (1, 2), (1, 2, 3)])
+def test_noise_free_pra_and_lowe_are_exact(spec, faces):
+    cam, T, P, x = setup(spec, faces)
+    A = cam.K[:2, :2]
+    r = pra(P, x, A=A, max_iter=100000, tol=1e-15)
+    if len(faces) > 1:  # one face: PRA's cold start may fall in the planar twin; the structure solver picks
+        assert rotation_angle(r.R, T[:3, :3]) < 1e-6 and np.linalg.norm(r.t - T[:3, 3]) < 1e-6
+        assert np.all(np.diff(r.history["objective"]) <= 1e-18)  # monotone (seed: each step cannot increase F)
+    lw = lowe(P, x, pra(P, x, A=A, max_iter=30).T_cam_obj if len(faces) > 1 else T @ np.diag([1, 1, 1, 1.0]),
+              A=A)
+    assert rotation_angle(lw.R, T[:3, :3]) < 1e-6 and np.linalg.norm(lw.t - T[:3, 3]) < 1e-6
+    assert lw.converged and lw.rms_px < 1e-6
+
+
+def test_lowe_from_a_perturbed_start(spec):
+    cam, T, P, x = setup(spec)
+    start = T.copy()
+    start[:3, :3] = exp_so3([0.1, -0.15, 0.05]) @ T[:3, :3]
+    start[:3, 3] += [0.05, -0.03, 0.1]
+    r = lowe(P, x, start, A=cam.K[:2, :2], T_true=T)
+    assert r.iterations < 15 and r.history["rot_err"][-1] < 1e-8
+    assert r.history["trans_err"][-1] < 1e-9
+
+
+def test_noisy_lowe_and_iterative_reach_the_same_optimum(spec, rng):
+    """Lowe and OpenCV's ITERATIVE minimise the same reprojection error: same optimum to 1e-6.
+    SQPNP and PRA minimise the object-space error instead; one Lowe step from either lands on it too."""
+    cam, T, P, x = setup(spec)
+    A = cam.K[:2, :2]
+    for trial in range(20):
+        xn = x + rng.normal(0, 0.5 / 500, x.shape)
+        lw = lowe(P, xn, opencv_pnp(P, xn, "sqpnp", A=A).T_cam_obj, A=A)
+        it = opencv_pnp(P, xn, "iterative", A=A)
+        lw_pra = lowe(P, xn, pra(P, xn, A=A, max_iter=50).T_cam_obj, A=A)
+        for other in (it, lw_pra):
+            assert rotation_angle(other.R, lw.R) < 1e-6
+            assert np.linalg.norm(other.t - lw.t) < 1e-6
+
+
+def test_pra_and_sqpnp_share_the_object_space_optimum(spec, rng):
+    cam, T, P, x = setup(spec)
+    V = lambda xx: np.column_stack([xx, np.ones(len(xx))])
+
+    def F(Tm, xx):
+        v = V(xx)
+        q = P @ Tm[:3, :3].T + Tm[:3, 3]
+        d = (v * q).sum(1) / (v * v).sum(1)
+        return float(((d[:, None] * v - q) ** 2).sum())
+
+    xn = x + rng.normal(0, 0.5 / 500, x.shape)
+    p = pra(P, xn, max_iter=20000, tol=0.0)
+    s = opencv_pnp(P, xn, "sqpnp", A=cam.K[:2, :2])
+    assert F(p.T_cam_obj, xn) <= F(s.T_cam_obj, xn) * (1 + 1e-6)  # PRA's F is at least as low
+    assert rotation_angle(p.R, s.R) < 1e-3
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_every_solver_through_one_interface(spec, solver):
+    cam, T, P, x = setup(spec, (2,) if solver in ("ippe", "ippe_square") else (1, 2, 3))
+    if solver == "ippe_square":
+        s = spec.code_size / 2
+        P = np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]])
+        Tf = T @ spec.face_frame(2) @ np.diag([1, -1, -1, 1.0])
+        q = P @ Tf[:3, :3].T + Tf[:3, 3]
+        x, T = q[:, :2] / q[:, 2:], Tf
+    uv = cam.normalised_to_pixels(x)
+    start = T if solver == "pra" else None
+    r = solve_pose(P, uv, cam, solver, T_init=start)
+    assert rotation_angle(r.R, T[:3, :3]) < 1e-5 and np.linalg.norm(r.t - T[:3, 3]) < 1e-5
+    assert r.covariance.shape == (6, 6) and r.solver == solver
+
+
+@pytest.mark.parametrize("P, x, match", [
+    (np.zeros((3, 3)), np.zeros((3, 2)), "at least 4"),
+    (np.column_stack([np.arange(5.0), np.zeros(5), np.zeros(5)]), np.random.default_rng(0).normal(size=(5, 2)),
+     "collinear"),
+    (np.random.default_rng(1).normal(size=(6, 3)), np.full((6, 2), np.nan), "NaN"),
+    (np.random.default_rng(1).normal(size=(6, 3)), np.full((6, 2), np.inf), "NaN or inf"),
+    (np.random.default_rng(1).normal(size=(6, 3)), np.zeros((6, 2)), "collinear"),
+    (np.random.default_rng(1).normal(size=(6, 3)), np.zeros((5, 2)), "5 image points"),
+])
+@pytest.mark.parametrize("solver", ["pra", "lowe", "sqpnp", "iterative"])
+def test_degenerate_input_raises_geometry_error(P, x, match, solver):
+    with pytest.raises(GeometryError, match=match):
+        solve_normalised(P, x, np.eye(2) * 500, solver)
+
+
+def test_points_behind_the_camera(spec):
+    cam, T, P, x = setup(spec)
+    T_back = T.copy()
+    T_back[2, 3] = -T_back[2, 3]
+    with pytest.raises(GeometryError, match="behind"):
+        lowe(P, x, T_back, A=cam.K[:2, :2])
+    with pytest.raises(GeometryError, match="forward"):
+        solve_normalised(P, np.column_stack([x, -np.ones(len(x))]), np.eye(2), "lowe")
+
+
+@pytest.mark.parametrize("faces, dist", [((1, 2, 3), 0.6), ((2, 3), 1.2), ((1, 2, 3), 1.9)])
+def test_lowe_is_efficient(spec, faces, dist):
+    """sigma 0.5 px on the corners of 2-3 faces: Lowe's RMSE <= 1.1 sqrt(CRLB) for each parameter (500 trials)."""
+    cam, T, P, x = setup(spec, faces, x=dist, y=0.05, yaw=0.25)
+    A = cam.K[:2, :2]
+    sigma = 0.5
+    bound = np.sqrt(np.diag(crlb(T, P, cam, sigma)))
+    rng = np.random.default_rng(2026)
+    errs = []
+    uv = cam.normalised_to_pixels(x)
+    for _ in range(500):
+        xn = cam.pixels_to_normalised(uv + rng.normal(0, sigma, uv.shape))
+        errs.append(pose_error(lowe(P, xn, T, A=A, check=False).T_cam_obj, T))
+    rmse = np.sqrt(np.mean(np.square(errs), axis=0))
+    assert np.all(rmse <= 1.1 * bound), rmse / bound
+    assert np.all(rmse >= 0.8 * bound)  # and the bound is not vacuous: an estimator reaches it
+
+
+def test_covariance_matches_the_spread(spec):
+    cam, T, P, x = setup(spec)
+    uv = cam.normalised_to_pixels(x)
+    rng = np.random.default_rng(5)
+    r = lowe(P, cam.pixels_to_normalised(uv + rng.normal(0, 0.5, uv.shape)), T, A=cam.K[:2, :2], sigma_px=0.5)
+    np.testing.assert_allclose(np.sqrt(np.diag(r.covariance)), np.sqrt(np.diag(crlb(T, P, cam, 0.5))), rtol=0.05)
