@@ -15,6 +15,7 @@ COMMANDS = {
     "detect": ("detect_cmd", "decode faces in image files and folders (one JSON line per image)"),
     "render": ("render_cmd", "render synthetic scenes with ground truth (truth.jsonl)"),
     "markers": ("markers_cmd", "write a printable sheet of a structure's faces (SVG or PDF)"),
+    "pra-curves": ("pra_curves_cmd", "Monte-Carlo convergence curves of PRA beside Lowe"),
     "demo": ("demo_cmd", "run the main job on the embedded default and write a report"),
 }
 

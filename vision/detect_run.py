@@ -64,6 +64,8 @@ class DetectOptions:
     camera: CameraModel | None = None
     marker_size: float | None = None
     annotate_dir: Path | None = None
+    solver: str = "lowe"
+    corner_sigma_px: float = 0.25
 
 
 _worker_state: dict = {}
@@ -98,6 +100,16 @@ def process_image(path: Path, opts: DetectOptions, detector=None) -> dict:
             for m, f in zip(markers, det.faces):
                 m["flagged"] = (f.marker_id, tuple(np.round(f.corners[0], 3))) in flagged
             robots = [g.to_dict() for g in groups]
+            if cam is not None:
+                from .structure_pose import solve_robot
+
+                for rd, g in zip(robots, groups):
+                    if not g.faces:
+                        continue
+                    try:
+                        rd.update(solve_robot(g, cam, opts.solver, sigma_px=opts.corner_sigma_px).to_dict())
+                    except FidtrackError as e:
+                        rd["pose_error"] = str(e)
         if cam is not None and opts.marker_size:
             from .marker_pose import marker_pose
 

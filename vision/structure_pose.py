@@ -49,7 +49,7 @@ class RobotPose:
 
     def to_dict(self) -> dict:
         p = self.pose
-        return {"robot_id": self.robot_id, "faces_used": self.faces, "solver": p.solver,
+        return {"robot_id": self.robot_id, "faces": self.faces, "solver": p.solver,
                 "T_cam_robot": np.round(p.T_cam_obj, 9).tolist(), "iterations": p.iterations,
                 "converged": p.converged, "reason": p.reason, "reprojection_rms_px": round(p.rms_px, 5),
                 "ambiguous": p.ambiguous,

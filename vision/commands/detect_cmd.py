@@ -15,6 +15,10 @@ def add_arguments(p):
     p.add_argument("--marker-size", type=float, default=None, metavar="M",
                    help="code (black square) side in metres: adds T_cam_marker per marker (needs --calib)")
     p.add_argument("--backend", default="auto", help="auto | opencv | apriltag3 | hybrid")
+    p.add_argument("--solver", default="lowe", help="pose solver with --calib --structure: lowe | pra | sqpnp | "
+                   "ippe | iterative (default lowe)")
+    p.add_argument("--corner-sigma", type=float, default=0.25, metavar="PX",
+                   help="corner noise for the pose covariance, pixels (default 0.25)")
     p.add_argument("--out", default=None, metavar="results.jsonl",
                    help="append results here, skipping images already in it (default: stdout)")
     p.add_argument("--annotate", default=None, metavar="DIR", help="write annotated images here")
@@ -36,10 +40,17 @@ def run(args) -> int:
         raise UsageError(f"--marker-size must be a positive length in metres, got {args.marker_size}")
     if args.marker_size is not None and args.calib is None:
         raise UsageError("--marker-size needs --calib (a pose needs the camera's intrinsics)")
+    from vision.solvers import SOLVERS
+
+    if args.solver not in SOLVERS:
+        raise UsageError(f"unknown --solver {args.solver!r}; use one of {', '.join(SOLVERS)}")
+    if not args.corner_sigma > 0:
+        raise UsageError(f"--corner-sigma must be positive, got {args.corner_sigma}")
     registry = Registry(load_structure_arg(args.structure)) if args.structure else None
     camera = load_camera_arg(args.calib) if args.calib else None
     opts = DetectOptions(family=args.family, backend=args.backend, registry=registry, camera=camera,
-                         marker_size=args.marker_size, annotate_dir=Path(args.annotate) if args.annotate else None)
+                         marker_size=args.marker_size, annotate_dir=Path(args.annotate) if args.annotate else None,
+                         solver=args.solver, corner_sigma_px=args.corner_sigma)
     from vision.detect import Detector
 
     Detector(family=opts.family, registry=registry, backend=opts.backend)  # bad family/backend: exit 2 now
