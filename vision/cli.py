@@ -16,6 +16,7 @@ COMMANDS = {
     "render": ("render_cmd", "render synthetic scenes with ground truth (truth.jsonl)"),
     "markers": ("markers_cmd", "write a printable sheet of a structure's faces (SVG or PDF)"),
     "pra-curves": ("pra_curves_cmd", "Monte-Carlo convergence curves of PRA beside Lowe"),
+    "eval": ("eval_cmd", "render-and-detect evaluation of every pose solver over the envelope"),
     "demo": ("demo_cmd", "run the main job on the embedded default and write a report"),
 }
 

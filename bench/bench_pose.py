@@ -1,0 +1,74 @@
+"""One solve of Lowe (ours) against OpenCV's solvePnP ITERATIVE and SQPNP, and PRA's time per iteration.
+
+Same 12-point structure problems (3 faces of the default structure across the
+envelope, sigma 0.5 px), one process. Lowe starts as in fidtrack's structure
+pose (the upright IPPE candidate of the largest face); ITERATIVE is timed as
+OpenCV runs it by default (no extra refinement).
+
+    python bench/bench_pose.py [--problems 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+
+def main():
+    import cv2
+
+    from markers.structure import load_structure
+    from vision.camera import CameraModel
+    from vision.lowe import lowe
+    from vision.pra import pra
+    from vision.solvers import lowe_start
+    from vision.transforms import apply_T, inv_T, planar_T
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", type=int, default=300)
+    a = ap.parse_args()
+    cam, spec = CameraModel.default(), load_structure()
+    rng = np.random.default_rng(0)
+    A = cam.K[:2, :2]
+    K = cam.K
+    probs = []
+    for _ in range(a.problems):
+        d = rng.uniform(0.5, 2.0)
+        T = inv_T(cam.T_B_C) @ planar_T(0.1 + d, rng.uniform(-0.1, 0.1), rng.uniform(-0.4, 0.4))
+        P = np.concatenate([spec.code_corners(f) for f in (1, 2, 3)])
+        uv = cam.project(apply_T(T, P)) + rng.normal(0, 0.5, (12, 2))
+        probs.append((P, uv, cam.pixels_to_normalised(uv)))
+
+    def timed(fn, reps=3):
+        best = np.inf
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            for p in probs:
+                fn(*p)
+            best = min(best, time.perf_counter() - t0)
+        return 1e6 * best / len(probs)
+
+    t_lowe = timed(lambda P, uv, xy: lowe(P, xy, lowe_start(P, xy, A), A=A, check=False))
+    t_lowe_only = timed(lambda P, uv, xy: lowe(P, xy, lowe_start(P, xy, A), A=A, check=False)) - \
+        timed(lambda P, uv, xy: lowe_start(P, xy, A))
+    t_it = timed(lambda P, uv, xy: cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_ITERATIVE))
+    t_sq = timed(lambda P, uv, xy: cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_SQPNP))
+    n_it, t0 = 0, time.perf_counter()
+    for P, uv, xy in probs[:50]:
+        r = pra(P, xy, max_iter=500, tol=0.0, A=A, check=False)
+        n_it += r.iterations
+    t_pra = 1e6 * (time.perf_counter() - t0) / n_it
+    print(f"{a.problems} problems, 12 points (3 faces), sigma 0.5 px; microseconds per solve, best of 3")
+    print(f"Lowe (ours, IPPE start + LM)   : {t_lowe:8.1f} us   ratio to ITERATIVE {t_lowe / t_it:5.2f} "
+          f"(target <= 1.5)")
+    print(f"  of which the LM iterations   : {t_lowe_only:8.1f} us")
+    print(f"solvePnP ITERATIVE             : {t_it:8.1f} us")
+    print(f"solvePnP SQPNP                 : {t_sq:8.1f} us   ratio Lowe / SQPNP {t_lowe / t_sq:5.2f}")
+    print(f"PRA, per iteration             : {t_pra:8.1f} us")
+
+
+if __name__ == "__main__":
+    main()

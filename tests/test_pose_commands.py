@@ -1,0 +1,76 @@
+"""pra-curves, eval and detect --calib --structure: files written, final poses right, both starts measured."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from assets import DEFAULT_CAMERA, DEFAULT_STRUCTURE
+from vision.cli import main
+
+
+def test_pra_curves_writes_curves_and_summary(tmp_path, capsys):
+    out = tmp_path / "curves"
+    assert main(["pra-curves", "--out", str(out), "--trials", "1", "--max-iter", "6000", "--seed", "3"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    starts = {(c["solver"], c["start"]) for c in s["cases"]}
+    assert starts == {("pra", "cold"), ("pra", "warm"), ("lowe", "cold"), ("lowe", "warm")}
+    assert {c["noise_px"] for c in s["cases"]} == {0.0, 0.5, 1.0} and len({c["dist_bin"] for c in s["cases"]}) == 4
+    rows = list(csv.DictReader((out / "trials.csv").open()))
+    for r in rows:
+        if float(r["noise_px"]) == 0.0:  # noise-free: both solvers end at the true pose
+            tol = 1e-4 if r["solver"] == "pra" else 1e-8
+            assert float(r["rot_err_deg"]) < tol and float(r["trans_err_m"]) < tol, r
+        else:
+            assert float(r["rot_err_deg"]) < 10 and float(r["trans_err_m"]) < 0.1, r
+    lowe_its = [int(r["iterations"]) for r in rows if r["solver"] == "lowe"]
+    pra_its = [int(r["iterations"]) for r in rows if r["solver"] == "pra"]
+    assert np.median(pra_its) > 10 * np.median(lowe_its)  # the seed's claim, measured
+    assert len(list(out.glob("curves_noise_*px.png"))) == 3
+    curves = list(csv.DictReader((out / "curves.csv").open()))
+    assert {r["start"] for r in curves} == {"cold", "warm"}
+    assert "median iterations" in capsys.readouterr().out
+
+
+def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path):
+    out = tmp_path / "ev"
+    assert main(["eval", "--out", str(out), "--count", "36"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    for name in ("lowe", "pra", "sqpnp", "iterative"):
+        v = s["solvers"][name]
+        assert v["detection_rate"] == 1.0
+        assert v["e12_rel_err_median"] <= 0.01
+        assert v["alpha12_err_deg_median"] <= 0.3
+        assert v["theta12_err_deg_median"] <= 2.0
+        assert len(v["rmse_over_sqrt_crlb"]) == 6
+    for f in ("table.md", "table.csv", "frames.csv", "errors_vs_distance.png"):
+        assert (out / f).stat().st_size > 100
+    assert "| lowe |" in (out / "table.md").read_text()
+
+
+def test_detect_with_calib_and_structure_adds_robot_poses(renderer, spec, tmp_path):
+    from render.run import render_to_dir
+    from vision.camera import CameraModel
+    from vision.transforms import wrap_angle
+
+    frames = tmp_path / "f"
+    renderer.set_camera(CameraModel.default())
+    render_to_dir(frames, "envelope", 12, 9, CameraModel.default(), spec, renderer=renderer)
+    out = tmp_path / "d.jsonl"
+    assert main(["detect", str(frames), "--calib", str(DEFAULT_CAMERA), "--structure", str(DEFAULT_STRUCTURE),
+                 "--out", str(out)]) == 0
+    truth = {json.loads(l)["image"]: json.loads(l) for l in (frames / "truth.jsonl").read_text().splitlines()}
+    for line in out.read_text().splitlines():
+        r = json.loads(line)
+        rb = r["robots"][0]
+        t = truth[r["image"].split("/")[-1]]["robots"][0]["planar"]
+        assert rb["solver"] == "lowe" and rb["converged"]
+        assert abs(rb["planar"]["e12"] - t["e12"]) < 0.01 * t["e12"]
+        assert abs(math.degrees(wrap_angle(rb["planar"]["theta12"] - t["theta12"]))) < 2
+        cov = np.asarray(rb["planar_cov"])
+        assert cov.shape == (3, 3) and np.all(np.linalg.eigvalsh(cov) > 0)
+        assert np.asarray(rb["T_cam_robot"]).shape == (4, 4)
