@@ -15,38 +15,56 @@ import numpy as np
 
 from .errors import GeometryError
 from .pose_result import PoseResult, check_correspondences
-from .so3 import exp_so3, rotation_angle
+from .so3 import rotation_angle
 
 
 def residuals_and_jacobian(T: np.ndarray, P: np.ndarray, x: np.ndarray, A: np.ndarray):
     """Pixel residuals (2N,) ``A (x - pi(q))`` and their Jacobian (2N, 6) w.r.t. (delta, t).
 
-    Raises :class:`GeometryError` when a point is at or behind the camera.
+    With ``a = R p``, ``q = a + t``, ``(u, v) = (q_x, q_y) / q_z``::
+
+        du/d delta = (-u a_y, a_z + u a_x, -a_y) / q_z     du/dt = (1, 0, -u) / q_z
+        dv/d delta = (-a_z - v a_y, v a_x, a_x) / q_z      dv/dt = (0, 1, -v) / q_z
+
+    and ``J = -A [du; dv]`` per point. Raises :class:`GeometryError` when a
+    point is at or behind the camera.
     """
-    R, t = T[:3, :3], T[:3, 3]
-    Rp = P @ R.T
-    q = Rp + t
+    a = P @ T[:3, :3].T
+    q = a + T[:3, 3]
     z = q[:, 2]
     if np.any(z <= 1e-12):
         raise GeometryError("a model point is at or behind the camera for this pose")
     iz = 1.0 / z
     u = q[:, 0] * iz
     v = q[:, 1] * iz
-    r = ((x - np.column_stack([u, v])) @ A.T).reshape(-1)
-    # d pi / d q: (N, 2, 3)
-    dpi = np.zeros((len(P), 2, 3))
-    dpi[:, 0, 0] = iz
-    dpi[:, 0, 2] = -u * iz
-    dpi[:, 1, 1] = iz
-    dpi[:, 1, 2] = -v * iz
-    # d q / d delta = -[R p]x ; d q / d t = I
-    hx = np.zeros((len(P), 3, 3))
-    hx[:, 0, 1], hx[:, 0, 2] = -Rp[:, 2], Rp[:, 1]
-    hx[:, 1, 0], hx[:, 1, 2] = Rp[:, 2], -Rp[:, 0]
-    hx[:, 2, 0], hx[:, 2, 1] = -Rp[:, 1], Rp[:, 0]
-    dq = np.concatenate([-hx, np.broadcast_to(np.eye(3), (len(P), 3, 3))], axis=2)  # (N, 3, 6)
-    J = -np.einsum("ab,nbc,ncd->nad", A, dpi, dq).reshape(-1, 6)  # r = A (x - pi): minus sign
-    return r, J
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    n = len(P)
+    du = np.empty((n, 6))
+    dv = np.empty((n, 6))
+    du[:, 0] = -u * ay * iz
+    du[:, 1] = (az + u * ax) * iz
+    du[:, 2] = -ay * iz
+    du[:, 3] = iz
+    du[:, 4] = 0.0
+    du[:, 5] = -u * iz
+    dv[:, 0] = (-az - v * ay) * iz
+    dv[:, 1] = v * ax * iz
+    dv[:, 2] = ax * iz
+    dv[:, 3] = 0.0
+    dv[:, 4] = iz
+    dv[:, 5] = -v * iz
+    eu, ev = x[:, 0] - u, x[:, 1] - v
+    J = np.empty((n, 2, 6))
+    r = np.empty((n, 2))
+    if A[0, 1] == 0.0:
+        J[:, 0] = du * -A[0, 0]
+        r[:, 0] = A[0, 0] * eu
+    else:
+        J[:, 0] = -(A[0, 0] * du + A[0, 1] * dv)
+        r[:, 0] = A[0, 0] * eu + A[0, 1] * ev
+    J[:, 1] = dv * -A[1, 1]
+    r[:, 1] = A[1, 1] * ev
+    return r.reshape(-1), J.reshape(-1, 6)
 
 
 def covariance(J: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -60,14 +78,17 @@ def covariance(J: np.ndarray, sigma_px: float) -> np.ndarray:
 
 
 def apply_update(T: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """``R <- exp([delta]x) R``, ``t <- t + dt`` for ``step = (delta, dt)``."""
+    import cv2
+
     out = T.copy()
-    out[:3, :3] = exp_so3(step[:3]) @ T[:3, :3]
+    out[:3, :3] = cv2.Rodrigues(np.ascontiguousarray(step[:3], dtype=np.float64))[0] @ T[:3, :3]
     out[:3, 3] = T[:3, 3] + step[3:]
     return out
 
 
 def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, max_iter: int = 50,
-         tol: float = 1e-12, sigma_px: float | None = None, lam0: float = 1e-3, T_true: np.ndarray | None = None,
+         tol: float = 1e-10, sigma_px: float | None = None, lam0: float = 1e-3, T_true: np.ndarray | None = None,
          check: bool = True) -> PoseResult:
     """Refine ``T_init`` (4x4, object to camera) by Lowe's method.
 
@@ -77,8 +98,9 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
     image_xy : (N, 2) undistorted normalised image points.
     T_init : (4, 4) start pose (from PRA, a planar solution, or the previous frame).
     A : (2, 2) pixel part of K (default identity: errors in normalised units).
-    max_iter, tol : iteration cap; stop when the step is below ``tol`` (relative) or the
-        cost stops decreasing.
+    max_iter, tol : iteration cap; stop when the step is below ``tol`` (relative to the
+        range) or the cost stops decreasing. Gauss-Newton steps are tried first;
+        a step that raises the cost switches on Levenberg-Marquardt damping.
     sigma_px : pixel noise for the covariance (default: estimated from the residuals).
     T_true : optional truth, recorded in the history as rot_err / trans_err.
     """
@@ -94,14 +116,16 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
     if T_true is not None:
         hist["rot_err"] = [rotation_angle(T[:3, :3], T_true[:3, :3])]
         hist["trans_err"] = [float(np.linalg.norm(T[:3, 3] - T_true[:3, 3]))]
-    lam = lam0
+    lam = 0.0  # Gauss-Newton first; damping (Levenberg-Marquardt) only after a step that fails
     reason, it = "max_iter", 0
     for it in range(1, max_iter + 1):
         H = J.T @ J
         g = J.T @ r
         accepted = False
+        dH = np.maximum(H.diagonal(), 1e-12)
         for _ in range(30):
-            Hd = H + lam * np.diag(np.maximum(np.diag(H), 1e-12))
+            Hd = H.copy()
+            Hd.flat[::7] += lam * dH
             try:
                 step = -np.linalg.solve(Hd, g)
             except np.linalg.LinAlgError:
@@ -117,7 +141,7 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
             if cost_new <= cost:
                 accepted = True
                 break
-            lam *= 10
+            lam = max(lam * 10, lam0)
         if not accepted:
             reason = "converged (no decrease)" if cost < 1e-20 or lam > 1e8 else "no decrease"
             it -= 1
@@ -126,13 +150,13 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
         T, r, J = T_new, r_new, J_new
         decrease = cost - cost_new
         cost = cost_new
-        lam = max(lam / 10, 1e-12)
+        lam = lam / 10 if lam > 1e-9 else 0.0
         hist["objective"].append(cost)
         hist["rms_px"].append(float(np.sqrt(cost / len(P))))
         if T_true is not None:
             hist["rot_err"].append(rotation_angle(T[:3, :3], T_true[:3, :3]))
             hist["trans_err"].append(float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])))
-        if small or decrease <= 1e-15 * max(cost, 1e-300) or cost < 1e-28:
+        if small or decrease <= 1e-12 * max(cost, 1e-300) or cost < 1e-28:
             reason = "tolerance"
             break
     dof = max(2 * len(P) - 6, 1)

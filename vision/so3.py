@@ -13,12 +13,15 @@ def hat(w) -> np.ndarray:
 
 def exp_so3(w) -> np.ndarray:
     """Rodrigues: rotation matrix of the rotation vector ``w`` (radians)."""
-    w = np.asarray(w, float).reshape(3)
-    th = float(np.linalg.norm(w))
-    K = hat(w)
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+    x, y, z = (float(c) for c in np.asarray(w, float).reshape(3))
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-16:
+        a, b = 1.0, 0.5
+    else:
+        th = th2**0.5
+        a, b = np.sin(th) / th, (1 - np.cos(th)) / th2
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + a * K + b * (K @ K)
 
 
 def log_so3(R) -> np.ndarray:

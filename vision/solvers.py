@@ -44,12 +44,32 @@ def _coplanar(P: np.ndarray) -> bool:
 
 
 def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """Lowe's default start: IPPE on the first 4 points if they are coplanar, else 50 PRA iterations."""
+    """Lowe's default start: of the two IPPE poses of the first 4 points (when coplanar), the one that
+    reprojects all points best; else 50 PRA iterations."""
+    import cv2
+
+    from .lowe import residuals_and_jacobian
+
     if len(P) >= 4 and _coplanar(P[:4]):
         try:
-            return opencv_pnp(P[:4], xy[:4], "ippe", A=A).T_cam_obj
-        except GeometryError:
-            pass
+            n, rvs, tvs, _ = cv2.solvePnPGeneric(P[:4], xy[:4].reshape(-1, 1, 2), np.eye(3), None,
+                                                 flags=cv2.SOLVEPNP_IPPE)
+        except cv2.error:
+            n = 0
+        best, best_cost = None, np.inf
+        for rv, tv in zip(rvs[:n], tvs[:n]) if n else ():
+            T = np.eye(4)
+            T[:3, :3] = cv2.Rodrigues(rv)[0]
+            T[:3, 3] = tv.ravel()
+            try:
+                r, _ = residuals_and_jacobian(T, P, xy, A)
+            except GeometryError:
+                continue
+            c = float(r @ r)
+            if c < best_cost:
+                best, best_cost = T, c
+        if best is not None:
+            return best
     return pra(P, xy, max_iter=50, A=A, check=False).T_cam_obj
 
 
