@@ -1,10 +1,11 @@
 """``fidtrack demo``: the main job on the embedded default, as far as it exists.
 
 Now: renders a small set of scenes (envelope sweep and random multi-robot
-scenes) with ground truth, detects and groups the faces, and writes
-``report.md`` with the ground truth, the detection figures (recall, corner
-error against the camera model, time per frame) and annotated frames. Later
-stages (pose, tracking) add their sections here as they land.
+scenes) with ground truth, detects and groups the faces, solves each robot's
+pose with Lowe and PRA, and writes ``report.md`` with the ground truth, the
+detection figures (recall, corner error against the camera model, time per
+frame), the planar errors of both solvers and annotated frames. The tracking
+stage adds its section here when it lands.
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ def run(args) -> int:
     from vision.detect import Detector
     from vision.grouping import group_faces
 
+    from vision.structure_pose import solve_robot
+    from vision.transforms import wrap_angle
+
     registry = Registry(spec)
     det = Detector(registry=registry)
     lines = ["# fidtrack demo", "", f"Camera: {cam.width}x{cam.height}, fx = {cam.K[0, 0]:g} px; structure "
@@ -53,7 +57,8 @@ def run(args) -> int:
     tiles = []
     for name in sets:
         lines += [f"## {name}", "", "| frame | robot | e12 (m) | alpha12 (deg) | theta12 (deg) | visible faces "
-                  "| decoded faces | flagged |", "|---|---|---|---|---|---|---|---|"]
+                  "| decoded faces | flagged | Lowe: e12 / alpha12 / theta12 error (mm, deg, deg) | PRA: same |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         visible = decoded = 0
         errs, ms, unknown = [], [], 0
         for raw in (out / name / "truth.jsonl").read_text().splitlines():
@@ -75,11 +80,21 @@ def run(args) -> int:
             for rb in rec["robots"]:
                 p = rb["planar"]
                 g = groups.get(rb["robot_id"])
+                errs_txt = []
+                for solver in ("lowe", "pra"):
+                    if g is None or not g.faces:
+                        errs_txt.append("-")
+                        continue
+                    z = solve_robot(g, cam, solver).planar
+                    errs_txt.append(f"{1000 * (z[0] - p['e12']):+.1f} / "
+                                    f"{np.degrees(wrap_angle(z[1] - p['alpha12'])):+.3f} / "
+                                    f"{np.degrees(wrap_angle(z[2] - p['theta12'])):+.2f}")
                 lines.append(f"| {rec['image']} | {rb['robot_id']} | {p['e12']:.3f} | "
                              f"{np.degrees(p['alpha12']):.1f} | {np.degrees(p['theta12']):.1f} | "
                              f"{', '.join(map(str, rb['faces'])) or '-'} | "
                              f"{', '.join(map(str, g.face_indices)) if g else '-'} | "
-                             f"{', '.join(str(f.face_index) for f, _ in g.flagged) if g and g.flagged else '-'} |")
+                             f"{', '.join(str(f.face_index) for f, _ in g.flagged) if g and g.flagged else '-'} | "
+                             f"{errs_txt[0]} | {errs_txt[1]} |")
         lines += ["", f"Detection: {decoded} of {visible} visible robot faces decoded "
                   f"({100 * decoded / max(visible, 1):.1f} %), {unknown} unknown (distractor) ids; corner error "
                   f"against the camera model median {np.median(errs) if errs else float('nan'):.3f} px, "
