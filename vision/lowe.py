@@ -67,6 +67,15 @@ def residuals_and_jacobian(T: np.ndarray, P: np.ndarray, x: np.ndarray, A: np.nd
     return r.reshape(-1), J.reshape(-1, 6)
 
 
+def residuals(T: np.ndarray, P: np.ndarray, x: np.ndarray, A: np.ndarray) -> np.ndarray | None:
+    """Pixel residuals (2N,) only (no Jacobian); ``None`` when a point is at or behind the camera."""
+    q = P @ T[:3, :3].T + T[:3, 3]
+    if np.any(q[:, 2] <= 1e-12):
+        return None
+    e = x - q[:, :2] / q[:, 2:]
+    return (e @ A.T).reshape(-1)
+
+
 def covariance(J: np.ndarray, sigma_px: float) -> np.ndarray:
     """``sigma^2 (J^T J)^-1``; NaN matrix when J^T J is singular."""
     H = J.T @ J
@@ -121,21 +130,29 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
     for it in range(1, max_iter + 1):
         H = J.T @ J
         g = J.T @ r
-        accepted = False
         dH = np.maximum(H.diagonal(), 1e-12)
+        accepted, final = False, False
         for _ in range(30):
             Hd = H.copy()
             Hd.flat[::7] += lam * dH
             try:
                 step = -np.linalg.solve(Hd, g)
             except np.linalg.LinAlgError:
-                lam *= 10
+                lam = max(lam * 10, lam0)
                 continue
             T_new = apply_update(T, step)
+            if lam == 0.0 and np.linalg.norm(step) <= tol * (1 + np.linalg.norm(T[:3, 3])):
+                # a tiny Gauss-Newton step: take it and stop (the Jacobian barely changes)
+                r_new = residuals(T_new, P, x, A)
+                if r_new is not None and float(r_new @ r_new) <= cost * (1 + 1e-12):
+                    accepted = final = True
+                    J_new = J
+                    cost_new = float(r_new @ r_new)
+                    break
             try:
                 r_new, J_new = residuals_and_jacobian(T_new, P, x, A)
             except GeometryError:
-                lam *= 10
+                lam = max(lam * 10, lam0)
                 continue
             cost_new = float(r_new @ r_new)
             if cost_new <= cost:
@@ -146,7 +163,7 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
             reason = "converged (no decrease)" if cost < 1e-20 or lam > 1e8 else "no decrease"
             it -= 1
             break
-        small = np.linalg.norm(step) <= tol * (1 + np.linalg.norm(T[:3, 3]))
+        small = final or np.linalg.norm(step) <= tol * (1 + np.linalg.norm(T[:3, 3]))
         T, r, J = T_new, r_new, J_new
         decrease = cost - cost_new
         cost = cost_new

@@ -48,7 +48,7 @@ def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray) -> np.ndarray:
     reprojects all points best; else 50 PRA iterations."""
     import cv2
 
-    from .lowe import residuals_and_jacobian
+    from .lowe import residuals
 
     if len(P) >= 4 and _coplanar(P[:4]):
         try:
@@ -61,9 +61,8 @@ def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray) -> np.ndarray:
             T = np.eye(4)
             T[:3, :3] = cv2.Rodrigues(rv)[0]
             T[:3, 3] = tv.ravel()
-            try:
-                r, _ = residuals_and_jacobian(T, P, xy, A)
-            except GeometryError:
+            r = residuals(T, P, xy, A)
+            if r is None:
                 continue
             c = float(r @ r)
             if c < best_cost:
