@@ -1,0 +1,80 @@
+import math
+
+import numpy as np
+import pytest
+
+from vision.filters import FILTERS, FilterConfig, FilterError, make_filter
+from vision.kinematics import formation_control, relative_state, unicycle_step
+
+R = np.diag([0.003, 0.001, 0.003]) ** 2
+
+
+def run(name, T=20.0, drop=0.0, outliers=0.0, seed=0, w1_fn=None):
+    rng = np.random.default_rng(seed)
+    dt = 1 / 30
+    L, F = np.array([1.0, 0.0, 0.0]), np.zeros(3)
+    f = make_filter(name, relative_state(L, F) + rng.normal(0, [0.02, 0.02, 0.05]), FilterConfig())
+    errs, nout = [], 0
+    for k in range(int(T / dt)):
+        t = k * dt
+        v1 = 0.3
+        w1 = w1_fn(t) if w1_fn else 0.5 * math.sin(2 * math.pi * t / 10)
+        v2, w2 = formation_control(relative_state(L, F), (v1, w1))
+        L, F = unicycle_step(L, v1, w1, dt), unicycle_step(F, v2, w2, dt)
+        xt = relative_state(L, F)
+        z = xt + rng.multivariate_normal(np.zeros(3), R)
+        bad = rng.random() < outliers
+        if bad:
+            z = z + [0.3, 0.2, 0.8]
+        dropped = rng.random() < drop
+        nout += bad and not dropped  # outliers actually delivered to the filter
+        f.predict((v2, w2), dt)
+        f.update(None if dropped else z, R)
+        if t > 2:
+            d = np.r_[f.x - xt, f.w - [v1, w1]]
+            d[1:3] = (d[1:3] + np.pi) % (2 * np.pi) - np.pi
+            errs.append(d)
+    return np.sqrt(np.mean(np.square(errs), axis=0)), f, nout
+
+
+@pytest.mark.parametrize("name", list(FILTERS))
+def test_filters_smooth_and_estimate_leader_velocities(name):
+    rmse, f, _ = run(name)
+    assert rmse[0] < 0.003 and rmse[1] < 0.001  # below the raw measurement noise
+    assert rmse[3] < 0.03  # v1, m/s
+    assert rmse[4] < 0.15  # w1, rad/s (synthetic noise; rendered targets are the tracking issue's)
+    assert f.gated <= 2
+
+
+@pytest.mark.parametrize("name", list(FILTERS))
+def test_dropouts_and_gross_outliers_are_gated(name):
+    clean, _, _ = run(name, seed=1)
+    rmse, f, nout = run(name, drop=0.2, outliers=0.02, seed=1)
+    assert nout > 5 and f.gated >= nout - 1
+    assert np.all(rmse[:4] <= 1.5 * clean[:4] + 1e-3)
+
+
+def test_predict_only_frames_grow_the_covariance():
+    f = make_filter("dukf", [1.0, 0.0, 0.0])
+    p0 = np.trace(f.P)
+    for _ in range(10):
+        f.predict((0.2, 0.0), 1 / 30)
+        assert f.update(None, R) is False
+    assert np.trace(f.P) > p0 and f.gated == 0
+
+
+@pytest.mark.parametrize("name", list(FILTERS))
+def test_bad_measurements_raise_the_package_error(name):
+    f = make_filter(name, [1.0, 0.0, 0.0])
+    f.predict((0.2, 0.0), 1 / 30)
+    with pytest.raises(FilterError):
+        f.update([np.nan, 0, 0], R)
+    with pytest.raises(FilterError):
+        f.update([1.0, 0, 0], np.eye(2))
+
+
+def test_unknown_filter():
+    from markers.errors import FidtrackError
+
+    with pytest.raises(FidtrackError, match="unknown filter"):
+        make_filter("kalman9", [1, 0, 0])

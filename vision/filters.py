@@ -1,0 +1,301 @@
+"""Relative-state filters with one interface: the dual UKF, a joint UKF and an EKF.
+
+State ``x = (e, alpha, theta)`` (METHODS.md), leader velocities
+``w = (v1, w1)``; measurement ``z = (e, alpha, theta)`` with covariance R
+(from the pose stage, sized per update, or fixed).
+
+* :class:`DUKF` (Wan & van der Merwe dual estimation): two filterpy UKFs per
+  step. The state filter predicts with the current ``w`` and updates with z;
+  then the parameter filter (random walk on ``w``) updates with the same z
+  through ``h(w) = f(x_hat_{k-1}, u_k, w, dt)``, the state taken as known.
+* :class:`JointUKF`: one filterpy UKF on ``(e, alpha, theta, v1, w1)``.
+* :class:`EKF`: the same augmented model, linearised (central differences).
+
+All: ``predict(u, dt)``, ``update(z, R)`` (``z=None``: predict-only frame),
+chi-square gating (``gated`` counts rejected measurements), angle-aware means
+and residuals (wrapped offsets about a reference sigma point, not atan2 of
+sums: filterpy#197), covariances symmetrised and floored, and numerical
+failure raised as :class:`FilterError`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from markers.errors import FidtrackError
+
+from .kinematics import propagate
+from .transforms import wrap_angle
+
+
+class FilterError(FidtrackError):
+    """A filter's covariance stopped being usable (not finite, not positive definite)."""
+
+
+@dataclass
+class FilterConfig:
+    """Noise settings. ``q_x``: state random-walk densities (m, rad, rad per sqrt(s));
+    ``q_w``: leader-velocity random-walk densities (m/s, rad/s per sqrt(s)); ``gate_p``:
+    chi-square gate probability (3 dof); after ``max_rejected_in_row`` rejections in a row the next
+    measurement is accepted whatever its distance (the filter, not the data, has lost track)."""
+
+    q_x: tuple = (0.01, 0.01, 0.01)
+    q_w: tuple = (0.1, 0.6)
+    x0_std: tuple = (0.05, 0.05, 0.1)
+    w0: tuple = (0.0, 0.0)
+    w0_std: tuple = (0.5, 0.5)
+    gate_p: float = 0.999
+    max_rejected_in_row: int = 10
+    alpha: float = 0.5
+    beta: float = 2.0
+    kappa: float = 0.0
+
+
+def _angle_mean(sig, Wm, idx):
+    m = sig.T @ Wm
+    ref = sig[0]
+    for i in idx:
+        m[i] = wrap_angle(ref[i] + Wm @ wrap_angle(sig[:, i] - ref[i]))
+    return m
+
+
+def _residual(a, b, idx):
+    y = np.asarray(a, float) - np.asarray(b, float)
+    for i in idx:
+        y[i] = wrap_angle(y[i])
+    return y
+
+
+def _gate(p: float, dof: int = 3) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(p, dof))
+
+
+def _sane(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:
+    if not np.all(np.isfinite(P)):
+        raise FilterError("filter covariance became NaN or inf")
+    P = (P + P.T) / 2
+    w, V = np.linalg.eigh(P)
+    if w.min() < -1e-6 * max(w.max(), 1e-12):
+        raise FilterError(f"filter covariance lost positive definiteness (eigenvalue {w.min():.3g})")
+    if w.min() < floor:
+        P = (V * np.maximum(w, floor)) @ V.T
+    return P
+
+
+def _ukf(dim_x, dim_z, fx, hx, idx_x, idx_z, cfg: FilterConfig):
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    pts = MerweScaledSigmaPoints(dim_x, alpha=cfg.alpha, beta=cfg.beta, kappa=cfg.kappa,
+                                 subtract=lambda a, b: _residual(a, b, idx_x))
+    return UnscentedKalmanFilter(dim_x=dim_x, dim_z=dim_z, dt=1.0, hx=hx, fx=fx, points=pts,
+                                 x_mean_fn=lambda s, w: _angle_mean(s, w, idx_x),
+                                 z_mean_fn=lambda s, w: _angle_mean(s, w, idx_z),
+                                 residual_x=lambda a, b: _residual(a, b, idx_x),
+                                 residual_z=lambda a, b: _residual(a, b, idx_z))
+
+
+class RelativeFilter:
+    """Common interface; subclasses implement ``_predict`` and ``_update``."""
+
+    name = "filter"
+
+    def __init__(self, x0, cfg: FilterConfig | None = None):
+        self.cfg = cfg or FilterConfig()
+        self.gated = 0
+        self.updates = 0
+        self.relocks = 0
+        self._rejected_in_row = 0
+        self._gate = _gate(self.cfg.gate_p)
+        self._init(np.asarray(x0, float))
+
+    def predict(self, u, dt: float) -> None:
+        try:
+            self._predict(np.asarray(u, float), float(dt))
+        except np.linalg.LinAlgError as e:
+            raise FilterError(f"{self.name}: prediction failed ({e})") from None
+
+    def update(self, z, R) -> bool:
+        """Update with ``z`` (or skip when ``None``); False when the gate rejected it."""
+        if z is None:
+            return False
+        z = np.asarray(z, float)
+        R = np.asarray(R, float)
+        if z.shape != (3,) or R.shape != (3, 3) or not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
+            raise FilterError(f"{self.name}: a measurement needs finite z (3,) and R (3, 3)")
+        try:
+            ok = self._update(z, R)
+            if not ok and self._rejected_in_row >= self.cfg.max_rejected_in_row:
+                # a run of rejections means the filter, not the measurements, is off: accept (re-lock)
+                self._gate, gate = np.inf, self._gate
+                ok = self._update(z, R)
+                self._gate = gate
+                self.relocks += 1
+        except np.linalg.LinAlgError as e:
+            raise FilterError(f"{self.name}: update failed ({e})") from None
+        if ok:
+            self.updates += 1
+            self._rejected_in_row = 0
+        else:
+            self.gated += 1
+            self._rejected_in_row += 1
+        return ok
+
+
+class DUKF(RelativeFilter):
+    """Dual unscented Kalman filter: state UKF on (e, alpha, theta), parameter UKF on (v1, w1)."""
+
+    name = "dukf"
+
+    def _init(self, x0):
+        c = self.cfg
+        self._u, self._dt = np.zeros(2), 1 / 30
+        self.sx = _ukf(3, 3, lambda x, dt, u, w: propagate(x, u, w, dt), lambda x: x, (1, 2), (1, 2), c)
+        self.sx.x = x0.copy()
+        self.sx.P = np.diag(np.square(c.x0_std))
+        self.sw = _ukf(2, 3, lambda w, dt: w, self._hw, (), (1, 2), c)
+        self.sw.x = np.asarray(c.w0, float).copy()
+        self.sw.P = np.diag(np.square(c.w0_std))
+        self._x_prev = x0.copy()
+
+    def _hw(self, w):
+        return propagate(self._x_prev, self._u, w, self._dt)
+
+    def _predict(self, u, dt):
+        c = self.cfg
+        self._u, self._dt = u, dt
+        self._x_prev = self.sx.x.copy()
+        # the state filter takes w as known; its uncertainty still moves the state: J_w P_w J_w^T joins Q,
+        # or innovations look inconsistent and the gate locks the filter out after a manoeuvre
+        e, a, th = self.sx.x
+        Jw = dt * np.array([[np.cos(th - a), 0.0], [np.sin(th - a) / max(e, 1e-3), 0.0], [0.0, 1.0]])
+        self.sx.Q = np.diag(np.square(c.q_x)) * dt + Jw @ self.sw.P @ Jw.T
+        self.sx.predict(dt=dt, u=u, w=self.sw.x.copy())
+        self.sx.P = _sane(self.sx.P)
+        self.sw.Q = np.diag(np.square(c.q_w)) * dt
+        self.sw.predict(dt=dt)
+        self.sw.P = _sane(self.sw.P)
+
+    def _update(self, z, R):
+        x, P = self.sx.x.copy(), self.sx.P.copy()
+        self.sx.update(z, R=R)
+        if float(self.sx.mahalanobis) ** 2 > self._gate:
+            self.sx.x, self.sx.P = x, P
+            return False
+        self.sx.P = _sane(self.sx.P)
+        # the state is taken as known in h(w), but x_hat_{k-1} is uncertain: its predicted covariance
+        # joins R, or the parameter filter trusts each frame far too much
+        self.sw.update(z, R=R + P)
+        self.sw.P = _sane(self.sw.P)
+        return True
+
+    @property
+    def x(self):
+        return self.sx.x
+
+    @property
+    def P(self):
+        return self.sx.P
+
+    @property
+    def w(self):
+        return self.sw.x
+
+    @property
+    def Pw(self):
+        return self.sw.P
+
+
+def _f_aug(s, dt, u):
+    out = s.copy()
+    out[:3] = propagate(s[:3], u, s[3:], dt)
+    return out
+
+
+class JointUKF(RelativeFilter):
+    """One filterpy UKF on the augmented state (e, alpha, theta, v1, w1)."""
+
+    name = "ukf"
+
+    def _init(self, x0):
+        c = self.cfg
+        self.f = _ukf(5, 3, _f_aug, lambda s: s[:3], (1, 2), (1, 2), c)
+        self.f.x = np.concatenate([x0, c.w0])
+        self.f.P = np.diag(np.square(np.concatenate([c.x0_std, c.w0_std])))
+
+    def _predict(self, u, dt):
+        c = self.cfg
+        self.f.Q = np.diag(np.square(np.concatenate([c.q_x, c.q_w]))) * dt
+        self.f.predict(dt=dt, u=u)
+        self.f.P = _sane(self.f.P)
+
+    def _update(self, z, R):
+        x, P = self.f.x.copy(), self.f.P.copy()
+        self.f.update(z, R=R)
+        if float(self.f.mahalanobis) ** 2 > self._gate:
+            self.f.x, self.f.P = x, P
+            return False
+        self.f.P = _sane(self.f.P)
+        return True
+
+    x = property(lambda self: self.f.x[:3])
+    P = property(lambda self: self.f.P[:3, :3])
+    w = property(lambda self: self.f.x[3:])
+    Pw = property(lambda self: self.f.P[3:, 3:])
+
+
+class EKF(RelativeFilter):
+    """Extended Kalman filter on (e, alpha, theta, v1, w1), Jacobian by central differences."""
+
+    name = "ekf"
+
+    def _init(self, x0):
+        c = self.cfg
+        self.s = np.concatenate([x0, c.w0])
+        self.S = np.diag(np.square(np.concatenate([c.x0_std, c.w0_std])))
+
+    def _predict(self, u, dt):
+        c = self.cfg
+        F = np.zeros((5, 5))
+        for k in range(5):
+            h = 1e-6
+            e = np.zeros(5)
+            e[k] = h
+            d = _f_aug(self.s + e, dt, u) - _f_aug(self.s - e, dt, u)
+            d[1:3] = wrap_angle(d[1:3])
+            F[:, k] = d / (2 * h)
+        self.s = _f_aug(self.s, dt, u)
+        self.S = _sane(F @ self.S @ F.T + np.diag(np.square(np.concatenate([c.q_x, c.q_w]))) * dt)
+
+    def _update(self, z, R):
+        H = np.zeros((3, 5))
+        H[:, :3] = np.eye(3)
+        y = _residual(z, self.s[:3], (1, 2))
+        S = H @ self.S @ H.T + R
+        Si = np.linalg.inv(S)
+        if float(y @ Si @ y) > self._gate:
+            return False
+        K = self.S @ H.T @ Si
+        self.s = self.s + K @ y
+        self.s[1:3] = wrap_angle(self.s[1:3])
+        IKH = np.eye(5) - K @ H
+        self.S = _sane(IKH @ self.S @ IKH.T + K @ R @ K.T)
+        return True
+
+    x = property(lambda self: self.s[:3])
+    P = property(lambda self: self.S[:3, :3])
+    w = property(lambda self: self.s[3:])
+    Pw = property(lambda self: self.S[3:, 3:])
+
+
+FILTERS = {"dukf": DUKF, "ukf": JointUKF, "ekf": EKF}
+
+
+def make_filter(name: str, x0, cfg: FilterConfig | None = None) -> RelativeFilter:
+    try:
+        return FILTERS[name](x0, cfg)
+    except KeyError:
+        raise FidtrackError(f"unknown filter {name!r}; use one of {', '.join(FILTERS)}") from None

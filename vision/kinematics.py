@@ -1,0 +1,81 @@
+"""Leader-follower kinematics of two unicycles (METHODS.md, "Tracking").
+
+Relative state ``x = (e, alpha, theta)`` of leader 1 in follower frame B2,
+follower inputs ``u = (v2, w2)`` (known), leader velocities ``w = (v1, w1)``
+(unknown parameters)::
+
+    de/dt     = v1 cos(theta - alpha) - v2 cos(alpha)
+    dalpha/dt = (v1 sin(theta - alpha) + v2 sin(alpha)) / e - w2
+    dtheta/dt = w1 - w2
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .transforms import wrap_angle
+
+
+def relative_rates(x, u, w) -> np.ndarray:
+    """d/dt of (e, alpha, theta)."""
+    e, a, th = x
+    v2, w2 = u
+    v1, w1 = w
+    e = max(e, 1e-6)
+    return np.array([v1 * math.cos(th - a) - v2 * math.cos(a),
+                     (v1 * math.sin(th - a) + v2 * math.sin(a)) / e - w2,
+                     w1 - w2])
+
+
+def propagate(x, u, w, dt: float, steps: int = 1) -> np.ndarray:
+    """Integrate the relative model over ``dt`` (RK4, ``steps`` sub-steps); angles wrapped."""
+    x = np.asarray(x, float).copy()
+    h = dt / steps
+    for _ in range(steps):
+        k1 = relative_rates(x, u, w)
+        k2 = relative_rates(x + h / 2 * k1, u, w)
+        k3 = relative_rates(x + h / 2 * k2, u, w)
+        k4 = relative_rates(x + h * k3, u, w)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x[1:] = wrap_angle(x[1:])
+    return x
+
+
+def unicycle_step(pose, v: float, w: float, dt: float) -> np.ndarray:
+    """Exact arc integration of a unicycle pose (X, Y, yaw) over ``dt``."""
+    X, Y, yaw = pose
+    if abs(w) < 1e-9:
+        return np.array([X + v * dt * math.cos(yaw), Y + v * dt * math.sin(yaw), yaw])
+    r = v / w
+    yaw2 = yaw + w * dt
+    return np.array([X + r * (math.sin(yaw2) - math.sin(yaw)), Y - r * (math.cos(yaw2) - math.cos(yaw)),
+                     float(wrap_angle(yaw2))])
+
+
+def relative_state(leader, follower) -> np.ndarray:
+    """(e12, alpha12, theta12) of a leader pose seen from a follower pose (both (X, Y, yaw), world frame)."""
+    dx, dy = leader[0] - follower[0], leader[1] - follower[1]
+    c, s = math.cos(follower[2]), math.sin(follower[2])
+    x, y = c * dx + s * dy, -s * dx + c * dy
+    return np.array([math.hypot(x, y), math.atan2(y, x), float(wrap_angle(leader[2] - follower[2]))])
+
+
+def formation_control(x, w_est, e_d: float = 1.0, alpha_d: float = 0.0, k_e: float = 1.0, k_a: float = 2.0,
+                      v_max: float = 1.0, w_max: float = 2.0) -> tuple[float, float]:
+    """Separation-bearing controller: follower (v2, w2) driving (e, alpha) to (e_d, alpha_d).
+
+    Inverts the kinematics so that ``de/dt = -k_e (e - e_d)`` and
+    ``dalpha/dt = -k_a (alpha - alpha_d)``: both errors decay at first order.
+    Uses the leader velocities ``w_est`` (the filter's estimate: no
+    communication).
+    """
+    e, a, th = x
+    v1, _ = w_est
+    ca = math.cos(a)
+    ca = math.copysign(max(abs(ca), 0.2), ca)
+    v2 = (v1 * math.cos(th - a) + k_e * (e - e_d)) / ca
+    v2 = float(np.clip(v2, -v_max, v_max))
+    w2 = (v1 * math.sin(th - a) + v2 * math.sin(a)) / max(e, 0.05) + k_a * float(wrap_angle(a - alpha_d))
+    return v2, float(np.clip(w2, -w_max, w_max))
