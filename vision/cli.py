@@ -17,6 +17,7 @@ COMMANDS = {
     "markers": ("markers_cmd", "write a printable sheet of a structure's faces (SVG or PDF)"),
     "pra-curves": ("pra_curves_cmd", "Monte-Carlo convergence curves of PRA beside Lowe"),
     "eval": ("eval_cmd", "render-and-detect evaluation of every pose solver over the envelope"),
+    "track": ("track_cmd", "leader-follower tracking: DUKF, joint UKF and EKF on the same measurements"),
     "demo": ("demo_cmd", "run the main job on the embedded default and write a report"),
 }
 

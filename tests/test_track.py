@@ -1,0 +1,77 @@
+"""fidtrack track: scenarios, files written, every filter on the same measurements, closed loop."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from vision.cli import main
+from vision.track import run_track
+from vision.track_scenarios import NAMED, load_scenario
+
+
+def test_named_scenarios_and_scenario_file(tmp_path):
+    assert NAMED["standard"].leader_vw(2.5) == pytest.approx((0.3, 0.5))
+    assert NAMED["steps"].leader_vw(12.0) == (0.3, -0.5) and NAMED["steps"].change_times() == [5, 10, 15]
+    f = tmp_path / "mine.yaml"
+    f.write_text("name: mine\nduration: 3\nleader: [[0, 0.2, 0.0], [1.5, 0.2, 0.3]]\nnoise: {e: 0.002, alpha: 0.001,"
+                 " theta: 0.002}\ndropout: 0.1\nseed: 4\nfollower: {separation: 0.8}\n")
+    sc = load_scenario(str(f))
+    assert sc.leader_vw(2.0) == (0.2, 0.3) and sc.separation == 0.8 and sc.dropout == 0.1
+    f.write_text("duration: -1\n")
+    from markers.errors import UsageError
+
+    with pytest.raises(UsageError):
+        load_scenario(str(f))
+    with pytest.raises(UsageError, match="unknown scenario"):
+        load_scenario("nope")
+
+
+def test_track_writes_csv_summary_and_plots(tmp_path, capsys):
+    out = tmp_path / "t"
+    assert main(["track", "--scenario", "standard", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s["filters"]) == {"dukf", "ukf", "ekf"}
+    for name, v in s["filters"].items():
+        assert v["rmse"]["e"] < s["raw_rmse"]["e"] and v["rmse"]["alpha"] < s["raw_rmse"]["alpha"]
+        assert v["rmse"]["v1"] < 0.03
+        assert v["converge_s"]["v1"] is not None
+        assert v["ms_per_step"] > 0
+    rows = list(csv.DictReader((out / "steps.csv").open()))
+    assert len(rows) == 601 and {"dukf_w1", "ukf_w1", "ekf_w1", "true_w1", "meas_e"} <= set(rows[0])
+    assert (out / "estimates.png").stat().st_size > 10_000 and (out / "errors.png").exists()
+
+
+def test_dropouts_and_outliers_are_counted(tmp_path):
+    s = run_track(NAMED["standard"].with_(dropout=0.2, outliers=0.02, seed=3), tmp_path, plots=False)
+    assert s["outliers_sent"] > 5
+    for v in s["filters"].values():
+        assert v["gated"] >= 0.8 * s["outliers_sent"]
+
+
+def test_closed_loop_formation_from_estimates(tmp_path):
+    s = run_track(NAMED["standard"], tmp_path, closed_loop=True, plots=False)
+    assert s["formation"]["separation_rmse_m"] < 0.1 and s["formation"]["bearing_rmse_deg"] < 5
+
+
+def test_rendered_measurements_path(renderer, spec, tmp_path):
+    """A short run on rendered frames: the same code path as real frames, every frame measured."""
+    from render.measure import RenderedSource
+    from vision.camera import CameraModel
+
+    renderer.set_camera(CameraModel.default())
+    src = RenderedSource(renderer, CameraModel.default(), spec)
+    s = run_track(NAMED["standard"].with_(duration=1.5), tmp_path, source=src, plots=False, skip=0.5)
+    assert src.frames == 46 and src.found == src.frames
+    assert s["raw_rmse"]["e"] < 0.01 and s["raw_rmse"]["theta"] < 0.02
+    for v in s["filters"].values():
+        assert np.isfinite(v["rmse"]["e"]) and v["rmse"]["e"] < 0.01
+
+
+@pytest.mark.parametrize("argv", [["--filter", "kf9"], ["--measurements", "video"], ["--dropout", "1.5"],
+                                  ["--scenario", "missing.yaml"]])
+def test_bad_track_arguments(tmp_path, argv, capsys):
+    assert main(["track", "--out", str(tmp_path / "x")] + argv) == 2

@@ -1,0 +1,118 @@
+"""Tracking scenarios: leader velocity profiles, follower mode, camera rate, noise, dropouts, seed.
+
+Named scenarios (``standard`` and ``steps`` are the tracking issue's):
+
+* ``standard``: v1 = 0.3 m/s, w1 = 0.5 sin(2 pi t / 10) rad/s, 20 s;
+* ``steps``: w1 = 0, +0.5, -0.5, +0.2 rad/s, 5 s each;
+* ``straight``, ``turn`` (w1 = 0.3), ``s-curve`` (w1 = 0.4 sin(2 pi t / 8)),
+  ``stop-and-go`` (v1 = 0.3, 0, 0.4, 0.1 m/s, 4 s each).
+
+A scenario file (YAML) gives the same fields::
+
+    name: mine
+    duration: 20
+    camera_rate: 30
+    leader: [[0, 0.3, 0.0], [5, 0.3, 0.4]]   # piecewise constant (t, v, w) ...
+    leader_w_sin: {amplitude: 0.5, period: 10} # ... or a sinusoidal yaw rate (with leader_v)
+    leader_v: 0.3
+    follower: {separation: 1.0, bearing: 0.0}
+    noise: {e: 0.003, alpha: 0.001, theta: 0.003}   # synthetic measurement std (m, rad, rad)
+    dropout: 0.0
+    outliers: 0.0
+    seed: 0
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from markers.errors import UsageError
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "standard"
+    duration: float = 20.0
+    camera_rate: float = 30.0
+    pieces: tuple = ()  # ((t, v, w), ...) piecewise constant
+    leader_v: float = 0.3
+    w_amplitude: float = 0.0
+    w_period: float = 10.0
+    separation: float = 1.0
+    bearing: float = 0.0
+    noise: tuple = (0.003, 0.001, 0.003)
+    dropout: float = 0.0
+    outliers: float = 0.0
+    seed: int = 0
+
+    def leader_vw(self, t: float) -> tuple[float, float]:
+        if self.pieces:
+            v, w = self.pieces[0][1], self.pieces[0][2]
+            for t0, pv, pw in self.pieces:
+                if t >= t0:
+                    v, w = pv, pw
+            return float(v), float(w)
+        return self.leader_v, self.w_amplitude * math.sin(2 * math.pi * t / self.w_period)
+
+    def change_times(self) -> list[float]:
+        return [float(p[0]) for p in self.pieces[1:]]
+
+    def with_(self, **kw) -> "Scenario":
+        return replace(self, **kw)
+
+
+NAMED = {
+    "standard": Scenario("standard", w_amplitude=0.5, w_period=10.0),
+    "steps": Scenario("steps", pieces=((0, 0.3, 0.0), (5, 0.3, 0.5), (10, 0.3, -0.5), (15, 0.3, 0.2))),
+    "straight": Scenario("straight"),
+    "turn": Scenario("turn", pieces=((0, 0.3, 0.3),)),
+    "s-curve": Scenario("s-curve", w_amplitude=0.4, w_period=8.0),
+    "stop-and-go": Scenario("stop-and-go", duration=16.0,
+                            pieces=((0, 0.3, 0.0), (4, 0.0, 0.0), (8, 0.4, 0.1), (12, 0.1, 0.0))),
+}
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    if name_or_path in NAMED:
+        return NAMED[name_or_path]
+    p = Path(name_or_path)
+    if not p.is_file():
+        raise UsageError(f"unknown scenario {name_or_path!r}: not one of {', '.join(NAMED)} and not a file")
+    import yaml
+
+    try:
+        d = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise UsageError(f"scenario {p} is not valid YAML: {e}") from None
+    if not isinstance(d, dict):
+        raise UsageError(f"scenario {p} must be a mapping")
+    kw = {"name": str(d.get("name", p.stem))}
+    try:
+        for k in ("duration", "camera_rate", "leader_v", "dropout", "outliers"):
+            if k in d:
+                kw[k] = float(d[k])
+        if "seed" in d:
+            kw["seed"] = int(d["seed"])
+        if "leader" in d:
+            kw["pieces"] = tuple((float(t), float(v), float(w)) for t, v, w in d["leader"])
+        if "leader_w_sin" in d:
+            kw["w_amplitude"] = float(d["leader_w_sin"]["amplitude"])
+            kw["w_period"] = float(d["leader_w_sin"]["period"])
+        f = d.get("follower") or {}
+        if "separation" in f:
+            kw["separation"] = float(f["separation"])
+        if "bearing" in f:
+            kw["bearing"] = float(f["bearing"])
+        if "noise" in d:
+            n = d["noise"]
+            kw["noise"] = (float(n["e"]), float(n["alpha"]), float(n["theta"]))
+    except (TypeError, ValueError, KeyError) as e:
+        raise UsageError(f"scenario {p}: bad field ({e})") from None
+    sc = Scenario(**kw)
+    if not (sc.duration > 0 and sc.camera_rate > 0 and 0 <= sc.dropout < 1 and 0 <= sc.outliers < 1):
+        raise UsageError(f"scenario {p}: duration and camera_rate must be > 0, dropout and outliers in [0, 1)")
+    return sc
