@@ -12,7 +12,8 @@ State ``x = (e, alpha, theta)`` (METHODS.md), leader velocities
 * :class:`EKF`: the same augmented model, linearised (central differences).
 
 All: ``predict(u, dt)``, ``update(z, R)`` (``z=None``: predict-only frame),
-chi-square gating (``gated`` counts rejected measurements), angle-aware means
+chi-square gating (``gated`` counts rejected measurements; a run of rejections
+is taken as a leader manoeuvre and re-locks), angle-aware means
 and residuals (wrapped offsets about a reference sigma point, not atan2 of
 sums: filterpy#197), covariances symmetrised and floored, and numerical
 failure raised as :class:`FilterError`.
@@ -38,16 +39,18 @@ class FilterError(FidtrackError):
 class FilterConfig:
     """Noise settings. ``q_x``: state random-walk densities (m, rad, rad per sqrt(s));
     ``q_w``: leader-velocity random-walk densities (m/s, rad/s per sqrt(s)); ``gate_p``:
-    chi-square gate probability (3 dof); after ``max_rejected_in_row`` rejections in a row the next
-    measurement is accepted whatever its distance (the filter, not the data, has lost track)."""
+    chi-square gate probability (3 dof); on the ``max_rejected_in_row``-th rejection in a row the
+    leader manoeuvred (isolated outliers do not come in runs): ``w_relock_std``^2 is added to the
+    leader-velocity covariance and the measurement is accepted."""
 
     q_x: tuple = (0.01, 0.01, 0.01)
-    q_w: tuple = (0.1, 0.6)
+    q_w: tuple = (0.1, 0.1)
     x0_std: tuple = (0.05, 0.05, 0.1)
     w0: tuple = (0.0, 0.0)
     w0_std: tuple = (0.5, 0.5)
     gate_p: float = 0.999
-    max_rejected_in_row: int = 10
+    max_rejected_in_row: int = 3
+    w_relock_std: tuple = (0.2, 0.3)
     alpha: float = 0.5
     beta: float = 2.0
     kappa: float = 0.0
@@ -128,8 +131,10 @@ class RelativeFilter:
             raise FilterError(f"{self.name}: a measurement needs finite z (3,) and R (3, 3)")
         try:
             ok = self._update(z, R)
-            if not ok and self._rejected_in_row >= self.cfg.max_rejected_in_row:
-                # a run of rejections means the filter, not the measurements, is off: accept (re-lock)
+            if not ok and self._rejected_in_row + 1 >= self.cfg.max_rejected_in_row:
+                # a run of rejections means the leader manoeuvred, not that the measurements are bad:
+                # open up the leader-velocity covariance and accept (re-lock)
+                self._inflate_w(np.square(self.cfg.w_relock_std))
                 self._gate, gate = np.inf, self._gate
                 ok = self._update(z, R)
                 self._gate = gate
@@ -192,6 +197,9 @@ class DUKF(RelativeFilter):
         self.sw.P = _sane(self.sw.P)
         return True
 
+    def _inflate_w(self, add):
+        self.sw.P = self.sw.P + np.diag(add)
+
     @property
     def x(self):
         return self.sx.x
@@ -241,6 +249,9 @@ class JointUKF(RelativeFilter):
         self.f.P = _sane(self.f.P)
         return True
 
+    def _inflate_w(self, add):
+        self.f.P[3:, 3:] += np.diag(add)
+
     x = property(lambda self: self.f.x[:3])
     P = property(lambda self: self.f.P[:3, :3])
     w = property(lambda self: self.f.x[3:])
@@ -284,6 +295,9 @@ class EKF(RelativeFilter):
         IKH = np.eye(5) - K @ H
         self.S = _sane(IKH @ self.S @ IKH.T + K @ R @ K.T)
         return True
+
+    def _inflate_w(self, add):
+        self.S[3:, 3:] += np.diag(add)
 
     x = property(lambda self: self.s[:3])
     P = property(lambda self: self.S[:3, :3])
