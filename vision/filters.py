@@ -43,7 +43,7 @@ class FilterConfig:
     leader manoeuvred (isolated outliers do not come in runs): ``w_relock_std``^2 is added to the
     leader-velocity covariance and the measurement is accepted."""
 
-    q_x: tuple = (0.01, 0.01, 0.01)
+    q_x: tuple = (0.002, 0.0005, 0.004)
     q_w: tuple = (0.1, 0.1)
     x0_std: tuple = (0.05, 0.05, 0.1)
     w0: tuple = (0.0, 0.0)
