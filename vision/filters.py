@@ -101,6 +101,17 @@ def _ukf(dim_x, dim_z, fx, hx, idx_x, idx_z, cfg: FilterConfig):
                                  residual_z=lambda a, b: _residual(a, b, idx_z))
 
 
+def _gated_update(ukf, z, R, gate: float) -> bool:
+    """filterpy UKF update, undone when the squared Mahalanobis distance of the innovation exceeds ``gate``."""
+    x, P = ukf.x.copy(), ukf.P.copy()
+    ukf.update(z, R=R)
+    if float(ukf.mahalanobis) ** 2 > gate:
+        ukf.x, ukf.P = x, P
+        return False
+    ukf.P = _sane(ukf.P)
+    return True
+
+
 class RelativeFilter:
     """Common interface; subclasses implement ``_predict`` and ``_update``."""
 
@@ -185,12 +196,9 @@ class DUKF(RelativeFilter):
         self.sw.P = _sane(self.sw.P)
 
     def _update(self, z, R):
-        x, P = self.sx.x.copy(), self.sx.P.copy()
-        self.sx.update(z, R=R)
-        if float(self.sx.mahalanobis) ** 2 > self._gate:
-            self.sx.x, self.sx.P = x, P
+        P = self.sx.P.copy()  # predicted covariance, before the update
+        if not _gated_update(self.sx, z, R, self._gate):
             return False
-        self.sx.P = _sane(self.sx.P)
         # the state is taken as known in h(w), but x_hat_{k-1} is uncertain: its predicted covariance
         # joins R, or the parameter filter trusts each frame far too much
         self.sw.update(z, R=R + P)
@@ -241,13 +249,7 @@ class JointUKF(RelativeFilter):
         self.f.P = _sane(self.f.P)
 
     def _update(self, z, R):
-        x, P = self.f.x.copy(), self.f.P.copy()
-        self.f.update(z, R=R)
-        if float(self.f.mahalanobis) ** 2 > self._gate:
-            self.f.x, self.f.P = x, P
-            return False
-        self.f.P = _sane(self.f.P)
-        return True
+        return _gated_update(self.f, z, R, self._gate)
 
     def _inflate_w(self, add):
         self.f.P[3:, 3:] += np.diag(add)
