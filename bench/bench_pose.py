@@ -11,7 +11,6 @@ OpenCV runs it by default (no extra refinement).
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np

@@ -51,7 +51,6 @@ def main() -> None:
     from render.scenarios import clutter_world, envelope_world
     from vision.camera import CameraModel
     from vision.detect import Detector
-    from vision.transforms import inv_T, planar_from_T
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=144)

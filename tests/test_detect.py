@@ -15,7 +15,6 @@ from vision.detect import Detector
 @pytest.fixture(scope="module")
 def frame(renderer, spec):
     renderer.set_camera(CameraModel.default())
-    card = np.array([[0, 0, -1], [1, 0, 0], [0, -1, 0]], float).T  # card facing the camera (-x)
     T = np.eye(4)
     from render.scenarios import card_rotation
 

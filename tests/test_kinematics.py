@@ -1,7 +1,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from vision.kinematics import formation_control, propagate, relative_rates, relative_state, unicycle_step
 

@@ -7,7 +7,6 @@ import json
 import math
 
 import numpy as np
-import pytest
 
 from assets import DEFAULT_CAMERA, DEFAULT_STRUCTURE
 from vision.cli import main

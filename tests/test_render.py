@@ -85,7 +85,6 @@ def test_every_visible_face_over_the_envelope_is_decodable(renderer, spec):
 
 def test_face_hidden_behind_another_robot_is_not_visible(renderer, spec):
     """Robot 1 straight behind robot 0: its faces face the camera, are in the image, and are hidden."""
-    cam = CameraModel.default()
     world = World(robots=(Robot.at(0, 0.9, 0.0, 0.0, spec), Robot.at(1, 1.7, 0.0, 0.0, spec)))
     frame = renderer.render(world)
     by_id = {m["marker_id"]: m for m in frame.truth["markers"]}

@@ -11,7 +11,6 @@ from markers.sheet import write_sheet
 def test_svg_true_scale_ids_and_cut_lines(tmp_path, spec):
     files = write_sheet(spec, tmp_path / "sheet.svg")
     faces = len(spec.robot_ids) * spec.faces_per_robot
-    ns = {"s": "http://www.w3.org/2000/svg"}
     cut, black, labels = [], 0, []
     for f in files:
         root = ET.parse(f).getroot()

@@ -25,10 +25,9 @@ A scenario file (YAML) gives the same fields::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
 
 from markers.errors import UsageError
 
