@@ -60,7 +60,6 @@ def _k_camera_class():
 
 def _padded_pinhole(cam: CameraModel) -> tuple[CameraModel, np.ndarray, np.ndarray]:
     """A distortion-free camera whose image covers every ray of ``cam``, and the remap tables."""
-
     W, H = cam.width, cam.height
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
     xy = cam.pixels_to_normalised(np.stack([u.ravel(), v.ravel()], 1))
