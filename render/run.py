@@ -40,13 +40,10 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
     settings = {"scenario": scenario, "seed": int(seed), "camera": camera.to_dict(), "structure": spec.to_dict(),
                 "effects": asdict(effects), "supersample": int(supersample)}
     meta = out / "render.json"
-    if meta.exists():
-        old = json.loads(meta.read_text())
-        old_settings = {k: old.get(k) for k in settings}
-        if json.loads(json.dumps(settings)) != old_settings:
-            raise UsageError(f"{out} holds a render with other settings (see {meta}); choose another --out")
-    meta.write_text(json.dumps({**settings, "count": max(count, json.loads(meta.read_text()).get("count", 0))
-                                if meta.exists() else count}, indent=1))
+    old = json.loads(meta.read_text()) if meta.exists() else {}
+    if old and json.loads(json.dumps(settings)) != {k: old.get(k) for k in settings}:
+        raise UsageError(f"{out} holds a render with other settings (see {meta}); choose another --out")
+    meta.write_text(json.dumps({**settings, "count": max(count, old.get("count", 0))}, indent=1))
     truth_path = out / "truth.jsonl"
     done = load_done(truth_path)[1]
     todo = [i for i in range(count) if f"{scenario}_{i:06d}.png" not in done]

@@ -26,7 +26,6 @@ import numpy as np
 from markers.errors import SpecError
 from markers.families import MarkerFamily, get_family
 from markers.registry import Registry
-from markers.structure import StructureSpec
 
 from .backends import RawMarker, default_backend, make_backend
 from .imageio import to_gray8
@@ -168,7 +167,3 @@ class Detector:
         return Detections(faces, gray.shape[1], gray.shape[0],
                           {"convert": t1 - t0, "decode": t2 - t1, "refine": t3 - t2, "reconcile": t4 - t3})
 
-
-def detector_for(spec: StructureSpec | None = None, family: str | None = None, backend: str = "auto") -> Detector:
-    """Convenience: a Detector for one structure (or none)."""
-    return Detector(family=family, registry=Registry(spec) if spec is not None else None, backend=backend)

@@ -90,7 +90,7 @@ def apply_update(T: np.ndarray, step: np.ndarray) -> np.ndarray:
     """``R <- exp([delta]x) R``, ``t <- t + dt`` for ``step = (delta, dt)``."""
     import cv2
 
-    out = T.copy()
+    out = T.copy()  # cv2.Rodrigues is exp_so3 at a third of the cost, on Lowe's hot path
     out[:3, :3] = cv2.Rodrigues(np.ascontiguousarray(step[:3], dtype=np.float64))[0] @ T[:3, :3]
     out[:3, 3] = T[:3, 3] + step[3:]
     return out

@@ -1,14 +1,8 @@
-"""Rotation helpers: hat, exp and log of SO(3), rotation distance."""
+"""Rotation helpers: exp and log of SO(3), rotation distance."""
 
 from __future__ import annotations
 
 import numpy as np
-
-
-def hat(w) -> np.ndarray:
-    """Skew-symmetric matrix ``[w]x`` of a 3-vector (``hat(a) @ b == cross(a, b)``)."""
-    x, y, z = np.asarray(w, float).reshape(3)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def exp_so3(w) -> np.ndarray:
