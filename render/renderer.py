@@ -11,6 +11,7 @@ canvas and remapped through the distortion model.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import time
 from dataclasses import dataclass, field
@@ -78,7 +79,7 @@ def _padded_pinhole(cam: CameraModel) -> tuple[CameraModel, np.ndarray, np.ndarr
 
 
 class _GLContext:
-    """The process's one OffscreenRenderer, shared by every SceneRenderer (reference-counted).
+    """The process's one OffscreenRenderer, shared by every SceneRenderer (reference-counted, kept to exit).
 
     pyrender's EGL platform terminates the EGL display when a renderer is
     deleted, which breaks every other renderer of the process; one shared
@@ -106,11 +107,22 @@ class _GLContext:
         return self.r
 
     def release(self) -> None:
+        """Drop one reference. The context itself lives until the process exits: deleting and
+        re-creating OffscreenRenderers within a process is what has crashed (EGL, llvmpipe)."""
         self.refs -= 1
-        if self.refs <= 0 and _GLContext._current is self:
-            _GLContext._current = None
-            self.meshes.clear()
-            self.r.delete()
+
+    @classmethod
+    def _shutdown(cls) -> None:
+        ctx, cls._current = cls._current, None
+        if ctx is not None:
+            ctx.meshes.clear()
+            try:
+                ctx.r.delete()
+            except Exception:  # the process is ending; nothing to save
+                pass
+
+
+atexit.register(_GLContext._shutdown)
 
 
 class SceneRenderer:
@@ -118,8 +130,8 @@ class SceneRenderer:
 
     All SceneRenderers of a process share one OpenGL context (creating
     OffscreenRenderers repeatedly is slow and has failed for others); call
-    :meth:`close` or use it as a context manager, and the context goes when the
-    last one closes.
+    :meth:`close` or use it as a context manager; the context itself is kept
+    until the process exits.
 
     Parameters
     ----------
