@@ -79,42 +79,33 @@ def _padded_pinhole(cam: CameraModel) -> tuple[CameraModel, np.ndarray, np.ndarr
 
 
 class _GLContext:
-    """The process's one OffscreenRenderer, shared by every SceneRenderer (reference-counted, kept to exit).
+    """One OffscreenRenderer per render size, shared by every SceneRenderer of the process and kept
+    until it exits.
 
     pyrender's EGL platform terminates the EGL display when a renderer is
-    deleted, which breaks every other renderer of the process; one shared
-    context avoids that, and meshes and textures (bound to the context that
-    first drew them) are cached here.
+    deleted, which breaks every other renderer of the process, and deleting,
+    re-creating or resizing OffscreenRenderers within a process has aborted
+    it (Mesa llvmpipe): so none is deleted or resized before exit. Meshes and
+    textures bind to the context that first drew them and are cached here.
     """
 
-    _current: "_GLContext | None" = None
+    _by_size: dict = {}
 
     def __init__(self, pr, width: int, height: int):
         self.r = pr.OffscreenRenderer(width, height)
-        self.refs = 0
         self.meshes: dict = {}
 
     @classmethod
     def acquire(cls, pr, width: int, height: int) -> "_GLContext":
-        if cls._current is None:
-            cls._current = cls(pr, width, height)
-        cls._current.refs += 1
-        return cls._current
-
-    def use(self, width: int, height: int):
-        if (self.r.viewport_width, self.r.viewport_height) != (width, height):
-            self.r.viewport_width, self.r.viewport_height = width, height
-        return self.r
-
-    def release(self) -> None:
-        """Drop one reference. The context itself lives until the process exits: deleting and
-        re-creating OffscreenRenderers within a process is what has crashed (EGL, llvmpipe)."""
-        self.refs -= 1
+        key = (int(width), int(height))
+        if key not in cls._by_size:
+            cls._by_size[key] = cls(pr, *key)
+        return cls._by_size[key]
 
     @classmethod
     def _shutdown(cls) -> None:
-        ctx, cls._current = cls._current, None
-        if ctx is not None:
+        ctxs, cls._by_size = list(cls._by_size.values()), {}
+        for ctx in ctxs:
             ctx.meshes.clear()
             try:
                 ctx.r.delete()
@@ -175,6 +166,8 @@ class SceneRenderer:
             self._render_cam, self._map_x, self._map_y = self._hi, None, None
         P = self._render_cam.projection_matrix(self.near, self.far)
         self._pr_camera = _k_camera_class()(P, self._render_cam.width, self._render_cam.height, self.near, self.far)
+        if self._ctx is not None:
+            self._ctx = _GLContext.acquire(self._pr, self._render_cam.width, self._render_cam.height)
 
     # ---- scene building --------------------------------------------------
     def build_scene(self, world: World):
@@ -215,7 +208,7 @@ class SceneRenderer:
         """Raw pyrender pass: (colour, depth) of the render camera."""
         if self._ctx is None:
             raise RenderError("this renderer is closed")
-        return self._ctx.use(self._render_cam.width, self._render_cam.height).render(scene)
+        return self._ctx.r.render(scene)
 
     def finish(self, color: np.ndarray) -> np.ndarray:
         """Render-camera colour -> output image (distortion remap, block average)."""
@@ -244,10 +237,7 @@ class SceneRenderer:
                      timings={"scene": t1 - t0, "gl": t2 - t1, "image": t3 - t2, "truth": t4 - t3})
 
     def close(self) -> None:
-        ctx = getattr(self, "_ctx", None)
-        if ctx is not None:
-            self._ctx = None
-            ctx.release()
+        self._ctx = None  # the shared context stays for the process's other renderers (see _GLContext)
 
     def __enter__(self):
         return self
