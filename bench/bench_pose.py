@@ -1,9 +1,9 @@
 """One solve of Lowe (ours) against OpenCV's solvePnP ITERATIVE and SQPNP, and PRA's time per iteration.
 
 Same 12-point structure problems (3 faces of the default structure across the
-envelope, sigma 0.5 px), one process. Lowe starts as in fidtrack's structure
-pose (the upright IPPE candidate of the largest face); ITERATIVE is timed as
-OpenCV runs it by default (no extra refinement).
+envelope, sigma 0.5 px), one process. Lowe is timed whole, with its default
+start (``vision.solvers.lowe_start``: SQPnP) and with the planar IPPE start of
+one face; ITERATIVE is timed as OpenCV runs it by default (no extra refinement).
 
     python bench/bench_pose.py [--problems 300]
 """
@@ -28,6 +28,7 @@ def main():
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", type=int, default=300)
+    ap.add_argument("--reps", type=int, default=5)
     a = ap.parse_args()
     cam, spec = CameraModel.default(), load_structure()
     rng = np.random.default_rng(0)
@@ -41,29 +42,37 @@ def main():
         uv = cam.project(apply_T(T, P)) + rng.normal(0, 0.5, (12, 2))
         probs.append((P, uv, cam.pixels_to_normalised(uv)))
 
-    def timed(fn, reps=3):
-        best = np.inf
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            for p in probs:
+    solvers = {
+        "lowe": lambda P, uv, xy: lowe(P, xy, lowe_start(P, xy, A), A=A, check=False),
+        "start": lambda P, uv, xy: lowe_start(P, xy, A),
+        "lowe_ippe": lambda P, uv, xy: lowe(P, xy, lowe_start(P, xy, A, "ippe"), A=A, check=False),
+        "iterative": lambda P, uv, xy: cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_ITERATIVE),
+        "sqpnp": lambda P, uv, xy: cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_SQPNP),
+    }
+    # interleaved: every problem is solved by each solver in turn, `reps` times; per problem and solver the
+    # fastest repeat counts, and the report is the median over problems (robust to this VM's timing bursts)
+    times = {k: np.full((len(probs), a.reps), np.inf) for k in solvers}
+    for rep in range(a.reps):
+        for i, p in enumerate(probs):
+            for k, fn in solvers.items():
+                t0 = time.perf_counter()
                 fn(*p)
-            best = min(best, time.perf_counter() - t0)
-        return 1e6 * best / len(probs)
-
-    t_lowe = timed(lambda P, uv, xy: lowe(P, xy, lowe_start(P, xy, A), A=A, check=False))
-    t_lowe_only = timed(lambda P, uv, xy: lowe(P, xy, lowe_start(P, xy, A), A=A, check=False)) - \
-        timed(lambda P, uv, xy: lowe_start(P, xy, A))
-    t_it = timed(lambda P, uv, xy: cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_ITERATIVE))
-    t_sq = timed(lambda P, uv, xy: cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_SQPNP))
+                times[k][i, rep] = time.perf_counter() - t0
+    med = {k: 1e6 * float(np.median(v.min(axis=1))) for k, v in times.items()}
+    t_lowe, t_it, t_sq = med["lowe"], med["iterative"], med["sqpnp"]
+    t_lowe_only = t_lowe - med["start"]
     n_it, t0 = 0, time.perf_counter()
     for P, uv, xy in probs[:50]:
         r = pra(P, xy, max_iter=500, tol=0.0, A=A, check=False)
         n_it += r.iterations
     t_pra = 1e6 * (time.perf_counter() - t0) / n_it
-    print(f"{a.problems} problems, 12 points (3 faces), sigma 0.5 px; microseconds per solve, best of 3")
-    print(f"Lowe (ours, IPPE start + LM)   : {t_lowe:8.1f} us   ratio to ITERATIVE {t_lowe / t_it:5.2f} "
+    print(f"{a.problems} problems, 12 points (3 faces), sigma 0.5 px; microseconds per solve "
+          f"(median over problems of the best of {a.reps} interleaved repeats)")
+    print(f"Lowe (ours, SQPnP start + GN)  : {t_lowe:8.1f} us   ratio to ITERATIVE {t_lowe / t_it:5.2f} "
           f"(target <= 1.5)")
-    print(f"  of which the LM iterations   : {t_lowe_only:8.1f} us")
+    print(f"  of which the GN iterations   : {t_lowe_only:8.1f} us")
+    print(f"Lowe (ours, IPPE face start)   : {med['lowe_ippe']:8.1f} us   ratio to ITERATIVE "
+          f"{med['lowe_ippe'] / t_it:5.2f}")
     print(f"solvePnP ITERATIVE             : {t_it:8.1f} us")
     print(f"solvePnP SQPNP                 : {t_sq:8.1f} us   ratio Lowe / SQPNP {t_lowe / t_sq:5.2f}")
     print(f"PRA, per iteration             : {t_pra:8.1f} us")

@@ -5,6 +5,11 @@
   deg, bearing inside the field of view with the whole structure in view.
   Frames are stratified: frame i falls in distance bin ``i % 6`` and heading
   bin ``(i // 6) % 6`` and is jittered uniformly inside its cell.
+* ``side``: one leader seen from its front quarter (relative heading
+  +-105..145 deg, distance 0.3-2.0 m, bearing in the field of view): of the
+  default structure's coded faces (normals 90..270 deg) only one side face is
+  within the view limit, so these are the single-face frames of the
+  planar-ambiguity evaluation.
 * ``random``: 2-4 robots at random poses (any heading), clutter boxes,
   distractor markers whose ids belong to no registered robot, occlusions.
 * ``clutter``: no robot at all: boxes and a ground plane (marker-free frames).
@@ -29,7 +34,8 @@ from .world import Box, LooseMarker, Robot, World
 
 DIST_EDGES = np.array([0.3, 0.4, 0.55, 0.75, 1.0, 1.4, 2.0])
 HEAD_EDGES = np.radians(np.linspace(-90, 90, 7))
-SCENARIOS = ("envelope", "random", "clutter")
+SCENARIOS = ("envelope", "side", "random", "clutter")
+SIDE_HEADING_DEG = (105.0, 145.0)
 
 
 def _half_fov(camera: CameraModel) -> float:
@@ -57,6 +63,20 @@ def envelope_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) 
     x, y = cx + d * math.cos(cyaw + b), cy + d * math.sin(cyaw + b)
     return World(robots=(Robot(robot_id=spec.robot_ids[0], T_W_B=planar_T(x, y, theta), spec=spec),),
                  name=f"envelope_{i:06d}")
+
+
+def side_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
+    rng = np.random.default_rng([seed, i])
+    db = i % (len(DIST_EDGES) - 1)
+    d = rng.uniform(DIST_EDGES[db], DIST_EDGES[db + 1])
+    theta = math.radians(rng.uniform(*SIDE_HEADING_DEG)) * (1 if (i // (len(DIST_EDGES) - 1)) % 2 else -1)
+    R = spec.face_width / (2 * math.sin(math.pi / spec.sides))
+    bmax = max(_half_fov(camera) - math.atan2(R * 1.15, d), 0.0)
+    b = rng.uniform(-bmax, bmax)
+    cx, cy, cyaw = _cam_xy(camera)
+    x, y = cx + d * math.cos(cyaw + b), cy + d * math.sin(cyaw + b)
+    return World(robots=(Robot(robot_id=spec.robot_ids[0], T_W_B=planar_T(x, y, theta), spec=spec),),
+                 name=f"side_{i:06d}")
 
 
 def card_rotation(face_dir: float) -> np.ndarray:
@@ -131,8 +151,8 @@ def clutter_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -
     return World(boxes=tuple(_clutter(rng, int(rng.integers(4, 12)), [], camera)), name=f"clutter_{i:06d}")
 
 
-_BUILDERS = {"envelope": envelope_world, "random": random_world, "clutter": clutter_world}
-DEFAULT_COUNT = {"envelope": 144, "random": 50, "clutter": 50}
+_BUILDERS = {"envelope": envelope_world, "side": side_world, "random": random_world, "clutter": clutter_world}
+DEFAULT_COUNT = {"envelope": 144, "side": 144, "random": 50, "clutter": 50}
 
 
 def scenario_world(name: str, i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:

@@ -78,3 +78,30 @@ def test_unknown_filter():
 
     with pytest.raises(FidtrackError, match="unknown filter"):
         make_filter("kalman9", [1, 0, 0])
+
+
+def test_filters_agree_on_repeated_updates_without_predict():
+    """Two updates in one frame (two cameras, say): the UKFs redraw their sigma points from the updated
+    estimate, so all three filters give the linear Kalman answer (identity h) and stay positive definite."""
+    xs = []
+    for name in FILTERS:
+        f = make_filter(name, [1.0, 0.0, 0.0])
+        f.predict([0.3, 0.0], 1 / 30)
+        P0 = f.P.copy()
+        for _ in range(50):
+            assert f.update([1.0, 0.01, 0.0], np.eye(3) * 1e-4)
+        xs.append(f.x.copy())
+        # information adds: P^-1 = P0^-1 + 50 R^-1 for the identity measurement
+        np.testing.assert_allclose(np.linalg.inv(f.P), np.linalg.inv(P0) + 50 * np.eye(3) / 1e-4, rtol=1e-6,
+                                   atol=1e-3)
+    np.testing.assert_allclose(xs[0], xs[1], atol=1e-9)
+    np.testing.assert_allclose(xs[0], xs[2], atol=1e-9)
+
+
+def test_angle_means_wrap_across_pi():
+    """Sigma points straddling +-pi average to pi, not to 0 (filterpy#197)."""
+    from vision.filters import ANGLES, _angle_mean
+
+    sig = np.array([[1.0, np.pi - 0.01, -np.pi + 0.02], [1.0, -np.pi + 0.01, np.pi - 0.02]])
+    m = _angle_mean(sig, np.array([0.5, 0.5]), ANGLES)
+    assert abs(abs(m[1]) - np.pi) < 1e-12 and abs(abs(m[2]) - np.pi) < 1e-12

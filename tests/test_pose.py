@@ -38,6 +38,46 @@ def test_jacobian_matches_finite_differences(spec):
         np.testing.assert_allclose((rp - rm) / 2e-7, J[:, k], rtol=1e-5, atol=1e-4)
 
 
+@pytest.mark.parametrize("skew", [0.0, 3.0])
+def test_normal_equations_equal_the_reference_jacobian(spec, skew):
+    """The solver's fast 7x7 [J r]^T [J r] equals J^T J, J^T r, r^T r of the readable reference."""
+    from vision.lowe import NormalEquations
+
+    cam, T, P, x = setup(spec)
+    A = cam.K[:2, :2].copy()
+    A[0, 1] = skew
+    xn = x + 0.002
+    r, J = residuals_and_jacobian(T, P, xn, A)
+    G = NormalEquations(P, xn, A).at(T[:3, :3], T[:3, 3])
+    np.testing.assert_allclose(G[:6, :6], J.T @ J, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(G[:6, 6], J.T @ r, rtol=1e-12, atol=1e-9)
+    assert G[6, 6] == pytest.approx(r @ r, rel=1e-12)
+    T_back = T.copy()
+    T_back[2, 3] = -1.0
+    assert NormalEquations(P, xn, A).at(T_back[:3, :3], T_back[:3, 3]) is None
+
+
+@pytest.mark.parametrize("start", ["sqpnp", "ippe", "pra"])
+def test_lowe_reaches_the_same_optimum_from_every_start(spec, rng, start):
+    from vision.solvers import lowe_start
+
+    cam, T, P, x = setup(spec)
+    A = cam.K[:2, :2]
+    xn = x + rng.normal(0, 0.5 / 500, x.shape)
+    ref = opencv_pnp(P, xn, "iterative", A=A)
+    lw = lowe(P, xn, lowe_start(P, xn, A, start), A=A)
+    assert lw.converged and lw.iterations <= 8
+    assert rotation_angle(ref.R, lw.R) < 1e-6 and np.linalg.norm(ref.t - lw.t) < 1e-6
+
+
+def test_unknown_lowe_start_is_refused(spec):
+    from vision.solvers import lowe_start
+
+    cam, T, P, x = setup(spec)
+    with pytest.raises(GeometryError, match="unknown Lowe start"):
+        lowe_start(P, x, cam.K[:2, :2], "dlt")
+
+
 @pytest.mark.parametrize("faces", [(2,), (1, 2), (1, 2, 3)])
 def test_noise_free_pra_and_lowe_are_exact(spec, faces):
     cam, T, P, x = setup(spec, faces)

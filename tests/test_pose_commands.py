@@ -37,10 +37,13 @@ def test_pra_curves_writes_curves_and_summary(tmp_path, capsys):
 
 def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path):
     out = tmp_path / "ev"
-    assert main(["eval", "--out", str(out), "--count", "36"]) == 0
+    assert main(["eval", "--out", str(out), "--count", "36", "--side-count", "36"]) == 0
     s = json.loads((out / "summary.json").read_text())
     for name in ("lowe", "pra", "sqpnp", "iterative"):
         v = s["solvers"][name]
+        side = v["single_face"]["side"]
+        assert side["frames"] >= 18  # the side sweep sees one face in most frames (none in the rest)
+        assert side["theta_within_10deg"] >= 0.99
         assert v["detection_rate"] == 1.0
         assert v["e12_rel_err_median"] <= 0.01
         assert v["alpha12_err_deg_median"] <= 0.3
@@ -49,6 +52,7 @@ def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path):
     for f in ("table.md", "table.csv", "frames.csv", "errors_vs_distance.png"):
         assert (out / f).stat().st_size > 100
     assert "| lowe |" in (out / "table.md").read_text()
+    assert "| lowe | side |" in (out / "table.md").read_text()
 
 
 def test_detect_with_calib_and_structure_adds_robot_poses(renderer, spec, tmp_path):

@@ -35,9 +35,10 @@ EVAL_SOLVERS = ("lowe", "pra", "sqpnp", "iterative")
 
 def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur: float = 0.5,
              camera: CameraModel | None = None, spec: StructureSpec | None = None, solvers=EVAL_SOLVERS,
-             corner_sigma_px: float = 0.25, progress: bool = False) -> dict:
-    import cv2
-
+             corner_sigma_px: float = 0.25, side_count: int | None = None, progress: bool = False) -> dict:
+    """Render, detect and solve the ``envelope`` sweep (``count`` frames) and the ``side`` sweep
+    (``side_count`` frames, default ``count``; its frames see one face: the planar-ambiguity test);
+    write the tables, plots and ``summary.json`` to ``out_dir`` and return the summary."""
     from markers.structure import load_structure
     from render.effects import Effects
     from render.run import render_to_dir
@@ -45,18 +46,31 @@ def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur:
     cam = camera or CameraModel.default()
     spec = spec or load_structure()
     out = Path(out_dir)
-    frames_dir = out / "frames"
-    render_to_dir(frames_dir, "envelope", count, seed, cam, spec, Effects(noise_sigma=noise, blur_sigma=blur),
-                  progress=progress)
+    side_count = count if side_count is None else side_count
     reg = Registry(spec)
     det = Detector(registry=reg)
     rows, corner_errs = [], []
+    for sweep, n, sub in (("envelope", count, "frames"), ("side", side_count, "frames_side")):
+        if n <= 0:
+            continue
+        render_to_dir(out / sub, sweep, n, seed, cam, spec, Effects(noise_sigma=noise, blur_sigma=blur),
+                      progress=progress)
+        _eval_frames(out / sub, n, sweep, cam, spec, reg, det, solvers, corner_sigma_px, rows, corner_errs,
+                     progress)
+    sigma = float(np.sqrt(np.mean(np.square(corner_errs)))) if corner_errs else float("nan")
+    return _write(out, rows, solvers, sigma, count, side_count)
+
+
+def _eval_frames(frames_dir: Path, count: int, sweep: str, cam, spec, reg, det, solvers, corner_sigma_px,
+                 rows: list, corner_errs: list, progress: bool) -> None:
+    import cv2
+
     truth_lines = (frames_dir / "truth.jsonl").read_text().splitlines()[:count]
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(truth_lines), unit="frame", desc="eval")
+        bar = tqdm(total=len(truth_lines), unit="frame", desc=f"eval {sweep}")
     for line in truth_lines:
         rec = json.loads(line)
         tr = rec["robots"][0]
@@ -70,13 +84,13 @@ def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur:
             if f.marker_id in truth_c:
                 corner_errs += list(np.linalg.norm(f.corners - truth_c[f.marker_id], axis=1))
         obs = [o for o in group_faces(faces, reg, cam) if o.robot_id == tr["robot_id"] and o.faces]
-        base = {"image": rec["image"], "distance": d_cam, "theta12_true": tp["theta12"], "e12_true": tp["e12"],
-                "visible_faces": len(tr["faces"])}
+        base = {"sweep": sweep, "image": rec["image"], "distance": d_cam, "theta12_true": tp["theta12"],
+                "e12_true": tp["e12"], "visible_faces": len(tr["faces"])}
+        if bar:
+            bar.update()
         if not obs:
-            for s in solvers:
-                rows.append({**base, "solver": s, "detected": False})
-            if bar:
-                bar.update()
+            if tr["faces"]:  # no face visible: not a detection failure
+                rows += [{**base, "solver": s, "detected": False} for s in solvers]
             continue
         o = obs[0]
         P = np.concatenate([spec.code_corners(f.face_index) for f in o.faces])
@@ -99,12 +113,8 @@ def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur:
                          "iterations": rp.pose.iterations, "ambiguous": rp.pose.ambiguous,
                          **{f"e6_{k}": float(e6[k]) for k in range(6)},
                          **{f"crlb1_{k}": float(bound[k]) for k in range(6)}})
-        if bar:
-            bar.update()
     if bar:
         bar.close()
-    sigma = float(np.sqrt(np.mean(np.square(corner_errs)))) if corner_errs else float("nan")
-    return _write(out, rows, solvers, sigma, count)
 
 
 def _stats(v):
@@ -112,19 +122,28 @@ def _stats(v):
     return (float(np.median(v)), float(np.percentile(v, 95))) if len(v) else (float("nan"), float("nan"))
 
 
-def _write(out: Path, rows, solvers, sigma, count) -> dict:
+def _single_face(rows) -> dict:
+    single = [r for r in rows if r.get("faces_used") == 1 and "theta12_err_deg" in r]
+    err = np.abs([r["theta12_err_deg"] for r in single])
+    return {"frames": len(single), "theta_within_10deg": float(np.mean(err <= 10)) if single else None,
+            "theta12_err_deg_median": float(np.median(err)) if single else None,
+            "theta12_err_deg_p95": float(np.percentile(err, 95)) if single else None,
+            "ambiguous": int(sum(bool(r["ambiguous"]) for r in single))}
+
+
+def _write(out: Path, rows, solvers, sigma, count, side_count=0) -> dict:
     keys = sorted({k for r in rows for k in r})
     with (out / "frames.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    summary = {"frames": count, "corner_error_rms_px": sigma, "solvers": {}}
+    summary = {"frames": count, "side_frames": side_count, "corner_error_rms_px": sigma, "solvers": {}}
     table = []
     for s in solvers:
-        rs = [r for r in rows if r["solver"] == s]
+        every = [r for r in rows if r["solver"] == s]
+        rs = [r for r in every if r["sweep"] == "envelope"]
         ok = [r for r in rs if r.get("detected") and "e12_err" in r]
         rel = [r["e12_err"] / r["e12_true"] for r in ok]
-        single = [r for r in ok if r["faces_used"] == 1]
         e6 = np.array([[r[f"e6_{k}"] for k in range(6)] for r in ok]) if ok else np.zeros((0, 6))
         cr = np.array([[r[f"crlb1_{k}"] for k in range(6)] for r in ok]) if ok else np.zeros((0, 6))
         ratio = (np.sqrt(np.mean(e6**2, axis=0)) / np.sqrt(np.mean(cr, axis=0) * sigma**2)).tolist() if ok else []
@@ -138,9 +157,8 @@ def _write(out: Path, rows, solvers, sigma, count) -> dict:
             "rot_err_deg_median": _stats([r["rot_err_deg"] for r in ok])[0],
             "trans_err_m_median": _stats([r["trans_err_m"] for r in ok])[0],
             "ms_per_solve_median": _stats([r["ms"] for r in ok])[0],
-            "single_face_frames": len(single),
-            "single_face_theta_within_10deg": (float(np.mean([abs(r["theta12_err_deg"]) <= 10 for r in single]))
-                                               if single else None),
+            "single_face": {"all": _single_face(every), "envelope": _single_face(rs),
+                            "side": _single_face([r for r in every if r["sweep"] == "side"])},
             "rmse_over_sqrt_crlb": ratio,
         }
         for i in range(len(DIST_EDGES) - 1):
@@ -177,7 +195,17 @@ def _write(out: Path, rows, solvers, sigma, count) -> dict:
                   f"{v['theta12_err_deg_p95']:.3f} | {v['rot_err_deg_median']:.3f} | "
                   f"{1000 * v['trans_err_m_median']:.2f} | {v['ms_per_solve_median']:.3f} | "
                   f"{', '.join(f'{x:.2f}' for x in v['rmse_over_sqrt_crlb'])} |")
-    md += ["", "## Per bin", "", "| " + " | ".join(table[0]) + " |", "|" + "---|" * len(table[0])]
+    md += ["", "## Frames where only one face is seen", "",
+           f"The `side` sweep ({side_count} frames: the leader seen from its front quarter) and the envelope's own "
+           "single-face frames; the planar ambiguity is resolved as METHODS.md says.", "",
+           "| solver | sweep | single-face frames | theta12 err <= 10 deg | median (deg) | p95 (deg) | ambiguous |",
+           "|---|---|---|---|---|---|---|"]
+    for s, v in summary["solvers"].items():
+        for sw, sf in v["single_face"].items():
+            if sf["frames"]:
+                md.append(f"| {s} | {sw} | {sf['frames']} | {sf['theta_within_10deg']:.4f} | "
+                          f"{sf['theta12_err_deg_median']:.3f} | {sf['theta12_err_deg_p95']:.3f} | {sf['ambiguous']} |")
+    md += ["", "## Per bin (envelope)", "", "| " + " | ".join(table[0]) + " |", "|" + "---|" * len(table[0])]
     md += ["| " + " | ".join(str(v) for v in row.values()) + " |" for row in table]
     (out / "table.md").write_text("\n".join(md) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=1))

@@ -21,6 +21,7 @@ failure raised as :class:`FilterError`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,18 +57,33 @@ class FilterConfig:
     kappa: float = 0.0
 
 
-def _angle_mean(sig, Wm, idx):
-    m = sig.T @ Wm
-    ref = sig[0]
-    for i in idx:
-        m[i] = wrap_angle(ref[i] + Wm @ wrap_angle(sig[:, i] - ref[i]))
+#: the angle components (alpha, theta) of the relative state and of the measurement: one slice everywhere
+ANGLES = slice(1, 3)
+
+
+def _wrap_block(v: np.ndarray) -> np.ndarray:
+    """Wrap a view of angles in place to [-pi, pi)."""
+    v += np.pi
+    np.mod(v, 2 * np.pi, out=v)
+    v -= np.pi
+    return v
+
+
+def _angle_mean(sig, Wm, ang):
+    """Weighted mean of sigma points (rows); components ``ang`` (a slice, or None) as the weighted mean of
+    their wrapped offsets about sigma point 0, not of the raw angles (filterpy#197)."""
+    m = Wm @ sig
+    if ang is not None:
+        ref = sig[0, ang]
+        m[ang] = ref + Wm @ _wrap_block(sig[:, ang] - ref)
+        _wrap_block(m[ang])
     return m
 
 
-def _residual(a, b, idx):
-    y = np.asarray(a, float) - np.asarray(b, float)
-    for i in idx:
-        y[i] = wrap_angle(y[i])
+def _residual(a, b, ang):
+    y = np.subtract(a, b, dtype=float)
+    if ang is not None:
+        _wrap_block(y[..., ang])
     return y
 
 
@@ -78,9 +94,17 @@ def _gate(p: float, dof: int = 3) -> float:
 
 
 def _sane(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:
-    if not np.all(np.isfinite(P)):
+    """Symmetrised P; eigenvalues floored at ``floor``; FilterError when not finite or clearly indefinite."""
+    if not math.isfinite(float(P.sum())):
         raise FilterError("filter covariance became NaN or inf")
-    P = (P + P.T) / 2
+    P = (P + P.T) * 0.5
+    d = P.diagonal()
+    if d.min() > 1e3 * floor:  # the common case, checked by one Cholesky factorisation
+        try:
+            np.linalg.cholesky(P - floor * np.eye(len(P)))
+            return P
+        except np.linalg.LinAlgError:
+            pass
     w, V = np.linalg.eigh(P)
     if w.min() < -1e-6 * max(w.max(), 1e-12):
         raise FilterError(f"filter covariance lost positive definiteness (eigenvalue {w.min():.3g})")
@@ -89,16 +113,59 @@ def _sane(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:
     return P
 
 
-def _ukf(dim_x, dim_z, fx, hx, idx_x, idx_z, cfg: FilterConfig):
+def _ukf(dim_x, dim_z, fx, hx, ang_x, ang_z, cfg: FilterConfig):
+    """A filterpy UKF whose angle components (slices ``ang_x`` of the state, ``ang_z`` of the measurement,
+    or None) are wrapped in every residual, mean and state addition (filterpy#197)."""
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-    pts = MerweScaledSigmaPoints(dim_x, alpha=cfg.alpha, beta=cfg.beta, kappa=cfg.kappa,
-                                 subtract=lambda a, b: _residual(a, b, idx_x))
-    return UnscentedKalmanFilter(dim_x=dim_x, dim_z=dim_z, dt=1.0, hx=hx, fx=fx, points=pts,
-                                 x_mean_fn=lambda s, w: _angle_mean(s, w, idx_x),
-                                 z_mean_fn=lambda s, w: _angle_mean(s, w, idx_z),
-                                 residual_x=lambda a, b: _residual(a, b, idx_x),
-                                 residual_z=lambda a, b: _residual(a, b, idx_z))
+    class _AngleUKF(UnscentedKalmanFilter):
+        """filterpy's UKF with its per-sigma-point loops (unscented transform, cross variance) vectorised.
+        A second update without a predict in between redraws the sigma points from the updated (x, P)
+        (filterpy would reuse the prior's)."""
+
+        stale = False
+
+        def _ut(self, sigmas, Wm, Wc, noise_cov, mean_fn, ang):
+            m = mean_fn(sigmas, Wm)
+            y = _residual(sigmas, m, ang)
+            return m, (y.T * Wc) @ y + noise_cov
+
+        def predict(self, dt=None, UT=None, fx=None, **fx_args):
+            super().predict(dt, UT or (lambda s, Wm, Wc, Q, mf, rf: self._ut(s, Wm, Wc, Q, mf, ang_x)), fx,
+                            **fx_args)
+            self.stale = False
+
+        def update(self, z, R=None, UT=None, hx=None, **hx_args):
+            if self.stale:
+                self.sigmas_f = self.points_fn.sigma_points(self.x, self.P)
+            self.stale = z is not None
+            super().update(z, R, UT or (lambda s, Wm, Wc, Rn, mf, rf: self._ut(s, Wm, Wc, Rn, mf, ang_z)), hx,
+                           **hx_args)
+
+        def cross_variance(self, x, z, sigmas_f, sigmas_h):
+            return (_residual(sigmas_f, x, ang_x).T * self.Wc) @ _residual(sigmas_h, z, ang_z)
+
+    class _Points(MerweScaledSigmaPoints):
+        """Van der Merwe's scaled sigma points in one vectorised step (same order as filterpy's loop).
+        They may carry unwrapped angles: f, h, the means and the residuals are all periodic in them."""
+
+        def sigma_points(self, x, P):
+            U = np.linalg.cholesky((self.alpha**2 * (self.n + self.kappa)) * P).T  # sqrt((lambda + n) P)
+            x = np.asarray(x, float)
+            return np.concatenate([x[None], x + U, x - U])
+
+    def add(x, dx):
+        out = np.add(x, dx)
+        if ang_x is not None:
+            _wrap_block(out[ang_x])
+        return out
+
+    pts = _Points(dim_x, alpha=cfg.alpha, beta=cfg.beta, kappa=cfg.kappa)
+    return _AngleUKF(dim_x=dim_x, dim_z=dim_z, dt=1.0, hx=hx, fx=fx, points=pts,
+                     x_mean_fn=lambda s, w: _angle_mean(s, w, ang_x),
+                     z_mean_fn=lambda s, w: _angle_mean(s, w, ang_z),
+                     residual_x=lambda a, b: _residual(a, b, ang_x),
+                     residual_z=lambda a, b: _residual(a, b, ang_z), state_add=add)
 
 
 def _gated_update(ukf, z, R, gate: float) -> bool:
@@ -169,10 +236,10 @@ class DUKF(RelativeFilter):
     def _init(self, x0):
         c = self.cfg
         self._u, self._dt = np.zeros(2), 1 / 30
-        self.sx = _ukf(3, 3, lambda x, dt, u, w: propagate(x, u, w, dt), lambda x: x, (1, 2), (1, 2), c)
+        self.sx = _ukf(3, 3, lambda x, dt, u, w: propagate(x, u, w, dt), lambda x: x, ANGLES, ANGLES, c)
         self.sx.x = x0.copy()
         self.sx.P = np.diag(np.square(c.x0_std))
-        self.sw = _ukf(2, 3, lambda w, dt: w, self._hw, (), (1, 2), c)
+        self.sw = _ukf(2, 3, lambda w, dt: w, self._hw, None, ANGLES, c)
         self.sw.x = np.asarray(c.w0, float).copy()
         self.sw.P = np.diag(np.square(c.w0_std))
         self._x_prev = x0.copy()
@@ -191,9 +258,13 @@ class DUKF(RelativeFilter):
         self.sx.Q = np.diag(np.square(c.q_x)) * dt + Jw @ self.sw.P @ Jw.T
         self.sx.predict(dt=dt, u=u, w=self.sw.x.copy())
         self.sx.P = _sane(self.sx.P)
-        self.sw.Q = np.diag(np.square(c.q_w)) * dt
-        self.sw.predict(dt=dt)
-        self.sw.P = _sane(self.sw.P)
+        # the parameter filter's f is the identity (random walk): its unscented transform is exact,
+        # x stays and P gains Q, so the prediction is written in closed form
+        sw = self.sw
+        sw.Q = np.diag(np.square(c.q_w)) * dt
+        sw.P = sw.P + sw.Q
+        sw.sigmas_f = sw.points_fn.sigma_points(sw.x, sw.P)
+        sw.x_prior, sw.P_prior, sw.stale = sw.x.copy(), sw.P.copy(), False
 
     def _update(self, z, R):
         P = self.sx.P.copy()  # predicted covariance, before the update
@@ -238,7 +309,7 @@ class JointUKF(RelativeFilter):
 
     def _init(self, x0):
         c = self.cfg
-        self.f = _ukf(5, 3, _f_aug, lambda s: s[:3], (1, 2), (1, 2), c)
+        self.f = _ukf(5, 3, _f_aug, lambda s: s[:3], ANGLES, ANGLES, c)
         self.f.x = np.concatenate([x0, c.w0])
         self.f.P = np.diag(np.square(np.concatenate([c.x0_std, c.w0_std])))
 
@@ -286,7 +357,7 @@ class EKF(RelativeFilter):
     def _update(self, z, R):
         H = np.zeros((3, 5))
         H[:, :3] = np.eye(3)
-        y = _residual(z, self.s[:3], (1, 2))
+        y = _residual(z, self.s[:3], ANGLES)
         S = H @ self.S @ H.T + R
         Si = np.linalg.inv(S)
         if float(y @ Si @ y) > self._gate:

@@ -18,29 +18,33 @@ import numpy as np
 from .transforms import wrap_angle
 
 
+def _rates(e, a, th, v1, w1, v2, w2):
+    e = max(e, 1e-6)
+    return (v1 * math.cos(th - a) - v2 * math.cos(a), (v1 * math.sin(th - a) + v2 * math.sin(a)) / e - w2, w1 - w2)
+
+
 def relative_rates(x, u, w) -> np.ndarray:
     """d/dt of (e, alpha, theta)."""
-    e, a, th = x
-    v2, w2 = u
-    v1, w1 = w
-    e = max(e, 1e-6)
-    return np.array([v1 * math.cos(th - a) - v2 * math.cos(a),
-                     (v1 * math.sin(th - a) + v2 * math.sin(a)) / e - w2,
-                     w1 - w2])
+    return np.array(_rates(*(float(v) for v in x), float(w[0]), float(w[1]), float(u[0]), float(u[1])))
 
 
 def propagate(x, u, w, dt: float, steps: int = 1) -> np.ndarray:
-    """Integrate the relative model over ``dt`` (RK4, ``steps`` sub-steps); angles wrapped."""
-    x = np.asarray(x, float).copy()
+    """Integrate the relative model over ``dt`` (RK4, ``steps`` sub-steps); angles wrapped.
+
+    Scalar code: the filters call it once per sigma point, where numpy's per-call cost would dominate.
+    """
+    e, a, th = (float(v) for v in x)
+    v1, w1, v2, w2 = float(w[0]), float(w[1]), float(u[0]), float(u[1])
     h = dt / steps
     for _ in range(steps):
-        k1 = relative_rates(x, u, w)
-        k2 = relative_rates(x + h / 2 * k1, u, w)
-        k3 = relative_rates(x + h / 2 * k2, u, w)
-        k4 = relative_rates(x + h * k3, u, w)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    x[1:] = wrap_angle(x[1:])
-    return x
+        k1 = _rates(e, a, th, v1, w1, v2, w2)
+        k2 = _rates(e + h / 2 * k1[0], a + h / 2 * k1[1], th + h / 2 * k1[2], v1, w1, v2, w2)
+        k3 = _rates(e + h / 2 * k2[0], a + h / 2 * k2[1], th + h / 2 * k2[2], v1, w1, v2, w2)
+        k4 = _rates(e + h * k3[0], a + h * k3[1], th + h * k3[2], v1, w1, v2, w2)
+        e += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        a += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        th += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+    return np.array([e, wrap_angle(a), wrap_angle(th)])
 
 
 def unicycle_step(pose, v: float, w: float, dt: float) -> np.ndarray:

@@ -5,9 +5,8 @@
 returns a :class:`~vision.pose_result.PoseResult`. Names:
 
 * ``pra``: projection ray attraction (cold start, or warm from ``T_init``);
-* ``lowe``: Lowe's method, started from ``T_init``, else from the planar
-  (IPPE) solution of the first 4 points when they are coplanar, else from
-  50 PRA iterations;
+* ``lowe``: Lowe's method, started from ``T_init``, else from
+  :func:`lowe_start` (SQPnP's object-space optimum by default);
 * ``sqpnp``, ``ippe``, ``ippe_square``, ``iterative``: OpenCV baselines.
 """
 
@@ -38,38 +37,61 @@ def normalised(camera: CameraModel, corners_px) -> np.ndarray:
     return xy
 
 
-def _coplanar(P: np.ndarray) -> bool:
-    s = np.linalg.svd(P - P.mean(0), compute_uv=False)
-    return s[2] <= 1e-9 * max(s[0], 1e-300)
+def _coplanar4(P: np.ndarray) -> bool:
+    """Whether 4 points lie in one plane: triple product against the edge lengths (scalar code, on the hot path)."""
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2), (x3, y3, z3) = P.tolist()
+    a, b, c = (x1 - x0, y1 - y0, z1 - z0), (x2 - x0, y2 - y0, z2 - z0), (x3 - x0, y3 - y0, z3 - z0)
+    det = (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+           + a[2] * (b[0] * c[1] - b[1] * c[0]))
+    scale = max(sum(v * v for v in a), sum(v * v for v in b), sum(v * v for v in c)) ** 1.5
+    return abs(det) <= 1e-9 * max(scale, 1e-300)
 
 
-def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """Lowe's default start: of the two IPPE poses of the first 4 points (when coplanar), the one that
-    reprojects all points best; else 50 PRA iterations."""
+LOWE_STARTS = ("sqpnp", "ippe", "pra")
+
+
+def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray, method: str = "sqpnp") -> np.ndarray:
+    """A start pose for Lowe's method, ``T_cam_obj`` (4, 4), from nothing but this frame.
+
+    ``"sqpnp"`` (default): OpenCV's SQPnP, the global minimum of the object-space
+    error, coplanar points or not; it lies within ~1e-4 of the reprojection
+    optimum, so Lowe needs two or three Gauss-Newton steps. ``"ippe"``: of the
+    two IPPE poses of the first 4 points (when coplanar: one face), the one that
+    reprojects all points best. ``"pra"``: 50 PRA iterations from its cold start.
+    ``"sqpnp"`` and ``"ippe"`` fall back to ``"pra"`` when OpenCV finds nothing.
+    """
     import cv2
 
-    from .lowe import residuals
+    from .lowe import NormalEquations
 
-    if len(P) >= 4 and _coplanar(P[:4]):
-        try:
+    if method not in LOWE_STARTS:
+        raise GeometryError(f"unknown Lowe start {method!r}; use one of {', '.join(LOWE_STARTS)}")
+    cands = []
+    try:
+        if method == "sqpnp":
+            ok, rv, tv = cv2.solvePnP(P, xy.reshape(-1, 1, 2), np.eye(3), None, flags=cv2.SOLVEPNP_SQPNP)
+            cands = [(rv, tv)] if ok else []
+        elif method == "ippe" and len(P) >= 4 and _coplanar4(P[:4]):
             n, rvs, tvs, _ = cv2.solvePnPGeneric(P[:4], xy[:4].reshape(-1, 1, 2), np.eye(3), None,
                                                  flags=cv2.SOLVEPNP_IPPE)
-        except cv2.error:
-            n = 0
-        best, best_cost = None, np.inf
-        for rv, tv in zip(rvs[:n], tvs[:n]) if n else ():
-            T = np.eye(4)
-            T[:3, :3] = cv2.Rodrigues(rv)[0]
-            T[:3, 3] = tv.ravel()
-            r = residuals(T, P, xy, A)
-            if r is None:
-                continue
-            c = float(r @ r)
-            if c < best_cost:
-                best, best_cost = T, c
-        if best is not None:
-            return best
-    return pra(P, xy, max_iter=50, A=A, check=False).T_cam_obj
+            cands = list(zip(rvs[:n], tvs[:n]))
+    except cv2.error:
+        cands = []
+    ne = NormalEquations(P, xy, A)
+    best, best_cost = None, np.inf
+    for rv, tv in cands:
+        R, t = cv2.Rodrigues(rv)[0], tv.ravel()
+        e = ne.residuals(R, t) if len(cands) > 1 else 0.0
+        if e is None:
+            continue
+        c = float(np.vdot(e, e))
+        if c < best_cost:
+            best, best_cost = (R, t), c
+    if best is None:
+        return pra(P, xy, max_iter=50, A=A, check=False).T_cam_obj
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = best
+    return T
 
 
 def solve_normalised(object_pts, xy, A: np.ndarray, solver: str = DEFAULT_SOLVER, T_init=None,

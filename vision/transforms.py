@@ -15,8 +15,14 @@ import numpy as np
 T_GL_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
+_TWO_PI = 2 * math.pi
+
+
 def wrap_angle(a):
-    """Wrap angles to (-pi, pi]."""
+    """Wrap angles to (-pi, pi] (a float for a scalar, an array for an array)."""
+    if isinstance(a, (float, int)):  # scalar fast path (the filters call this per sigma point)
+        w = math.remainder(a, _TWO_PI)
+        return math.pi if w <= -math.pi else float(w)
     a = np.asarray(a, dtype=float)
     w = np.mod(a + np.pi, 2 * np.pi) - np.pi
     w = np.where(w == -np.pi, np.pi, w)
