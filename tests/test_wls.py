@@ -1,0 +1,212 @@
+"""WLS planar pose (Borges & Aldon 2002): worked example, exactness, global optimality, robustness, errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from vision.errors import GeometryError
+from vision.wls import cost, features, wls_pose
+
+S3 = math.sqrt(3)
+
+
+def _R(phi):
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, s], [-s, c]])
+
+
+def _to_local(points, lines, t, phi):
+    """Exact local features: p' = R (p - t); a line (rho, theta) moves to (rho - n.t, theta - phi)."""
+    pl = (np.asarray(points, float).reshape(-1, 2) - t) @ _R(phi).T
+    ll = []
+    for rho, th in np.asarray(lines, float).reshape(-1, 2):
+        r2 = rho - (math.cos(th) * t[0] + math.sin(th) * t[1])
+        th2 = th - phi
+        if r2 < 0:
+            r2, th2 = -r2, th2 + math.pi
+        ll.append((r2, math.remainder(th2, 2 * math.pi)))
+    return pl, np.array(ll).reshape(-1, 2)
+
+
+def test_section_viii_two_lines_and_one_point():
+    """The seed's worked example, its unified vectors exactly as printed: t = (2 m, 3 m), phi = 2 pi / 3."""
+    F = features(points_global=[(1, 4)], points_local=[((S3 + 1) / 2, (S3 - 1) / 2)],
+                 lines_global=[(4, math.pi / 2), (4, 0.0)],
+                 lines_local=[(1.0, math.atan2(-0.5, S3 / 2)), (2.0, math.atan2(-S3, -1))])
+    np.testing.assert_allclose(F.f_local[1:], [[S3 / 2, -0.5], [-1, -S3]], atol=1e-15)  # f'_1, f'_2 as printed
+    r = wls_pose(F)
+    np.testing.assert_allclose(r.t, [2.0, 3.0], atol=1e-12)
+    assert r.phi == pytest.approx(2 * math.pi / 3, abs=1e-12)
+    assert r.cost < 1e-20 and len(r.minima) == 1 and not r.ambiguous
+
+
+def test_section_viii_with_the_intersection_point_has_two_minima():
+    """Lines plus their intersection (4, 4): minima at -pi/3 and 2 pi/3 (the seed); a prediction picks."""
+    t, phi = np.array([2.0, 3.0]), 2 * math.pi / 3
+    lines = [(4, math.pi / 2), (4, 0.0)]
+    pl, ll = _to_local([(4, 4)], lines, t, phi)
+    F = features([(4, 4)], pl, lines, ll)
+    r = wls_pose(F)
+    phis = sorted(m[0] for m in r.minima)
+    np.testing.assert_allclose(phis, [-math.pi / 3, 2 * math.pi / 3], atol=1e-9)
+    assert r.ambiguous
+    for pred, want in ((2.0, 2 * math.pi / 3), (-1.0, -math.pi / 3)):
+        rp = wls_pose(F, phi_pred=pred)
+        assert rp.phi == pytest.approx(want, abs=1e-9) and not rp.ambiguous
+
+
+def _random_problem(rng, n_pts, n_lines, noise=0.0):
+    t = rng.uniform(-5, 5, 2)
+    phi = rng.uniform(-math.pi, math.pi)
+    pts = rng.uniform(-10, 10, (n_pts, 2))
+    while True:  # lines well away from both origins (a unified vector needs rho > 0, noise included)
+        lines = np.column_stack([rng.uniform(1, 10, n_lines), rng.uniform(-math.pi, math.pi, n_lines)])
+        pl, ll = _to_local(pts, lines, t, phi)
+        if not n_lines or ll[:, 0].min() > 0.5:
+            break
+    pl = pl + rng.normal(0, noise, pl.shape)
+    if n_lines:
+        ll = ll + rng.normal(0, [noise, noise / 5], ll.shape)
+    return features(pts, pl, lines, ll, point_weights=rng.uniform(0.5, 2, n_pts),
+                    line_weights=rng.uniform(0.5, 2, n_lines)), t, phi
+
+
+@pytest.mark.parametrize("n_pts,n_lines", [(2, 0), (1, 1), (0, 3), (3, 2), (10, 10)])
+def test_noise_free_random_transforms_are_exact(rng, n_pts, n_lines):
+    for _ in range(50):
+        F, t, phi = _random_problem(rng, n_pts, n_lines)
+        r = wls_pose(F)
+        if n_pts == 0 and r.ambiguous:  # three lines in general position are exact; the tie is the reflex
+            continue
+        assert abs(math.remainder(r.phi - phi, 2 * math.pi)) < 1e-9
+        np.testing.assert_allclose(r.t, t, atol=1e-9)
+
+
+def _brute_force(F):
+    """Independent global minimum: J on a dense phi grid (t by linear least squares per phi, with rotation
+    matrices), then Levenberg-Marquardt on the residuals from the best grid point."""
+    E = np.broadcast_to(np.eye(2), (len(F), 2, 2)).copy()
+    n = F.f_global[F.is_line] / np.linalg.norm(F.f_global[F.is_line], axis=1, keepdims=True)
+    E[F.is_line] = n[:, :, None] * n[:, None, :]
+    w = F.weights
+
+    def J_of(phis):
+        phis = np.atleast_1d(phis)
+        c, s = np.cos(phis), np.sin(phis)
+        RT = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # R(phi)^T, (K, 2, 2)
+        back = np.einsum("kij,nj->kni", RT, F.f_local)                     # R^T f'
+        A = np.einsum("n,nij->ij", w, E)
+        rhs = np.einsum("n,nij,knj->ki", w, E, F.f_global - back)
+        t = np.linalg.solve(A, rhs.T).T
+        res = back - F.f_global + np.einsum("nij,kj->kni", E, t)
+        return np.einsum("n,kni->k", w, res**2), t
+
+    grid = np.linspace(-math.pi, math.pi, 7201)
+    Jg, tg = J_of(grid)
+    k = int(np.argmin(Jg))
+    sw = np.sqrt(w)[:, None]
+
+    def res(z):  # r_n = f'_n - R(phi) (f_n - E_n t), weighted; least squares keeps eps-level precision
+        c, s = math.cos(z[2]), math.sin(z[2])
+        R = np.array([[c, s], [-s, c]])
+        return (sw * (F.f_local - (F.f_global - E @ z[:2]) @ R.T)).ravel()
+
+    def jac(z):
+        c, s = math.cos(z[2]), math.sin(z[2])
+        R, dR = np.array([[c, s], [-s, c]]), np.array([[-s, c], [-c, -s]])
+        d = F.f_global - E @ z[:2]
+        Jt = np.einsum("ij,njk->nik", R, E)
+        Jp = -(d @ dR.T)
+        return (sw[:, :, None] * np.concatenate([Jt, Jp[:, :, None]], axis=2)).reshape(-1, 3)
+
+    z = least_squares(res, np.r_[tg[k], grid[k]], jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    for _ in range(3):  # MINPACK stops on its cost test near eps; Gauss-Newton on the residuals goes on
+        z = z - np.linalg.lstsq(jac(z), res(z), rcond=None)[0]
+    return math.remainder(float(z[2]), 2 * math.pi), float(res(z) @ res(z)), z[:2]
+
+
+def test_noisy_wls_equals_brute_force_global_minimum_in_1000_trials(rng):
+    worst_phi, worst_t, trials = 0.0, 0.0, 0
+    for k in range(1000):
+        F, _, _ = _random_problem(rng, int(rng.integers(0, 6)) + 1, int(rng.integers(1, 6)), noise=0.05)
+        r = wls_pose(F)
+        phi_b, J_b, t_b = _brute_force(F)
+        assert r.cost <= J_b * (1 + 1e-9) + 1e-12  # never above the brute-force minimum
+        if r.ambiguous:  # two minima within 1e-6 of each other: either is the global one
+            continue
+        worst_phi = max(worst_phi, abs(math.remainder(r.phi - phi_b, 2 * math.pi)))
+        worst_t = max(worst_t, float(np.abs(r.t - t_b).max()))
+        trials += 1
+    assert trials >= 950
+    assert worst_phi < 1e-9 and worst_t < 1e-9
+
+
+@pytest.mark.parametrize("window_refit,want", [(True, 0.95), (False, 0.80)])
+def test_robust_wls_with_30_percent_gross_outliers(rng, window_refit, want):
+    """14 good correspondences, then 6 gross outliers (2-6 m off) added to them: 30 % of 20. The robust
+    estimate's translation error against the outlier-free estimate's on the same good features."""
+    from vision.wls import Features
+
+    good, ratios = 0, []
+    for k in range(200):
+        F, t, phi = _random_problem(rng, 20, 0, noise=0.02)
+        inl = Features(F.f_global[:14], F.f_local[:14], F.is_line[:14], F.weights[:14])
+        e_clean = np.linalg.norm(wls_pose(inl).t - t)
+        F.f_local[14:] += rng.uniform(2, 6, (6, 2)) * rng.choice([-1, 1], (6, 2))
+        rob = wls_pose(F, robust=True, window_refit=window_refit)
+        assert rob.iterations <= 5
+        assert np.all(rob.weights[14:] < 1e-6 * rob.weights[:14].max())  # the outliers are out
+        e = np.linalg.norm(rob.t - t)
+        ratios.append(e / e_clean)
+        good += e <= 2 * e_clean
+    assert good >= want * 200, np.percentile(ratios, [50, 90, 95])
+
+
+def test_covariance_matches_monte_carlo(rng):
+    """Eq. 34-38 with known feature noise: the predicted covariance matches the spread of estimates."""
+    pts = rng.uniform(-5, 5, (15, 2))
+    t, phi = np.array([1.0, -2.0]), 0.7
+    clean, _ = _to_local(pts, [], t, phi)
+    sig = 0.05
+    Z, covs = [], []
+    for _ in range(2000):
+        F = features(pts, clean + rng.normal(0, sig, clean.shape), point_cov=np.eye(2) * sig**2)
+        F.cov_global = None  # only the local features are noisy
+        r = wls_pose(F)
+        Z.append(r.z)
+        covs.append(r.covariance)
+    emp = np.cov(np.array(Z).T)
+    pred = np.mean(covs, axis=0)
+    # residual and feature terms both count the same noise (the seed's assumption of independence),
+    # so eq. 34 predicts about twice the spread: check the order and the shape
+    ratio = np.diag(pred) / np.diag(emp)
+    assert np.all((ratio > 1.5) & (ratio < 2.6)), ratio
+
+
+@pytest.mark.parametrize("kw,match", [
+    (dict(points_global=[(1, 1)], points_local=[(0, 0)]), "constraints"),
+    (dict(lines_global=[(1, 0.0), (2, 0.0), (3, math.pi)], lines_local=[(1, 0.3), (2, 0.3), (3, 0.3 + math.pi)]),
+     "translation is undetermined"),
+    (dict(points_global=[(0, 0), (0, 0)], points_local=[(1, 1), (1, 1)]), "rotation is undetermined"),
+    (dict(points_global=[(np.nan, 0), (1, 1)], points_local=[(0, 0), (1, 1)]), "NaN"),
+    (dict(points_global=[(1, 0), (1, 1)], points_local=[(0, 0)]), "pair up"),
+    (dict(lines_global=[(0.0, 0.1), (1, 1), (2, 2)], lines_local=[(1, 0), (1, 1), (2, 2)]), "through the origin"),
+])
+def test_degenerate_input_raises_geometry_error(kw, match):
+    with pytest.raises(GeometryError, match=match):
+        wls_pose(features(**kw))
+
+
+def test_cost_matches_the_definition():
+    F = features([(1, 2), (3, -1)], [(0.5, 0.1), (2.0, -2.0)], [(2, 0.3)], [(1.5, -0.2)])
+    t, phi = np.array([0.2, -0.4]), 0.3
+    R = _R(phi)
+    want = 0.0
+    for fg, fl, line in zip(F.f_global, F.f_local, F.is_line):
+        E = np.outer(fg, fg) / (fg @ fg) if line else np.eye(2)
+        want += np.sum((fl - R @ (fg - E @ t)) ** 2)
+    assert cost(F, t, phi) == pytest.approx(want, rel=1e-12)
