@@ -39,7 +39,7 @@ def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path):
     out = tmp_path / "ev"
     assert main(["eval", "--out", str(out), "--count", "36", "--side-count", "36"]) == 0
     s = json.loads((out / "summary.json").read_text())
-    for name in ("lowe", "pra", "sqpnp", "iterative"):
+    for name in ("lowe", "pra", "wls", "sqpnp", "iterative"):
         v = s["solvers"][name]
         side = v["single_face"]["side"]
         assert side["frames"] >= 18  # the side sweep sees one face in most frames (none in the rest)

@@ -210,3 +210,48 @@ def test_cost_matches_the_definition():
         E = np.outer(fg, fg) / (fg @ fg) if line else np.eye(2)
         want += np.sum((fl - R @ (fg - E @ t)) ** 2)
     assert cost(F, t, phi) == pytest.approx(want, rel=1e-12)
+
+
+# ---- the structure's third planar solver ------------------------------------------------------------------
+
+def _observation(spec, cam, faces, x=1.2, y=0.1, yaw=0.3, noise=0.0, rng=None):
+    from vision.detect import FaceDetection
+    from vision.grouping import RobotObservation
+    from vision.transforms import apply_T, inv_T, planar_T
+
+    T_C_B1 = inv_T(cam.T_B_C) @ planar_T(x, y, yaw)
+    dets = []
+    for f in faces:
+        uv = cam.project(apply_T(T_C_B1, spec.code_corners(f)))
+        if noise:
+            uv = uv + rng.normal(0, noise, uv.shape)
+        dets.append(FaceDetection(spec.marker_id(0, f), uv, 1.0, "confidence", None, "test", 0, f))
+    return RobotObservation(0, spec, dets)
+
+
+@pytest.mark.parametrize("faces,yaw", [((2,), 0.0), ((1, 2), 0.4), ((1, 2, 3), 0.2), ((2, 3), -0.5)])
+def test_structure_wls_solver_is_exact_on_noise_free_corners(spec, faces, yaw):
+    from vision.camera import CameraModel
+    from vision.structure_pose import solve_robot
+
+    cam = CameraModel.default()
+    rp = solve_robot(_observation(spec, cam, faces, yaw=yaw), cam, "wls")
+    np.testing.assert_allclose(rp.planar, [math.hypot(1.2, 0.1), math.atan2(0.1, 1.2), yaw], atol=1e-6)
+    assert rp.pose.solver == "wls" and np.all(np.isfinite(rp.planar_cov))
+    assert rp.pose.rms_px < 1e-6
+
+
+def test_structure_wls_agrees_with_lowe_on_noisy_corners(spec, rng):
+    """Three faces, 0.3 px noise: the WLS planar answer lies within a few sigma of Lowe's."""
+    from vision.camera import CameraModel
+    from vision.structure_pose import solve_robot
+
+    cam = CameraModel.default()
+    d = []
+    for _ in range(40):
+        obs = _observation(spec, cam, (1, 2, 3), noise=0.3, rng=rng)
+        w, lw = solve_robot(obs, cam, "wls", sigma_px=0.3), solve_robot(obs, cam, "lowe", sigma_px=0.3)
+        dz = w.planar - lw.planar
+        dz[1:] = [math.remainder(v, 2 * math.pi) for v in dz[1:]]
+        d.append(dz / np.sqrt(np.diag(w.planar_cov)))
+    assert np.all(np.abs(np.median(d, axis=0)) < 1.0) and np.all(np.percentile(np.abs(d), 95, axis=0) < 4.0)

@@ -30,7 +30,7 @@ from .grouping import group_faces
 from .structure_pose import solve_robot
 from .transforms import wrap_angle
 
-EVAL_SOLVERS = ("lowe", "pra", "sqpnp", "iterative")
+EVAL_SOLVERS = ("lowe", "pra", "wls", "sqpnp", "iterative")
 
 
 def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur: float = 0.5,

@@ -32,7 +32,10 @@ from .marker_pose import planar_pose_candidates
 from .planar import planar_measurement, tilt_of
 from .pose_result import PoseResult
 from .so3 import rotation_angle
-from .solvers import DEFAULT_SOLVER, normalised, solve_normalised
+from .solvers import DEFAULT_SOLVER, SOLVERS, normalised, solve_normalised
+
+#: every solver a robot can be solved with: the pose solvers and the WLS planar solver
+STRUCTURE_SOLVERS = SOLVERS + ("wls",)
 
 
 @dataclass(eq=False)
@@ -104,7 +107,15 @@ def choose_planar_candidate(cands, T_B2_C, T_prev=None, upright_deg: float = 15.
 
 def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAULT_SOLVER,
                 T_prev: np.ndarray | None = None, sigma_px: float | None = None, **kw) -> RobotPose:
-    """Pose and planar measurement of one grouped robot (raises GeometryError with no usable face)."""
+    """Pose and planar measurement of one grouped robot (raises GeometryError with no usable face).
+
+    ``solver`` is any of :data:`STRUCTURE_SOLVERS`: a pose solver of :mod:`vision.solvers`, or ``"wls"``
+    (:mod:`vision.structure_wls`: the planar pose from the faces' ground features in closed form).
+    """
+    if solver == "wls":
+        from .structure_wls import solve_robot_wls
+
+        return solve_robot_wls(obs, camera, T_prev=T_prev, sigma_px=sigma_px)
     if not obs.faces:
         raise GeometryError(f"robot {obs.robot_id}: no consistent face to solve with")
     spec = obs.spec

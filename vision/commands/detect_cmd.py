@@ -15,8 +15,8 @@ def add_arguments(p):
     p.add_argument("--marker-size", type=float, default=None, metavar="M",
                    help="code (black square) side in metres: adds T_cam_marker per marker (needs --calib)")
     p.add_argument("--backend", default="auto", help="auto | opencv | apriltag3 | hybrid")
-    p.add_argument("--solver", default="lowe", help="pose solver with --calib --structure: lowe | pra | sqpnp | "
-                   "ippe | iterative (default lowe)")
+    p.add_argument("--solver", default="lowe", help="pose solver with --calib --structure: lowe | pra | wls | "
+                   "sqpnp | ippe | ippe_square | iterative (default lowe)")
     p.add_argument("--corner-sigma", type=float, default=0.25, metavar="PX",
                    help="corner noise for the pose covariance, pixels (default 0.25)")
     p.add_argument("--out", default=None, metavar="results.jsonl",
@@ -40,7 +40,7 @@ def run(args) -> int:
         raise UsageError(f"--marker-size must be a positive length in metres, got {args.marker_size}")
     if args.marker_size is not None and args.calib is None:
         raise UsageError("--marker-size needs --calib (a pose needs the camera's intrinsics)")
-    from vision.solvers import SOLVERS
+    from vision.structure_pose import STRUCTURE_SOLVERS as SOLVERS
 
     if args.solver not in SOLVERS:
         raise UsageError(f"unknown --solver {args.solver!r}; use one of {', '.join(SOLVERS)}")
