@@ -255,3 +255,18 @@ def test_structure_wls_agrees_with_lowe_on_noisy_corners(spec, rng):
         dz[1:] = [math.remainder(v, 2 * math.pi) for v in dz[1:]]
         d.append(dz / np.sqrt(np.diag(w.planar_cov)))
     assert np.all(np.abs(np.median(d, axis=0)) < 1.0) and np.all(np.percentile(np.abs(d), 95, axis=0) < 4.0)
+
+
+def test_ci_solver_fuses_lowe_and_wls(spec, rng):
+    from vision.camera import CameraModel
+    from vision.structure_pose import solve_robot
+
+    cam = CameraModel.default()
+    obs = _observation(spec, cam, (1, 2, 3), noise=0.3, rng=rng)
+    ci = solve_robot(obs, cam, "ci", sigma_px=0.3)
+    lw, wl = solve_robot(obs, cam, "lowe", sigma_px=0.3), solve_robot(obs, cam, "wls", sigma_px=0.3)
+    assert ci.pose.solver == "ci"
+    # CI never claims more than the sharper input in trace, and lies between the inputs
+    assert np.trace(ci.planar_cov) <= min(np.trace(lw.planar_cov), np.trace(wl.planar_cov)) * (1 + 1e-9)
+    lo, hi = np.minimum(lw.planar, wl.planar), np.maximum(lw.planar, wl.planar)
+    assert np.all(ci.planar >= lo - 1e-9) and np.all(ci.planar <= hi + 1e-9)

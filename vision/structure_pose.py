@@ -35,7 +35,7 @@ from .so3 import rotation_angle
 from .solvers import DEFAULT_SOLVER, SOLVERS, normalised, solve_normalised
 
 #: every solver a robot can be solved with: the pose solvers and the WLS planar solver
-STRUCTURE_SOLVERS = SOLVERS + ("wls",)
+STRUCTURE_SOLVERS = SOLVERS + ("wls", "ci")
 
 
 @dataclass(eq=False)
@@ -109,9 +109,23 @@ def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAUL
                 T_prev: np.ndarray | None = None, sigma_px: float | None = None, **kw) -> RobotPose:
     """Pose and planar measurement of one grouped robot (raises GeometryError with no usable face).
 
-    ``solver`` is any of :data:`STRUCTURE_SOLVERS`: a pose solver of :mod:`vision.solvers`, or ``"wls"``
-    (:mod:`vision.structure_wls`: the planar pose from the faces' ground features in closed form).
+    ``solver`` is any of :data:`STRUCTURE_SOLVERS`: a pose solver of :mod:`vision.solvers`, ``"wls"``
+    (:mod:`vision.structure_wls`: the planar pose from the faces' ground features in closed form), or
+    ``"ci"``: Lowe's and the WLS planar results fused by covariance intersection (:mod:`vision.fusion`;
+    the two come from the same corners, so their correlation is unknown); its pose is Lowe's.
     """
+    if solver == "ci":
+        from .fusion import covariance_intersection
+
+        lw = solve_robot(obs, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, **kw)
+        wl = solve_robot(obs, camera, "wls", T_prev=T_prev, sigma_px=sigma_px)
+        if not (np.all(np.isfinite(lw.planar_cov)) and np.all(np.isfinite(wl.planar_cov))):
+            return lw
+        z, Pz = covariance_intersection([lw.planar, wl.planar], [lw.planar_cov + np.eye(3) * 1e-15,
+                                                                 wl.planar_cov + np.eye(3) * 1e-15], angles=(1, 2))
+        lw.planar, lw.planar_cov = z, Pz
+        lw.pose.solver = "ci"
+        return lw
     if solver == "wls":
         from .structure_wls import solve_robot_wls
 

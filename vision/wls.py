@@ -204,7 +204,8 @@ def stationary_angles(Q: np.ndarray, p: np.ndarray) -> list[float]:
         if abs(r) < 1e-9:
             continue
         phi = math.atan2(r.imag, r.real)
-        for _ in range(8):  # Newton polish on dJ/dphi (the root finder gives ~1e-8)
+        for _ in range(4):  # Newton polish on dJ/dphi (the root finder gives ~1e-8; the full-residual
+            #                 Gauss-Newton of _polish finishes the job)
             d2 = _d2J(phi, Q, p)
             if d2 == 0.0:
                 break
@@ -231,7 +232,7 @@ def _solve_once(F: Features, w: np.ndarray, E: np.ndarray, phi_pred, tie_rtol):
     def t_of(phi):
         return Mi @ (q - N @ np.array([math.cos(phi), math.sin(phi)]))
 
-    minima = sorted(((phi, cost(F, t_of(phi), phi, w)) for phi in cands), key=lambda m: m[1])
+    minima = sorted(((phi, cost(F, t_of(phi), phi, w, E)) for phi in cands), key=lambda m: m[1])
     best, ambiguous = minima[0], False
     floor = 1e-12 * float(w @ ((F.f_global**2).sum(1) + (F.f_local**2).sum(1)))  # rounding level of J
     if len(minima) > 1 and minima[1][1] - minima[0][1] <= tie_rtol * minima[0][1] + floor:
@@ -257,7 +258,7 @@ def _polish(F: Features, w, E, t, phi, J, steps: int = 2):
         b = (sw[:, :, 0] * r).ravel()
         step = np.linalg.lstsq(A, b, rcond=None)[0]
         t2, phi2 = t - step[:2], math.remainder(phi - step[2], 2 * math.pi)
-        J2 = cost(F, t2, phi2, w)
+        J2 = cost(F, t2, phi2, w, E)
         if not J2 <= J * (1 + 1e-12) + 1e-300:
             break
         t, phi, J = t2, phi2, J2
@@ -266,22 +267,22 @@ def _polish(F: Features, w, E, t, phi, J, steps: int = 2):
     return t, phi, J
 
 
-def residuals(F: Features, t, phi: float) -> np.ndarray:
+def residuals(F: Features, t, phi: float, E: np.ndarray | None = None) -> np.ndarray:
     """``r_n = f'_n - R(phi) (f_n - E_n t)`` (eq. 20), (N, 2)."""
-    E = _E(F)
+    E = _E(F) if E is None else E
     return F.f_local - (F.f_global - np.einsum("nij,j->ni", E, np.asarray(t, float))) @ _R(phi).T
 
 
-def cost(F: Features, t, phi: float, weights=None) -> float:
+def cost(F: Features, t, phi: float, weights=None, E: np.ndarray | None = None) -> float:
     """``J = sum_n w_n ||r_n||^2`` (eq. 18)."""
-    r = residuals(F, t, phi)
+    r = residuals(F, t, phi, E)
     w = F.weights if weights is None else weights
     return float(w @ (r**2).sum(1))
 
 
-def covariance(F: Features, t, phi: float, w: np.ndarray) -> np.ndarray:
+def covariance(F: Features, t, phi: float, w: np.ndarray, E: np.ndarray | None = None) -> np.ndarray:
     """Pose covariance by eq. 34-38: ``H^-1 (L_r + L_f + L_f') H^-1`` with H the exact Hessian of J."""
-    E = _E(F)
+    E = _E(F) if E is None else E
     R, dR = _R(phi), _dR(phi)
     d = F.f_global - np.einsum("nij,j->ni", E, t)        # f - E t
     r = F.f_local - d @ R.T                               # eq. 20
@@ -297,14 +298,14 @@ def covariance(F: Features, t, phi: float, w: np.ndarray) -> np.ndarray:
     wsum = float(w.sum())
     Pr = np.einsum("n,na,nb->ab", w, r, r) / wsum         # eq. 38
     dg_dr = 2 * w[:, None, None] * np.transpose(Jn, (0, 2, 1))   # (N, 3, 2)
-    L = np.einsum("nia,ab,njb->ij", dg_dr, Pr, dg_dr)     # eq. 35
+    L = np.einsum("nia,ab,njb->ij", dg_dr, Pr, dg_dr, optimize=True)     # eq. 35
     if F.cov_local is not None:                            # eq. 37: dg/df' = 2 w J^T
-        L = L + np.einsum("nia,nab,njb->ij", dg_dr, F.cov_local, dg_dr)
+        L = L + np.einsum("nia,nab,njb->ij", dg_dr, F.cov_local, dg_dr, optimize=True)
     if F.cov_global is not None:                           # eq. 36: dg/df = 2 w (-J^T R + [0; 0; -(R'^T r)^T])
         dg_df = -np.einsum("nai,ab->nib", Jn, R)
         dg_df[:, 2, :] -= r @ dR
         dg_df *= 2 * w[:, None, None]
-        L = L + np.einsum("nia,nab,njb->ij", dg_df, F.cov_global, dg_df)
+        L = L + np.einsum("nia,nab,njb->ij", dg_df, F.cov_global, dg_df, optimize=True)
     try:
         Hi = np.linalg.inv(H)
     except np.linalg.LinAlgError:
@@ -350,7 +351,7 @@ def wls_pose(F: Features, phi_pred: float | None = None, robust: bool = False, m
     if robust:
         base = np.asarray(F.weights, float)
         while it < max_robust_iter:
-            rn = np.linalg.norm(residuals(F, t, phi), axis=1)
+            rn = np.linalg.norm(residuals(F, t, phi, E), axis=1)
             med = float(np.median(rn))
             if med <= 1e-15:  # exact fit: nothing to reweight
                 break
@@ -371,5 +372,5 @@ def wls_pose(F: Features, phi_pred: float | None = None, robust: bool = False, m
                     w = w_ref
                 except GeometryError:
                     pass  # the window alone does not determine the pose: keep the reweighted answer
-    return WLSResult(t=t, phi=phi, cost=J, covariance=covariance(F, t, phi, w), minima=minima, ambiguous=amb,
+    return WLSResult(t=t, phi=phi, cost=J, covariance=covariance(F, t, phi, w, E), minima=minima, ambiguous=amb,
                      iterations=it, weights=w)

@@ -15,8 +15,8 @@ def add_arguments(p):
     p.add_argument("--marker-size", type=float, default=None, metavar="M",
                    help="code (black square) side in metres: adds T_cam_marker per marker (needs --calib)")
     p.add_argument("--backend", default="auto", help="auto | opencv | apriltag3 | hybrid")
-    p.add_argument("--solver", default="lowe", help="pose solver with --calib --structure: lowe | pra | wls | "
-                   "sqpnp | ippe | ippe_square | iterative (default lowe)")
+    p.add_argument("--solver", default="lowe", help="pose solver with --calib --structure: lowe | pra | wls | ci "
+                   "(Lowe and WLS fused) | sqpnp | ippe | ippe_square | iterative (default lowe)")
     p.add_argument("--corner-sigma", type=float, default=0.25, metavar="PX",
                    help="corner noise for the pose covariance, pixels (default 0.25)")
     p.add_argument("--out", default=None, metavar="results.jsonl",

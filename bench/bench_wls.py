@@ -1,0 +1,132 @@
+"""WLS planar pose cost against N, beside EKF updates on the same data; covariance intersection consistency.
+
+1. Time of one WLS solve (``vision.wls.wls_pose``, with its covariance) for
+   N = 10 ... 10,000 correspondences (half points, half lines, noisy), and of
+   a batch EKF update on the same measurements (all 2N rows at once: an
+   O(N^3) innovation covariance; run up to N = 2,000) and a sequential EKF
+   (one row at a time, O(N)). Prints time / N.
+2. Covariance intersection against independent fusion: Monte Carlo NEES of
+   two 2-D estimates whose errors correlate (0 ... 0.9).
+
+    python bench/bench_wls.py [--reps 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+
+def _problem(rng, n):
+    from vision.wls import features
+
+    t, phi = np.array([1.5, -0.7]), 0.4
+    R = np.array([[math.cos(phi), math.sin(phi)], [-math.sin(phi), math.cos(phi)]])
+    k = n // 2
+    pts = rng.uniform(-10, 10, (k, 2))
+    pl = (pts - t) @ R.T + rng.normal(0, 0.02, (k, 2))
+    rho = rng.uniform(3, 10, n - k)
+    th = rng.uniform(-math.pi, math.pi, n - k)
+    rho_l = rho - (np.cos(th) * t[0] + np.sin(th) * t[1])
+    th_l = th - phi
+    neg = rho_l < 0
+    rho_l[neg], th_l[neg] = -rho_l[neg], th_l[neg] + math.pi
+    lines_l = np.column_stack([np.abs(rho_l) + rng.normal(0, 0.02, n - k), th_l + rng.normal(0, 0.002, n - k)])
+    return features(pts, pl, np.column_stack([rho, th]), lines_l), t, phi
+
+
+def _ekf_rows(F, z0):
+    """Measurement rows of the EKF: h(z) = R(phi) (f - E t), its Jacobian (2N, 3) at z0."""
+    from vision.wls import _E
+
+    E = _E(F)
+    t, phi = z0[:2], z0[2]
+    c, s = math.cos(phi), math.sin(phi)
+    R, dR = np.array([[c, s], [-s, c]]), np.array([[-s, c], [-c, -s]])
+    d = F.f_global - np.einsum("nij,j->ni", E, t)
+    h = d @ R.T
+    H = np.concatenate([-np.einsum("ij,njk->nik", R, E), (d @ dR.T)[:, :, None]], axis=2)
+    return (F.f_local - h).reshape(-1), H.reshape(-1, 3)
+
+
+def batch_ekf(F, z0, P0, sigma):
+    y, H = _ekf_rows(F, z0)
+    S = H @ P0 @ H.T + np.eye(len(y)) * sigma**2
+    K = P0 @ H.T @ np.linalg.inv(S)
+    return z0 + K @ y, (np.eye(3) - K @ H) @ P0
+
+
+def sequential_ekf(F, z0, P0, sigma):
+    y, H = _ekf_rows(F, z0)
+    z, P = z0.copy(), P0.copy()
+    for i in range(len(y)):  # rows as independent scalar measurements (linearised once)
+        h = H[i]
+        Ph = P @ h
+        k = Ph / (h @ Ph + sigma**2)
+        z = z + k * (y[i] - h @ (z - z0))
+        P = P - np.outer(k, Ph)
+    return z, P
+
+
+def main():
+    from vision.fusion import covariance_intersection, independent_fusion
+    from vision.wls import wls_pose
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=5)
+    a = ap.parse_args()
+    rng = np.random.default_rng(0)
+    print("N        WLS ms   WLS us/N   seq. EKF us/N   batch EKF us/N")
+    per_n = {}
+    for n in (10, 30, 100, 300, 1000, 3000, 10000):
+        F, t, phi = _problem(rng, n)
+        z0, P0 = np.array([t[0] + 0.05, t[1] - 0.05, phi + 0.01]), np.diag([0.1, 0.1, 0.02]) ** 2
+
+        def best(fn, reps=a.reps):
+            out = np.inf
+            for _ in range(reps):
+                t0 = time.perf_counter()
+                fn()
+                out = min(out, time.perf_counter() - t0)
+            return out
+
+        tw = best(lambda: wls_pose(F))
+        ts = best(lambda: sequential_ekf(F, z0, P0, 0.02), reps=1 if n > 1000 else a.reps)
+        tb = best(lambda: batch_ekf(F, z0, P0, 0.02), reps=1) if n <= 2000 else float("nan")
+        per_n[n] = tw / n
+        print(f"{n:6d} {1e3 * tw:9.3f} {1e6 * tw / n:9.2f} {1e6 * ts / n:14.2f} {1e6 * tb / n:16.2f}")
+    big = [v for k, v in per_n.items() if k >= 300]
+    print(f"WLS time / N, max / min over N = 10 ... 10,000: {max(per_n.values()) / min(per_n.values()):.2f}; "
+          f"over N >= 300: {max(big) / min(big):.2f} (target: flat within 2x); small N is the fixed "
+          "per-call cost (the quartic, the 3x3 covariance)")
+
+    print("\ncovariance intersection vs independent fusion: mean NEES of the fused 2-D estimate, 4000 trials "
+          "(consistent: <= the 95 % chi-square bound)")
+    from scipy.stats import chi2
+
+    trials = 4000
+    bound = chi2.ppf(0.975, 2 * trials) / trials
+    Pa = np.array([[1.0, 0.3], [0.3, 0.5]])
+    Pb = np.array([[0.4, -0.1], [-0.1, 1.2]])
+    La, Lb = np.linalg.cholesky(Pa), np.linalg.cholesky(Pb)
+    print(f"bound {bound:.3f}")
+    print("correlation   CI NEES   independent NEES")
+    for rho in (0.0, 0.3, 0.6, 0.9):
+        ci, nv = [], []
+        for _ in range(trials):
+            u = rng.normal(size=2)
+            v = rho * u + math.sqrt(1 - rho**2) * rng.normal(size=2)
+            xs, Ps = [La @ u, Lb @ v], [Pa, Pb]
+            for fuse, acc in ((covariance_intersection, ci), (independent_fusion, nv)):
+                x, P = fuse(xs, Ps)
+                acc.append(x @ np.linalg.solve(P, x))
+        m_ci, m_nv = np.mean(ci), np.mean(nv)
+        print(f"{rho:11.1f} {m_ci:9.3f} {'ok' if m_ci <= bound else 'NOT consistent':>3s}   {m_nv:9.3f} "
+              f"{'ok' if m_nv <= bound else 'NOT consistent'}")
+
+
+if __name__ == "__main__":
+    main()
