@@ -136,12 +136,12 @@ def test_noisy_wls_equals_brute_force_global_minimum_in_1000_trials(rng):
         r = wls_pose(F)
         phi_b, J_b, t_b = _brute_force(F)
         assert r.cost <= J_b * (1 + 1e-9) + 1e-12  # never above the brute-force minimum
-        if r.ambiguous:  # two minima within 1e-6 of each other: either is the global one
-            continue
+        if r.ambiguous:  # two minima within 1e-6 of each other: either is the global one (one point and one
+            continue    # line fit exactly both ways: a line's unified vector has no sign)
         worst_phi = max(worst_phi, abs(math.remainder(r.phi - phi_b, 2 * math.pi)))
         worst_t = max(worst_t, float(np.abs(r.t - t_b).max()))
         trials += 1
-    assert trials >= 950
+    assert trials >= 990  # noisy problems tie (almost) never
     assert worst_phi < 1e-9 and worst_t < 1e-9
 
 

@@ -204,8 +204,7 @@ def stationary_angles(Q: np.ndarray, p: np.ndarray) -> list[float]:
         if abs(r) < 1e-9:
             continue
         phi = math.atan2(r.imag, r.real)
-        for _ in range(4):  # Newton polish on dJ/dphi (the root finder gives ~1e-8; the full-residual
-            #                 Gauss-Newton of _polish finishes the job)
+        for _ in range(12):  # Newton polish on dJ/dphi (from a root off the unit circle it starts far)
             d2 = _d2J(phi, Q, p)
             if d2 == 0.0:
                 break
@@ -214,7 +213,8 @@ def stationary_angles(Q: np.ndarray, p: np.ndarray) -> list[float]:
             if abs(step) < 1e-15:
                 break
         phi = math.remainder(phi, 2 * math.pi)
-        if all(abs(math.remainder(phi - o, 2 * math.pi)) > 1e-9 for o in out):
+        if all(abs(math.remainder(phi - o, 2 * math.pi)) > 1e-6 for o in out):  # off-circle roots polish onto
+            #                                                                       a real one: keep it once
             out.append(phi)
     return out
 
