@@ -75,3 +75,26 @@ def test_rendered_measurements_path(renderer, spec, tmp_path):
                                   ["--scenario", "missing.yaml"]])
 def test_bad_track_arguments(tmp_path, argv, capsys):
     assert main(["track", "--out", str(tmp_path / "x")] + argv) == 2
+
+
+def test_dead_reckoning_odometry_feeds_the_filters(tmp_path):
+    """With odometry: dead-reckoning the filters predict with the follower's estimated (v2, w2) from
+    simulated wheels (slip, a mismatched terrain) and a biased gyro; tracking still holds."""
+    import csv
+
+    f = tmp_path / "dr.yaml"
+    f.write_text("name: dr\nduration: 8\nleader_v: 0.3\nleader_w_sin: {amplitude: 0.3, period: 8}\n"
+                 "odometry: dead-reckoning\nseed: 2\n")
+    sc = load_scenario(str(f))
+    assert sc.odometry == "dead-reckoning"
+    s = run_track(sc, tmp_path / "out", ("dukf",), plots=False)
+    rows = list(csv.DictReader((tmp_path / "out" / "steps.csv").open()))
+    used = np.array([float(r["w2_used"]) for r in rows[1:]])
+    cmd = np.array([float(r["w2"]) for r in rows[1:]])
+    assert np.abs(used - cmd).max() > 1e-3  # the inputs are estimates, not the commands
+    assert s["filters"]["dukf"]["rmse"]["e"] < 0.03 and s["filters"]["dukf"]["rmse"]["alpha"] < 0.01
+    f.write_text("odometry: wheels\n")
+    from markers.errors import UsageError
+
+    with pytest.raises(UsageError, match="odometry"):
+        load_scenario(str(f))

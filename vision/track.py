@@ -66,6 +66,11 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
     leader = np.array([sc.separation * math.cos(sc.bearing), sc.separation * math.sin(sc.bearing), 0.0])
     follower = np.zeros(3)
     fs, rows, ms = {}, [], {f: 0.0 for f in filters}
+    dr = sim = None
+    if sc.odometry == "dead-reckoning":  # the follower's inputs from its wheels and gyro, not its commands
+        from .dead_reckoning import A_CEMENT, DeadReckoning, WheelGyroSim
+
+        dr, sim = DeadReckoning(), WheelGyroSim(A_CEMENT * np.array([[1.0], [0.97], [0.85]]))
     raw = []
     outliers_sent = 0
     bar = None
@@ -97,7 +102,12 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
             d[1:] = wrap_angle(d[1:])
             if t > skip:
                 raw.append(d)
+        u_f = (v2, w2)
+        if dr is not None:
+            o = dr.step(*sim.sample(v2, w2, rng))
+            u_f = (o.v, o.w)
         row = {"t": t, **{f"true_{v}": val for v, val in zip(VARS, [*x_true, v1, w1])}, "v2": v2, "w2": w2,
+               "v2_used": u_f[0], "w2_used": u_f[1],
                **{f"meas_{v}": (float(z[i]) if z is not None else "") for i, v in enumerate(VARS[:3])}}
         for name in filters:
             t0 = time.perf_counter()
@@ -106,7 +116,7 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
                     continue
                 fs[name] = make_filter(name, z, cfg)
             else:
-                fs[name].predict((v2, w2), dt)
+                fs[name].predict(u_f, dt)
                 fs[name].update(z, R)
             ms[name] += time.perf_counter() - t0
             f = fs[name]

@@ -19,6 +19,7 @@ A scenario file (YAML) gives the same fields::
     noise: {e: 0.003, alpha: 0.001, theta: 0.003}   # synthetic measurement std (m, rad, rad)
     dropout: 0.0
     outliers: 0.0
+    odometry: true            # or dead-reckoning: the filters get (v2, w2) from simulated wheels + gyro
     seed: 0
 """
 
@@ -46,6 +47,7 @@ class Scenario:
     noise: tuple = (0.003, 0.001, 0.003)
     dropout: float = 0.0
     outliers: float = 0.0
+    odometry: str = "true"  # "true": filters get the follower's commanded (v2, w2); "dead-reckoning": estimated
     seed: int = 0
 
     def leader_vw(self, t: float) -> tuple[float, float]:
@@ -96,6 +98,8 @@ def load_scenario(name_or_path: str) -> Scenario:
                 kw[k] = float(d[k])
         if "seed" in d:
             kw["seed"] = int(d["seed"])
+        if "odometry" in d:
+            kw["odometry"] = "true" if d["odometry"] is True else str(d["odometry"])
         if "leader" in d:
             kw["pieces"] = tuple((float(t), float(v), float(w)) for t, v, w in d["leader"])
         if "leader_w_sin" in d:
@@ -112,6 +116,8 @@ def load_scenario(name_or_path: str) -> Scenario:
     except (TypeError, ValueError, KeyError) as e:
         raise UsageError(f"scenario {p}: bad field ({e})") from None
     sc = Scenario(**kw)
+    if sc.odometry not in ("true", "dead-reckoning"):
+        raise UsageError(f"scenario {p}: odometry must be true or dead-reckoning, got {sc.odometry!r}")
     if not (sc.duration > 0 and sc.camera_rate > 0 and 0 <= sc.dropout < 1 and 0 <= sc.outliers < 1):
         raise UsageError(f"scenario {p}: duration and camera_rate must be > 0, dropout and outliers in [0, 1)")
     return sc
