@@ -21,11 +21,17 @@ class RenderedSource:
     """``source(t, leader, follower, x_true, rng) -> (z, R)`` from rendered frames.
 
     ``R`` is the pose stage's planar covariance (sized per frame), with a
-    small floor; ``(None, None)`` when no face of the leader is found.
+    small floor; ``(None, None)`` when no face of the leader is found. The
+    corner noise behind it is ``corner_sigma_px`` when given, else (default)
+    the pose solve's own residual estimate per frame: on the standard scenario
+    that gives the filters the measurement weights that smooth best (filtered
+    / raw alpha12 0.49 against 0.56 with a fixed 0.25 px and 0.92 with 0.5 px,
+    10 s rendered runs).
     """
 
     def __init__(self, renderer, camera: CameraModel, spec: StructureSpec, robot_id: int = 0,
-                 effects: Effects | None = None, solver: str = "lowe", corner_sigma_px: float = 0.25):
+                 effects: Effects | None = None, solver: str = "lowe", corner_sigma_px: float | None = None,
+                 save_dir=None):
         self.r, self.cam, self.spec, self.robot_id = renderer, camera, spec, robot_id
         self.fx = effects if effects is not None else Effects(noise_sigma=2.0, blur_sigma=0.5)
         self.reg = Registry(spec)
@@ -33,12 +39,22 @@ class RenderedSource:
         self.solver, self.sigma = solver, corner_sigma_px
         self.T_prev = None
         self.frames = self.found = 0
+        self.save_dir = None
+        if save_dir is not None:  # every rendered frame as <t seconds>.png: a folder `fidtrack live` can run on
+            from pathlib import Path
+
+            self.save_dir = Path(save_dir)
+            self.save_dir.mkdir(parents=True, exist_ok=True)
 
     def __call__(self, t, leader, follower, x_true, rng):
         world = World(robots=(Robot(self.robot_id, planar_T(*leader), self.spec),),
                       T_W_follower=planar_T(*follower))
         fr = self.r.render(world, self.fx, rng)
         self.frames += 1
+        if self.save_dir is not None:
+            import cv2
+
+            cv2.imwrite(str(self.save_dir / f"{t:015.9f}.png"), fr.image[:, :, ::-1])
         obs = [o for o in group_faces(self.det.detect(fr.image[:, :, ::-1]).faces, self.reg, self.cam)
                if o.robot_id == self.robot_id and o.faces]
         if not obs:

@@ -18,6 +18,7 @@ COMMANDS = {
     "pra-curves": ("pra_curves_cmd", "Monte-Carlo convergence curves of PRA beside Lowe"),
     "eval": ("eval_cmd", "render-and-detect evaluation of every pose solver over the envelope"),
     "track": ("track_cmd", "leader-follower tracking: DUKF, joint UKF and EKF on the same measurements"),
+    "live": ("live_cmd", "detect, solve and track on a camera, a video, an image folder or the renderer"),
     "demo": ("demo_cmd", "run the main job on the embedded default and write a report"),
 }
 

@@ -14,6 +14,8 @@ def add_arguments(p):
     p.add_argument("--dropout", type=float, default=None, help="fraction of frames dropped (overrides the scenario)")
     p.add_argument("--outliers", type=float, default=None, help="fraction of gross outliers (overrides)")
     p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--save-frames", default=None, metavar="DIR",
+                   help="with --measurements render: keep every rendered frame as DIR/<t seconds>.png")
     p.add_argument("--out", required=True, metavar="DIR")
 
 
@@ -34,6 +36,8 @@ def run(args) -> int:
         raise UsageError(f"unknown --filter {args.filter!r}; use dukf, ukf, ekf or all")
     if args.measurements not in ("synthetic", "render"):
         raise UsageError("--measurements must be synthetic or render")
+    if args.save_frames and args.measurements != "render":
+        raise UsageError("--save-frames needs --measurements render")
     source, renderer = None, None
     if args.measurements == "render":
         from markers.structure import load_structure
@@ -43,7 +47,7 @@ def run(args) -> int:
 
         cam = CameraModel.default()
         renderer = SceneRenderer(cam)
-        source = RenderedSource(renderer, cam, load_structure())
+        source = RenderedSource(renderer, cam, load_structure(), save_dir=args.save_frames)
     try:
         s = run_track(sc, args.out, filters, source=source, closed_loop=args.closed_loop,
                       progress=sys.stderr.isatty())
