@@ -8,7 +8,7 @@ turns the true poses into ``(z, R)`` (synthetic, or rendered by
 :mod:`render.measure`: render -> detect -> pose -> planar, the code path of
 real frames); dropouts and gross outliers are applied; every filter predicts
 with the follower's (v2, w2) and updates. Writes ``steps.csv``,
-``summary.json`` and PNG plots.
+``summary.json`` and PNG plots (estimates, errors, trajectory).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
     n = int(round(sc.duration * sc.camera_rate))
     leader = np.array([sc.separation * math.cos(sc.bearing), sc.separation * math.sin(sc.bearing), 0.0])
     follower = np.zeros(3)
-    fs, rows, ms = {}, [], {f: 0.0 for f in filters}
+    fs, rows, ms, steps = {}, [], {f: 0.0 for f in filters}, {f: 0 for f in filters}
     dr = sim = None
     if sc.odometry == "dead-reckoning":  # the follower's inputs from its wheels and gyro, not its commands
         from .dead_reckoning import A_CEMENT, DeadReckoning, WheelGyroSim
@@ -106,19 +106,22 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
         if dr is not None:
             o = dr.step(*sim.sample(v2, w2, rng))
             u_f = (o.v, o.w)
-        row = {"t": t, **{f"true_{v}": val for v, val in zip(VARS, [*x_true, v1, w1])}, "v2": v2, "w2": w2,
+        row = {"t": t, "leader_X": leader[0], "leader_Y": leader[1], "follower_X": follower[0],
+               "follower_Y": follower[1], "follower_yaw": follower[2],
+               **{f"true_{v}": val for v, val in zip(VARS, [*x_true, v1, w1])}, "v2": v2, "w2": w2,
                "v2_used": u_f[0], "w2_used": u_f[1],
                **{f"meas_{v}": (float(z[i]) if z is not None else "") for i, v in enumerate(VARS[:3])}}
         for name in filters:
-            t0 = time.perf_counter()
             if name not in fs:
                 if z is None:
                     continue
                 fs[name] = make_filter(name, z, cfg)
             else:
+                t0 = time.perf_counter()  # the step only (predict + update), not the filter's construction
                 fs[name].predict(u_f, dt)
                 fs[name].update(z, R)
-            ms[name] += time.perf_counter() - t0
+                ms[name] += time.perf_counter() - t0
+                steps[name] += 1
             f = fs[name]
             for i, v in enumerate(VARS):
                 row[f"{name}_{v}"] = float(f.x[i]) if i < 3 else float(f.w[i - 3])
@@ -136,7 +139,8 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    summary = _summary(sc, rows, filters, fs, ms, raw, outliers_sent, skip, closed_loop)
+    summary = _summary(sc, rows, filters, fs, {f: ms[f] / max(steps[f], 1) for f in filters}, raw, outliers_sent,
+                       skip, closed_loop)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     if plots:
         _plots(out, rows, filters)
@@ -171,7 +175,7 @@ def _summary(sc, rows, filters, fs, ms, raw, outliers_sent, skip, closed_loop):
             "converge_s": {"v1": _converge_time(ts, errs["v1"], 0.03), "w1": _converge_time(ts, errs["w1"], 0.05)},
             "recovery_s_w1": [_converge_time(ts, errs["w1"], 0.05, t0=tc) for tc in sc.change_times()],
             "gated": fs[name].gated, "relocks": fs[name].relocks, "updates": fs[name].updates,
-            "ms_per_step": 1000 * ms[name] / len(rows),
+            "ms_per_step": 1000 * ms[name],
         }
     if closed_loop:
         e = np.array([r["true_e"] for r in rows])
@@ -218,4 +222,21 @@ def _plots(out: Path, rows, filters) -> None:
     axes[-1].set_xlabel("t (s)")
     fig.tight_layout()
     fig.savefig(out / "errors.png", dpi=100)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.plot([r["leader_X"] for r in rows], [r["leader_Y"] for r in rows], "-", lw=2, label="leader")
+    ax.plot([r["follower_X"] for r in rows], [r["follower_Y"] for r in rows], "--", lw=2, label="follower")
+    f0 = filters[0] if filters else None
+    if f0 and f"{f0}_e" in rows[-1]:  # the leader where the first filter puts it, seen from the true follower
+        est = [(r["follower_X"] + r[f"{f0}_e"] * math.cos(r["follower_yaw"] + r[f"{f0}_alpha"]),
+                r["follower_Y"] + r[f"{f0}_e"] * math.sin(r["follower_yaw"] + r[f"{f0}_alpha"]))
+               for r in rows if f"{f0}_e" in r]
+        ax.plot(*zip(*est), ".", ms=2, label=f"leader from the {f0} estimate")
+    ax.set_aspect("equal")
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "trajectory.png", dpi=100)
     plt.close(fig)
