@@ -45,11 +45,16 @@ def test_track_writes_csv_summary_and_plots(tmp_path, capsys):
     assert (out / "estimates.png").stat().st_size > 10_000 and (out / "errors.png").exists()
 
 
-def test_dropouts_and_outliers_are_counted(tmp_path):
-    s = run_track(NAMED["standard"].with_(dropout=0.2, outliers=0.02, seed=3), tmp_path, plots=False)
+def test_dropouts_and_outliers_are_counted_and_cost_little(tmp_path):
+    """20 % of frames dropped and 2 % gross outliers: the outliers are gated (and counted) and every RMSE
+    stays within 1.5x the clean run's."""
+    clean = run_track(NAMED["standard"].with_(seed=3), tmp_path / "clean", plots=False)
+    s = run_track(NAMED["standard"].with_(dropout=0.2, outliers=0.02, seed=3), tmp_path / "bad", plots=False)
     assert s["outliers_sent"] > 5
-    for v in s["filters"].values():
+    for name, v in s["filters"].items():
         assert v["gated"] >= 0.8 * s["outliers_sent"]
+        for var, r in v["rmse"].items():
+            assert r <= 1.5 * clean["filters"][name]["rmse"][var], (name, var)
 
 
 def test_closed_loop_formation_from_estimates(tmp_path):

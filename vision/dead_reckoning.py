@@ -90,8 +90,8 @@ class DeadReckoning:
     def step(self, u_right: float, u_left: float, gyro_w: float | None) -> Odometry:
         """Add one sample (side speeds in m/s, gyro yaw rate in rad/s or None) and return the estimate."""
         vals = (u_right, u_left) + (() if gyro_w is None else (gyro_w,))
-        if not np.all(np.isfinite(vals)):
-            raise GeometryError("dead reckoning: side speeds and gyro rate must be finite")
+        if not np.all(np.isfinite(vals)) or np.any(np.abs(vals) > 100):
+            raise GeometryError("dead reckoning: side speeds (m/s) and gyro rate (rad/s) must be finite, within 100")
         _, v_fwd, w_model = body_velocity(self.A, u_right, u_left)
         self.buf.append((v_fwd, w_model, np.nan if gyro_w is None else float(gyro_w)))
         a = np.array(self.buf)

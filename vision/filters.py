@@ -99,13 +99,15 @@ def _sane(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:
         raise FilterError("filter covariance became NaN or inf")
     P = (P + P.T) * 0.5
     d = P.diagonal()
-    if d.min() > 1e3 * floor:  # the common case, checked by one Cholesky factorisation
+    if d.min() > 1e3 * floor and d.max() < 1e12:  # the common case, checked by one Cholesky factorisation
         try:
             np.linalg.cholesky(P - floor * np.eye(len(P)))
             return P
         except np.linalg.LinAlgError:
             pass
     w, V = np.linalg.eigh(P)
+    if w.max() > 1e12:
+        raise FilterError(f"filter covariance diverged (largest eigenvalue {w.max():.3g})")
     if w.min() < -1e-6 * max(w.max(), 1e-12):
         raise FilterError(f"filter covariance lost positive definiteness (eigenvalue {w.min():.3g})")
     if w.min() < floor:
@@ -194,9 +196,19 @@ class RelativeFilter:
         self._init(np.asarray(x0, float))
 
     def predict(self, u, dt: float) -> None:
+        """Propagate over ``dt`` seconds (finite, >= 0) with the follower's inputs ``u = (v2, w2)`` (finite)."""
+        u = np.asarray(u, float)
+        if u.shape != (2,) or not np.all(np.isfinite(u)) or np.any(np.abs(u) > 100):
+            raise FilterError(f"{self.name}: the follower's input must be finite (v2, w2) within 100 m/s, "
+                              f"100 rad/s, got {u!r}")
+        dt = float(dt)
+        if not (math.isfinite(dt) and 0 <= dt <= 3600):
+            raise FilterError(f"{self.name}: the time step must be in [0, 3600] s, got {dt}")
+        if dt == 0.0:
+            return
         try:
-            self._predict(np.asarray(u, float), float(dt))
-        except np.linalg.LinAlgError as e:
+            self._predict(u, dt)
+        except (np.linalg.LinAlgError, ValueError, ArithmeticError) as e:
             raise FilterError(f"{self.name}: prediction failed ({e})") from None
 
     def update(self, z, R) -> bool:
@@ -207,6 +219,12 @@ class RelativeFilter:
         R = np.asarray(R, float)
         if z.shape != (3,) or R.shape != (3, 3) or not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
             raise FilterError(f"{self.name}: a measurement needs finite z (3,) and R (3, 3)")
+        if np.any(np.abs(z) > 1e6) or np.any(np.abs(R) > 1e12):
+            raise FilterError(f"{self.name}: measurement out of any physical range (|z| > 1e6 or |R| > 1e12)")
+        try:
+            np.linalg.cholesky((R + R.T) / 2)
+        except np.linalg.LinAlgError:
+            raise FilterError(f"{self.name}: the measurement covariance R must be positive definite") from None
         try:
             ok = self._update(z, R)
             if not ok and self._rejected_in_row + 1 >= self.cfg.max_rejected_in_row:
@@ -217,7 +235,7 @@ class RelativeFilter:
                 ok = self._update(z, R)
                 self._gate = gate
                 self.relocks += 1
-        except np.linalg.LinAlgError as e:
+        except (np.linalg.LinAlgError, ValueError, ArithmeticError) as e:
             raise FilterError(f"{self.name}: update failed ({e})") from None
         if ok:
             self.updates += 1

@@ -27,11 +27,13 @@ def _check(x, P, n=None):
         raise GeometryError(f"an estimate needs x (n,) and P (n, n) of one size; got {x.shape} and {P.shape}")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
         raise GeometryError("an estimate contains NaN or inf")
-    try:
-        np.linalg.cholesky((P + P.T) / 2)
-    except np.linalg.LinAlgError:
-        raise GeometryError("a covariance is not positive definite") from None
-    return x, (P + P.T) / 2
+    if np.abs(x).max(initial=0) > 1e12 or np.abs(P).max(initial=0) > 1e12:
+        raise GeometryError("an estimate is beyond 1e12: rescale the problem")
+    P = (P + P.T) / 2
+    w = np.linalg.eigvalsh(P) if len(x) else np.ones(1)
+    if w.min() <= 1e-12 * max(w.max(), 1e-300) or w.min() <= 0:
+        raise GeometryError("a covariance is not (numerically) positive definite")
+    return x, P
 
 
 def _offset(x, ref, angles):
@@ -76,7 +78,7 @@ def covariance_intersection(xs, Ps, criterion: str = "trace", angles=()) -> tupl
     x, P = _check(xs[0], Ps[0])
     for xi, Pi in zip(xs[1:], Ps[1:]):
         x, P, _ = ci_pair(x, P, xi, Pi, criterion, angles)
-    return x, P
+    return _check(x, P)  # the fused estimate is itself a valid one (or the inputs were too ill-conditioned)
 
 
 def independent_fusion(xs, Ps, angles=()) -> tuple[np.ndarray, np.ndarray]:

@@ -79,6 +79,11 @@ def load_image(path: str | Path) -> np.ndarray:
     return decode_image(data, path.name)
 
 
+def _as_float32(a: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore", invalid="ignore"):  # out-of-range values become inf: refused below
+        return a.astype(np.float32)
+
+
 def to_gray8(img: np.ndarray) -> np.ndarray:
     """Grey uint8 view of a grey/colour, 8/16-bit or float image.
 
@@ -89,6 +94,8 @@ def to_gray8(img: np.ndarray) -> np.ndarray:
     import cv2
 
     a = np.asarray(img)
+    if a.ndim == 3 and a.shape[2] in (3, 4) and a.dtype not in (np.uint8, np.uint16, np.float32):
+        a = a.astype(np.uint8) * 255 if a.dtype == bool else _as_float32(a)  # what cvtColor accepts
     if a.ndim == 3:
         if a.shape[2] == 1:
             a = a[:, :, 0]
@@ -106,7 +113,7 @@ def to_gray8(img: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(a)
     if a.dtype == bool:
         return a.astype(np.uint8) * 255
-    f = a.astype(np.float32)
+    f = _as_float32(a)
     if not np.all(np.isfinite(f)):
         raise ImageError("image has NaN or inf pixels")
     lo, hi = np.percentile(f, [0.1, 99.9])

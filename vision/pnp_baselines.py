@@ -48,13 +48,16 @@ def opencv_pnp(object_pts, image_xy, method: str = "sqpnp", A: np.ndarray | None
         rv, _ = cv2.Rodrigues(np.asarray(T_init)[:3, :3])
         kw = dict(useExtrinsicGuess=True, rvec=rv.copy(), tvec=np.asarray(T_init)[:3, 3].reshape(3, 1).copy())
     if method == "iterative":
-        if T_init is None:
-            ok, rv, tv = cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
-        else:
-            ok, rv, tv = cv2.solvePnP(P, uv, K, None, kw["rvec"], kw["tvec"], True, cv2.SOLVEPNP_ITERATIVE)
-        if ok:  # OpenCV's LM stops early (~1e-6 rad); run it on to convergence with strict criteria
-            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)
-            rv, tv = cv2.solvePnPRefineLM(P, uv, K, None, rv, tv, crit)
+        try:
+            if T_init is None:
+                ok, rv, tv = cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
+            else:
+                ok, rv, tv = cv2.solvePnP(P, uv, K, None, kw["rvec"], kw["tvec"], True, cv2.SOLVEPNP_ITERATIVE)
+            if ok:  # OpenCV's LM stops early (~1e-6 rad); run it on to convergence with strict criteria
+                crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)
+                rv, tv = cv2.solvePnPRefineLM(P, uv, K, None, rv, tv, crit)
+        except cv2.error as e:
+            raise GeometryError(f"solvePnP iterative failed: {str(e).strip().splitlines()[-1]}") from None
         sols = [(rv, tv)] if ok else []
     else:
         try:
@@ -66,6 +69,8 @@ def opencv_pnp(object_pts, image_xy, method: str = "sqpnp", A: np.ndarray | None
         raise GeometryError(f"solvePnP {method} found no solution")
     scored = []
     for rv, tv in sols:
+        if not (np.all(np.isfinite(rv)) and np.all(np.isfinite(tv))):
+            continue
         T = _T(rv, tv)
         try:
             r, J = residuals_and_jacobian(T, P, x, A)

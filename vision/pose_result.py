@@ -85,6 +85,9 @@ def check_correspondences(object_pts, rays) -> tuple[np.ndarray, np.ndarray]:
         raise GeometryError(f"need at least 4 correspondences, got {len(P)}")
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(x))):
         raise GeometryError("correspondences contain NaN or inf")
+    if np.abs(P).max() > 1e6 or np.abs(x).max() > 1e6:
+        raise GeometryError("correspondences beyond any physical range (model points over 1e6 m, or image rays "
+                            "over 1e6: points at the horizon)")
     c = P - P.mean(0)
     s = np.linalg.svd(c, compute_uv=False)
     scale = max(s[0], 1e-300)

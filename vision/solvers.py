@@ -101,11 +101,16 @@ def solve_normalised(object_pts, xy, A: np.ndarray, solver: str = DEFAULT_SOLVER
         raise GeometryError(f"unknown pose solver {solver!r}; use one of {', '.join(SOLVERS)}")
     P, xy = check_correspondences(object_pts, xy)
     if solver == "pra":
-        return pra(P, xy, T_init=T_init, A=A, sigma_px=sigma_px, T_true=T_true, check=False, **kw)
-    if solver == "lowe":
+        r = pra(P, xy, T_init=T_init, A=A, sigma_px=sigma_px, T_true=T_true, check=False, **kw)
+    elif solver == "lowe":
         start = T_init if T_init is not None else lowe_start(P, xy, A)
-        return lowe(P, xy, start, A=A, sigma_px=sigma_px, T_true=T_true, check=False, **kw)
-    return opencv_pnp(P, xy, solver, A=A, T_init=T_init, sigma_px=sigma_px)
+        r = lowe(P, xy, start, A=A, sigma_px=sigma_px, T_true=T_true, check=False, **kw)
+    else:
+        r = opencv_pnp(P, xy, solver, A=A, T_init=T_init, sigma_px=sigma_px)
+    T = r.T_cam_obj
+    if not (np.all(np.isfinite(T)) and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6)):
+        raise GeometryError(f"{solver}: no valid pose for these correspondences (numerically degenerate)")
+    return r
 
 
 def solve_pose(object_pts, corners_px, camera: CameraModel, solver: str = DEFAULT_SOLVER, T_init=None,

@@ -92,11 +92,11 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
         else:
             v2, w2 = 0.0, 0.0
         z, R = source(t, leader, follower, x_true, rng)
-        if z is not None and rng.random() < sc.outliers:
-            z = z + np.array([0.3, 0.25, 0.9]) * rng.choice([-1, 1], 3)  # a wrong face pose, say
-            outliers_sent += 1
         if z is not None and rng.random() < sc.dropout:
             z = None
+        if z is not None and rng.random() < sc.outliers:  # counted only when it reaches the filters
+            z = z + np.array([0.3, 0.25, 0.9]) * rng.choice([-1, 1], 3)  # a wrong face pose, say
+            outliers_sent += 1
         if z is not None:
             d = z - x_true
             d[1:] = wrap_angle(d[1:])

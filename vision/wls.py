@@ -338,12 +338,22 @@ def wls_pose(F: Features, phi_pred: float | None = None, robust: bool = False, m
         raise GeometryError("WLS: features or weights contain NaN or inf")
     if np.any(np.asarray(F.weights) <= 0):
         raise GeometryError("WLS: weights must be positive")
+    if max(np.abs(fg).max(initial=0), np.abs(fl).max(initial=0)) > 1e9 or np.max(F.weights, initial=0) > 1e15:
+        raise GeometryError("WLS: features beyond 1e9 (or weights beyond 1e15): rescale the problem")
     n_constraints = 2 * int((~F.is_line).sum()) + int(F.is_line.sum())
     if n_constraints < 3:
         raise GeometryError(f"WLS: {n_constraints} scalar constraints for 3 unknowns: give at least two points, "
                             "or a point and a line, or three lines")
     if F.is_line.any() and np.any(np.linalg.norm(fg[F.is_line], axis=1) <= 0):
         raise GeometryError("WLS: a global line through the origin has no unified vector")
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            return _wls(F, phi_pred, robust, max_robust_iter, window_refit, tie_rtol)
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
+        raise GeometryError(f"WLS: numerically degenerate configuration ({e})") from None
+
+
+def _wls(F, phi_pred, robust, max_robust_iter, window_refit, tie_rtol) -> WLSResult:
     E = _E(F)
     w = np.asarray(F.weights, float).copy()
     t, phi, J, minima, amb = _solve_once(F, w, E, phi_pred, tie_rtol)
@@ -372,5 +382,7 @@ def wls_pose(F: Features, phi_pred: float | None = None, robust: bool = False, m
                     w = w_ref
                 except GeometryError:
                     pass  # the window alone does not determine the pose: keep the reweighted answer
+    if not (np.all(np.isfinite(t)) and math.isfinite(phi) and math.isfinite(J)):
+        raise GeometryError("WLS: no finite solution (numerically degenerate configuration)")
     return WLSResult(t=t, phi=phi, cost=J, covariance=covariance(F, t, phi, w, E), minima=minima, ambiguous=amb,
                      iterations=it, weights=w)
