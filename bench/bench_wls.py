@@ -80,7 +80,7 @@ def main():
     a = ap.parse_args()
     rng = np.random.default_rng(0)
     print("N        WLS ms   WLS us/N   seq. EKF us/N   batch EKF us/N")
-    per_n = {}
+    per_n, abs_t = {}, {}
     for n in (10, 30, 100, 300, 1000, 3000, 10000):
         F, t, phi = _problem(rng, n)
         z0, P0 = np.array([t[0] + 0.05, t[1] - 0.05, phi + 0.01]), np.diag([0.1, 0.1, 0.02]) ** 2
@@ -97,11 +97,15 @@ def main():
         ts = best(lambda: sequential_ekf(F, z0, P0, 0.02), reps=1 if n > 1000 else a.reps)
         tb = best(lambda: batch_ekf(F, z0, P0, 0.02), reps=1) if n <= 2000 else float("nan")
         per_n[n] = tw / n
+        abs_t[n] = tw
         print(f"{n:6d} {1e3 * tw:9.3f} {1e6 * tw / n:9.2f} {1e6 * ts / n:14.2f} {1e6 * tb / n:16.2f}")
     big = [v for k, v in per_n.items() if k >= 300]
+    marg = [(abs_t[k] - abs_t[10]) / (k - 10) for k in abs_t if k >= 100]
     print(f"WLS time / N, max / min over N = 10 ... 10,000: {max(per_n.values()) / min(per_n.values()):.2f}; "
           f"over N >= 300: {max(big) / min(big):.2f} (target: flat within 2x); small N is the fixed "
           "per-call cost (the quartic, the 3x3 covariance)")
+    print(f"WLS marginal cost per correspondence, (t(N) - t(10)) / (N - 10) for N = 100 ... 10,000: "
+          f"{1e6 * min(marg):.2f} ... {1e6 * max(marg):.2f} us, max / min {max(marg) / min(marg):.2f}")
 
     print("\ncovariance intersection vs independent fusion: mean NEES of the fused 2-D estimate, 4000 trials "
           "(consistent: <= the 95 % chi-square bound)")

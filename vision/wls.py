@@ -174,13 +174,16 @@ def _reduced(F: Features, w: np.ndarray, E: np.ndarray):
 
 def _dJ(phi, Q, p):
     c, s = math.cos(phi), math.sin(phi)
-    return 2 * (Q[0, 1] * (c * c - s * s) + (Q[1, 1] - Q[0, 0]) * s * c + p[0] * s - p[1] * c)
+    return 2 * (Q[0][1] * (c * c - s * s) + (Q[1][1] - Q[0][0]) * s * c + p[0] * s - p[1] * c)
 
 
 def _d2J(phi, Q, p):
-    g = np.array([math.cos(phi), math.sin(phi)])
-    gp = np.array([-g[1], g[0]])
-    return 2 * float(-g @ Q @ g + gp @ Q @ gp + p @ g)
+    """``2 (-g^T Q g + g'^T Q g' + p^T g)``, ``g = (cos, sin)``, ``g' = (-sin, cos)``; scalar code (hot loop)."""
+    c, s = math.cos(phi), math.sin(phi)
+    q00, q01, q11 = Q[0][0], Q[0][1], Q[1][1]
+    gQg = q00 * c * c + 2 * q01 * c * s + q11 * s * s
+    pQp = q00 * s * s - 2 * q01 * s * c + q11 * c * c
+    return 2 * (pQp - gQg + p[0] * c + p[1] * s)
 
 
 def stationary_angles(Q: np.ndarray, p: np.ndarray) -> list[float]:
@@ -190,7 +193,8 @@ def stationary_angles(Q: np.ndarray, p: np.ndarray) -> list[float]:
     ``C = -p2``, ``D = p1``; times ``2 z^2``:
     ``(A - iB) z^4 + (C - iD) z^3 + (C + iD) z + (A + iB) = 0``.
     """
-    A, B, C, D = Q[0, 1], (Q[1, 1] - Q[0, 0]) / 2, -p[1], p[0]
+    Q, p = np.asarray(Q, float).tolist(), np.asarray(p, float).tolist()  # Python floats for the scalar loop
+    A, B, C, D = Q[0][1], (Q[1][1] - Q[0][0]) / 2, -p[1], p[0]
     coef = np.array([A - 1j * B, C - 1j * D, 0.0, C + 1j * D, A + 1j * B])
     scale = np.abs(coef).max()
     if scale <= 1e-300:
@@ -225,7 +229,8 @@ def _solve_once(F: Features, w: np.ndarray, E: np.ndarray, phi_pred, tie_rtol):
     if abs(Q[0, 1]) + abs(Q[1, 1] - Q[0, 0]) / 2 + np.abs(p).sum() <= 1e-12 * max(scale, float(w.sum())):
         raise GeometryError("WLS: the rotation is undetermined (J does not depend on phi: a single point, "
                             "or features all at the origin)")
-    cands = [phi for phi in stationary_angles(Q, p) if _d2J(phi, Q, p) > 0]
+    Ql, pl = Q.tolist(), p.tolist()
+    cands = [phi for phi in stationary_angles(Q, p) if _d2J(phi, Ql, pl) > 0]
     if not cands:
         raise GeometryError("WLS: no minimum of J(phi) found")
 
@@ -298,14 +303,14 @@ def covariance(F: Features, t, phi: float, w: np.ndarray, E: np.ndarray | None =
     wsum = float(w.sum())
     Pr = np.einsum("n,na,nb->ab", w, r, r) / wsum         # eq. 38
     dg_dr = 2 * w[:, None, None] * np.transpose(Jn, (0, 2, 1))   # (N, 3, 2)
-    L = np.einsum("nia,ab,njb->ij", dg_dr, Pr, dg_dr, optimize=True)     # eq. 35
+    L = np.einsum("nia,nja->ij", dg_dr @ Pr, dg_dr)       # eq. 35
     if F.cov_local is not None:                            # eq. 37: dg/df' = 2 w J^T
-        L = L + np.einsum("nia,nab,njb->ij", dg_dr, F.cov_local, dg_dr, optimize=True)
+        L = L + np.einsum("nia,nja->ij", dg_dr @ F.cov_local, dg_dr)
     if F.cov_global is not None:                           # eq. 36: dg/df = 2 w (-J^T R + [0; 0; -(R'^T r)^T])
         dg_df = -np.einsum("nai,ab->nib", Jn, R)
         dg_df[:, 2, :] -= r @ dR
         dg_df *= 2 * w[:, None, None]
-        L = L + np.einsum("nia,nab,njb->ij", dg_df, F.cov_global, dg_df, optimize=True)
+        L = L + np.einsum("nia,nja->ij", dg_df @ F.cov_global, dg_df)
     try:
         Hi = np.linalg.inv(H)
     except np.linalg.LinAlgError:
