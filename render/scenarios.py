@@ -51,18 +51,22 @@ def _cam_xy(camera: CameraModel) -> tuple[float, float, float]:
     return T[0, 3], T[1, 3], math.atan2(fwd[1], fwd[0])
 
 
-def envelope_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
-    rng = np.random.default_rng([seed, i])
-    db, hb = i % (len(DIST_EDGES) - 1), (i // (len(DIST_EDGES) - 1)) % (len(HEAD_EDGES) - 1)
-    d = rng.uniform(DIST_EDGES[db], DIST_EDGES[db + 1])
-    theta = rng.uniform(HEAD_EDGES[hb], HEAD_EDGES[hb + 1])
+def _one_leader(rng, d: float, theta: float, camera: CameraModel, spec: StructureSpec, name: str) -> World:
+    """One leader at distance ``d`` and heading ``theta``, at a bearing drawn so the whole structure is in view."""
     R = spec.face_width / (2 * math.sin(math.pi / spec.sides))
     bmax = max(_half_fov(camera) - math.atan2(R * 1.15, d), 0.0)
     b = rng.uniform(-bmax, bmax)
     cx, cy, cyaw = _cam_xy(camera)
     x, y = cx + d * math.cos(cyaw + b), cy + d * math.sin(cyaw + b)
-    return World(robots=(Robot(robot_id=spec.robot_ids[0], T_W_B=planar_T(x, y, theta), spec=spec),),
-                 name=f"envelope_{i:06d}")
+    return World(robots=(Robot(robot_id=spec.robot_ids[0], T_W_B=planar_T(x, y, theta), spec=spec),), name=name)
+
+
+def envelope_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
+    rng = np.random.default_rng([seed, i])
+    db, hb = i % (len(DIST_EDGES) - 1), (i // (len(DIST_EDGES) - 1)) % (len(HEAD_EDGES) - 1)
+    d = rng.uniform(DIST_EDGES[db], DIST_EDGES[db + 1])
+    theta = rng.uniform(HEAD_EDGES[hb], HEAD_EDGES[hb + 1])
+    return _one_leader(rng, d, theta, camera, spec, f"envelope_{i:06d}")
 
 
 def side_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
@@ -70,13 +74,7 @@ def side_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> W
     db = i % (len(DIST_EDGES) - 1)
     d = rng.uniform(DIST_EDGES[db], DIST_EDGES[db + 1])
     theta = math.radians(rng.uniform(*SIDE_HEADING_DEG)) * (1 if (i // (len(DIST_EDGES) - 1)) % 2 else -1)
-    R = spec.face_width / (2 * math.sin(math.pi / spec.sides))
-    bmax = max(_half_fov(camera) - math.atan2(R * 1.15, d), 0.0)
-    b = rng.uniform(-bmax, bmax)
-    cx, cy, cyaw = _cam_xy(camera)
-    x, y = cx + d * math.cos(cyaw + b), cy + d * math.sin(cyaw + b)
-    return World(robots=(Robot(robot_id=spec.robot_ids[0], T_W_B=planar_T(x, y, theta), spec=spec),),
-                 name=f"side_{i:06d}")
+    return _one_leader(rng, d, theta, camera, spec, f"side_{i:06d}")
 
 
 def card_rotation(face_dir: float) -> np.ndarray:

@@ -5,7 +5,7 @@ default camera and structure; the leader at a distance bin from the camera,
 relative heading uniform in +-60 deg, bearing within +-0.15 rad; the faces
 that face the camera (view angle <= 65 deg) and project inside the image;
 Gaussian pixel noise on the corners. Two starts: **cold** (PRA's documented
-weak-perspective start, Lowe's planar IPPE start; nothing from earlier
+weak-perspective start, Lowe's default start, SQPnP; nothing from earlier
 frames) and **warm** (the previous frame of a leader moving at 0.3 m/s and
 0.5 rad/s, 30 Hz: that frame is solved first, to convergence, and its pose
 starts the current one). Iterations to converge are each solver's own stop
