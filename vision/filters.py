@@ -62,10 +62,10 @@ ANGLES = slice(1, 3)
 
 
 def _wrap_block(v: np.ndarray) -> np.ndarray:
-    """Wrap a view of angles in place to [-pi, pi)."""
-    v += np.pi
+    """Wrap a view of angles in place to (-pi, pi], the package's convention."""
+    np.subtract(np.pi, v, out=v)
     np.mod(v, 2 * np.pi, out=v)
-    v -= np.pi
+    np.subtract(np.pi, v, out=v)  # pi - ((pi - a) mod 2 pi) lies in (-pi, pi]
     return v
 
 
