@@ -81,7 +81,7 @@ def _eval_frames(frames_dir: Path, count: int, sweep: str, cam, spec, reg, det, 
         faces = det.detect(img).faces
         truth_c = {m["marker_id"]: np.asarray(m["corners"]) for m in rec["markers"] if m["visible"]}
         for f in faces:
-            if f.marker_id in truth_c:
+            if f.marker_id in truth_c and sweep == "envelope":  # the envelope's corner noise sets the CRLB
                 corner_errs += list(np.linalg.norm(f.corners - truth_c[f.marker_id], axis=1))
         obs = [o for o in group_faces(faces, reg, cam) if o.robot_id == tr["robot_id"] and o.faces]
         base = {"sweep": sweep, "image": rec["image"], "distance": d_cam, "theta12_true": tp["theta12"],
