@@ -56,9 +56,12 @@ def test_video_file_ends_cleanly_and_bad_sources_are_refused(tmp_path):
     w.release()
     src = CaptureSource(str(path))
     frames = []
-    with pytest.raises(SourceEnded):
-        while True:
-            frames.append(src.read())
+    try:
+        with pytest.raises(SourceEnded):
+            while True:
+                frames.append(src.read())
+    finally:
+        src.close()  # release the capture (and its decoder threads) here, not at some later collection
     assert len(frames) == 5 and frames[1].t == pytest.approx(1 / 30)
     for bad in (str(tmp_path / "missing.avi"), str(tmp_path)):
         with pytest.raises(SourceOpenError):

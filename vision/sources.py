@@ -114,6 +114,7 @@ class CaptureSource:
         self.is_file = isinstance(spec, (str, Path)) and Path(str(spec)).is_file()
         self.cap = cv2.VideoCapture(spec, cv2.CAP_ANY if api is None else api)
         if not self.cap.isOpened():
+            self.cap.release()
             raise SourceOpenError(f"cannot open {spec!r} with OpenCV's VideoCapture")
         self.n = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT)) if self.is_file else -1
         self.fps = float(self.cap.get(cv2.CAP_PROP_FPS) or 0.0)
