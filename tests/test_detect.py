@@ -100,3 +100,34 @@ def test_apriltag3_refuses_families_it_cannot_decode():
     with pytest.raises(FamilyError, match="cannot decode"):
         Detector(family="DICT_4X4_50", backend="apriltag3")
     assert "tag36h11" in APRILTAG3_FAMILIES and Detector(family="DICT_4X4_50").backend_name == "opencv"
+
+
+def test_apriltag3_detector_is_destroyed_in_a_safe_order():
+    """pupil-apriltags destroys the tag families, then the detector, which walks them again (a use after
+    free that segfaulted about one demo run in two). Ours detaches the families first."""
+    from vision.backends import _safe_apriltag_detector
+
+    det = _safe_apriltag_detector()(families="tag36h11")
+    calls = []
+
+    class Recording:
+        def __init__(self, lib):
+            self._lib = lib
+
+        def __getattr__(self, name):
+            fn = getattr(self._lib, name)
+
+            class Call:
+                restype = None
+
+                def __call__(self, *a):
+                    calls.append(name)
+                    fn.restype = self.restype
+                    return fn(*a)
+
+            return Call()
+
+    det.libc = Recording(det.libc)
+    det.__del__()
+    det.tag_detector_ptr = None  # destroyed above; nothing left for the collector
+    assert calls == ["apriltag_detector_clear_families", "tag36h11_destroy", "apriltag_detector_destroy"]

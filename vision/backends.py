@@ -91,6 +91,34 @@ class OpenCVBackend:
         return self.detect_with_rejected(gray)[0]
 
 
+_SAFE_DETECTOR = None
+
+
+def _safe_apriltag_detector():
+    """pupil-apriltags' ``Detector`` with a safe destructor.
+
+    Its ``__del__`` destroys the tag families first and then the detector,
+    whose destroy walks the same families again (``quick_decode_uninit`` on
+    freed memory): a segfault now and then when a detector is collected
+    (seen in about one ``fidtrack demo`` run in two). Detaching the families
+    from the detector before that makes the order safe.
+    """
+    global _SAFE_DETECTOR
+    if _SAFE_DETECTOR is None:
+        import pupil_apriltags
+
+        class SafeDetector(pupil_apriltags.Detector):
+            def __del__(self):
+                ptr, libc = getattr(self, "tag_detector_ptr", None), getattr(self, "libc", None)
+                if ptr is not None and libc is not None:
+                    libc.apriltag_detector_clear_families.restype = None
+                    libc.apriltag_detector_clear_families(ptr)
+                super().__del__()
+
+        _SAFE_DETECTOR = SafeDetector
+    return _SAFE_DETECTOR
+
+
 class AprilTag3Backend:
     name = "apriltag3"
 
@@ -99,10 +127,8 @@ class AprilTag3Backend:
         if family.name not in APRILTAG3_FAMILIES:
             raise FamilyError(f"AprilTag 3 (pupil-apriltags) cannot decode {family.name}; "
                               f"it decodes {', '.join(APRILTAG3_FAMILIES)}; use backend 'opencv'")
-        import pupil_apriltags
-
         self.family = family
-        self._det = pupil_apriltags.Detector(families=family.name, nthreads=int(nthreads),
+        self._det = _safe_apriltag_detector()(families=family.name, nthreads=int(nthreads),
                                              quad_decimate=float(quad_decimate), quad_sigma=float(quad_sigma),
                                              refine_edges=int(bool(refine_edges)),
                                              decode_sharpening=float(decode_sharpening))

@@ -122,8 +122,9 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
                 last_t[rid] = fr.t
                 rec["robots"].append({
                     "robot_id": rid, "faces": rp.faces if rp else [],
-                    "measurement": None if rp is None else {"z": rp.planar.tolist(), "R": R.tolist(),
-                                                            "accepted": bool(accepted)},
+                    "measurement": None if rp is None else {
+                        "z": rp.planar.tolist(), "R": R.tolist() if np.all(np.isfinite(R)) else None,
+                        "accepted": bool(accepted)},
                     "filter": {"x": np.asarray(f.x).tolist(), "P": np.asarray(f.P).tolist(),
                                "w": np.asarray(f.w).tolist(), "Pw": np.asarray(f.Pw).tolist(),
                                "gated": f.gated}})
