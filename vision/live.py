@@ -59,11 +59,12 @@ def _u_at(odo, t: float) -> tuple[float, float]:
 
 
 def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry=None, record=None,
-             max_frames: int | None = None, record_fps: float = 30.0, log=sys.stderr) -> dict:
-    """Run the loop until the source ends (or ``max_frames``); return counts and the rate.
+             max_frames: int | None = None, record_fps: float = 30.0, log=sys.stderr, stop=None) -> dict:
+    """Run the loop until the source ends (or ``max_frames``, or ``stop()`` is true); return counts and the rate.
 
     ``out``: path of the JSON-lines file (None: no file). ``odometry``: ``(t, u)`` from :func:`load_odometry`.
-    ``record``: path of an annotated video (MJPG in .avi, mp4v otherwise).
+    ``record``: path of an annotated video (MJPG in .avi, mp4v otherwise). ``stop``: checked before each
+    frame (the CLI sets it on Ctrl-C, so a frame is never cut in half).
     """
     import cv2
 
@@ -84,7 +85,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     n = seen = 0
     t_start = time.perf_counter()
     try:
-        while max_frames is None or n < max_frames:
+        while (max_frames is None or n < max_frames) and not (stop is not None and stop()):
             try:
                 fr = source.read()
             except SourceEnded:
@@ -148,4 +149,4 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
         source.close()
     dt = time.perf_counter() - t_start
     return {"frames": n, "frames_with_robot": seen, "fps": n / dt if dt > 0 else 0.0,
-            "retries": getattr(source, "retries", 0)}
+            "retries": getattr(source, "retries", 0), "stopped": bool(stop is not None and stop())}

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 
 
 def add_arguments(p):
@@ -35,10 +37,24 @@ def run(args) -> int:
     spec = load_structure_arg(args.structure)
     odo = load_odometry(args.odometry) if args.odometry else None
     src = Retrying(open_source(args.source), max_retries=args.retries)
+    # Ctrl-C ends the run between frames (the frame in hand is finished and written); a second one
+    # interrupts at once
+    stop = threading.Event()
+
+    def on_sigint(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         s = run_live(src, cam, spec, args.filter, out=args.out, odometry=odo, record=args.record,
-                     max_frames=args.max_frames, log=sys.stderr)
-    except KeyboardInterrupt:  # run_live has flushed and closed everything on its way out
+                     max_frames=args.max_frames, log=sys.stderr, stop=stop.is_set)
+    except KeyboardInterrupt:  # the second Ctrl-C: run_live has flushed and closed everything on its way out
+        s = None
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if s is None or s["stopped"]:
         print(f"live: interrupted; results so far in {args.out}" if args.out else "live: interrupted",
               file=sys.stderr)
         return 0
