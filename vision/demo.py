@@ -104,7 +104,7 @@ def _solvers(out: Path, cam, spec, every: int = 3):
             if s == "lowe":
                 T_prev = rp.pose.T_cam_obj
     lines = ["## 2. Pose solvers on the same frames", "",
-             f"Every {every}rd frame of the run ({len(errs['lowe'])} frames); PRA warm-started from the previous "
+             f"One frame in {every} of the run ({len(errs['lowe'])} frames); PRA warm-started from the previous "
              "solved frame's pose as in tracking; errors against the ground truth.", "",
              "| solver | e12 error median / p95 (mm) | alpha12 (deg) | theta12 (deg) | ms / solve |",
              "|---|---|---|---|---|"]
