@@ -77,12 +77,12 @@ def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray, method: str = "sqpn
             cands = list(zip(rvs[:n], tvs[:n]))
     except cv2.error:
         cands = []
-    ne = NormalEquations(P, xy, A)
+    ne = NormalEquations(P, xy, A) if len(cands) > 1 else None  # one candidate (SQPnP) needs no scoring
     best, best_cost = None, np.inf
     for rv, tv in cands:
         R, t = cv2.Rodrigues(rv)[0], tv.ravel()
-        e = ne.residuals(R, t) if len(cands) > 1 else 0.0
-        if e is None:
+        e = ne.residuals(R, t) if ne is not None else np.zeros(1)
+        if e is None:  # a point behind the camera under this candidate
             continue
         c = float(np.vdot(e, e))
         if c < best_cost:

@@ -173,21 +173,19 @@ class RenderSource:
 
 
 def _scenario_poses(sc):
-    """(t, leader pose, follower pose) per frame, the follower under the controller with true states."""
-    import math
-
-    from .kinematics import formation_control, relative_state, unicycle_step
+    """(t, leader pose, follower pose) per frame, the follower under the controller with true states
+    (the steps of :func:`vision.track.run_track` with a given path)."""
+    from .kinematics import relative_state
+    from .track import formation_step
 
     dt = 1.0 / sc.camera_rate
-    leader = np.array([sc.separation * math.cos(sc.bearing), sc.separation * math.sin(sc.bearing), 0.0])
-    follower = np.zeros(3)
+    leader, follower = sc.start_poses()
     out = []
     for k in range(int(round(sc.duration * sc.camera_rate)) + 1):
         if k:
             v1, w1 = sc.leader_vw(k * dt)
-            v2, w2 = formation_control(relative_state(leader, follower), (v1, w1), e_d=sc.separation,
-                                       alpha_d=sc.bearing)
-            leader, follower = unicycle_step(leader, v1, w1, dt), unicycle_step(follower, v2, w2, dt)
+            leader, follower, _ = formation_step(sc, leader, follower, relative_state(leader, follower), (v1, w1),
+                                                 v1, w1, dt)
         out.append((k * dt, leader.copy(), follower.copy()))
     return out
 

@@ -55,6 +55,13 @@ def _converge_time(ts, err, tol, t0=0.0, hold=1.0):
     return None
 
 
+def formation_step(sc: Scenario, leader, follower, x_c, w_c, v1: float, w1: float, dt: float):
+    """One camera period: the follower's (v2, w2) from the controller fed by ``(x_c, w_c)`` (true state or
+    estimates), both robots moved over ``dt``. Returns ``(leader, follower, (v2, w2))``."""
+    v2, w2 = formation_control(x_c, w_c, e_d=sc.separation, alpha_d=sc.bearing)
+    return unicycle_step(leader, v1, w1, dt), unicycle_step(follower, v2, w2, dt), (v2, w2)
+
+
 def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None, closed_loop: bool = False,
               cfg: FilterConfig | None = None, skip: float = 2.0, plots: bool = True, progress: bool = False) -> dict:
     out = Path(out_dir)
@@ -63,8 +70,7 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
     source = source or synthetic_source(sc)
     dt = 1.0 / sc.camera_rate
     n = int(round(sc.duration * sc.camera_rate))
-    leader = np.array([sc.separation * math.cos(sc.bearing), sc.separation * math.sin(sc.bearing), 0.0])
-    follower = np.zeros(3)
+    leader, follower = sc.start_poses()
     fs, rows, ms, steps = {}, [], {f: 0.0 for f in filters}, {f: 0 for f in filters}
     dr = sim = None
     if sc.odometry == "dead-reckoning":  # the follower's inputs from its wheels and gyro, not its commands
@@ -85,9 +91,7 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
         if k > 0:
             ctrl = fs[filters[0]] if (closed_loop and fs) else None
             x_c, w_c = (ctrl.x, ctrl.w) if ctrl is not None else (x_true, (v1, w1))
-            v2, w2 = formation_control(x_c, w_c, e_d=sc.separation, alpha_d=sc.bearing)
-            leader = unicycle_step(leader, v1, w1, dt)
-            follower = unicycle_step(follower, v2, w2, dt)
+            leader, follower, (v2, w2) = formation_step(sc, leader, follower, x_c, w_c, v1, w1, dt)
             x_true = relative_state(leader, follower)
         else:
             v2, w2 = 0.0, 0.0

@@ -59,6 +59,14 @@ class Scenario:
             return float(v), float(w)
         return self.leader_v, self.w_amplitude * math.sin(2 * math.pi * t / self.w_period)
 
+    def start_poses(self):
+        """(leader, follower) world poses (X, Y, yaw) at t = 0: the follower at the origin, the leader at the
+        commanded separation and bearing."""
+        import numpy as np
+
+        return (np.array([self.separation * math.cos(self.bearing), self.separation * math.sin(self.bearing), 0.0]),
+                np.zeros(3))
+
     def change_times(self) -> list[float]:
         return [float(p[0]) for p in self.pieces[1:]]
 

@@ -153,7 +153,7 @@ def _E(F: Features) -> np.ndarray:
 
 
 def _reduced(F: Features, w: np.ndarray, E: np.ndarray):
-    """M, its inverse, q, N and the rotation-only quadratic (Q, p) of ``J(phi) = g^T Q g - 2 p^T g + const``,
+    """M's inverse, q, N and the rotation-only quadratic (Q, p) of ``J(phi) = g^T Q g - 2 p^T g + const``,
     ``g = (cos phi, sin phi)``; O(N)."""
     f, fl = F.f_global, F.f_local
     # R^T f' = G gamma with G = [[x', -y'], [y', x']]: ||r|| = ||G gamma - f + E t||
@@ -169,7 +169,7 @@ def _reduced(F: Features, w: np.ndarray, E: np.ndarray):
     N = np.einsum("n,nij,njk->ik", w, E, G)
     Q = np.eye(2) * float(w @ (fl**2).sum(1)) - N.T @ Mi @ N
     p = np.einsum("n,nji,nj->i", w, G, f) - N.T @ Mi @ q
-    return M, Mi, q, N, Q, p
+    return Mi, q, N, Q, p
 
 
 def _dJ(phi, Q, p):
@@ -224,7 +224,7 @@ def stationary_angles(Q: np.ndarray, p: np.ndarray) -> list[float]:
 
 
 def _solve_once(F: Features, w: np.ndarray, E: np.ndarray, phi_pred, tie_rtol):
-    M, Mi, q, N, Q, p = _reduced(F, w, E)
+    Mi, q, N, Q, p = _reduced(F, w, E)
     scale = max(abs(Q).max(), np.abs(p).max(), 1e-300)
     if abs(Q[0, 1]) + abs(Q[1, 1] - Q[0, 0]) / 2 + np.abs(p).sum() <= 1e-12 * max(scale, float(w.sum())):
         raise GeometryError("WLS: the rotation is undetermined (J does not depend on phi: a single point, "
