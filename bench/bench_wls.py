@@ -1,10 +1,12 @@
 """WLS planar pose cost against N, beside EKF updates on the same data; covariance intersection consistency.
 
 1. Time of one WLS solve (``vision.wls.wls_pose``, with its covariance) for
-   N = 10 ... 10,000 correspondences (half points, half lines, noisy), and of
-   a batch EKF update on the same measurements (all 2N rows at once: an
-   O(N^3) innovation covariance; run up to N = 2,000) and a sequential EKF
-   (one row at a time, O(N)). Prints time / N.
+   N = 10 ... 10,000 correspondences (half points, half lines, noisy): per
+   Python call, and per solve inside one compiled loop (the method's own
+   cost, without the interpreter's ~6 us per call); beside a batch EKF update
+   on the same measurements (all 2N rows at once: an O(N^3) innovation
+   covariance; run up to N = 2,000) and a sequential EKF (one row at a time,
+   O(N)). Prints time / N and the linear fit t(N) = a + b N.
 2. Covariance intersection against independent fusion: Monte Carlo NEES of
    two 2-D estimates whose errors correlate (0 ... 0.9).
 
@@ -71,6 +73,38 @@ def sequential_ekf(F, z0, P0, sigma):
     return z, P
 
 
+def _compiled_loop():
+    """K solves in one compiled loop: the method's own cost, without the interpreter's per-call overhead."""
+    from numba import njit
+
+    from vision import wls_kernel as k
+
+    @njit
+    def loop(K, fg, fl, is_line, w, opts, out, w_out):
+        st = 0
+        for _ in range(K):
+            st += k.solve(fg, fl, is_line, w, k.NO_COV, k.NO_COV, opts, out, w_out)
+        return st
+
+    def run(F, K):
+        out, w_out = np.empty(k.OUT_LEN), np.empty(len(F))
+        opts = np.array([np.nan, 0.0, 5.0, 1.0, 1e-6])
+        t0 = time.perf_counter()
+        st = loop(K, F.f_global, F.f_local, F.is_line, F.weights, opts, out, w_out)
+        dt = time.perf_counter() - t0
+        assert st == 0
+        return dt / K
+
+    return run
+
+
+def _flat_from(per_n):
+    """The least N from which time / N stays within 2x of its minimum."""
+    lo = min(per_n.values())
+    ok = [n for n in per_n if all(per_n[m] <= 2 * lo for m in per_n if m >= n)]
+    return min(ok)
+
+
 def main():
     from vision.fusion import covariance_intersection, independent_fusion
     from vision.wls import wls_pose
@@ -79,33 +113,44 @@ def main():
     ap.add_argument("--reps", type=int, default=5)
     a = ap.parse_args()
     rng = np.random.default_rng(0)
-    print("N        WLS ms   WLS us/N   seq. EKF us/N   batch EKF us/N")
-    per_n, abs_t = {}, {}
-    for n in (10, 30, 100, 300, 1000, 3000, 10000):
+    compiled = _compiled_loop()
+    print("N       WLS call ms  call us/N  compiled us/N   seq. EKF us/N   batch EKF us/N")
+    per_n, abs_t, comp_n = {}, {}, {}
+    Ns = (10, 30, 100, 300, 1000, 3000, 10000)
+    for n in Ns:
         F, t, phi = _problem(rng, n)
         z0, P0 = np.array([t[0] + 0.05, t[1] - 0.05, phi + 0.01]), np.diag([0.1, 0.1, 0.02]) ** 2
 
-        def best(fn, reps=a.reps):
+        def best(fn, reps=a.reps, inner=1):
             out = np.inf
             for _ in range(reps):
                 t0 = time.perf_counter()
-                fn()
-                out = min(out, time.perf_counter() - t0)
+                for _ in range(inner):
+                    fn()
+                out = min(out, (time.perf_counter() - t0) / inner)
             return out
 
-        tw = best(lambda: wls_pose(F))
+        inner = max(1, 20000 // n)
+        wls_pose(F)
+        tw = best(lambda: wls_pose(F), inner=inner)
+        compiled(F, 1)
+        tc = min(compiled(F, inner) for _ in range(a.reps))
         ts = best(lambda: sequential_ekf(F, z0, P0, 0.02), reps=1 if n > 1000 else a.reps)
         tb = best(lambda: batch_ekf(F, z0, P0, 0.02), reps=1) if n <= 2000 else float("nan")
-        per_n[n] = tw / n
-        abs_t[n] = tw
-        print(f"{n:6d} {1e3 * tw:9.3f} {1e6 * tw / n:9.2f} {1e6 * ts / n:14.2f} {1e6 * tb / n:16.2f}")
-    big = [v for k, v in per_n.items() if k >= 300]
-    marg = [(abs_t[k] - abs_t[10]) / (k - 10) for k in abs_t if k >= 100]
-    print(f"WLS time / N, max / min over N = 10 ... 10,000: {max(per_n.values()) / min(per_n.values()):.2f}; "
-          f"over N >= 300: {max(big) / min(big):.2f} (target: flat within 2x); small N is the fixed "
-          "per-call cost (the quartic, the 3x3 covariance)")
-    print(f"WLS marginal cost per correspondence, (t(N) - t(10)) / (N - 10) for N = 100 ... 10,000: "
-          f"{1e6 * min(marg):.2f} ... {1e6 * max(marg):.2f} us, max / min {max(marg) / min(marg):.2f}")
+        per_n[n], abs_t[n], comp_n[n] = tw / n, tw, tc / n
+        print(f"{n:6d} {1e3 * tw:11.4f} {1e6 * tw / n:10.3f} {1e6 * tc / n:14.3f} {1e6 * ts / n:15.2f} "
+              f"{1e6 * tb / n:16.2f}")
+    # t(N) = a + b N, least squares relative to t (every N counts alike)
+    Nv, tv = np.array(Ns, float), np.array([abs_t[n] for n in Ns])
+    fa, fb = np.linalg.lstsq(np.column_stack([1 / tv, Nv / tv]), np.ones(len(Nv)), rcond=None)[0]
+    dev = np.abs((fa + fb * Nv) / tv - 1).max()
+    print(f"WLS call: t(N) = {1e6 * fa:.1f} us + {1e9 * fb:.0f} ns x N (largest deviation of the fit "
+          f"{100 * dev:.0f} %): linear; the fixed part is {fa / fb:.0f} correspondences' worth")
+    print(f"time / N max / min over N = 10 ... 10,000: call {max(per_n.values()) / min(per_n.values()):.2f}, "
+          f"compiled {max(comp_n.values()) / min(comp_n.values()):.2f} (target: flat within 2x); within 2x from "
+          f"N = {_flat_from(per_n)} (call) and N = {_flat_from(comp_n)} (compiled)")
+    print("batch EKF time / N grows with N (its 2N x 2N innovation covariance); the sequential EKF is "
+          "O(N) at ~30 us per row in numpy")
 
     print("\ncovariance intersection vs independent fusion: mean NEES of the fused 2-D estimate, 4000 trials "
           "(consistent: <= the 95 % chi-square bound)")

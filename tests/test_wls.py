@@ -187,6 +187,81 @@ def test_covariance_matches_monte_carlo(rng):
     assert np.all((ratio > 1.5) & (ratio < 2.6)), ratio
 
 
+def _covariance_reference(F, t, phi, w, E):
+    """Eq. 34-38 in numpy, term by term (the compiled core sums the same terms in one loop)."""
+    c, s = math.cos(phi), math.sin(phi)
+    R, dR = np.array([[c, s], [-s, c]]), np.array([[-s, c], [-c, -s]])
+    d = F.f_global - np.einsum("nij,j->ni", E, t)        # f - E t
+    r = F.f_local - d @ R.T                               # eq. 20
+    Jt = np.einsum("ij,njk->nik", R, E)                   # dr/dt = R E
+    Jp = -(d @ dR.T)                                      # dr/dphi = -R'(f - E t)
+    Jn = np.concatenate([Jt, Jp[:, :, None]], axis=2)     # (N, 2, 3)
+    H = 2 * np.einsum("n,nai,naj->ij", w, Jn, Jn)
+    # second-order terms: d(R E)/dphi = R' E, d(-R' d)/dphi = R d, d(-R' d)/dt = R' E
+    cross = np.einsum("n,nai,na->i", w, np.einsum("ij,njk->nik", dR, E), r)
+    H[:2, 2] += 2 * cross
+    H[2, :2] += 2 * cross
+    H[2, 2] += 2 * float(np.einsum("n,na,na->", w, d @ R.T, r))
+    wsum = float(w.sum())
+    Pr = np.einsum("n,na,nb->ab", w, r, r) / wsum         # eq. 38
+    dg_dr = 2 * w[:, None, None] * np.transpose(Jn, (0, 2, 1))   # (N, 3, 2)
+    L = np.einsum("nia,nja->ij", dg_dr @ Pr, dg_dr)       # eq. 35
+    if F.cov_local is not None:                            # eq. 37: dg/df' = 2 w J^T
+        L = L + np.einsum("nia,nja->ij", dg_dr @ F.cov_local, dg_dr)
+    if F.cov_global is not None:                           # eq. 36: dg/df = 2 w (-J^T R + [0; 0; -(R'^T r)^T])
+        dg_df = -np.einsum("nai,ab->nib", Jn, R)
+        dg_df[:, 2, :] -= r @ dR
+        dg_df *= 2 * w[:, None, None]
+        L = L + np.einsum("nia,nja->ij", dg_df @ F.cov_global, dg_df)
+    Hi = np.linalg.inv(H)
+    C = Hi @ L @ Hi
+    return (C + C.T) / 2
+
+
+
+def _E_of(F):
+    E = np.broadcast_to(np.eye(2), (len(F), 2, 2)).copy()
+    n = F.f_global[F.is_line] / np.linalg.norm(F.f_global[F.is_line], axis=1, keepdims=True)
+    E[F.is_line] = n[:, :, None] * n[:, None, :]
+    return E
+
+
+@pytest.mark.parametrize("which", ["none", "local", "global", "both"])
+def test_compiled_covariance_matches_the_numpy_reference(rng, which):
+    for _ in range(20):
+        F, _, _ = _random_problem(rng, int(rng.integers(1, 8)), int(rng.integers(1, 8)), noise=0.05)
+        n = len(F)
+        covs = [None, None]
+        for k, on in enumerate((which in ("global", "both"), which in ("local", "both"))):
+            if on:
+                L = rng.normal(0, 0.03, (n, 2, 2))
+                covs[k] = L @ np.transpose(L, (0, 2, 1)) + np.eye(2) * 1e-4
+        F.cov_global, F.cov_local = covs
+        r = wls_pose(F)
+        want = _covariance_reference(F, r.t, r.phi, F.weights, _E_of(F))
+        np.testing.assert_allclose(r.covariance, want, rtol=1e-9, atol=1e-14 * np.abs(want).max())
+
+
+def test_stationary_angles_match_the_companion_matrix_roots(rng):
+    """The compiled root finder against numpy's eigenvalue roots of the same quartic, polished alike."""
+    from vision.wls import stationary_angles
+
+    def dJ(phi, Q, p):
+        c, s = math.cos(phi), math.sin(phi)
+        return Q[0, 1] * (c * c - s * s) + (Q[1, 1] - Q[0, 0]) * s * c + p[0] * s - p[1] * c
+
+    for _ in range(2000):
+        B = rng.normal(size=(2, 2))
+        Q, p = B @ B.T * rng.uniform(0.1, 10), rng.normal(size=2) * 10 ** rng.uniform(-3, 1)
+        A, Bq, C, D = Q[0, 1], (Q[1, 1] - Q[0, 0]) / 2, -p[1], p[0]
+        roots = np.roots([A - 1j * Bq, C - 1j * D, 0, C + 1j * D, A + 1j * Bq])
+        on_circle = sorted(math.atan2(z.imag, z.real) for z in roots if abs(abs(z) - 1) < 1e-6)
+        got = stationary_angles(Q, p)
+        assert all(abs(dJ(phi, Q, p)) <= 1e-9 * (np.abs(Q).max() + np.abs(p).max()) for phi in got)
+        for phi in on_circle:  # every real root numpy finds is among ours
+            assert min(abs(math.remainder(phi - g, 2 * math.pi)) for g in got) < 1e-6
+
+
 @pytest.mark.parametrize("kw,match", [
     (dict(points_global=[(1, 1)], points_local=[(0, 0)]), "constraints"),
     (dict(lines_global=[(1, 0.0), (2, 0.0), (3, math.pi)], lines_local=[(1, 0.3), (2, 0.3), (3, 0.3 + math.pi)]),
