@@ -2,9 +2,9 @@
 
 :func:`vision.wls.wls_pose` is the documented entry point; this module holds
 the arithmetic of the module text there, compiled so that a solve costs a few
-microseconds plus a few tenths of a microsecond per correspondence (numpy
-calls cost 1-2 us each here, which made the fixed part of a solve ~0.45 ms:
-see ``bench/bench_wls.py``). Equation numbers are the seed's (Borges & Aldon
+microseconds plus about 0.1 us per correspondence (numpy calls cost 1-2 us
+each here, which made the fixed part of a solve ~0.45 ms: see
+``bench/bench_wls.py``). Equation numbers are the seed's (Borges & Aldon
 2002). Conventions, written once:
 
 * ``E`` per correspondence is stored as ``(e00, e01, e11)``: the identity for a
@@ -450,8 +450,7 @@ def solve_once(fg, fl, E, w, phi_pred, use_pred, tie_rtol, covg, covl, res, acc)
 @njit(**_JIT)
 def solve(fg, fl, is_line, w0, covg, covl, opts, out, w_out):
     """Everything :func:`vision.wls.wls_pose` computes: ``out`` (OUT_LEN) and the final weights ``w_out``;
-    returns a status code. ``opts`` = (phi_pred or NaN, robust, max_iter, window_refit, tie_rtol): one array,
-    as each argument costs the call ~0.3 us to type."""
+    returns a status code. ``opts`` = (phi_pred or NaN, robust, max_iter, window_refit, tie_rtol)."""
     phi_pred, use_pred = opts[0], math.isfinite(opts[0])
     robust, max_iter, window_refit, tie_rtol = opts[1] != 0.0, int(opts[2]), opts[3] != 0.0, opts[4]
     n = fg.shape[0]
