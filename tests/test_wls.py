@@ -86,6 +86,17 @@ def test_noise_free_random_transforms_are_exact(rng, n_pts, n_lines):
         np.testing.assert_allclose(r.t, t, atol=1e-9)
 
 
+
+@pytest.mark.parametrize("phi", [math.pi, -math.pi + 1e-3, 3.0, -3.0])
+def test_rotation_is_wrapped_to_the_package_convention(phi):
+    """Results lie in (-pi, pi], turns near +-pi included."""
+    pts = [(1.0, 2.0), (-3.0, 0.5), (2.0, -1.0)]
+    t = np.array([0.3, -0.2])
+    pl, _ = _to_local(pts, [], t, phi)
+    r = wls_pose(features(pts, pl))
+    assert -math.pi < r.phi <= math.pi
+    assert abs(math.remainder(r.phi - phi, 2 * math.pi)) < 1e-9
+
 def _brute_force(F):
     """Independent global minimum: J on a dense phi grid (t by linear least squares per phi, with rotation
     matrices), then Levenberg-Marquardt on the residuals from the best grid point."""

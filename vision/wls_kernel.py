@@ -43,8 +43,8 @@ _JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 @njit(**_JIT)
 def _wrap(phi):
-    """phi to [-pi, pi] (``math.remainder(phi, 2 pi)``)."""
-    return phi - TWO_PI * math.floor(phi / TWO_PI + 0.5)
+    """phi to (-pi, pi], the package's convention."""
+    return phi - TWO_PI * math.ceil(phi / TWO_PI - 0.5)
 
 
 @njit(**_JIT)
