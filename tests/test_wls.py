@@ -287,6 +287,14 @@ def test_degenerate_input_raises_geometry_error(kw, match):
         wls_pose(features(**kw))
 
 
+@pytest.mark.parametrize("cov", [np.full((3, 2, 2), np.nan), np.zeros((2, 2, 2)), np.zeros((3, 2))])
+def test_bad_feature_covariances_raise_geometry_error(cov):
+    F = features([(1, 2), (3, -1), (0, 4)], [(0.5, 0.1), (2.0, -2.0), (1, 1)])
+    F.cov_local = cov
+    with pytest.raises(GeometryError, match="cov_local must be finite"):
+        wls_pose(F)
+
+
 def test_cost_matches_the_definition():
     F = features([(1, 2), (3, -1)], [(0.5, 0.1), (2.0, -2.0)], [(2, 0.3)], [(1.5, -0.2)])
     t, phi = np.array([0.2, -0.4]), 0.3

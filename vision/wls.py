@@ -207,8 +207,8 @@ def wls_pose(F: Features, phi_pred: float | None = None, robust: bool = False, m
             covs.append(_k.NO_COV)
             continue
         C = np.ascontiguousarray(C, float)
-        if C.shape != (len(fg), 2, 2):
-            raise GeometryError(f"WLS: {name} must be ({len(fg)}, 2, 2), got {C.shape}")
+        if C.shape != (len(fg), 2, 2) or not np.isfinite(C).all():
+            raise GeometryError(f"WLS: {name} must be finite, of shape ({len(fg)}, 2, 2); got {C.shape}")
         covs.append(C)
     out, w_out = np.empty(_k.OUT_LEN), np.empty(len(fg))
     if phi_pred is not None and not math.isfinite(phi_pred):

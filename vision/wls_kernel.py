@@ -38,7 +38,7 @@ _J, _A, _B, _X, _RR, _T00, _T11, _T01, _LF, _W = 0, 1, 7, 10, 13, 16, 22, 28, 37
 OUT_LEN = 24
 NO_COV = np.empty((0, 2, 2))
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 @njit(**_JIT)
