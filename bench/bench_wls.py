@@ -150,7 +150,7 @@ def main():
           f"compiled {max(comp_n.values()) / min(comp_n.values()):.2f} (target: flat within 2x); within 2x from "
           f"N = {_flat_from(per_n)} (call) and N = {_flat_from(comp_n)} (compiled)")
     print("batch EKF time / N grows with N (its 2N x 2N innovation covariance); the sequential EKF is "
-          "O(N) at ~30 us per row in numpy")
+          "O(N) at 15-30 us per row in numpy")
 
     print("\ncovariance intersection vs independent fusion: mean NEES of the fused 2-D estimate, 4000 trials "
           "(consistent: <= the 95 % chi-square bound)")

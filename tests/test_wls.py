@@ -86,7 +86,6 @@ def test_noise_free_random_transforms_are_exact(rng, n_pts, n_lines):
         np.testing.assert_allclose(r.t, t, atol=1e-9)
 
 
-
 @pytest.mark.parametrize("phi", [math.pi, -math.pi + 1e-3, 3.0, -3.0])
 def test_rotation_is_wrapped_to_the_package_convention(phi):
     """Results lie in (-pi, pi], turns near +-pi included."""
@@ -96,6 +95,7 @@ def test_rotation_is_wrapped_to_the_package_convention(phi):
     r = wls_pose(features(pts, pl))
     assert -math.pi < r.phi <= math.pi
     assert abs(math.remainder(r.phi - phi, 2 * math.pi)) < 1e-9
+
 
 def _brute_force(F):
     """Independent global minimum: J on a dense phi grid (t by linear least squares per phi, with rotation
@@ -227,7 +227,6 @@ def _covariance_reference(F, t, phi, w, E):
     Hi = np.linalg.inv(H)
     C = Hi @ L @ Hi
     return (C + C.T) / 2
-
 
 
 def _E_of(F):
