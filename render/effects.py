@@ -45,6 +45,10 @@ class Effects:
         return self.noise_sigma == 0 and self.blur_sigma == 0 and self.exposure == 1 and self.gamma == 1
 
 
+#: the look of rendered test and tracking frames: a camera's sensor noise and a slight defocus
+CAMERA_LIKE = Effects(noise_sigma=2.0, blur_sigma=0.5)
+
+
 def apply_effects(img: np.ndarray, fx: Effects, rng: np.random.Generator | None = None) -> np.ndarray:
     """Apply ``fx`` to a uint8 image; returns a new uint8 image."""
     if fx.identity:

@@ -13,8 +13,15 @@ from vision.grouping import group_faces
 from vision.structure_pose import solve_robot
 from vision.transforms import planar_T
 
-from .effects import Effects
+from .effects import CAMERA_LIKE, Effects
 from .world import Robot, World
+
+
+def render_leader(renderer, spec: StructureSpec, robot_id: int, leader, follower, effects: Effects,
+                  rng) -> np.ndarray:
+    """The follower camera's BGR frame of one leader; ``leader`` and ``follower`` are world poses (X, Y, yaw)."""
+    world = World(robots=(Robot(robot_id, planar_T(*leader), spec),), T_W_follower=planar_T(*follower))
+    return np.ascontiguousarray(renderer.render(world, effects, rng).image[:, :, ::-1])
 
 
 class RenderedSource:
@@ -33,7 +40,7 @@ class RenderedSource:
                  effects: Effects | None = None, solver: str = "lowe", corner_sigma_px: float | None = None,
                  save_dir=None):
         self.r, self.cam, self.spec, self.robot_id = renderer, camera, spec, robot_id
-        self.fx = effects if effects is not None else Effects(noise_sigma=2.0, blur_sigma=0.5)
+        self.fx = effects if effects is not None else CAMERA_LIKE
         self.reg = Registry(spec)
         self.det = Detector(registry=self.reg)
         self.solver, self.sigma = solver, corner_sigma_px
@@ -47,15 +54,13 @@ class RenderedSource:
             self.save_dir.mkdir(parents=True, exist_ok=True)
 
     def __call__(self, t, leader, follower, x_true, rng):
-        world = World(robots=(Robot(self.robot_id, planar_T(*leader), self.spec),),
-                      T_W_follower=planar_T(*follower))
-        fr = self.r.render(world, self.fx, rng)
+        img = render_leader(self.r, self.spec, self.robot_id, leader, follower, self.fx, rng)
         self.frames += 1
         if self.save_dir is not None:
             import cv2
 
-            cv2.imwrite(str(self.save_dir / f"{t:015.9f}.png"), fr.image[:, :, ::-1])
-        obs = [o for o in group_faces(self.det.detect(fr.image[:, :, ::-1]).faces, self.reg, self.cam)
+            cv2.imwrite(str(self.save_dir / f"{t:015.9f}.png"), img)
+        obs = [o for o in group_faces(self.det.detect(img).faces, self.reg, self.cam)
                if o.robot_id == self.robot_id and o.faces]
         if not obs:
             return None, None
@@ -65,5 +70,4 @@ class RenderedSource:
             return None, None
         self.T_prev = rp.pose.T_cam_obj
         self.found += 1
-        R = np.asarray(rp.planar_cov) + np.diag([1e-6, 1e-7, 1e-6])
-        return rp.planar, R
+        return rp.planar, rp.filter_R

@@ -47,8 +47,9 @@ def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float):
     src = RenderedSource(renderer, cam, spec, save_dir=out / "frames")
     s = run_track(sc, out / "tracking", ("dukf", "ukf", "ekf"), source=src, skip=min(2.0, duration / 3))
     lines = ["## 1. Tracking: a rendered leader-follower run", "",
-             f"`standard` scenario, {duration:g} s at {sc.camera_rate:g} Hz: leader at {sc.leader_v} m/s, yaw rate "
-             f"0.5 sin(2 pi t / 10) rad/s; follower 1 m behind on its controller. Every frame rendered, detected, "
+             f"`standard` scenario, {duration:g} s at {sc.camera_rate:g} Hz: leader at {sc.leader_v:g} m/s, yaw rate "
+             f"{sc.w_amplitude:g} sin(2 pi t / {sc.w_period:g}) rad/s; follower {sc.separation:g} m from it on its "
+             f"controller. Every frame rendered, detected, "
              f"solved (Lowe) and filtered; leader found in {src.found} of {src.frames} frames. RMSE after "
              f"{s['skip_s']:g} s:", "",
              "| | e (mm) | alpha (deg) | theta (deg) | v1 (m/s) | w1 (rad/s) | NEES (3 dof) | gated | ms / step |",
@@ -124,11 +125,16 @@ def _curves(out: Path, trials: int):
 
     s = run_curves(out / "pra_curves", trials=trials, pra_iter=2000)
     med = s["overall_median_iterations"]
+    ratios = [med[f"pra/{st}"] / med[f"lowe/{st}"] for st in ("cold", "warm")
+              if med.get(f"pra/{st}") and med.get(f"lowe/{st}")]
+    verdict = (f"PRA needs {min(ratios):.0f}-{max(ratios):.0f}x Lowe's iterations: the seed's claim that it needs "
+               "far more holds." if ratios and min(ratios) > 10 else
+               "The seed's claim that PRA needs far more iterations than Lowe is not borne out here." if ratios
+               else "")
     lines = ["## 3. PRA convergence curves", "",
              f"Synthetic correspondences, {trials} trials per distance bin and pixel-noise level; PRA (thin) beside "
              "Lowe (thick), cold start (solid) and warm start from the previous frame (dashed). Median iterations "
-             "to converge: " + ", ".join(f"{k} {v:g}" for k, v in med.items()) + ". The seed's claim that PRA "
-             "needs far more iterations than Lowe holds.", ""]
+             "to converge: " + ", ".join(f"{k} {v:g}" for k, v in med.items()) + ". " + verdict, ""]
     for png in sorted((out / "pra_curves").glob("curves_noise_*px.png")):
         lines += [f"![{png.stem}](pra_curves/{png.name})", ""]
     return lines
@@ -138,7 +144,7 @@ def _scenes(out: Path, renderer, cam, spec, seed: int):
     import cv2
 
     from markers.registry import Registry
-    from render.effects import Effects
+    from render.effects import CAMERA_LIKE
     from render.run import render_to_dir
 
     from .annotate import annotate
@@ -149,8 +155,7 @@ def _scenes(out: Path, renderer, cam, spec, seed: int):
 
     sets = {"envelope": 12, "random": 6}
     for name, n in sets.items():
-        render_to_dir(out / "scenes" / name, name, n, seed, cam, spec, Effects(noise_sigma=2.0, blur_sigma=0.5),
-                      renderer=renderer)
+        render_to_dir(out / "scenes" / name, name, n, seed, cam, spec, CAMERA_LIKE, renderer=renderer)
     reg = Registry(spec)
     det = Detector(registry=reg)
     lines = ["## 4. Render-and-detect scenes", "",

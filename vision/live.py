@@ -105,8 +105,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
                 except FidtrackError:
                     continue
                 T_prev[o.robot_id] = rp.pose.T_cam_obj
-                R = np.asarray(rp.planar_cov) + np.diag([1e-6, 1e-7, 1e-6])
-                meas[o.robot_id] = (rp, R)
+                meas[o.robot_id] = (rp, rp.filter_R)
             u = _u_at(odometry, fr.t)
             for rid in sorted(set(filters) | set(meas)):
                 rp, R = meas.get(rid, (None, None))

@@ -154,19 +154,15 @@ class RenderSource:
         self.i = 0
 
     def read(self) -> Frame:
-        from render.effects import Effects
-        from render.world import Robot, World
-
-        from .transforms import planar_T
+        from render.effects import CAMERA_LIKE
+        from render.measure import render_leader
 
         if self.i >= len(self.poses):
             raise SourceEnded
         t, leader, follower = self.poses[self.i]
-        world = World(robots=(Robot(self.spec.robot_ids[0], planar_T(*leader), self.spec),),
-                      T_W_follower=planar_T(*follower))
-        img = self.r.render(world, Effects(noise_sigma=2.0, blur_sigma=0.5), self.rng).image[:, :, ::-1]
+        img = render_leader(self.r, self.spec, self.spec.robot_ids[0], leader, follower, CAMERA_LIKE, self.rng)
         self.i += 1
-        return Frame(np.ascontiguousarray(img), t, self.i - 1, f"render_{self.i - 1:06d}")
+        return Frame(img, t, self.i - 1, f"render_{self.i - 1:06d}")
 
     def close(self) -> None:
         self.r.close()

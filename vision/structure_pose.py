@@ -37,6 +37,10 @@ from .solvers import DEFAULT_SOLVER, SOLVERS, normalised, solve_normalised
 #: every solver a robot can be solved with: the pose solvers and the WLS planar solver
 STRUCTURE_SOLVERS = SOLVERS + ("wls", "ci")
 
+#: added to a planar covariance to make it a filter's measurement covariance (keeps R positive definite when
+#: a fit is exact): (m^2, rad^2, rad^2)
+R_FLOOR = np.diag([1e-6, 1e-7, 1e-6])
+
 
 @dataclass(eq=False)
 class RobotPose:
@@ -49,6 +53,11 @@ class RobotPose:
     T_B2_B1: np.ndarray
     planar: np.ndarray
     planar_cov: np.ndarray
+
+    @property
+    def filter_R(self) -> np.ndarray:
+        """The measurement covariance for the trackers: ``planar_cov`` plus :data:`R_FLOOR`."""
+        return np.asarray(self.planar_cov) + R_FLOOR
 
     def to_dict(self) -> dict:
         p = self.pose

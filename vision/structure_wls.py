@@ -130,8 +130,7 @@ def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | Non
     if best_res is None:
         raise GeometryError(f"robot {obs.robot_id}: the WLS planar solve failed for every candidate")
     z, Pz = _planar_from_wls(best_res.t, best_res.phi, best_res.covariance)
-    T_B2_B1 = planar_T(-best_res.t @ np.array([math.cos(best_res.phi), math.sin(best_res.phi)]),
-                       best_res.t @ np.array([math.sin(best_res.phi), -math.cos(best_res.phi)]), z[2])
+    T_B2_B1 = planar_T(z[0] * math.cos(z[1]), z[0] * math.sin(z[1]), z[2])  # the leader's origin -R(phi) t
     T_C_B1 = inv_T(T_B2_C) @ T_B2_B1
     Pall = np.concatenate([spec.code_corners(f.face_index) for f in obs.faces])
     xy = normalised(camera, np.concatenate([f.corners for f in obs.faces]))
