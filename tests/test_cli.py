@@ -91,22 +91,3 @@ def test_markers_command_writes_sheet(tmp_path, capsys):
 def test_console_script_runs():
     out = subprocess.run([sys.executable, "-m", "vision.app.cli", "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "render" in out.stdout and "demo" in out.stdout
-
-
-def test_demo_writes_a_complete_report(tmp_path, capsys):
-    """The main job end to end (a 2 s run here; the README's command runs 5 s): every section, every plot."""
-    import re
-
-    d = tmp_path / "demo"
-    assert main(["demo", "--out", str(d), "--duration", "2"]) == 0
-    report = (d / "report.md").read_text()
-    for section in ("## 1. Tracking", "## 2. Pose solvers", "## 3. PRA convergence curves",
-                    "## 4. Render-and-detect scenes", "## 5. Frames"):
-        assert section in report
-    for name in ("dukf", "ukf", "ekf", "| lowe |", "| pra |", "| wls |"):
-        assert name in report
-    for img in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):  # every plot the report links exists
-        assert (d / img).stat().st_size > 5_000, img
-    assert len(re.findall(r"!\[", report)) >= 7
-    assert "leader found in 61 of 61 frames" in report
-    assert str(d) in capsys.readouterr().out

@@ -1,16 +1,19 @@
 """The main job end to end on the embedded default (``fidtrack demo``): a report folder.
 
-1. **Tracking**: a 5 s leader-follower run of the ``standard`` scenario rendered
-   by the synthetic camera; every frame detected, solved (Lowe) and fed to the
-   DUKF, the joint UKF and the EKF (:func:`vision.track.simulate.run_track`, the frames
-   kept); tables of RMSE, plots of the trajectory, estimates and errors.
-2. **Pose solvers** on the same frames: Lowe, PRA (warm from the previous
-   frame) and WLS against the ground truth, with time per solve.
-3. **PRA convergence curves** (:func:`vision.app.pra_curves.run_curves`, a small
-   Monte Carlo): PRA beside Lowe, cold and warm starts.
-4. **Render-and-detect scenes**: envelope and random multi-robot scenes with
-   distractor markers: recall, unknown ids, corner error, time per frame.
-5. Annotated frames.
+1. **Tracking**: a 5 s leader-follower run of the ``standard`` scenario rendered by the synthetic camera;
+   every frame detected, solved (Lowe) and fed to the DUKF, the joint UKF and the EKF
+   (:func:`vision.app.track.run_track`, the frames kept); RMSE table, plots of the trajectory, the
+   estimates and the errors.
+2. **Pose solvers** on the same frames: Lowe, PRA (warm from the previous frame), WLS and ci against the
+   ground truth, with time per solve.
+3. **PRA convergence curves** (:func:`vision.app.pra_curves.run_curves`, a small Monte Carlo): PRA beside
+   Lowe, cold and warm starts.
+4. **Render-and-detect scenes**: envelope and random multi-robot scenes with distractor markers: recall,
+   unknown ids, corner error, time per frame.
+5. **Frames**: annotated tiles cropped around the robots.
+
+The report is a :class:`vision.app.reports.document.Report`, written as ``report.md`` and as the
+self-contained ``report.html``. Progress goes to the terminal (stderr): the stage, then a bar per stage.
 """
 
 from __future__ import annotations
@@ -18,55 +21,96 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from vision.app.reports.document import Figure, Para, Report, Section, Table, Terms
 
-def _tile(images, cols=4, scale=0.5):
-    import cv2
+STAGES = ("tracking", "pose solvers", "PRA curves", "scenes", "frames")
 
-    h, w = images[0].shape[:2]
-    h2, w2 = int(h * scale), int(w * scale)
-    rows = -(-len(images) // cols)
-    sheet = np.full((rows * h2, cols * w2, 3), 255, np.uint8)
-    for k, im in enumerate(images):
-        r, c = divmod(k, cols)
-        sheet[r * h2:(r + 1) * h2, c * w2:(c + 1) * w2] = cv2.resize(im, (w2, h2), interpolation=cv2.INTER_AREA)
-    return sheet
+#: The quantities the report uses, defined where they first appear.
+TERMS = {
+    "e12": "the horizontal distance from the follower's origin (on the ground under its centre) to the leader's, "
+           "in mm in the tables and plots.",
+    "alpha12": "the bearing of the leader seen from the follower, `atan2(y, x)` in the follower's frame (x forward, "
+               "y left), in degrees.",
+    "theta12": "the leader's heading relative to the follower's (leader yaw minus follower yaw), in degrees.",
+    "v1, w1": "the leader's forward speed (m/s) and yaw rate (rad/s): the follower never measures them, the "
+              "filters estimate them.",
+    "RMSE": "root mean square error against the ground truth, over the frames after the filters' start-up time.",
+    "NEES": "normalised estimation error squared, `err^T P^-1 err`, of the filter's (e12, alpha12, theta12) "
+            "estimate against the truth with its own covariance P: about 3 (the number of quantities) when the "
+            "covariance describes the errors, above when the filter is overconfident.",
+    "gated": "a measurement the filter refused because its chi-square distance from the prediction exceeded "
+             "its 99.9 % quantile (counted, never dropped in silence); on the third rejection in a row the filter takes the measurement as a manoeuvre (a re-lock).",
+}
 
 
-def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float):
+def _fmt_s(x: float) -> str:
+    return f"{x:.3g} s"
+
+
+class _Progress:
+    """``[k/5] stage ...`` lines and the stage's own bars, on stderr."""
+
+    def __init__(self, enabled: bool):
+        self.enabled, self.t = enabled, time.perf_counter()
+
+    def stage(self, name: str, what: str) -> None:
+        if self.enabled:
+            print(f"[{STAGES.index(name) + 1}/{len(STAGES)}] {name}: {what}", file=sys.stderr, flush=True)
+        self.t = time.perf_counter()
+
+    def done(self) -> float:
+        dt = time.perf_counter() - self.t
+        if self.enabled:
+            print(f"      done in {dt:.0f} s", file=sys.stderr, flush=True)
+        return dt
+
+
+def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progress: bool) -> Section:
     from vision.app.rendered import RenderedMeasurements
     from vision.app.track import run_track
     from vision.track.scenarios import load_scenario
 
     sc = load_scenario("standard").with_(duration=duration, seed=seed)
     src = RenderedMeasurements(renderer, cam, spec, save_dir=out / "frames")
-    s = run_track(sc, out / "tracking", ("dukf", "ukf", "ekf"), source=src, skip=min(2.0, duration / 3))
-    lines = ["## 1. Tracking: a rendered leader-follower run", "",
-             f"`standard` scenario, {duration:g} s at {sc.camera_rate:g} Hz: leader at {sc.leader_v:g} m/s, yaw rate "
-             f"{sc.w_amplitude:g} sin(2 pi t / {sc.w_period:g}) rad/s; follower {sc.separation:g} m from it on its "
-             f"controller. Every frame rendered, detected, "
-             f"solved (Lowe) and filtered; {src.report()}. RMSE after "
-             f"{s['skip_s']:g} s:", "",
-             "| | e (mm) | alpha (deg) | theta (deg) | v1 (m/s) | w1 (rad/s) | NEES (3 dof) | gated | ms / step |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    s = run_track(sc, out / "tracking", ("dukf", "ukf", "ekf"), source=src, skip=min(2.0, duration / 3),
+                  progress=progress)
     raw = s["raw_rmse"]
-    lines.append(f"| raw measurements | {1000 * raw['e']:.2f} | {math.degrees(raw['alpha']):.4f} | "
-                 f"{math.degrees(raw['theta']):.3f} | - | - | - | - | - |")
+    rows = [["raw measurements (Lowe)", f"{1000 * raw['e']:.2f}", f"{math.degrees(raw['alpha']):.4f}",
+             f"{math.degrees(raw['theta']):.3f}", "-", "-", "-", "-", "-"]]
     for name, v in s["filters"].items():
         r = v["rmse"]
-        lines.append(f"| {name} | {1000 * r['e']:.2f} | {math.degrees(r['alpha']):.4f} | "
-                     f"{math.degrees(r['theta']):.3f} | {r['v1']:.4f} | {r['w1']:.4f} | {v['nees_mean']:.2f} | "
-                     f"{v['gated']} | {v['ms_per_step']:.2f} |")
-    lines += ["", "![trajectory](tracking/trajectory.png)", "", "![estimates](tracking/estimates.png)", "",
-              "![errors](tracking/errors.png)", ""]
-    return lines, s
+        rows.append([name, f"{1000 * r['e']:.2f}", f"{math.degrees(r['alpha']):.4f}", f"{math.degrees(r['theta']):.3f}",
+                     f"{r['v1']:.4f}", f"{r['w1']:.4f}", f"{v['nees_mean']:.2f}", str(v["gated"]),
+                     f"{v['ms_per_step']:.2f}"])
+    return Section(
+        "1. Tracking: a rendered leader-follower run",
+        "How well each filter follows the leader: the table gives each quantity's error (lower is better, the "
+        "filters against the raw measurements they smooth), the plots show it over time.",
+        [Terms([(k, TERMS[k]) for k in ("e12", "alpha12", "theta12", "v1, w1", "RMSE", "NEES", "gated")]),
+         Para(f"The `standard` scenario, {duration:g} s at {sc.camera_rate:g} Hz: the leader drives at "
+              f"{sc.leader_v:g} m/s with a yaw rate of {sc.w_amplitude:g} sin(2 pi t / {sc.w_period:g}) rad/s; the "
+              f"follower keeps {sc.separation:g} m behind it on its own controller. Every frame is rendered by the "
+              f"synthetic camera, detected, solved (Lowe) and filtered by the DUKF (dual unscented Kalman filter: "
+              f"one UKF for e12, alpha12, theta12, one for v1, w1), a joint UKF and an EKF on the same "
+              f"measurements; {src.report()}."),
+         Table(["", "e12 (mm)", "alpha12 (deg)", "theta12 (deg)", "v1 (m/s)", "w1 (rad/s)", "NEES", "gated",
+                "ms / step"], rows, f"RMSE after the first {_fmt_s(s['skip_s'])}:"),
+         Figure("tracking/trajectory.png", "trajectory",
+                "The two robots seen from above: the leader (solid), the follower (dashed) and the leader where "
+                "the DUKF puts it (dots)."),
+         Figure("tracking/estimates.png", "estimates",
+                "Each quantity over time: the truth (black), the raw measurements (grey dots) and each filter."),
+         Figure("tracking/errors.png", "errors",
+                "Each filter's error against the truth over time; the raw measurements' error in grey.")]), s
 
 
-def _solvers(out: Path, cam, spec, every: int = 3):
+def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Section:
     import cv2
 
     from markers.registry import Registry
@@ -81,8 +125,15 @@ def _solvers(out: Path, cam, spec, every: int = 3):
     reasons: dict = {}  # (solver, why) -> count: failed solves and ci's fallbacks to Lowe
     no_truth = no_leader = 0
     T_prev = None
-    files = sorted((out / "frames").iterdir())
-    for p in files[::every]:
+    files = sorted((out / "frames").iterdir())[::every]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(files), unit="frame", desc="solvers")
+    for p in files:
+        if bar:
+            bar.update()
         tr = truth.get(round(float(p.stem), 6))
         if tr is None:
             no_truth += 1
@@ -107,78 +158,92 @@ def _solvers(out: Path, cam, spec, every: int = 3):
             errs[s].append([d[0], float(wrap_angle(d[1])), float(wrap_angle(d[2]))])
             if s == "lowe":
                 T_prev = rp.pose.T_cam_obj
-    lines = ["## 2. Pose solvers on the same frames", "",
-             f"One frame in {every} of the run ({len(errs['lowe'])} frames); PRA warm-started from the previous "
-             "solved frame's pose as in tracking; errors against the ground truth. Failed solves: "
-             + ", ".join(f"{s} {n}" for s, n in failed.items()) + f"; frames with no truth row {no_truth}, "
-             f"frames where no face of the leader was found {no_leader}."
-             + "".join(f" {s}: {n} x {why}." for (s, why), n in sorted(reasons.items())), "",
-             "| solver | e12 error median / p95 (mm) | alpha12 (deg) | theta12 (deg) | ms / solve |",
-             "|---|---|---|---|---|"]
+    if bar:
+        bar.close()
+    rows = []
     for s, e in errs.items():
         if not e:
             continue
         a = np.abs(np.array(e))
-        lines.append(f"| {s} | {1000 * np.median(a[:, 0]):.2f} / {1000 * np.percentile(a[:, 0], 95):.2f} | "
-                     f"{math.degrees(np.median(a[:, 1])):.4f} / {math.degrees(np.percentile(a[:, 1], 95)):.4f} | "
-                     f"{math.degrees(np.median(a[:, 2])):.3f} / {math.degrees(np.percentile(a[:, 2], 95)):.3f} | "
-                     f"{np.median(ms[s]):.2f} |")
-    return lines + [""]
+        # the first solve of each solver may compile or warm caches: per-solve times are medians
+        rows.append([s, f"{1000 * np.median(a[:, 0]):.2f} / {1000 * np.percentile(a[:, 0], 95):.2f}",
+                     f"{math.degrees(np.median(a[:, 1])):.4f} / {math.degrees(np.percentile(a[:, 1], 95)):.4f}",
+                     f"{math.degrees(np.median(a[:, 2])):.3f} / {math.degrees(np.percentile(a[:, 2], 95)):.3f}",
+                     f"{np.median(ms[s]):.2f}"])
+    fails = ", ".join(f"{s} {n}" for s, n in failed.items())
+    notes = "".join(f" {s}: {n} x {why}." for (s, why), n in sorted(reasons.items()))
+    return Section(
+        "2. Pose solvers on the same frames",
+        "Each pose solver on single frames of the run, without a filter: the median and 95th percentile of its "
+        "error against the ground truth (lower is better) and its time per solve.",
+        [Para(f"One frame in {every} of the run ({len(errs['lowe'])} frames with the leader found). Lowe: Lowe's "
+              "Gauss-Newton on the reprojection error; PRA: the formation paper's pose retrieval, started from "
+              "the previous frame's pose as a tracker would; WLS: the planar weighted least squares pose of "
+              "Borges and Aldon from each face's centre and base line; ci: Lowe's and WLS's planar results fused "
+              f"by covariance intersection. Failed solves: {fails}; frames without a truth row {no_truth}, frames "
+              f"where no face of the leader was found {no_leader}.{notes}"),
+         Table(["solver", "e12 error median / p95 (mm)", "alpha12 (deg)", "theta12 (deg)", "ms / solve (median)"],
+               rows)])
 
 
-def _curves(out: Path, trials: int):
+def _curves(out: Path, trials: int, progress: bool) -> Section:
     from vision.app.pra_curves import run_curves
 
-    s = run_curves(out / "pra_curves", trials=trials, pra_iter=2000)
+    s = run_curves(out / "pra_curves", trials=trials, pra_iter=2000, progress=progress)
     med = s["overall_median_iterations"]
     ratios = [med[f"pra/{st}"] / med[f"lowe/{st}"] for st in ("cold", "warm")
               if med.get(f"pra/{st}") and med.get(f"lowe/{st}")]
-    verdict = (f"PRA needs {min(ratios):.0f}-{max(ratios):.0f}x Lowe's iterations: the formation paper's claim "
-               "that it needs far more holds." if ratios and min(ratios) > 10 else
-               "The formation paper's claim that PRA needs far more iterations than Lowe is not borne out here."
-               if ratios
-               else "")
-    lines = ["## 3. PRA convergence curves", "",
-             f"Synthetic correspondences, {trials} trials per distance bin and pixel-noise level; PRA (thin) beside "
-             "Lowe (thick), cold start (solid) and warm start from the previous frame (dashed). Median iterations "
-             "to converge: " + ", ".join(f"{k} {v:g}" for k, v in med.items()) + ". " + verdict, ""]
-    for png in sorted((out / "pra_curves").glob("curves_noise_*px.png")):
-        lines += [f"![{png.stem}](pra_curves/{png.name})", ""]
-    return lines
+    verdict = (f"Here PRA needs {min(ratios):.0f}-{max(ratios):.0f}x Lowe's iterations: the formation paper's "
+               "statement that it needs far more holds." if ratios and min(ratios) > 10 else
+               "The formation paper's statement that PRA needs far more iterations than Lowe is not borne out "
+               "here." if ratios else "")
+    figs = [Figure(f"pra_curves/{png.name}", png.stem,
+                   f"Pixel noise {png.stem.removeprefix('curves_noise_').removesuffix('px')} px.")
+            for png in sorted((out / "pra_curves").glob("curves_noise_*px.png"))]
+    return Section(
+        "3. PRA convergence curves",
+        "How fast PRA and Lowe converge: each curve is the median over trials of a quantity against the "
+        "iteration; a curve that drops to its floor early converges fast.",
+        [Para(f"Synthetic correspondences (exact projections plus pixel noise), {trials} trials per distance bin "
+              "and noise level, PRA (thin lines) beside Lowe (thick), cold start (solid) and warm start from the "
+              "previous frame of a moving leader (dashed). Median iterations to converge: "
+              + ", ".join(f"{k} {v:g}" for k, v in med.items()) + ". " + verdict)] + figs)
 
 
-def _scenes(out: Path, renderer, cam, spec, seed: int):
+def _scenes(out: Path, renderer, cam, spec, seed: int, progress: bool):
     import cv2
 
     from markers.registry import Registry
     from render.effects import CAMERA_LIKE
-    from vision.app.annotate import annotate
     from vision.app.render_run import render_to_dir
     from vision.geometry.transforms import wrap_angle
     from vision.pipeline import Pipeline
 
     sets = {"envelope": 12, "random": 6}
     for name, n in sets.items():
-        render_to_dir(out / "scenes" / name, name, n, seed, cam, spec, CAMERA_LIKE, renderer=renderer)
+        render_to_dir(out / "scenes" / name, name, n, seed, cam, spec, CAMERA_LIKE, renderer=renderer,
+                      progress=progress)
     pipe = Pipeline(Registry(spec), cam, warm_start=False)
-    lines = ["## 4. Render-and-detect scenes", "",
-             "The envelope sweep (one leader) and random scenes (2-4 robots, clutter, distractor markers whose ids "
-             "no robot carries); noise sigma 2, blur 0.5 px.", ""]
-    tiles = []
+    rows, tiles = [], {name: [] for name in sets}
+    pick = {name: {k * n // 4 for k in range(4)} for name, n in sets.items()}
     for name in sets:
-        visible = decoded = unknown = 0
+        visible = decoded = unknown = distractors = wrong = 0
         errs, ms, planar, failed = [], [], [], 0
-        for raw in (out / "scenes" / name / "truth.jsonl").read_text().splitlines():
+        for k_frame, raw in enumerate((out / "scenes" / name / "truth.jsonl").read_text().splitlines()):
             rec = json.loads(raw)
             img = cv2.imread(str(out / "scenes" / name / rec["image"]))
             t1 = time.perf_counter()
             d, grouped = pipe.detect(img)
-            groups = {g.robot_id: g for g in grouped}
             ms.append(1000 * (time.perf_counter() - t1))
+            groups = {g.robot_id: g for g in grouped}
             got = {f.marker_id: f for f in d.faces}
             unknown += len(d.unknown)
+            true_ids = {m["marker_id"] for m in rec["markers"]}
+            wrong += sum(f.marker_id not in true_ids for f in d.faces)
             for m in rec["markers"]:
-                if m["visible"] and m["robot_id"] is not None:
+                if m["robot_id"] is None:
+                    distractors += bool(m["visible"])
+                elif m["visible"]:
                     visible += 1
                     if m["marker_id"] in got:
                         decoded += 1
@@ -190,29 +255,75 @@ def _scenes(out: Path, renderer, cam, spec, seed: int):
                     if res.pose is None:
                         failed += 1
                         continue
-                    z = res.z
                     p = rb["planar"]
-                    planar.append([abs(z[0] - p["e12"]), abs(float(wrap_angle(z[2] - p["theta12"])))])
-            if len(tiles) < 8:
-                tiles.append(annotate(img, [f.to_dict() for f in d.faces]))
+                    planar.append([abs(res.z[0] - p["e12"]), abs(float(wrap_angle(res.z[2] - p["theta12"])))])
+            if k_frame in pick[name]:  # four frames spread over the set
+                tiles[name].append(_crop_tile(img, [f.to_dict() for f in d.faces], whole=name == "random"))
         pl = np.array(planar) if planar else np.full((1, 2), np.nan)
-        lines.append(f"- **{name}** ({sets[name]} frames): {decoded} of {visible} visible robot faces decoded, "
-                     f"{unknown} unknown ids (distractors, correctly not taken for robots); corner error median "
-                     f"{np.median(errs) if errs else float('nan'):.3f} px; Lowe e12 error median "
-                     f"{1000 * np.median(pl[:, 0]):.1f} mm, theta12 {math.degrees(np.median(pl[:, 1])):.2f} deg over "
-                     f"{len(planar)} robots ({failed} failed solves); {np.mean(ms):.1f} ms per frame "
-                     "(detection + grouping).")
-    return lines + [""], tiles
+        distr = (f"{unknown} of {distractors} visible distractors decoded as unknown ids, none taken for a robot"
+                 if distractors else "no distractor markers")
+        rows.append([name, str(sets[name]), f"{decoded} / {visible}", str(wrong), distr,
+                     f"{np.median(errs) if errs else float('nan'):.3f}", f"{1000 * np.median(pl[:, 0]):.1f}",
+                     f"{math.degrees(np.median(pl[:, 1])):.2f}", f"{len(planar)} ({failed} failed)",
+                     f"{np.mean(ms):.1f}"])
+    sec = Section(
+        "4. Render-and-detect scenes",
+        "The detector and Lowe's pose on independent rendered scenes: how many of the faces in view were "
+        "decoded, whether any id was wrong, and the corner and pose errors against the renderer's truth.",
+        [Para("The envelope sweep (one leader, 0.3-2 m, headings -90..90 deg) and random scenes (2-4 robots, "
+              "clutter boxes and distractor markers whose ids no robot carries); image noise sigma 2 grey levels, "
+              "blur 0.5 px. A face is in view when it faces the camera and no part of its code is hidden."),
+         Table(["scenes", "frames", "faces decoded / in view", "wrong ids", "distractors", "corner error median (px)",
+                "e12 error median (mm)", "theta12 error median (deg)", "robots solved", "ms / frame (detect + group)"],
+               rows)])
+    return sec, tiles
 
 
-def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 2) -> Path:
-    """Write the report folder; return the path of ``report.md``."""
+def _crop_tile(img, markers, whole: bool = False, size=(480, 360)):
+    """The part of ``img`` around ``markers`` (the whole frame when ``whole``), resized to ``size`` first and
+    annotated after, so the labels are drawn at a readable size whatever the zoom."""
+    import cv2
+
+    from vision.app.annotate import annotate
+
+    h, w = img.shape[:2]
+    x0, y0, x1, y1 = 0.0, 0.0, float(w), float(h)
+    if markers and not whole:
+        c = np.concatenate([np.asarray(m["corners"], float) for m in markers])
+        cx, cy = (c.min(0) + c.max(0)) / 2
+        half_w = max(0.8 * (c[:, 0].max() - c[:, 0].min()), 0.6 * (c[:, 1].max() - c[:, 1].min()) * 4 / 3, 80.0)
+        half_w = min(half_w, w / 2)
+        half_h = half_w * 3 / 4
+        x0, x1 = np.clip([cx - half_w, cx + half_w], 0, w)
+        y0, y1 = np.clip([cy - half_h, cy + half_h], 0, h)
+    s = min(size[0] / (x1 - x0), size[1] / (y1 - y0))
+    crop = img[int(y0):int(np.ceil(y1)), int(x0):int(np.ceil(x1))]
+    crop = cv2.resize(crop, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR if s > 1 else cv2.INTER_AREA)
+    moved = [{**m, "corners": ((np.asarray(m["corners"], float) - [int(x0), int(y0)]) * s).tolist()} for m in markers]
+    tile = np.full((size[1], size[0], 3), 255, np.uint8)
+    an = annotate(crop, moved)
+    tile[:an.shape[0], :an.shape[1]] = an[:size[1], :size[0]]
+    return tile
+
+
+def _grid(tiles, cols: int = 2, gap: int = 8):
+    h, w = tiles[0].shape[:2]
+    rows = -(-len(tiles) // cols)
+    sheet = np.full((rows * (h + gap) - gap, cols * (w + gap) - gap, 3), 255, np.uint8)
+    for k, t in enumerate(tiles):
+        r, c = divmod(k, cols)
+        sheet[r * (h + gap):r * (h + gap) + h, c * (w + gap):c * (w + gap) + w] = t
+    return sheet
+
+
+def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 2,
+             progress: bool = True) -> tuple[Path, Path]:
+    """Write the report folder; return the paths of ``report.md`` and ``report.html``."""
     import cv2
 
     from markers.registry import Registry
     from markers.structure import load_structure
     from render.renderer import SceneRenderer
-    from vision.app.annotate import annotate
     from vision.camera.model import CameraModel
     from vision.detect.detector import Detector
 
@@ -220,36 +331,46 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
     out.mkdir(parents=True, exist_ok=True)
     cam, spec = CameraModel.default(), load_structure()
     t0 = time.perf_counter()
-    times = {}
+    times, pr = {}, _Progress(progress)
+    n_frames = int(round(duration * 30))
     with SceneRenderer(cam) as r:
-        t = time.perf_counter()
-        track_lines, _ = _tracking(out, r, cam, spec, seed, duration)
-        times["tracking"] = time.perf_counter() - t
-        t = time.perf_counter()
-        solver_lines = _solvers(out, cam, spec)
-        times["solvers"] = time.perf_counter() - t
-        t = time.perf_counter()
-        curve_lines = _curves(out, curve_trials)
-        times["curves"] = time.perf_counter() - t
-        t = time.perf_counter()
-        scene_lines, tiles = _scenes(out, r, cam, spec, seed)
-        times["scenes"] = time.perf_counter() - t
+        pr.stage("tracking", f"rendering, detecting, solving and filtering {n_frames + 1} frames")
+        track, _ = _tracking(out, r, cam, spec, seed, duration, progress)
+        times["tracking"] = pr.done()
+        pr.stage("pose solvers", "Lowe, PRA, WLS and ci on every third frame")
+        solvers = _solvers(out, cam, spec, progress=progress)
+        times["pose solvers"] = pr.done()
+        pr.stage("PRA curves", f"a Monte Carlo of {curve_trials} trials per case")
+        curves = _curves(out, curve_trials, progress)
+        times["PRA curves"] = pr.done()
+        pr.stage("scenes", "rendering and detecting envelope and random scenes")
+        scenes, scene_tiles = _scenes(out, r, cam, spec, seed, progress)
+        times["scenes"] = pr.done()
+    pr.stage("frames", "annotated tiles")
     det = Detector(registry=Registry(spec))
     frames = sorted((out / "frames").iterdir())
     seq = []
-    for p in frames[:: max(1, len(frames) // 8)][:8]:
+    for p in frames[:: max(1, len(frames) // 6)][:6]:
         img = cv2.imread(str(p))
-        seq.append(annotate(img, [f.to_dict() for f in det.detect(img).faces]))
-    cv2.imwrite(str(out / "sequence_frames.png"), _tile(seq))
-    cv2.imwrite(str(out / "scene_frames.png"), _tile(tiles))
-    head = ["# fidtrack demo", "",
-            f"Camera {cam.width}x{cam.height}, fx = {cam.K[0, 0]:g} px, mounted {cam.T_B_C[2, 3]:g} m above the "
-            f"ground; structure `{spec.name}` ({spec.faces_per_robot} coded faces, {spec.family}, code "
-            f"{1000 * spec.code_size:g} mm); detector backend {det.backend_name}. Total "
-            f"{time.perf_counter() - t0:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + ").", ""]
-    frames_md = ["## 5. Frames", "", "The tracking run (every few frames) and the scenes; green: robot faces with "
-                 "marker id, robot and face; red: unknown ids; blue dot: corner TL.", "",
-                 "![sequence](sequence_frames.png)", "", "![scenes](scene_frames.png)", ""]
-    report = out / "report.md"
-    report.write_text("\n".join(head + track_lines + solver_lines + curve_lines + scene_lines + frames_md))
-    return report
+        seq.append(_crop_tile(img, [f.to_dict() for f in det.detect(img).faces]))
+    cv2.imwrite(str(out / "sequence_frames.png"), _grid(seq))
+    cv2.imwrite(str(out / "scene_frames.png"), _grid(scene_tiles["envelope"] + scene_tiles["random"]))
+    times["frames"] = pr.done()
+    frames_sec = Section(
+        "5. Frames",
+        "What the detector saw: each tile is a frame, cropped around the robots and enlarged, with every "
+        "decoded face outlined and labelled.",
+        [Para("Green outline: a face of a registered robot, labelled `marker id rR fF` (robot R, face F); orange: a "
+              "face decoded but left out of its robot by the consistency checks; red: an id that belongs to no "
+              "robot (a distractor); blue dot: the face's top-left corner (corner order TL, TR, BR, BL)."),
+         Figure("sequence_frames.png", "sequence", "Six frames of the tracking run, in time order."),
+         Figure("scene_frames.png", "scenes",
+                "Four envelope scenes (cropped around the leader), then four random scenes (whole frames).")])
+    intro = (f"What fidtrack does on its embedded default, from rendering to filtering, in one run: camera "
+             f"{cam.width}x{cam.height} px, fx = {cam.K[0, 0]:g} px, mounted {cam.T_B_C[2, 3]:g} m above the "
+             f"ground; structure `{spec.name}` ({spec.faces_per_robot} coded faces, family {spec.family}, code "
+             f"{1000 * spec.code_size:g} mm); detector backend {det.backend_name}. Total "
+             f"{time.perf_counter() - t0:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + "). "
+             "Every figure here is computed by this run.")
+    rep = Report("fidtrack demo", intro, [track, solvers, curves, scenes, frames_sec])
+    return rep.write(out)

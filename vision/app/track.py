@@ -17,7 +17,7 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=int(round(sc.duration * sc.camera_rate)), unit="frame", desc=f"track {sc.name}")
+        bar = tqdm(total=int(round(sc.duration * sc.camera_rate)) + 1, unit="frame", desc=f"track {sc.name}")
     try:
         run = simulate(sc, filters, source, closed_loop, cfg, skip, on_frame=bar.update if bar else None)
     finally:

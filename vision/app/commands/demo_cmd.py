@@ -7,6 +7,7 @@ def add_arguments(p):
     p.add_argument("--out", default="fidtrack-demo", help="report folder (default: ./fidtrack-demo)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=5.0, help="seconds of the rendered tracking run (default 5)")
+    p.add_argument("--quiet", action="store_true", help="no progress on the terminal")
 
 
 def run(args) -> int:
@@ -15,6 +16,6 @@ def run(args) -> int:
 
     if not args.duration > 0:
         raise UsageError("--duration must be > 0")
-    report = run_demo(args.out, seed=args.seed, duration=args.duration)
-    print(f"demo report: {report.resolve()}")
+    md, page = run_demo(args.out, seed=args.seed, duration=args.duration, progress=not args.quiet)
+    print(f"demo report: {page.resolve()} (and {md.name} beside it)")
     return 0
