@@ -1,0 +1,69 @@
+"""The README's promises: its length, its links, and the real-photo commands of "Your own robot in 10 minutes"
+run exactly as written."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO, SHARED
+
+README = (REPO / "README.md").read_text()
+REAL = SHARED / "data" / "real" / "duckietown"
+
+
+def _block(tag: str) -> list[str]:
+    """The shell lines of the fenced block after ``<!-- readme-test: tag -->`` (continuations joined)."""
+    m = re.search(rf"<!-- readme-test: {tag} -->\s*```sh\n(.*?)```", README, re.S)
+    assert m, f"no readme-test block {tag}"
+    return [c.strip() for c in m.group(1).replace("\\\n", " ").splitlines() if c.strip()]
+
+
+def test_readme_is_short():
+    words = len(re.sub(r"```.*?```", " ", README, flags=re.S).split())
+    assert words <= 1500, words  # measured 1337 with the code blocks
+
+
+def test_readme_links_exist():
+    for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", README):
+        if not target.startswith("http"):
+            assert (REPO / target).exists(), target
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="the Duckietown photo lives in ../shared/data/real (not in this checkout)")
+def test_real_photo_commands_as_written(tmp_path):
+    """The commands run in a fresh folder beside ``../shared`` (a copy of the layout: repo next to shared),
+    and the pose they print reprojects onto AprilTag 3's own corners of that photo (the folder's reference)."""
+    work = tmp_path / "repo"
+    work.mkdir()
+    (tmp_path / "shared").symlink_to(SHARED)
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    out = ""
+    for cmd in _block("real-photo"):
+        r = subprocess.run(cmd, shell=True, cwd=work, env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, (cmd, r.stderr[-2000:])
+        out = r.stdout
+    marker_id, tx, tz = out.split()
+    line = json.loads((work / "pose.jsonl").read_text().splitlines()[0])
+    assert line["ok"] and int(marker_id) == line["markers"][0]["marker_id"] and float(tz) > 0
+    ref = json.loads((REAL / "reference_apriltag3.jsonl").read_text().splitlines()[0])
+    assert ref["image"] == "test_image.png"
+    from vision.camera.calib_io import load_camera
+
+    cam = load_camera(REAL / "camera_sample.yaml")
+    for m in line["markers"]:
+        r_corners = next(d["corners"] for d in ref["detections"] if d["id"] == m["marker_id"])
+        r_corners = np.asarray(r_corners) - 0.5  # AprilTag's pixel convention to OpenCV's
+        s = m["marker_size"] / 2
+        square = np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]])
+        T = np.asarray(m["T_cam_marker"])
+        uv = cam.project(square @ T[:3, :3].T + T[:3, 3])
+        d = np.linalg.norm(uv[:, None] - r_corners[None], axis=2).min(1)  # each corner to its nearest reference
+        assert d.max() < 1.5, (m["marker_id"], d)  # measured 0.20-0.86 px over the photo's 5 tags (318 worst)
