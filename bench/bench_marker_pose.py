@@ -73,6 +73,17 @@ def main() -> int:
     met = m["fidtrack"] <= m["apriltag3"]
     print(f"fidtrack's heading MAE {m['fidtrack']:.3f} deg vs AprilTag 3's {m['apriltag3']:.3f} deg: target (<=) "
           f"{'met' if met else 'NOT met'} ({m['fidtrack'] - m['apriltag3']:+.3f} deg)")
+    # Is the difference resolvable by seven photos? Per photo |fidtrack| - |AprilTag 3|, its sign count and a
+    # paired bootstrap of the mean difference (10,000 resamples of the photos, fixed seed).
+    d = np.array([abs(r["fidtrack"]) - abs(r["apriltag3"]) for r in s["rows"]])
+    boot = np.random.default_rng(0).choice(d, (10_000, len(d))).mean(1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    print(f"per photo: fidtrack closer on {int((d < 0).sum())} of {len(d)}, AprilTag 3 on {int((d > 0).sum())}; "
+          f"mean |error| difference {d.mean():+.3f} deg, paired bootstrap 95 % interval [{lo:+.3f}, {hi:+.3f}] deg"
+          f" ({'contains 0: not resolved by these photos' if lo <= 0 <= hi else 'excludes 0'})")
+    signed = {k: float(np.mean([r[k] for r in s["rows"]])) for k in ("fidtrack", "apriltag3")}
+    print(f"mean signed error: fidtrack {signed['fidtrack']:+.2f}, AprilTag 3 {signed['apriltag3']:+.2f} deg "
+          "(both share it: it comes from the scene or its truth, not from one detector)")
     return 0
 
 
