@@ -85,6 +85,32 @@ def test_killed_run_resumes_to_the_same_output(frames, tmp_path):
     assert canon(a) == canon(b)
 
 
+def test_rerun_from_another_folder_resumes(frames, tmp_path, monkeypatch, capsys):
+    """Relative image paths: the records carry the absolute path, so a rerun from elsewhere skips them all."""
+    out = tmp_path / "rel.jsonl"
+    monkeypatch.chdir(frames.parent)
+    assert main(["detect", frames.name, "--out", str(out)]) == 0
+    first = out.read_text()
+    assert all(not json.loads(x)["image"].startswith("/") for x in first.splitlines())
+    monkeypatch.chdir(tmp_path)
+    assert main(["detect", str(frames), "--out", str(out)]) == 0
+    assert out.read_text() == first  # nothing reprocessed, nothing appended
+    assert "24 already in" in capsys.readouterr().err
+
+
+def test_a_foreign_line_in_the_middle_is_refused(frames, tmp_path, capsys):
+    """A line that is not a record, before the last one, is not silently dropped: the run refuses the file."""
+    out = tmp_path / "mixed.jsonl"
+    assert main(["detect", str(frames / "envelope_000001.png"), "--out", str(out)]) == 0
+    good = out.read_text()
+    capsys.readouterr()
+    out.write_text("some notes the user kept here\n" + good)
+    assert main(["detect", str(frames), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "line 1 is not a result record" in err and len(err.strip().splitlines()) == 1
+    assert out.read_text() == "some notes the user kept here\n" + good  # untouched
+
+
 def test_bad_files_each_give_one_clear_line(frames, tmp_path, capsys):
     import cv2
 

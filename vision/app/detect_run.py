@@ -104,9 +104,9 @@ def process_image(path: Path, opts: DetectOptions, detector=None) -> dict:
     try:
         img = load_image(path)
     except FidtrackError as e:
-        return {"image": str(path), "ok": False, "error": str(e),
+        return {"image": str(path), "path": os.path.abspath(path), "ok": False, "error": str(e),
                 "ms": round((time.perf_counter() - t0) * 1000, 3)}
-    return process_frame(img, str(path), opts, detector, t0)
+    return process_frame(img, str(path), opts, detector, t0, path=os.path.abspath(path))
 
 
 def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float | None = None, **extra) -> dict:
@@ -206,7 +206,8 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
         Path(opts.annotate_dir).mkdir(parents=True, exist_ok=True)
     done: set = set()
     if out is not None:  # the last line per image is its current result: only images that succeeded are done
-        last = {os.path.abspath(r["image"]): r for r in load_done(out)[0]}
+        # keyed by the absolute path each record carries (``path``), so a rerun from another folder resumes
+        last = {r.get("path") or os.path.abspath(r["image"]): r for r in load_done(out)[0]}
         done = {img for img, r in last.items() if r.get("ok")}
     todo = [f for f in found.files if os.path.abspath(f) not in done]
     summary.already_done = len(found.files) - len(todo)
@@ -242,11 +243,12 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
                     except SourceEnded:
                         break
                     name = f"{bag}::{src.topic}#{fr.index}"
-                    if os.path.abspath(name) in done:
+                    key = f"{os.path.abspath(bag)}::{src.topic}#{fr.index}"
+                    if key in done:
                         summary.already_done += 1
                         continue
-                    emit(process_frame(fr.image, name, opts, det, t=fr.t) if fr.image is not None else
-                         {"image": name, "t": fr.t, "ok": False, "error": fr.error})
+                    emit(process_frame(fr.image, name, opts, det, t=fr.t, path=key) if fr.image is not None else
+                         {"image": name, "path": key, "t": fr.t, "ok": False, "error": fr.error})
             finally:
                 src.close()
         if jobs <= 1 or len(todo) <= 1:

@@ -10,23 +10,34 @@ from pathlib import Path
 def load_done(path: str | Path, key: str = "image") -> tuple[list[dict], set]:
     """Records already in ``path`` and the set of their ``key`` values.
 
-    A torn last line (the run was killed while writing it) is dropped and the
-    file rewritten without it, so appending continues on a clean line.
+    A torn last line (the run was killed while writing it) is dropped, with a warning on stderr, and the file
+    rewritten without it, so appending continues on a clean line. Any other line that is not a JSON record
+    with ``key`` means the file is not (only) this run's output: :class:`~markers.errors.UsageError` names its
+    line number, and nothing is appended to it.
     """
+    import sys
+
+    from markers.errors import UsageError
+
     path = Path(path)
     if not path.exists():
         return [], set()
     good, recs = [], []
-    with path.open("rb") as fh:
-        for raw in fh:
-            try:
-                rec = json.loads(raw)
-            except ValueError:
-                continue
-            if not isinstance(rec, dict) or key not in rec:
-                continue
+    lines = path.read_bytes().splitlines(keepends=True)
+    for k, raw in enumerate(lines, 1):
+        try:
+            rec = json.loads(raw)
+        except ValueError:
+            rec = None
+        if isinstance(rec, dict) and key in rec:
             good.append(raw if raw.endswith(b"\n") else raw + b"\n")
             recs.append(rec)
+        elif k == len(lines) and not raw.endswith(b"\n"):
+            print(f"{path}: dropped a torn last line (line {k}, the run was killed while writing it)",
+                  file=sys.stderr)
+        elif raw.strip():
+            raise UsageError(f"{path} line {k} is not a result record (a JSON object with {key!r}); refusing to "
+                             "append to it: fix or remove that line, or write to another --out")
     data = b"".join(good)
     if data != path.read_bytes():
         tmp = path.with_name(path.name + ".tmp")
