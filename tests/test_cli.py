@@ -85,7 +85,7 @@ def test_bad_arguments_exit_2_with_a_message(tmp_path, monkeypatch, capsys, argv
 def test_markers_command_writes_sheet(tmp_path, capsys):
     assert main(["markers", "--out", str(tmp_path / "s.svg")]) == 0
     assert (tmp_path / "s.svg").read_text().startswith("<?xml")
-    assert "print at 100%" in capsys.readouterr().out
+    assert "print at 100 %" in capsys.readouterr().out
 
 
 def test_console_script_runs():

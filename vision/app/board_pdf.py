@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from markers.errors import UsageError
-from markers.sheet import black_runs
+from markers.sheet import add_black_path, black_runs
 from vision.camera.calibration import BoardSpec
 
 PAPER = {"a4": (210.0, 297.0), "letter": (215.9, 279.4)}  # mm, portrait
@@ -104,12 +104,14 @@ def write_board_pdf(board: BoardSpec, path: str | Path, paper: str = "a4", yaml_
     ax.set_xlim(0, page[0])
     ax.set_ylim(page[1], 0)
     ax.axis("off")
+    rects = []
     for x, y, w, h in board_rects(board):
         if turned:  # board x runs down the page, board y to the left
             x, y, w, h = x0 + H - y - h, y0 + x, h, w
         else:
             x, y = x0 + x, y0 + y
-        ax.add_patch(Rectangle((x, y), w, h, fc="black", ec="none", lw=0))
+        rects.append((x, y, w, h))
+    add_black_path(ax, rects)  # one fill: no seams between touching squares and cells
     # 100 mm scale bar: 10 mm segments alternating black and white inside a thin outline
     sx, sy = (page[0] - 100) / 2, y0 + bh + 5
     for k in range(10):
