@@ -1,21 +1,131 @@
-"""Annotated images: faces, ids, robot/face labels and marker axes drawn on a frame."""
+"""Annotated images: faces, ids, and per robot its pose axes and a readable label, drawn on a frame.
+
+One drawing module for ``fidtrack detect --annotate`` (images) and ``fidtrack live --record`` (video):
+
+* every face: its outline (green known, red unknown id, orange flagged), a dot at corner TL, its id;
+* every solved robot: the axes of its body frame B1 drawn at the structure's centre (the prism's axis at
+  the face-centre height; x forward red, y left green, z up blue), projected through the camera model
+  from the solved ``T_cam_robot``; and a label box (dark backing, white text of at least ~14 px at
+  640x480, scaled with the image) with ``robot <id>``, e12, alpha12, theta12 and, in ``live``, the
+  filter's v1, w1. The box sits above the robot's faces and is kept inside the image.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from vision.camera.model import CameraModel
 from vision.geometry.transforms import apply_T
 
+#: BGR colours of the axes: x red, y green, z blue
+AXIS_COLOURS = ((0, 0, 255), (0, 255, 0), (255, 0, 0))
+_FONT_SCALE = 0.65  # cv2.FONT_HERSHEY_SIMPLEX at 0.65: letters 13-17 px high at 640x480 (measured)
 
-def annotate(image: np.ndarray, markers: list[dict], camera: CameraModel | None = None,
-             axis_length: float | None = None) -> np.ndarray:
-    """A BGR copy of ``image`` with each marker record (as in a detect JSON line) drawn.
 
-    Known faces are green, unknown ids red, flagged faces orange; a dot marks
-    corner TL; with ``T_cam_marker`` and a camera, the marker's axes
-    (x red, y green, z blue) are drawn through the camera model.
-    """
+def text_scale(shape) -> tuple[float, int]:
+    """cv2 font scale and stroke thickness for an image of ``shape`` (H, W[, C]): ~14 px text at 640x480,
+    growing with the image."""
+    k = max(1.0, min(shape[1] / 640.0, shape[0] / 480.0))
+    return _FONT_SCALE * k, max(1, round(k))
+
+
+def robot_lines(robot: dict) -> list[str]:
+    """The label lines of one robot record (``robot_id``, ``planar`` {e12 m, alpha12 rad, theta12 rad},
+    optional ``velocity`` {v1 m/s, w1 rad/s}); distances in m, angles in deg."""
+    lines = [f"robot {robot['robot_id']}"]
+    p = robot.get("planar")
+    if p:
+        lines += [f"e12 {p['e12']:.3f} m", f"alpha12 {math.degrees(p['alpha12']):+.1f} deg",
+                  f"theta12 {math.degrees(p['theta12']):+.1f} deg"]
+    v = robot.get("velocity")
+    if v:
+        lines += [f"v1 {v['v1']:+.2f} m/s", f"w1 {math.degrees(v['w1']):+.1f} deg/s"]
+    return lines
+
+
+def label_box(lines: list[str], anchor, shape) -> tuple[int, int, int, int, int]:
+    """(x0, y0, x1, y1, line_height) px of the label box for ``lines`` whose bottom centre is at ``anchor``
+    (u, v), moved to lie inside an image of ``shape`` (H, W)."""
+    import cv2
+
+    s, th = text_scale(shape)
+    sizes = [cv2.getTextSize(t, cv2.FONT_HERSHEY_SIMPLEX, s, th)[0] for t in lines]
+    pad = max(3, round(4 * s))
+    lh = max(h for _, h in sizes) + pad + 2
+    w = max(w for w, _ in sizes) + 2 * pad
+    h = lh * len(lines) + pad
+    H, W = shape[:2]
+    x0 = round(anchor[0] - w / 2)
+    y0 = round(anchor[1] - h)
+    x0 = min(max(x0, 0), max(0, W - w - 1))
+    y0 = min(max(y0, 0), max(0, H - h - 1))
+    return x0, y0, x0 + w, y0 + h, lh
+
+
+def draw_label(out: np.ndarray, lines: list[str], anchor) -> tuple[int, int, int, int]:
+    """Draw ``lines`` in a dark box (65 % black over the image) above ``anchor``; returns the box."""
+    import cv2
+
+    s, th = text_scale(out.shape)
+    x0, y0, x1, y1, lh = label_box(lines, anchor, out.shape)
+    roi = out[y0:y1, x0:x1]
+    roi[:] = (roi.astype(np.float32) * 0.35).astype(np.uint8)
+    pad = max(3, round(4 * s))
+    for i, t in enumerate(lines):
+        cv2.putText(out, t, (x0 + pad, y0 + (i + 1) * lh - 2), cv2.FONT_HERSHEY_SIMPLEX, s, (255, 255, 255), th,
+                    cv2.LINE_AA)
+    return x0, y0, x1, y1
+
+
+def axes_points(T_cam_robot, centre_height: float, length: float) -> np.ndarray:
+    """(4, 3) camera-frame points: the structure centre (0, 0, ``centre_height``) of robot frame B1 and the
+    tips of its x, y, z axes of ``length`` m."""
+    o = np.array([0.0, 0.0, centre_height])
+    P = np.array([o, o + [length, 0, 0], o + [0, length, 0], o + [0, 0, length]])
+    return apply_T(np.asarray(T_cam_robot, float), P)
+
+
+def draw_axes(out: np.ndarray, camera: CameraModel, T_cam_robot, centre_height: float, length: float):
+    """The robot's body axes at its structure centre, projected through ``camera``; the (4, 2) projected
+    points (origin, x, y, z tips), or None when the axes are behind the camera."""
+    import cv2
+
+    P = axes_points(T_cam_robot, centre_height, length)
+    if np.any(P[:, 2] <= 1e-3):
+        return None
+    uv = camera.project(P)
+    if not np.all(np.isfinite(uv)):
+        return None
+    _, th = text_scale(out.shape)
+    o = tuple(int(v) for v in np.rint(uv[0]))
+    for k in (1, 2, 3):
+        cv2.line(out, o, tuple(int(v) for v in np.rint(uv[k])), AXIS_COLOURS[k - 1], 2 * th, cv2.LINE_AA)
+    cv2.circle(out, o, 3 * th, (255, 255, 255), -1, cv2.LINE_AA)
+    return uv
+
+
+def frame_robots(result, filters=None) -> list[dict]:
+    """Robot records for :func:`annotate` from a :class:`vision.pipeline.FrameResult`: each solved robot's
+    ``T_cam_robot`` and planar measurement, and, from its filter (``filters``: robot id -> filter), the
+    estimated leader velocities ``w = (v1, w1)``."""
+    out = []
+    for r in result.robots:
+        if r.pose is None:
+            continue
+        z = r.pose.planar
+        rec = {"robot_id": r.robot_id, "T_cam_robot": r.pose.pose.T_cam_obj,
+               "planar": {"e12": float(z[0]), "alpha12": float(z[1]), "theta12": float(z[2])}}
+        f = (filters or {}).get(r.robot_id)
+        if f is not None:
+            w = np.asarray(f.w, float)
+            rec["velocity"] = {"v1": float(w[0]), "w1": float(w[1])}
+        out.append(rec)
+    return out
+
+
+def _bgr(image: np.ndarray) -> np.ndarray:
     import cv2
 
     from vision.camera.imageio import to_gray8
@@ -25,24 +135,69 @@ def annotate(image: np.ndarray, markers: list[dict], camera: CameraModel | None 
         img = cv2.cvtColor(to_gray8(img), cv2.COLOR_GRAY2BGR)
     elif img.shape[2] == 4:
         img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
-    out = img.copy()
-    scale = max(1, int(round(max(out.shape[:2]) / 640)))
+    return img.copy()
+
+
+def annotate(image: np.ndarray, markers: list[dict], camera: CameraModel | None = None,
+             axis_length: float | None = None, robots: list[dict] | None = None, structure=None) -> np.ndarray:
+    """A BGR copy of ``image`` with each marker record and each robot record drawn.
+
+    Parameters
+    ----------
+    image : (H, W[, C]) array
+    markers : list of dict
+        Face records as in a detect JSON line (``marker_id``, ``corners`` (4, 2) px, ``robot_id``,
+        ``face_index``, ``unknown``, ``flagged``; with ``T_cam_marker`` and a camera, the marker's axes).
+    camera : CameraModel, optional
+        Needed for any axes.
+    robots : list of dict, optional
+        Robot records (``robot_id``, ``T_cam_robot`` (4, 4), ``planar`` {e12, alpha12, theta12} in m and
+        rad, optional ``velocity`` {v1, w1} in m/s and rad/s): axes and a label box each.
+    structure : StructureSpec or Registry, optional
+        Where the structure centre is (face-centre height) and the axis length (the apothem); without it
+        the axes start at the robot frame's origin with ``axis_length`` (default 0.1 m).
+    """
+    import cv2
+
+    out = _bgr(image)
+    s, th = text_scale(out.shape)
     for m in markers:
         c = np.asarray(m["corners"], float)
         col = (0, 0, 230) if m.get("unknown") else ((0, 140, 255) if m.get("flagged") else (0, 190, 0))
-        cv2.polylines(out, [np.rint(c * 16).astype(np.int32)], True, col, scale, cv2.LINE_AA, shift=4)
-        cv2.circle(out, tuple(np.rint(c[0]).astype(int)), 2 * scale, (255, 60, 0), -1, cv2.LINE_AA)
+        cv2.polylines(out, [np.rint(c * 16).astype(np.int32)], True, col, th, cv2.LINE_AA, shift=4)
+        cv2.circle(out, tuple(np.rint(c[0]).astype(int)), 2 * th, (255, 60, 0), -1, cv2.LINE_AA)
         label = str(m["marker_id"]) if m.get("unknown") else f"{m['marker_id']} r{m['robot_id']}f{m['face_index']}"
-        org = tuple(np.rint(c.mean(0) + [-4 * len(label), 4]).astype(int))
-        cv2.putText(out, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.35 * scale, (255, 255, 255), 3 * scale, cv2.LINE_AA)
-        cv2.putText(out, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.35 * scale, col, scale, cv2.LINE_AA)
+        fs = 0.7 * s
+        (tw, tht), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, fs, th)
+        org = tuple(np.rint(c.mean(0) + [-tw / 2, tht / 2]).astype(int))
+        cv2.putText(out, label, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3 * th, cv2.LINE_AA)
+        cv2.putText(out, label, org, cv2.FONT_HERSHEY_SIMPLEX, fs, col, th, cv2.LINE_AA)
         T = m.get("T_cam_marker")
         if camera is not None and T is not None:
             L = axis_length or 0.5 * float(m.get("marker_size", 0.05))
             pts = apply_T(np.asarray(T), np.array([[0, 0, 0], [L, 0, 0], [0, L, 0], [0, 0, L]], float))
-            uv = camera.project(pts)
-            if np.all(np.isfinite(uv)):
+            if np.all(pts[:, 2] > 1e-3):
+                uv = camera.project(pts)
                 o = tuple(np.rint(uv[0]).astype(int))
-                for k, ac in zip(range(1, 4), ((0, 0, 255), (0, 255, 0), (255, 0, 0))):
-                    cv2.line(out, o, tuple(np.rint(uv[k]).astype(int)), ac, 2 * scale, cv2.LINE_AA)
+                for k in range(1, 4):
+                    cv2.line(out, o, tuple(np.rint(uv[k]).astype(int)), AXIS_COLOURS[k - 1], 2 * th, cv2.LINE_AA)
+    for r in robots or []:
+        spec = None
+        if structure is not None:
+            spec = structure.spec_of(r["robot_id"]) if hasattr(structure, "spec_of") else structure
+        T = r.get("T_cam_robot")
+        drawn = None
+        if camera is not None and T is not None:
+            h = spec.center_height if spec is not None else 0.0
+            L = 1.5 * spec.apothem if spec is not None else (axis_length or 0.1)  # out of the prism
+            drawn = draw_axes(out, camera, T, h, L)
+        pts = [np.asarray(m["corners"], float) for m in markers if m.get("robot_id") == r["robot_id"]]
+        if drawn is not None:
+            pts.append(drawn)
+        if not pts:
+            continue
+        pts = np.concatenate(pts)
+        anchor = (pts[:, 0].mean(), pts[:, 1].min() - 4 * th)  # above the faces and the axes
+        if np.all(np.isfinite(anchor)):
+            draw_label(out, robot_lines(r), anchor)
     return out

@@ -166,7 +166,8 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
 
             flat = name.replace(os.sep, "__").lstrip("._") or "image"
             target = Path(opts.annotate_dir) / (Path(flat).stem + ".png")
-            cv2.imwrite(str(target), annotate(img, markers, cam))
+            cv2.imwrite(str(target), annotate(img, markers, cam, robots=[r for r in robots if "planar" in r],
+                                              structure=opts.registry))
     except FidtrackError as e:
         rec["error"] = str(e)
     except Exception as e:  # never a traceback for one image; the run goes on

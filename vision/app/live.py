@@ -82,7 +82,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     import cv2
 
     from markers.registry import Registry
-    from vision.app.annotate import annotate
+    from vision.app.annotate import annotate, frame_robots
     from vision.pipeline import Pipeline
 
     say = (lambda msg: print(msg, file=log, flush=True)) if log is not None else (lambda msg: None)
@@ -152,7 +152,8 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
                     if r.robot_id in pipe.filters:
                         tw.write(f"robot{r.robot_id}_{filter_name}", fr.t, pipe.filters[r.robot_id].x)
             if record:
-                img = annotate(fr.image, [d.to_dict() for d in res.detections.faces])
+                img = annotate(fr.image, [d.to_dict() for d in res.detections.faces], pipe.camera,
+                               robots=frame_robots(res, pipe.filters), structure=pipe.registry)
                 if writer is None:
                     fourcc = cv2.VideoWriter_fourcc(*("MJPG" if str(record).lower().endswith(".avi") else "mp4v"))
                     writer = cv2.VideoWriter(str(record), fourcc, record_fps, (img.shape[1], img.shape[0]))

@@ -1,0 +1,128 @@
+"""The overlay of `detect --annotate` and `live --record`: per robot its axes where the structure centre
+projects (checked against the rendered truth), and a readable label box inside the image."""
+
+import math
+
+import numpy as np
+import pytest
+
+from vision.app.annotate import AXIS_COLOURS, annotate, frame_robots, label_box, robot_lines
+from vision.camera.model import CameraModel
+from vision.geometry.transforms import apply_T, inv_T, planar_T
+
+
+def _text_rows(img, box):
+    """Heights (px) of the runs of rows holding white text inside ``box``."""
+    x0, y0, x1, y1 = box
+    bright = (img[y0:y1, x0:x1].min(-1) > 200).any(1)
+    runs, n = [], 0
+    for b in bright:
+        if b:
+            n += 1
+        elif n:
+            runs.append(n)
+            n = 0
+    return runs + ([n] if n else [])
+
+
+def test_label_is_readable_and_inside_the_image():
+    img = np.full((480, 640, 3), 128, np.uint8)
+    rec = {"robot_id": 3, "planar": {"e12": 1.2345, "alpha12": 0.1, "theta12": -0.2},
+           "velocity": {"v1": 0.3, "w1": 0.05}}
+    lines = robot_lines(rec)
+    assert lines == ["robot 3", "e12 1.234 m", "alpha12 +5.7 deg", "theta12 -11.5 deg", "v1 +0.30 m/s",
+                     "w1 +2.9 deg/s"]
+    for anchor in ((320, 200), (5, 5), (630, 470), (-50, 900)):  # near and beyond every edge
+        x0, y0, x1, y1, _ = label_box(lines, anchor, img.shape)
+        assert 0 <= x0 < x1 < 640 and 0 <= y0 < y1 < 480
+    faces = [{"marker_id": 15, "robot_id": 3, "face_index": 0, "corners": [[300, 300], [340, 300], [340, 340],
+                                                                               [300, 340]]}]
+    out = annotate(img, faces, robots=[rec])
+    x0, y0, x1, y1, _ = label_box(lines, (320, 300 - 4), img.shape)
+    assert y1 <= 300  # above the faces
+    box = out[y0:y1, x0:x1]
+    assert (box < 60).all(-1).mean() > 0.6  # dark backing: measured 0.83 of the box (the rest is text)
+    rows = _text_rows(out, (x0, y0, x1, y1))
+    assert len(rows) == len(lines)
+    assert min(rows) >= 12  # letter heights, px at 640x480: measured 13 ("robot 3") to 19 (brackets, descenders)
+    assert np.median(rows) >= 14  # measured 16.5
+
+
+@pytest.mark.gl
+def test_axes_at_the_structure_centre_on_a_rendered_frame(renderer, spec):
+    """The solved pose's axes start where the truth puts the structure centre (prism axis at the
+    face-centre height), and the label box lies inside the image above the faces."""
+    from markers.registry import Registry
+    from render.effects import CAMERA_LIKE
+    from render.world import render_leader
+    from vision.pipeline import Pipeline
+
+    cam = CameraModel.default()
+    renderer.set_camera(cam)
+    leader, follower = (1.3, 0.1, -0.8), (0.0, 0.0, 0.0)  # x axis to the image right, y to the left
+    img = render_leader(renderer, spec, 1, leader, follower, CAMERA_LIKE, np.random.default_rng(3))
+    pipe = Pipeline(Registry(spec), cam, "lowe", filter_name="dukf")
+    res = pipe.process(img, 0.0)
+    robots = frame_robots(res, pipe.filters)
+    assert [r["robot_id"] for r in robots] == [1] and "velocity" in robots[0]
+    out = annotate(img, [d.to_dict() for d in res.detections.faces], cam, robots=robots,
+                   structure=pipe.registry)
+    T_true = inv_T(cam.T_B_C) @ inv_T(planar_T(*follower)) @ planar_T(*leader)
+    o = cam.project(apply_T(T_true, np.array([[0, 0, spec.center_height]])))[0]
+    u, v = np.rint(o).astype(int)
+    assert (out[v - 1:v + 2, u - 1:u + 2] > 230).all()  # the white origin dot (radius 3 px) on the truth
+    for k, axis in enumerate(np.eye(3)):  # each axis's colour along the truth's axis, 40-80 % of its length
+        tip = cam.project(apply_T(T_true, (np.array([0, 0, spec.center_height]) + 1.5 * spec.apothem * axis)[None]))[0]
+        hits = 0
+        for f in (0.4, 0.6, 0.8):
+            q = np.rint(o + f * (tip - o)).astype(int)
+            patch = out[q[1] - 1:q[1] + 2, q[0] - 1:q[0] + 2].reshape(-1, 3).astype(int)
+            hits += any(np.abs(p - AXIS_COLOURS[k]).max() < 40 for p in patch)
+        assert hits == 3, (k, hits)
+    # the label box: inside the image, above the faces and axes, dark, with the pose in it
+    faces = np.concatenate([d.corners for d in res.detections.faces])
+    lines = robot_lines(robots[0])
+    x0, y0, x1, y1, _ = label_box(lines, (0, 0), out.shape)  # only its size
+    import cv2
+
+    dark = ((out.max(-1) < 90) & (img.max(-1) >= 90)).astype(np.uint8)  # pixels the annotation darkened
+    _, _, stats, _ = cv2.connectedComponentsWithStats(dark)
+    bx, by, bw, bh, area = stats[1:][np.argmax(stats[1:, 4])]  # the largest: the backing box
+    assert by + bh <= faces[:, 1].min() and bx >= 0 and bx + bw <= out.shape[1]
+    assert (bw, bh) == (x1 - x0, y1 - y0)
+    assert area > 0.6 * bw * bh  # the rest is the white text: measured 0.86
+    assert lines[1] == f"e12 {robots[0]['planar']['e12']:.3f} m"
+    assert abs(robots[0]["planar"]["e12"] - math.hypot(1.3, 0.1)) < 0.01  # truth e12: measured 0.0003 m off
+
+
+@pytest.mark.gl
+def test_live_record_draws_the_overlay(renderer, spec, tmp_path):
+    """`live --record`: the video has every frame, each with the robot's label box (MJPG-compressed)."""
+    import cv2
+
+    from render.effects import CAMERA_LIKE
+    from render.world import render_leader
+    from vision.app.live import run_live
+    from vision.app.sources import FolderSource
+
+    cam = CameraModel.default()
+    renderer.set_camera(cam)
+    rng = np.random.default_rng(5)
+    for k in range(4):
+        cv2.imwrite(str(tmp_path / f"f{k:02d}.png"),
+                    render_leader(renderer, spec, 0, (1.2 + 0.02 * k, 0.0, 0.1), (0, 0, 0), CAMERA_LIKE, rng))
+    video = tmp_path / "run.avi"
+    s = run_live(FolderSource(tmp_path), cam, spec, record=video, log=None)
+    assert s["frames"] == 4
+    cap = cv2.VideoCapture(str(video))
+    frames = []
+    while True:
+        ok, fr = cap.read()
+        if not ok:
+            break
+        frames.append(fr)
+    cap.release()
+    assert len(frames) == 4
+    src = cv2.imread(str(tmp_path / "f03.png"))
+    darker = (frames[-1].astype(int).max(-1) < 90) & (src.max(-1) >= 90)
+    assert darker[:240].sum() > 10000  # the label box above the robot: measured ~21000 px
