@@ -258,7 +258,7 @@ def _scenes(out: Path, renderer, cam, spec, seed: int, progress: bool):
                     p = rb["planar"]
                     planar.append([abs(res.z[0] - p["e12"]), abs(float(wrap_angle(res.z[2] - p["theta12"])))])
             if k_frame in pick[name]:  # four frames spread over the set
-                tiles[name].append(_crop_tile(img, [f.to_dict() for f in d.faces], whole=name == "random"))
+                tiles[name].append(_crop_tile(img, pipe.process(img), cam, pipe.registry, whole=name == "random"))
         pl = np.array(planar) if planar else np.full((1, 2), np.nan)
         distr = (f"{unknown} of {distractors} visible distractors decoded as unknown ids, none taken for a robot"
                  if distractors else "no distractor markers")
@@ -279,29 +279,42 @@ def _scenes(out: Path, renderer, cam, spec, seed: int, progress: bool):
     return sec, tiles
 
 
-def _crop_tile(img, markers, whole: bool = False, size=(480, 360)):
-    """The part of ``img`` around ``markers`` (the whole frame when ``whole``), resized to ``size`` first and
-    annotated after, so the labels are drawn at a readable size whatever the zoom."""
+def _crop_tile(img, result, camera, registry, whole: bool = False, size=(480, 360)):
+    """The part of ``img`` around the faces of ``result`` (a :class:`vision.pipeline.FrameResult`; the whole
+    frame when ``whole``), resized to ``size`` first and annotated after (faces, and per solved robot its
+    axes and label through the camera of the crop), so the labels are drawn at a readable size."""
+    import dataclasses
+
     import cv2
 
-    from vision.app.annotate import annotate
+    from vision.app.annotate import annotate, frame_robots
 
+    markers = [f.to_dict() for f in result.detections.faces]
     h, w = img.shape[:2]
     x0, y0, x1, y1 = 0.0, 0.0, float(w), float(h)
     if markers and not whole:
         c = np.concatenate([np.asarray(m["corners"], float) for m in markers])
         cx, cy = (c.min(0) + c.max(0)) / 2
-        half_w = max(0.8 * (c[:, 0].max() - c[:, 0].min()), 0.6 * (c[:, 1].max() - c[:, 1].min()) * 4 / 3, 80.0)
+        half_w = max(0.8 * (c[:, 0].max() - c[:, 0].min()), 0.8 * (c[:, 1].max() - c[:, 1].min()) * 4 / 3, 80.0)
         half_w = min(half_w, w / 2)
-        half_h = half_w * 3 / 4
-        x0, x1 = np.clip([cx - half_w, cx + half_w], 0, w)
-        y0, y1 = np.clip([cy - half_h, cy + half_h], 0, h)
+        cx = min(max(cx, half_w), w - half_w)  # keep the crop's size at the image edges
+        cy = min(max(cy - 0.25 * half_w, half_w * 3 / 4), h - half_w * 3 / 4)  # room for the label above
+        x0, x1, y0, y1 = int(cx - half_w), int(cx + half_w), int(cy - half_w * 3 / 4), int(cy + half_w * 3 / 4)
     s = min(size[0] / (x1 - x0), size[1] / (y1 - y0))
-    crop = img[int(y0):int(np.ceil(y1)), int(x0):int(np.ceil(x1))]
-    crop = cv2.resize(crop, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR if s > 1 else cv2.INTER_AREA)
-    moved = [{**m, "corners": ((np.asarray(m["corners"], float) - [int(x0), int(y0)]) * s).tolist()} for m in markers]
+    crop = img[int(y0):int(y1), int(x0):int(x1)]
+    crop = cv2.resize(crop, (round(s * crop.shape[1]), round(s * crop.shape[0])),
+                      interpolation=cv2.INTER_LINEAR if s > 1 else cv2.INTER_AREA)
+
+    def to_crop(uv):  # pixel centres map as cv2.resize maps them
+        return s * (np.asarray(uv, float) - [int(x0), int(y0)] + 0.5) - 0.5
+
+    K = camera.K.copy()
+    K[:2, :] *= s
+    K[0, 2], K[1, 2] = to_crop([camera.K[0, 2], camera.K[1, 2]])
+    cam = dataclasses.replace(camera, K=K, width=crop.shape[1], height=crop.shape[0])
+    moved = [{**m, "corners": to_crop(m["corners"]).tolist()} for m in markers]
     tile = np.full((size[1], size[0], 3), 255, np.uint8)
-    an = annotate(crop, moved)
+    an = annotate(crop, moved, camera=cam, robots=frame_robots(result), structure=registry)
     tile[:an.shape[0], :an.shape[1]] = an[:size[1], :size[0]]
     return tile
 
@@ -326,6 +339,7 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
     from render.renderer import SceneRenderer
     from vision.camera.model import CameraModel
     from vision.detect.detector import Detector
+    from vision.pipeline import Pipeline
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -348,11 +362,12 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
         times["scenes"] = pr.done()
     pr.stage("frames", "annotated tiles")
     det = Detector(registry=Registry(spec))
+    pipe = Pipeline(det.registry, cam, warm_start=False, detector=det)
     frames = sorted((out / "frames").iterdir())
     seq = []
     for p in frames[:: max(1, len(frames) // 6)][:6]:
         img = cv2.imread(str(p))
-        seq.append(_crop_tile(img, [f.to_dict() for f in det.detect(img).faces]))
+        seq.append(_crop_tile(img, pipe.process(img), cam, det.registry))
     cv2.imwrite(str(out / "sequence_frames.png"), _grid(seq))
     cv2.imwrite(str(out / "scene_frames.png"), _grid(scene_tiles["envelope"] + scene_tiles["random"]))
     times["frames"] = pr.done()
@@ -362,7 +377,9 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
         "decoded face outlined and labelled.",
         [Para("Green outline: a face of a registered robot, labelled `marker id rR fF` (robot R, face F); orange: a "
               "face decoded but left out of its robot by the consistency checks; red: an id that belongs to no "
-              "robot (a distractor); blue dot: the face's top-left corner (corner order TL, TR, BR, BL)."),
+              "robot (a distractor); blue dot: the face's top-left corner (corner order TL, TR, BR, BL). Each "
+              "solved robot has its body axes drawn at the structure's centre (x forward red, y left green, z up "
+              "blue) and a box with its id and its e12, alpha12, theta12 as Lowe solved them in that frame."),
          Figure("sequence_frames.png", "sequence", "Six frames of the tracking run, in time order."),
          Figure("scene_frames.png", "scenes",
                 "Four envelope scenes (cropped around the leader), then four random scenes (whole frames).")])
