@@ -15,9 +15,16 @@ class CalibrationViewsError(CalibrationError):
     """The calibration views are too few or leave parts of the image uncovered (exit 2)."""
 
 
+class PackageError(FidtrackError):
+    """An optional package the asked-for feature needs is not installed; the message says how to install it
+    (exit 3)."""
+
+    exit_code = 3
+
+
 class GeometryError(FidtrackError, ValueError):
     """Degenerate geometric input (points behind the camera, NaN, too few points ...)."""
 
 
 __all__ = ["CalibrationError", "CalibrationViewsError", "CameraError", "FamilyError", "FidtrackError", "GeometryError",
-           "SpecError", "UsageError"]
+           "PackageError", "SpecError", "UsageError"]

@@ -32,26 +32,37 @@ EVAL_SOLVERS = ("lowe", "pra", "wls", "ci", "sqpnp", "iterative")
 
 def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur: float = 0.5,
              camera: CameraModel | None = None, spec: StructureSpec | None = None, solvers=EVAL_SOLVERS,
-             corner_sigma_px: float | None = None, side_count: int | None = None, progress: bool = False) -> dict:
+             corner_sigma_px: float | None = None, side_count: int | None = None, progress: bool = False,
+             workers: int = 1, scheduler: str | None = None) -> dict:
     """Render, detect and solve the ``envelope`` sweep (``count`` frames) and the ``side`` sweep
     (``side_count`` frames, default ``count``; its frames see one face: the planar-ambiguity test);
-    write the tables, plots and ``summary.json`` to ``out_dir`` and return the summary."""
+    write the tables, plots and ``summary.json`` to ``out_dir`` and return the summary.
+
+    ``workers`` > 1 or ``scheduler``: chunks of frames are rendered, detected and solved on Dask workers
+    (:func:`eval_chunk`, each worker with its own renderer and pipeline); the frames are written here from
+    the PNG bytes they return. The rows equal a serial run's, but for the timing column ``ms``.
+    """
     from markers.structure import load_structure
     from render.effects import Effects
+    from vision.app.cluster import uses_cluster
     from vision.app.render_run import render_to_dir
 
     cam = camera or CameraModel.default()
     spec = spec or load_structure()
     out = Path(out_dir)
     side_count = count if side_count is None else side_count
-    pipe = Pipeline(Registry(spec), cam, sigma_px=corner_sigma_px, warm_start=False)  # None: per-face model
-    rows, corner_errs = [], []  # corner_errs: one row per decoded face (envelope), see _eval_frames
-    for sweep, n, sub in (("envelope", count, "frames"), ("side", side_count, "frames_side")):
-        if n <= 0:
-            continue
-        render_to_dir(out / sub, sweep, n, seed, cam, spec, Effects(noise_sigma=noise, blur_sigma=blur),
-                      progress=progress)
-        _eval_frames(out / sub, n, sweep, spec, pipe, solvers, rows, corner_errs, progress)
+    effects = Effects(noise_sigma=noise, blur_sigma=blur)
+    rows, corner_errs = [], []  # corner_errs: one row per decoded face (envelope), see score_frame
+    sweeps = [(sweep, n, sub) for sweep, n, sub in (("envelope", count, "frames"), ("side", side_count, "frames_side"))
+              if n > 0]
+    if uses_cluster(workers, scheduler):
+        _eval_on_cluster(out, sweeps, seed, cam, spec, effects, solvers, corner_sigma_px, rows, corner_errs,
+                         workers, scheduler, progress)
+    else:
+        pipe = eval_pipeline(cam, spec, corner_sigma_px)
+        for sweep, n, sub in sweeps:
+            render_to_dir(out / sub, sweep, n, seed, cam, spec, effects, progress=progress)
+            _eval_frames(out / sub, n, sweep, spec, pipe, solvers, rows, corner_errs, progress)
     # the CRLB assumes N(0, sigma^2) on each pixel axis: sigma is the per-axis RMS over every decoded face
     # (grazing ones included), not the RMS of 2-D corner distances (sqrt(2) times larger)
     d = np.array([c for r in corner_errs for c in r["dxy"]]).reshape(-1, 2)
@@ -62,76 +73,168 @@ def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur:
     return summary
 
 
+def eval_pipeline(cam: CameraModel, spec: StructureSpec, corner_sigma_px: float | None) -> Pipeline:
+    """The pipeline eval scores with: independent frames (no warm start); ``None``: the per-face noise model."""
+    return Pipeline(Registry(spec), cam, sigma_px=corner_sigma_px, warm_start=False)
+
+
 def _eval_frames(frames_dir: Path, count: int, sweep: str, spec, pipe: Pipeline, solvers, rows: list,
                  corner_errs: list, progress: bool) -> None:
-    """Score every frame of one rendered sweep: one row per frame and solver in ``rows``; one row per decoded
-    face in ``corner_errs`` (envelope only: every face whose id the truth knows, grazing ones included, with
-    its per-axis corner errors ``dxy`` (4, 2) px, the truth's view angle, visibility and span)."""
+    """Score every frame of one rendered sweep (its images read back from ``frames_dir``), in frame order:
+    one row per frame and solver in ``rows``, one row per decoded face in ``corner_errs`` (see
+    :func:`score_frame`)."""
     import cv2
 
-    truth_lines = (frames_dir / "truth.jsonl").read_text().splitlines()[:count]
+    recs = sorted((json.loads(line) for line in (frames_dir / "truth.jsonl").read_text().splitlines()),
+                  key=lambda r: r["frame"])
+    recs = [r for r in recs if r["frame"] < count]
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(truth_lines), unit="frame", desc=f"eval {sweep}")
-    for line in truth_lines:
-        rec = json.loads(line)
-        tr = rec["robots"][0]
-        T_true = np.asarray(tr["T_cam_robot"])
-        tp = tr["planar"]
-        d_cam = float(np.hypot(T_true[0, 3], T_true[2, 3]))
+        bar = tqdm(total=len(recs), unit="frame", desc=f"eval {sweep}")
+    for rec in recs:
         img = cv2.imread(str(frames_dir / rec["image"]), cv2.IMREAD_UNCHANGED)
-        det, groups = pipe.detect(img)
-        faces = det.faces
-        truth_m = {m["marker_id"]: m for m in rec["markers"] if m.get("corners") is not None}
-        for f in faces:
-            m = truth_m.get(f.marker_id)
-            if m is not None and sweep == "envelope":  # the envelope's corner noise sets the CRLB
-                dxy = np.asarray(f.corners) - np.asarray(m["corners"])
-                corner_errs.append({"image": rec["image"], "marker_id": f.marker_id,
-                                    "view_angle_deg": m.get("view_angle_deg"), "visible": m["visible"],
-                                    "span_px": m.get("span_px"), "dxy": dxy.tolist(),
-                                    "rms_axis_px": float(np.sqrt(np.mean(dxy**2)))})
-        obs = [o for o in groups if o.robot_id == tr["robot_id"] and o.faces]
-        base = {"sweep": sweep, "image": rec["image"], "distance": d_cam, "theta12_true": tp["theta12"],
-                "e12_true": tp["e12"], "visible_faces": len(tr["faces"])}
+        r, c = score_frame(rec, img, sweep, spec, pipe, solvers)
+        rows += r
+        corner_errs += c
         if bar:
             bar.update()
-        if not obs:
-            if tr["faces"]:  # no face visible: not a detection failure
-                rows += [{**base, "solver": s, "detected": False} for s in solvers]
-            continue
-        o = obs[0]
-        P = np.concatenate([spec.code_corners(f.face_index) for f in o.faces])
-        bound = np.diag(crlb(T_true, P, pipe.camera, 1.0))  # per unit pixel variance
-        for s in solvers:
-            t0 = time.perf_counter()
-            res = pipe.solve(o, s)
-            if res.pose is None:
-                rows.append({**base, "solver": s, "detected": True, "faces_used": len(o.faces), "error": res.error,
-                             "failure": _reason(res.error)})
-                continue
-            rp = res.pose
-            dt = time.perf_counter() - t0
-            z = rp.planar
-            e6 = pose_error(rp.pose.T_cam_obj, T_true)
-            ez = np.array([z[0] - tp["e12"], wrap_angle(z[1] - tp["alpha12"]), wrap_angle(z[2] - tp["theta12"])])
-            Pz = np.asarray(rp.planar_cov)
-            nees = float(ez @ np.linalg.solve(Pz, ez)) if np.all(np.isfinite(Pz)) and np.linalg.det(Pz) > 0 \
-                else float("nan")
-            sd = np.sqrt(np.diag(Pz)) if np.all(np.isfinite(Pz)) else np.full(3, np.nan)
-            rows.append({"nees": nees, "fallback": rp.pose.fallback, "sd_e12": float(sd[0]),
-                         "sd_alpha12_deg": math.degrees(sd[1]), "sd_theta12_deg": math.degrees(sd[2]), **base, "solver": s, "detected": True, "faces_used": len(o.faces),
-                         "e12_err": z[0] - tp["e12"], "alpha12_err_deg": math.degrees(wrap_angle(z[1] - tp["alpha12"])),
-                         "theta12_err_deg": math.degrees(wrap_angle(z[2] - tp["theta12"])),
-                         "rot_err_deg": math.degrees(float(np.linalg.norm(e6[:3]))),
-                         "trans_err_m": float(np.linalg.norm(e6[3:])), "ms": 1000 * dt,
-                         "iterations": rp.pose.iterations, "ambiguous": rp.pose.ambiguous,
-                         **{f"e6_{k}": float(e6[k]) for k in range(6)},
-                         **{f"crlb1_{k}": float(bound[k]) for k in range(6)}})
     if bar:
         bar.close()
+
+
+#: the solvers this process has already run once: their first call (numba compile, caches) is not timed
+_WARM: set = set()
+
+
+def _timed_solve(pipe: Pipeline, o, s: str):
+    """``pipe.solve(o, s)`` and its time (s); a solver's first call in a process is run once untimed before
+    (the WLS kernel's numba compile and first-call caches are no solve time)."""
+    if s not in _WARM:
+        pipe.solve(o, s)
+        _WARM.add(s)
+    t0 = time.perf_counter()
+    res = pipe.solve(o, s)
+    return res, time.perf_counter() - t0
+
+
+def score_frame(rec: dict, img: np.ndarray, sweep: str, spec, pipe: Pipeline, solvers) -> tuple[list, list]:
+    """Score one frame against its truth line ``rec``: ``img`` is its BGR image (H, W, 3) uint8.
+
+    Returns one row per solver (detected, errors of e12 (m), alpha12 and theta12 (deg), of the 6-DoF pose,
+    NEES of the planar measurement, ``ms`` per solve) and, for the envelope, one row per decoded face whose
+    id the truth knows (grazing ones included) with its per-axis corner errors ``dxy`` (4, 2) px, the truth's
+    view angle, visibility and span.
+    """
+    rows, corner_errs = [], []
+    tr = rec["robots"][0]
+    T_true = np.asarray(tr["T_cam_robot"])
+    tp = tr["planar"]
+    d_cam = float(np.hypot(T_true[0, 3], T_true[2, 3]))
+    det, groups = pipe.detect(img)
+    truth_m = {m["marker_id"]: m for m in rec["markers"] if m.get("corners") is not None}
+    for f in det.faces:
+        m = truth_m.get(f.marker_id)
+        if m is not None and sweep == "envelope":  # the envelope's corner noise sets the CRLB
+            dxy = np.asarray(f.corners) - np.asarray(m["corners"])
+            corner_errs.append({"image": rec["image"], "marker_id": f.marker_id,
+                                "view_angle_deg": m.get("view_angle_deg"), "visible": m["visible"],
+                                "span_px": m.get("span_px"), "dxy": dxy.tolist(),
+                                "rms_axis_px": float(np.sqrt(np.mean(dxy**2)))})
+    obs = [o for o in groups if o.robot_id == tr["robot_id"] and o.faces]
+    base = {"sweep": sweep, "image": rec["image"], "distance": d_cam, "theta12_true": tp["theta12"],
+            "e12_true": tp["e12"], "visible_faces": len(tr["faces"])}
+    if not obs:
+        if tr["faces"]:  # no face visible: not a detection failure
+            rows += [{**base, "solver": s, "detected": False} for s in solvers]
+        return rows, corner_errs
+    o = obs[0]
+    P = np.concatenate([spec.code_corners(f.face_index) for f in o.faces])
+    bound = np.diag(crlb(T_true, P, pipe.camera, 1.0))  # per unit pixel variance
+    for s in solvers:
+        res, dt = _timed_solve(pipe, o, s)
+        if res.pose is None:
+            rows.append({**base, "solver": s, "detected": True, "faces_used": len(o.faces), "error": res.error,
+                         "failure": _reason(res.error)})
+            continue
+        rp = res.pose
+        z = rp.planar
+        e6 = pose_error(rp.pose.T_cam_obj, T_true)
+        ez = np.array([z[0] - tp["e12"], wrap_angle(z[1] - tp["alpha12"]), wrap_angle(z[2] - tp["theta12"])])
+        Pz = np.asarray(rp.planar_cov)
+        nees = float(ez @ np.linalg.solve(Pz, ez)) if np.all(np.isfinite(Pz)) and np.linalg.det(Pz) > 0 \
+            else float("nan")
+        sd = np.sqrt(np.diag(Pz)) if np.all(np.isfinite(Pz)) else np.full(3, np.nan)
+        rows.append({"nees": nees, "fallback": rp.pose.fallback, "sd_e12": float(sd[0]),
+                     "sd_alpha12_deg": math.degrees(sd[1]), "sd_theta12_deg": math.degrees(sd[2]), **base,
+                     "solver": s, "detected": True, "faces_used": len(o.faces),
+                     "e12_err": z[0] - tp["e12"], "alpha12_err_deg": math.degrees(wrap_angle(z[1] - tp["alpha12"])),
+                     "theta12_err_deg": math.degrees(wrap_angle(z[2] - tp["theta12"])),
+                     "rot_err_deg": math.degrees(float(np.linalg.norm(e6[:3]))),
+                     "trans_err_m": float(np.linalg.norm(e6[3:])), "ms": 1000 * dt,
+                     "iterations": rp.pose.iterations, "ambiguous": rp.pose.ambiguous,
+                     **{f"e6_{k}": float(e6[k]) for k in range(6)},
+                     **{f"crlb1_{k}": float(bound[k]) for k in range(6)}})
+    return rows, corner_errs
+
+
+def worker_pipeline(ctx: dict) -> Pipeline:
+    """This process's pipeline for the settings in ``ctx`` (built once, kept for the worker's life)."""
+    from vision.app.cluster import worker_cached
+
+    key = ("eval-pipeline", json.dumps([ctx["camera"].to_dict(), ctx["spec"].to_dict(), ctx["corner_sigma_px"]]))
+    return worker_cached(key, lambda: eval_pipeline(ctx["camera"], ctx["spec"], ctx["corner_sigma_px"]))
+
+
+def eval_chunk(ctx: dict, indices) -> list[dict]:
+    """A worker's task: render frames ``indices`` of ``ctx['scenario']`` with the worker's renderer, score
+    each with its pipeline; per frame ``{frame, name, png, truth, rows, corners}``."""
+    import cv2
+
+    from vision.app.render_run import encode_png, render_frames
+
+    pipe = worker_pipeline(ctx)
+    out = []
+    for i, name, img, rec in render_frames(ctx, indices):
+        rows, corners = score_frame(rec, cv2.cvtColor(img, cv2.COLOR_RGB2BGR), ctx["scenario"], ctx["spec"], pipe,
+                                    ctx["solvers"])
+        out.append({"frame": i, "name": name, "png": encode_png(img), "truth": rec, "rows": rows,
+                    "corners": corners})
+    return out
+
+
+def _eval_on_cluster(out: Path, sweeps, seed, cam, spec, effects, solvers, corner_sigma_px, rows, corner_errs,
+                     workers, scheduler, progress) -> None:
+    """Every sweep's frames in chunks on the cluster; the frames written under ``out`` (those not there yet),
+    the rows collected in frame order (as a serial run has them)."""
+    from vision.app.cluster import Engine, chunk_size, chunked
+    from vision.app.render_run import prepare_dir, write_frame
+
+    with Engine(workers, scheduler) as eng:
+        for sweep, n, sub in sweeps:
+            ctx = {"scenario": sweep, "seed": int(seed), "camera": cam, "spec": spec, "effects": effects,
+                   "supersample": 2, "board": None, "solvers": tuple(solvers), "corner_sigma_px": corner_sigma_px}
+            truth_path, done = prepare_dir(out / sub, ctx, n)
+            bar = None
+            if progress:
+                from tqdm import tqdm
+
+                bar = tqdm(total=n, unit="frame", desc=f"eval {sweep} ({eng.n_workers} workers)")
+            got = []
+            with truth_path.open("a") as fh:
+                for _, frames in eng.map(eval_chunk, chunked(range(n), chunk_size(n, eng.n_workers)), ctx):
+                    for f in frames:
+                        if f["name"] not in done:
+                            write_frame(out / sub, f["name"], f["png"], f["truth"], fh)
+                        got.append((f["frame"], f["rows"], f["corners"]))
+                    if bar:
+                        bar.update(len(frames))
+            if bar:
+                bar.close()
+            for _, r, c in sorted(got, key=lambda g: g[0]):
+                rows += r
+                corner_errs += c
 
 
 def _stats(v):
@@ -178,7 +281,7 @@ def _nees(rows) -> dict:
     v = np.array([r["nees"] for r in rows if np.isfinite(r.get("nees", np.nan))])
     lo, hi = nees_band(len(v))
     mean = float(np.mean(v)) if len(v) else float("nan")
-    return {"n": int(len(v)), "no_covariance": int(len(rows) - len(v)), "mean": mean,
+    return {"n": len(v), "no_covariance": int(len(rows) - len(v)), "mean": mean,
             "median": float(np.median(v)) if len(v) else float("nan"), "band95": [lo, hi],
             "inside": bool(lo <= mean <= hi)}
 
@@ -209,7 +312,9 @@ def summarise(rows, solvers, sigma, count, side_count=0) -> tuple[dict, list]:
     and the per-bin table rows, from the rows of :func:`_eval_frames`; ``sigma``: the corner noise (px)."""
     summary = {"frames": count, "side_frames": side_count, "corner_sigma_axis_px": sigma,
                "rmse_over_sqrt_crlb_note": "per parameter (rx, ry, rz, tx, ty, tz), envelope, CRLB with the "
-               "per-axis corner sigma", "solvers": {}}
+               "per-axis corner sigma", "solvers": {},
+               "bins": (len(DIST_EDGES) - 1) * (len(HEAD_EDGES) - 1), "heading_bins": len(HEAD_EDGES) - 1,
+               "empty_bins": []}
     table = []
     for s in solvers:
         every = [r for r in rows if r["solver"] == s]
@@ -262,10 +367,14 @@ def summarise(rows, solvers, sigma, count, side_count=0) -> tuple[dict, list]:
                      and hl <= math.degrees(r["theta12_true"]) <= hh]
                 bo = [r for r in b if "e12_err" in r]
                 if not b:
+                    if s == solvers[0]:
+                        summary["empty_bins"].append({"distance": f"{lo:g}-{hi:g}", "heading_deg": f"{hl:.0f}..{hh:.0f}"})
                     continue
                 table.append({"solver": s, "distance": f"{lo:g}-{hi:g}", "heading_deg": f"{hl:.0f}..{hh:.0f}",
                               "frames": len(b), "detection_rate": round(len(bo) / len(b), 3),
-                              "e12_err_rel_median": round(_stats([r["e12_err"] / r["e12_true"] for r in bo])[0], 5),
+                              # % of e12, as in the summary (one unit per quantity across the tables)
+                              "e12_err_pct_median": round(100 * _stats([r["e12_err"] / r["e12_true"] for r in bo])[0],
+                                                          3),
                               "alpha12_err_deg_median": round(_stats([r["alpha12_err_deg"] for r in bo])[0], 4),
                               "theta12_err_deg_median": round(_stats([r["theta12_err_deg"] for r in bo])[0], 3),
                               "rot_err_deg_median": round(_stats([r["rot_err_deg"] for r in bo])[0], 3),

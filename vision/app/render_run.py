@@ -27,18 +27,22 @@ from vision.camera.model import CameraModel
 
 def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, camera: CameraModel,
                   spec: StructureSpec, effects: Effects | None = None, supersample: int = 2,
-                  progress: bool = False, renderer=None, board=None) -> dict:
+                  progress: bool = False, renderer=None, board=None, workers: int = 1,
+                  scheduler: str | None = None) -> dict:
     """Render ``count`` frames of ``scenario`` into ``out``; returns a summary dict.
 
     The ``calibration`` scenario renders ``board`` (a
     :class:`vision.camera.calibration.BoardSpec`) instead of robots; its truth
     lines add ``dist`` and ``boards`` (``T_cam_board`` and the projected
     charuco corners), and ``render.json`` records the board.
+
+    ``workers`` > 1 or ``scheduler`` render chunks of frames on Dask workers (:mod:`vision.app.cluster`):
+    each returns its frames' PNG bytes and truth lines, written here as the chunks finish (``truth.jsonl``
+    is then in the order the chunks finished; every line names its ``frame``).
     """
-    import cv2
+    from vision.app.cluster import uses_cluster
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     count = DEFAULT_COUNT.get(scenario, 50) if count is None else int(count)
     if count < 0:
         raise UsageError(f"--count must be >= 0, got {count}")
@@ -47,51 +51,33 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
     if calib and board is None:
         raise UsageError("the calibration scenario needs a board: --board board.yaml "
                          "(write one with `fidtrack calibrate board --out board.pdf`)")
-    settings = {"scenario": scenario, "seed": int(seed), "camera": camera.to_dict(),
-                **({"board": board.to_dict()} if calib else {"structure": spec.to_dict()}),
-                "effects": asdict(effects), "supersample": int(supersample)}
-    meta = out / "render.json"
-    old = json.loads(meta.read_text()) if meta.exists() else {}
-    if old and json.loads(json.dumps(settings)) != {k: old.get(k) for k in settings}:
-        raise UsageError(f"{out} holds a render with other settings (see {meta}); choose another --out")
-    meta.write_text(json.dumps({**settings, "count": max(count, old.get("count", 0))}, indent=1))
-    truth_path = out / "truth.jsonl"
-    done = load_done(truth_path)[1]
+    ctx = {"scenario": scenario, "seed": int(seed), "camera": camera, "spec": spec, "effects": effects,
+           "supersample": int(supersample), "board": board}
+    truth_path, done = prepare_dir(out, ctx, count)
     todo = [i for i in range(count) if f"{scenario}_{i:06d}.png" not in done]
+    if uses_cluster(workers, scheduler) and todo:
+        _render_on_cluster(out, ctx, todo, workers, scheduler, progress)
+        return {"out": str(out), "frames": count, "rendered": len(todo), "skipped": count - len(todo),
+                "truth": str(truth_path)}
     own = renderer is None
     if own and todo:
         from render.renderer import SceneRenderer
 
         renderer = SceneRenderer(camera, supersample=supersample)
-    bar = None
-    if progress and todo:
-        from tqdm import tqdm
+    bar = _bar(progress and todo, len(todo), f"render {scenario}")
 
-        bar = tqdm(total=len(todo), unit="frame", desc=f"render {scenario}")
     def write(image, rng, name, rec, fh):
-        # image first, then its truth line: a line in truth.jsonl always has its image on disk
-        image = apply_effects(image, effects, rng)
-        ok, buf = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
-                               [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE])
-        (out / name).write_bytes(buf.tobytes())
-        fh.write(json.dumps(rec) + "\n")
-        fh.flush()
+        write_frame(out, name, encode_png(apply_effects(image, effects, rng)), rec, fh)
 
     pending: deque = deque()
     try:
         # one writer thread: effects and PNG encoding (mostly GIL-free) overlap the next GL pass
         with truth_path.open("a") as fh, ThreadPoolExecutor(max_workers=1) as pool:
             for i in todo:
-                world = (calibration_world(i, seed, camera, board) if calib
-                         else scenario_world(scenario, i, seed, camera, spec))
-                rng = np.random.default_rng([seed, i, 1])
+                world = frame_world(ctx, i)
                 frame = renderer.render(world)
-                name = f"{world.name}.png"
-                rec = {"image": name, "frame": i, "ok": True, "scenario": scenario, "width": camera.width,
-                       "height": camera.height, "K": camera.K.tolist(), "dist": camera.dist.tolist(),
-                       "T_B_C": camera.T_B_C.tolist(),
-                       **frame.truth}
-                pending.append(pool.submit(write, frame.image, rng, name, rec, fh))
+                name, rec = frame_record(ctx, world, frame, i)
+                pending.append(pool.submit(write, frame.image, effects_rng(seed, i), name, rec, fh))
                 while len(pending) > 3 or (pending and pending[0].done()):
                     pending.popleft().result()
                     if bar:
@@ -107,3 +93,112 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
             renderer.close()
     return {"out": str(out), "frames": count, "rendered": len(todo), "skipped": count - len(todo),
             "truth": str(truth_path)}
+
+
+def _bar(on, total: int, desc: str):
+    if not on:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="frame", desc=desc)
+
+
+def prepare_dir(out: Path, ctx: dict, count: int) -> tuple[Path, set]:
+    """Create ``out``, check or write ``render.json`` (other settings are refused) and return the truth file
+    and the image names already in it."""
+    out.mkdir(parents=True, exist_ok=True)
+    calib = ctx["scenario"] == "calibration"
+    settings = {"scenario": ctx["scenario"], "seed": ctx["seed"], "camera": ctx["camera"].to_dict(),
+                **({"board": ctx["board"].to_dict()} if calib else {"structure": ctx["spec"].to_dict()}),
+                "effects": asdict(ctx["effects"]), "supersample": ctx["supersample"]}
+    meta = out / "render.json"
+    old = json.loads(meta.read_text()) if meta.exists() else {}
+    if old and json.loads(json.dumps(settings)) != {k: old.get(k) for k in settings}:
+        raise UsageError(f"{out} holds a render with other settings (see {meta}); choose another --out")
+    meta.write_text(json.dumps({**settings, "count": max(count, old.get("count", 0))}, indent=1))
+    truth_path = out / "truth.jsonl"
+    return truth_path, load_done(truth_path)[1]
+
+
+def effects_rng(seed: int, i: int) -> np.random.Generator:
+    """The noise of frame ``i``: drawn from (seed, i) alone."""
+    return np.random.default_rng([seed, i, 1])
+
+
+def frame_world(ctx: dict, i: int):
+    """What frame ``i`` of the scenario shows (a function of the settings, the seed and ``i`` only)."""
+    if ctx["scenario"] == "calibration":
+        return calibration_world(i, ctx["seed"], ctx["camera"], ctx["board"])
+    return scenario_world(ctx["scenario"], i, ctx["seed"], ctx["camera"], ctx["spec"])
+
+
+def frame_record(ctx: dict, world, frame, i: int) -> tuple[str, dict]:
+    """The image name and the truth line of a rendered frame."""
+    cam = ctx["camera"]
+    rec = {"image": f"{world.name}.png", "frame": i, "ok": True, "scenario": ctx["scenario"], "width": cam.width,
+           "height": cam.height, "K": cam.K.tolist(), "dist": cam.dist.tolist(), "T_B_C": cam.T_B_C.tolist(),
+           **frame.truth}
+    return rec["image"], rec
+
+
+def encode_png(image_rgb: np.ndarray) -> bytes:
+    """An RGB image as PNG bytes (fast settings: lossless, so a decoded frame equals the rendered one)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR),
+                           [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE])
+    if not ok:
+        raise UsageError(f"cannot encode a {image_rgb.shape} image as PNG")
+    return buf.tobytes()
+
+
+def write_frame(out: Path, name: str, png: bytes, rec: dict, fh) -> None:
+    """The image first, then its truth line: a line in truth.jsonl always has its image on disk."""
+    (out / name).write_bytes(png)
+    fh.write(json.dumps(rec) + "\n")
+    fh.flush()
+
+
+def worker_renderer(camera: CameraModel, supersample: int):
+    """This process's one renderer (one GL context for its life), switched to ``camera`` when it differs."""
+    from render.renderer import SceneRenderer
+    from vision.app.cluster import worker_cached
+
+    r = worker_cached("renderer", lambda: SceneRenderer(camera, supersample=supersample))
+    if r.camera.to_dict() != camera.to_dict() or r.supersample != supersample:
+        r.set_camera(camera, supersample)
+    return r
+
+
+def render_frames(ctx: dict, indices) -> list[tuple[int, str, np.ndarray, dict]]:
+    """Render frames ``indices`` with this process's renderer: ``(i, name, RGB image with effects, truth)``."""
+    r = worker_renderer(ctx["camera"], ctx["supersample"])
+    res = []
+    for i in indices:
+        world = frame_world(ctx, i)
+        frame = r.render(world)
+        name, rec = frame_record(ctx, world, frame, i)
+        res.append((i, name, apply_effects(frame.image, ctx["effects"], effects_rng(ctx["seed"], i)), rec))
+    return res
+
+
+def render_chunk(ctx: dict, indices) -> list[tuple[int, str, bytes, dict]]:
+    """A worker's task: frames ``indices`` as ``(i, name, PNG bytes, truth line)``."""
+    return [(i, name, encode_png(img), rec) for i, name, img, rec in render_frames(ctx, indices)]
+
+
+def _render_on_cluster(out: Path, ctx: dict, todo: list, workers, scheduler, progress: bool) -> None:
+    from vision.app.cluster import Engine, chunk_size, chunked
+
+    with Engine(workers, scheduler) as eng:
+        bar = _bar(progress, len(todo), f"render {ctx['scenario']} ({eng.n_workers} workers)")
+        try:
+            with (out / "truth.jsonl").open("a") as fh:
+                for _, frames in eng.map(render_chunk, chunked(todo, chunk_size(len(todo), eng.n_workers)), ctx):
+                    for _, name, png, rec in frames:
+                        write_frame(out, name, png, rec, fh)
+                    if bar:
+                        bar.update(len(frames))
+        finally:
+            if bar:
+                bar.close()

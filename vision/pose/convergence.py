@@ -4,7 +4,8 @@ Synthetic correspondences (no rendering: the solvers are the subject): the
 default camera and structure; the leader at a distance bin from the camera,
 relative heading uniform in +-60 deg, bearing within +-0.15 rad; the faces
 that face the camera (view angle <= 65 deg) and project inside the image;
-Gaussian pixel noise on the corners. Two starts: **cold** (PRA's documented
+Gaussian pixel noise on the corners (trial k of case c drawn from ``default_rng([seed, c, k])`` alone:
+:func:`run_trials` of any subset equals the serial run's). Two starts: **cold** (PRA's documented
 weak-perspective start, Lowe's default start, SQPnP; nothing from earlier
 frames) and **warm** (the previous frame of a leader moving at 0.3 m/s and
 0.5 rad/s, 30 Hz: that frame is solved first, to convergence, and its pose
@@ -92,31 +93,59 @@ class Curves:
     summary: dict
 
 
-def convergence_curves(trials: int = 30, seed: int = 0, pra_iter: int = 5000, tol: float = 1e-12,
-                       camera: CameraModel | None = None, spec: StructureSpec | None = None,
-                       on_trial=None) -> Curves:
-    """Run the Monte Carlo: ``trials`` per distance bin and noise level; ``on_trial()`` after each."""
+def trial_rng(seed: int, case: int, k: int) -> np.random.Generator:
+    """The random draws of trial ``k`` of case ``case``: from (seed, case, k) alone, so any subset of trials,
+    in any order or process, gives the same trials."""
+    return np.random.default_rng([seed, case, k])
+
+
+def cases() -> list[tuple[tuple[float, float], float]]:
+    """The Monte Carlo's cases, in order: (distance bin (m), pixel noise (px))."""
+    return [(db, s) for db in DIST_BINS for s in NOISE_PX]
+
+
+def run_trials(which, seed: int = 0, pra_iter: int = 5000, tol: float = 1e-12, camera: CameraModel | None = None,
+               spec: StructureSpec | None = None, on_trial=None) -> list[tuple[int, int, dict, float, int]]:
+    """Trials ``which`` (a list of ``(case, k)``): per trial ``(case, k, results, distance (m), faces)`` with
+    ``results[(solver, start)]`` a :class:`~vision.pose.result.PoseResult`; ``on_trial()`` after each."""
     from markers.structure import load_structure
 
     cam = camera or CameraModel.default()
     spec = spec or load_structure()
-    rng = np.random.default_rng(seed)
+    cs = cases()
+    out = []
+    for case, k in which:
+        db, sigma = cs[case]
+        res, d, nf = _trial(trial_rng(seed, case, k), db, sigma, cam, spec, pra_iter, tol)
+        out.append((case, k, res, d, nf))
+        if on_trial is not None:
+            on_trial()
+    return out
+
+
+def convergence_curves(trials: int = 30, seed: int = 0, pra_iter: int = 5000, tol: float = 1e-12,
+                       camera: CameraModel | None = None, spec: StructureSpec | None = None,
+                       on_trial=None) -> Curves:
+    """Run the Monte Carlo: ``trials`` per distance bin and noise level; ``on_trial()`` after each."""
+    which = [(c, k) for c in range(len(cases())) for k in range(trials)]
+    return assemble(run_trials(which, seed, pra_iter, tol, camera, spec, on_trial), trials, seed, pra_iter, tol)
+
+
+def assemble(results, trials: int, seed: int, pra_iter: int, tol: float) -> Curves:
+    """The :class:`Curves` of the trials of :func:`run_trials` (any order: they are sorted by case and trial)."""
+    cs = cases()
     per_case: dict = {}
     trial_rows = []
-    cases = [(db, s) for db in DIST_BINS for s in NOISE_PX]
-    for db, sigma in cases:
-        for k in range(trials):
-            res, d, nf = _trial(rng, db, sigma, cam, spec, pra_iter, tol)
-            for (solver, start), r in res.items():
-                key = (f"{db[0]:g}-{db[1]:g}", sigma, start, solver)
-                per_case.setdefault(key, []).append(r)
-                trial_rows.append({"dist_bin": key[0], "noise_px": sigma, "start": start, "solver": solver, "trial": k,
-                                   "distance": round(d, 4), "faces": nf, "iterations": r.iterations,
-                                   "converged": r.converged, "reason": r.reason,
-                                   "rot_err_deg": math.degrees(r.history["rot_err"][-1]),
-                                   "trans_err_m": r.history["trans_err"][-1], "rms_px": r.rms_px})
-            if on_trial is not None:
-                on_trial()
+    for case, k, res, d, nf in sorted(results, key=lambda r: (r[0], r[1])):
+        db, sigma = cs[case]
+        for (solver, start), r in res.items():
+            key = (f"{db[0]:g}-{db[1]:g}", sigma, start, solver)
+            per_case.setdefault(key, []).append(r)
+            trial_rows.append({"dist_bin": key[0], "noise_px": sigma, "start": start, "solver": solver, "trial": k,
+                               "distance": round(d, 4), "faces": nf, "iterations": r.iterations,
+                               "converged": r.converged, "reason": r.reason,
+                               "rot_err_deg": math.degrees(r.history["rot_err"][-1]),
+                               "trans_err_m": r.history["trans_err"][-1], "rms_px": r.rms_px})
     median = {}
     for key, rs in per_case.items():
         n = max(len(r.history["objective"]) for r in rs)

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+from vision.app.cluster import add_cluster_arguments
 
 
 def add_arguments(p):
@@ -13,18 +16,21 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA")
     p.add_argument("--blur", type=float, default=0.5, metavar="PX")
+    add_cluster_arguments(p)
 
 
 def run(args) -> int:
     from markers.errors import UsageError
     from vision.app.evaluate import evaluate
+    from vision.app.reports.evaluation import empty_bins_text
 
     if args.count < 1:
         raise UsageError("--count must be >= 1")
     if args.side_count is not None and args.side_count < 0:
         raise UsageError("--side-count must be >= 0")
     s = evaluate(args.out, count=args.count, seed=args.seed, noise=args.noise, blur=args.blur,
-                 side_count=args.side_count, progress=sys.stderr.isatty())
+                 side_count=args.side_count, progress=sys.stderr.isatty(),
+                 workers=args.workers, scheduler=args.scheduler)
     for name, v in s["solvers"].items():
         print(f"{name:10s} e12 {100 * v['e12_rel_err_median']:.3f} % | alpha12 {v['alpha12_err_deg_median']:.4f} deg "
               f"| theta12 {v['theta12_err_deg_median']:.3f} deg (medians) | {v['ms_per_solve_median']:.2f} ms")
@@ -37,5 +43,7 @@ def run(args) -> int:
         if sf["frames"]:
             print(f"{'':10s} single-face frames {sf['frames']}: theta12 error <= 10 deg in "
                   f"{100 * sf['theta_within_10deg']:.1f} %")
-    print(f"eval: wrote {args.out}/table.md, table.csv, frames.csv, summary.json, errors_vs_distance.png")
+    if s.get("empty_bins"):
+        print(f"eval: warning: {empty_bins_text(s)}", file=sys.stderr)
+    print(f"eval: wrote {Path(args.out) / 'table.md'}, table.csv, frames.csv, summary.json, errors_vs_distance.png")
     return 0

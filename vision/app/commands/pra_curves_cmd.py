@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+from vision.app.cluster import add_cluster_arguments
 
 
 def add_arguments(p):
@@ -11,6 +14,7 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-iter", type=int, default=5000, help="PRA iteration cap (default 5000)")
     p.add_argument("--tol", type=float, default=1e-12, help="PRA: stop at this relative decrease of F")
+    add_cluster_arguments(p)
 
 
 def run(args) -> int:
@@ -20,8 +24,8 @@ def run(args) -> int:
     if args.trials < 1 or args.max_iter < 1 or not args.tol >= 0:
         raise UsageError("--trials and --max-iter must be >= 1 and --tol >= 0")
     s = run_curves(args.out, trials=args.trials, seed=args.seed, pra_iter=args.max_iter, tol=args.tol,
-                   progress=sys.stderr.isatty())
+                   progress=sys.stderr.isatty(), workers=args.workers, scheduler=args.scheduler)
     print("median iterations to converge (median over cases): " +
           ", ".join(f"{k} {v:g}" for k, v in s["overall_median_iterations"].items()))
-    print(f"pra-curves: wrote {args.out}/curves.csv, trials.csv, summary.json and PNG plots")
+    print(f"pra-curves: wrote {Path(args.out) / 'curves.csv'}, trials.csv, summary.json and PNG plots")
     return 0

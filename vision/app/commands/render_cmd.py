@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from vision.app.cluster import add_cluster_arguments
+
 
 def add_arguments(p):
     p.add_argument("--out", required=True, help="output folder (images + truth.jsonl)")
@@ -22,6 +24,7 @@ def add_arguments(p):
     p.add_argument("--exposure", type=float, default=1.0)
     p.add_argument("--gamma", type=float, default=1.0)
     p.add_argument("--supersample", type=int, default=2, help="antialiasing factor (1 = off)")
+    add_cluster_arguments(p)
 
 
 def run(args) -> int:
@@ -50,6 +53,7 @@ def run(args) -> int:
     except Exception as e:
         raise UsageError(str(e)) from None
     res = render_to_dir(args.out, args.scenario, args.count, args.seed, cam, spec, fx,
-                        supersample=args.supersample, progress=sys.stderr.isatty(), board=board)
+                        supersample=args.supersample, progress=sys.stderr.isatty(), board=board,
+                        workers=args.workers, scheduler=args.scheduler)
     print(f"rendered {res['rendered']} frame(s) ({res['skipped']} already there) -> {res['truth']}")
     return 0

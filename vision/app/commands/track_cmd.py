@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 
 def add_arguments(p):
@@ -65,6 +66,6 @@ def run(args) -> int:
               f"{s['formation']['bearing_rmse_deg']:.3f} deg")
     if source is not None:
         print(f"rendered measurements: {source.report()}")
-    print(f"track: wrote {args.out}/steps.csv, summary.json, estimates.png, errors.png"
+    print(f"track: wrote {Path(args.out) / 'steps.csv'}, summary.json, estimates.png, errors.png"
           + (f"; TUM tracks in {args.tum}" if args.tum else ""))
     return 0

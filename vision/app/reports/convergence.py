@@ -39,35 +39,58 @@ def write_curves(out_dir, c: Curves) -> dict:
 
 
 def plot_curves(curves, out: Path) -> None:
-    """``curves_noise_<sigma>px.png``: median objective, RMS and rotation error against the iteration."""
+    """``curves_noise_<sigma>px.png`` per pixel-noise level (see :func:`curves_figure`)."""
+    import matplotlib.pyplot as plt
+
+    for sigma in NOISE_PX:
+        fig = curves_figure(curves, sigma)
+        fig.savefig(Path(out) / f"curves_noise_{sigma:g}px.png", dpi=110, bbox_inches="tight")
+        plt.close(fig)
+
+
+def curves_figure(curves, sigma: float):
+    """The median curves of one pixel-noise level against the iteration: PRA's objective F (m^2, object space,
+    its own axis), Lowe's E (px^2, image space, its own axis), the reprojection RMS (px) and the rotation error
+    (deg); the legend outside the axes (colour: distance bin, line: start, width: solver)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    for sigma in NOISE_PX:
-        fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-        for key, med in curves.items():
-            if key[1] != sigma:
-                continue
-            ls = "-" if key[2] == "cold" else "--"
-            col = {b: c for b, c in zip([f"{a:g}-{b:g}" for a, b in DIST_BINS], ["C0", "C1", "C2", "C3"])}[key[0]]
-            lw = 1.6 if key[3] == "pra" else 2.4
-            alpha = 1.0 if key[3] == "pra" else 0.55
-            it = np.arange(len(med["objective"]))
-            lab = f"{key[3]} {key[2]} {key[0]} m"
-            axes[0].loglog(it + 1, np.maximum(med["objective"], 1e-30), ls, color=col, lw=lw, alpha=alpha, label=lab)
-            axes[1].loglog(it + 1, np.maximum(med["rms_px"], 1e-12), ls, color=col, lw=lw, alpha=alpha)
-            axes[2].loglog(it + 1, np.maximum(np.degrees(med["rot_err"]), 1e-12), ls, color=col, lw=lw, alpha=alpha)
-        axes[0].set_ylabel("objective (PRA: F, m^2; Lowe: E, px^2)")
-        axes[1].set_ylabel("reprojection RMS (px)")
-        axes[2].set_ylabel("rotation error (deg)")
-        for ax in axes:
-            ax.set_xlabel("iteration + 1")
-            ax.grid(True, which="both", alpha=0.3)
-        axes[0].legend(fontsize=6, ncol=2)
-        fig.suptitle(f"PRA (thin) and Lowe (thick) convergence, median of trials, pixel noise {sigma:g} px; "
-                     "solid: cold start, dashed: warm start")
-        fig.tight_layout()
-        fig.savefig(out / f"curves_noise_{sigma:g}px.png", dpi=110)
-        plt.close(fig)
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.2))
+    ax_f, ax_e, ax_rms, ax_rot = axes
+    bins = [f"{a:g}-{b:g}" for a, b in DIST_BINS]
+    colour = dict(zip(bins, ["C0", "C1", "C2", "C3"]))
+    for key, med in curves.items():
+        if key[1] != sigma:
+            continue
+        ls = "-" if key[2] == "cold" else "--"
+        lw, alpha = (1.6, 1.0) if key[3] == "pra" else (2.4, 0.55)
+        it = np.arange(len(med["objective"])) + 1
+        style = {"color": colour[key[0]], "lw": lw, "alpha": alpha}
+        if key[3] == "pra":
+            ax_f.loglog(it, np.maximum(med["objective"], 1e-30), ls, **style)
+        else:  # a few iterations: a linear iteration axis
+            ax_e.semilogy(it, np.maximum(med["objective"], 1e-30), ls, **style)
+        ax_rms.loglog(it, np.maximum(med["rms_px"], 1e-12), ls, **style)
+        ax_rot.loglog(it, np.maximum(np.degrees(med["rot_err"]), 1e-12), ls, **style)
+    ax_f.set_ylabel("PRA objective F (m^2)")
+    ax_f.set_title("PRA (object space)")
+    ax_e.set_ylabel("Lowe objective E (px^2)")
+    ax_e.set_title("Lowe (image space)")
+    ax_rms.set_ylabel("reprojection RMS (px)")
+    ax_rot.set_ylabel("rotation error (deg)")
+    for ax in axes:
+        ax.set_xlabel("iteration + 1")
+        ax.grid(True, which="both", alpha=0.3)
+    ax_e.xaxis.get_major_locator().set_params(integer=True)
+    handles = ([Line2D([], [], color=colour[b], lw=2, label=f"{b} m") for b in bins]
+               + [Line2D([], [], color="k", ls="-", label="cold start"), Line2D([], [], color="k", ls="--",
+                                                                                 label="warm start"),
+                  Line2D([], [], color="k", lw=1.6, label="PRA (thin)"),
+                  Line2D([], [], color="k", lw=2.4, alpha=0.55, label="Lowe (thick)")])
+    fig.suptitle(f"PRA and Lowe convergence, median of trials, pixel noise {sigma:g} px")
+    fig.tight_layout(rect=(0, 0, 0.9, 1))
+    fig.legend(handles=handles, loc="center left", bbox_to_anchor=(0.9, 0.5), fontsize=8, frameon=False)
+    return fig

@@ -94,13 +94,29 @@ def write_eval(out: Path, rows, summary: dict, table: list, solvers, corner_errs
             if sf["frames"]:
                 md.append(f"| {s} | {CHOICE.get(s, 'own')} | {sw} | {sf['frames']} | {sf['theta_within_10deg']:.4f} | "
                           f"{sf['theta12_err_deg_median']:.3f} | {sf['theta12_err_deg_p95']:.3f} | {sf['ambiguous']} |")
-    md += ["", "## Per bin (envelope)", "", "| " + " | ".join(table[0]) + " |", "|" + "---|" * len(table[0])]
+    md += ["", "## Per bin (envelope)", ""]
+    if summary.get("empty_bins"):
+        md += [f"**{empty_bins_text(summary)}**", ""]
+    md += ["| " + " | ".join(table[0]) + " |", "|" + "---|" * len(table[0])]
     md += ["| " + " | ".join(str(v) for v in row.values()) + " |" for row in table]
     (out / "table.md").write_text("\n".join(md) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     plot_errors(out, rows, solvers)
 
 
+def empty_bins_text(summary: dict) -> str:
+    """The warning for distance x heading bins the envelope left without a frame ('' when none is empty)."""
+    empty = summary.get("empty_bins", [])
+    if not empty:
+        return ""
+    per_head: dict = {}
+    for b in empty:
+        per_head[b["heading_deg"]] = per_head.get(b["heading_deg"], 0) + 1
+    n_dist = summary["bins"] // summary.get("heading_bins", 6)
+    whole = sorted((h for h, n in per_head.items() if n == n_dist), key=lambda h: float(h.split("..")[0]))
+    return (f"{len(empty)} of the {summary['bins']} distance x heading bins have no frame "
+            f"(envelope frame i falls in distance bin i % 6 and heading bin (i // 6) % 6: --count {summary['bins']} "
+            f"or more fills every bin)" + (f"; no frame at all at headings {', '.join(whole)} deg" if whole else ""))
 
 
 def plot_errors(out: Path, rows, solvers) -> None:
