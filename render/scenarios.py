@@ -10,6 +10,8 @@
   default structure's coded faces (normals 90..270 deg) only one side face is
   within the view limit, so these are the single-face frames of the
   planar-ambiguity evaluation.
+* ``far``: one leader beyond the envelope, 2.0-4.0 m, heading -90..+90 deg, stratified as the envelope
+  (distance bin ``i % 4`` of 0.5 m, heading bin ``(i // 4) % 6``): where small codes stop decoding.
 * ``random``: 2-4 robots at random poses (any heading), clutter boxes,
   distractor markers whose ids belong to no registered robot, occlusions.
 * ``clutter``: no robot at all: boxes and a ground plane (marker-free frames).
@@ -35,7 +37,8 @@ from .world import Box, LooseMarker, Robot, World
 
 DIST_EDGES = np.array([0.3, 0.4, 0.55, 0.75, 1.0, 1.4, 2.0])
 HEAD_EDGES = np.radians(np.linspace(-90, 90, 7))
-SCENARIOS = ("envelope", "side", "random", "clutter", "calibration")  # calibration: render/calibration.py
+FAR_EDGES = np.array([2.0, 2.5, 3.0, 3.5, 4.0])
+SCENARIOS = ("envelope", "side", "far", "random", "clutter", "calibration")  # calibration: render/calibration.py
 SIDE_HEADING_DEG = (105.0, 145.0)
 
 
@@ -68,6 +71,14 @@ def envelope_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) 
     d = rng.uniform(DIST_EDGES[db], DIST_EDGES[db + 1])
     theta = rng.uniform(HEAD_EDGES[hb], HEAD_EDGES[hb + 1])
     return _one_leader(rng, d, theta, camera, spec, f"envelope_{i:06d}")
+
+
+def far_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
+    rng = np.random.default_rng([seed, i])
+    db, hb = i % (len(FAR_EDGES) - 1), (i // (len(FAR_EDGES) - 1)) % (len(HEAD_EDGES) - 1)
+    d = rng.uniform(FAR_EDGES[db], FAR_EDGES[db + 1])
+    theta = rng.uniform(HEAD_EDGES[hb], HEAD_EDGES[hb + 1])
+    return _one_leader(rng, d, theta, camera, spec, f"far_{i:06d}")
 
 
 def side_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
@@ -150,8 +161,9 @@ def clutter_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -
     return World(boxes=tuple(_clutter(rng, int(rng.integers(4, 12)), [], camera)), name=f"clutter_{i:06d}")
 
 
-_BUILDERS = {"envelope": envelope_world, "side": side_world, "random": random_world, "clutter": clutter_world}
-DEFAULT_COUNT = {"envelope": 144, "side": 144, "random": 50, "clutter": 50, "calibration": 40}
+_BUILDERS = {"envelope": envelope_world, "side": side_world, "far": far_world, "random": random_world,
+             "clutter": clutter_world}
+DEFAULT_COUNT = {"envelope": 144, "side": 144, "far": 96, "random": 50, "clutter": 50, "calibration": 40}
 
 
 def scenario_world(name: str, i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:

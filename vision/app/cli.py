@@ -18,6 +18,7 @@ COMMANDS = {
     "markers": ("markers_cmd", "write a printable sheet of a structure's faces (SVG or PDF)"),
     "pra-curves": ("pra_curves_cmd", "Monte-Carlo convergence curves of PRA beside Lowe"),
     "eval": ("eval_cmd", "render-and-detect evaluation of every pose solver over the envelope"),
+    "sweep": ("sweep_cmd", "a design study: every combination of a config's axes rendered, detected and scored"),
     "track": ("track_cmd", "leader-follower tracking: DUKF, joint UKF and EKF on the same measurements"),
     "live": ("live_cmd", "detect, solve and track on a camera, a video, an image folder or the renderer"),
     "demo": ("demo_cmd", "run the main job on the embedded default and write a report"),

@@ -119,8 +119,10 @@ def _timed_solve(pipe: Pipeline, o, s: str):
     return res, time.perf_counter() - t0
 
 
-def score_frame(rec: dict, img: np.ndarray, sweep: str, spec, pipe: Pipeline, solvers) -> tuple[list, list]:
-    """Score one frame against its truth line ``rec``: ``img`` is its BGR image (H, W, 3) uint8.
+def score_frame(rec: dict, img: np.ndarray | None, sweep: str, spec, pipe: Pipeline, solvers, detected=None,
+                corners: bool | None = None) -> tuple[list, list]:
+    """Score one frame against its truth line ``rec``: ``img`` is its BGR image (H, W, 3) uint8, or
+    ``detected`` its ``pipe.detect`` result already; ``corners``: collect corner errors (default: envelope).
 
     Returns one row per solver (detected, errors of e12 (m), alpha12 and theta12 (deg), of the 6-DoF pose,
     NEES of the planar measurement, ``ms`` per solve) and, for the envelope, one row per decoded face whose
@@ -132,11 +134,12 @@ def score_frame(rec: dict, img: np.ndarray, sweep: str, spec, pipe: Pipeline, so
     T_true = np.asarray(tr["T_cam_robot"])
     tp = tr["planar"]
     d_cam = float(np.hypot(T_true[0, 3], T_true[2, 3]))
-    det, groups = pipe.detect(img)
+    det, groups = pipe.detect(img) if detected is None else detected
     truth_m = {m["marker_id"]: m for m in rec["markers"] if m.get("corners") is not None}
+    corners = sweep == "envelope" if corners is None else corners  # the envelope's corner noise sets the CRLB
     for f in det.faces:
         m = truth_m.get(f.marker_id)
-        if m is not None and sweep == "envelope":  # the envelope's corner noise sets the CRLB
+        if m is not None and corners:
             dxy = np.asarray(f.corners) - np.asarray(m["corners"])
             corner_errs.append({"image": rec["image"], "marker_id": f.marker_id,
                                 "view_angle_deg": m.get("view_angle_deg"), "visible": m["visible"],

@@ -16,7 +16,7 @@ def add_arguments(p):
     p.add_argument("--camera", default=None, metavar="CALIB.yaml",
                    help="OpenCV FileStorage or ROS camera_info YAML (default: assets' 640x480 camera)")
     p.add_argument("--structure", default=None, metavar="SPEC", help="structure spec YAML/JSON")
-    p.add_argument("--scenario", default="envelope", help="envelope | side | random | clutter | calibration")
+    p.add_argument("--scenario", default="envelope", help="envelope | side | far | random | clutter | calibration")
     p.add_argument("--board", default=None, metavar="BOARD.yaml",
                    help="ChArUco board for --scenario calibration (from `fidtrack calibrate board`)")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="Gaussian noise, grey levels")

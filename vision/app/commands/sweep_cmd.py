@@ -1,0 +1,26 @@
+"""``fidtrack sweep``: a design study over the axes of a config (structures, families, code sizes, cameras,
+resolutions, noise, blur, scenarios, solvers), every cell rendered, detected, solved and scored; resumable."""
+
+from __future__ import annotations
+
+import sys
+
+from vision.app.cluster import add_cluster_arguments
+
+
+def add_arguments(p):
+    p.add_argument("config", metavar="CONFIG.yaml", help="the sweep's axes and settings (docs/sweeps.md)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder; a rerun into it computes only the frames not there yet")
+    add_cluster_arguments(p)
+
+
+def run(args) -> int:
+    from vision.app.sweep import load_sweep, run_sweep
+
+    cfg = load_sweep(args.config)
+    s = run_sweep(cfg, args.out, workers=args.workers, scheduler=args.scheduler, progress=sys.stderr.isatty())
+    print(f"sweep {cfg.name}: {s['cells']} cells ({s['complete_before']} complete before this run), "
+          f"{s['frames_computed']} frames computed in {s['chunks_computed']} chunks")
+    print(f"sweep: wrote {s['table']}, {s['csv']}, {s['bins']}" + "".join(f", {p}" for p in s["plots"]))
+    return 0
