@@ -115,7 +115,7 @@ def load_sweep(path: str | Path) -> SweepConfig:
         if key in d:
             e = d[key]
             if not isinstance(e, list) or len(e) < 2 or any(not isinstance(x, (int, float)) for x in e) \
-                    or any(b <= a for a, b in zip(e, e[1:])):
+                    or any(b <= a for a, b in itertools.pairwise(e)):
                 raise UsageError(f"sweep config {p}: {key} must be an increasing list of >= 2 numbers")
             setattr(cfg, key, tuple(float(x) for x in e))
     return cfg

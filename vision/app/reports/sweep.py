@@ -5,6 +5,7 @@ distance and heading bins (``bins.csv``, in ``table.md`` too) and one plot per a
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from pathlib import Path
 
@@ -63,7 +64,7 @@ def bin_rows(cell: dict, frames: list, solver: str, edges, kind: str, key: str) 
     error median (deg); bins without a frame are listed with ``frames`` 0."""
     rows = []
     lead = [f for f in frames if key in f]
-    for k, (lo, hi) in enumerate(zip(edges, edges[1:])):
+    for k, (lo, hi) in enumerate(itertools.pairwise(edges)):
         last = k == len(edges) - 2
         b = [f for f in lead if lo <= f[key] < hi or (last and f[key] == hi)]
         vis = sum(f["visible"] for f in b)
