@@ -82,7 +82,7 @@ def curves_figure(curves, sigma: float):
     ax_rms.set_ylabel("reprojection RMS (px)")
     ax_rot.set_ylabel("rotation error (deg)")
     for ax in axes:
-        ax.set_xlabel("iteration + 1")
+        ax.set_xlabel("iteration + 1 (count, log scale)")
         ax.grid(True, which="both", alpha=0.3)
     ax_e.xaxis.get_major_locator().set_params(integer=True)
     handles = ([Line2D([], [], color=colour[b], lw=2, label=f"{b} m") for b in bins]
