@@ -157,3 +157,10 @@ def board_truth(world: World, camera: CameraModel) -> list[dict]:
                     "ids": list(range(len(uv))), "corners": np.round(uv, 6).tolist(),
                     "in_image": inside.tolist()})
     return out
+
+
+def floor_world(board: BoardSpec, T_B_board: np.ndarray, name: str = "board_on_floor") -> World:
+    """The board lying on the ground before the follower (at the world origin, so W = B), with the ground:
+    the scene of ``fidtrack calibrate mount``. ``T_B_board`` as from
+    :func:`vision.camera.calibration.board_on_floor` (lift it a few mm above the ground: the board's thickness)."""
+    return World(boards=(Board(T_W_board=np.asarray(T_B_board, float), spec=board),), name=name)

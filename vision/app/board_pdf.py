@@ -88,6 +88,26 @@ def caption(board: BoardSpec, yaml_name: str) -> list[str]:
     return [what, check]
 
 
+def _origin_mark(ax, turned: bool, x0: float, y0: float, H: float) -> None:
+    """The board frame's origin and axes, drawn 2.5 mm outside the board (for ``calibrate mount``, which is
+    told where this corner lies on the ground and where the x axis points)."""
+    from matplotlib.patches import FancyArrowPatch
+
+    o = np.array([x0 + H, y0]) if turned else np.array([x0, y0])  # board (0, 0) on the page
+    ex = np.array([0.0, 1.0]) if turned else np.array([1.0, 0.0])  # board x on the page
+    ey = np.array([-1.0, 0.0]) if turned else np.array([0.0, 1.0])  # board y on the page
+    off, L = 2.5, 14.0
+    for d, n, name in ((ex, -ey, "x"), (ey, -ex, "y")):
+        a = o + off * n
+        b = a + L * d
+        ax.add_patch(FancyArrowPatch(tuple(a), tuple(b), arrowstyle="-|>", mutation_scale=6, lw=0.6,
+                                     color="#b00000"))
+        t = b + 2.0 * d
+        ax.text(t[0], t[1], name, ha="center", va="center", fontsize=6, color="#b00000", family="sans-serif")
+    ax.text(o[0], o[1] - off - 1.5, "origin", ha="center", va="bottom", fontsize=5.5, color="#b00000",
+            family="sans-serif")
+
+
 def write_board_pdf(board: BoardSpec, path: str | Path, paper: str = "a4", yaml_name: str = "board.yaml") -> Path:
     """Write the board as a one-page PDF at true scale; returns ``path``."""
     import matplotlib
@@ -112,6 +132,7 @@ def write_board_pdf(board: BoardSpec, path: str | Path, paper: str = "a4", yaml_
             x, y = x0 + x, y0 + y
         rects.append((x, y, w, h))
     add_black_path(ax, rects)  # one fill: no seams between touching squares and cells
+    _origin_mark(ax, turned, x0, y0, H)
     # 100 mm scale bar: 10 mm segments alternating black and white inside a thin outline
     sx, sy = (page[0] - 100) / 2, y0 + bh + 5
     for k in range(10):

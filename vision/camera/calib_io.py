@@ -284,3 +284,54 @@ def save_camera(cam: CameraModel, path: str | Path, fmt: str = "opencv") -> None
         save_camera_info(cam, path)
     else:
         raise CalibrationError(f"unknown calibration format {fmt!r}; use 'opencv' or 'ros'")
+
+
+def _opencv_matrix_block(key: str, M: np.ndarray) -> str:
+    M = np.asarray(M, float)
+    data = ", ".join(repr(float(v)) for v in M.reshape(-1))
+    return (f"{key}: !!opencv-matrix\n   rows: {M.shape[0]}\n   cols: {M.shape[1]}\n   dt: d\n"
+            f"   data: [ {data} ]\n")
+
+
+def write_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Path:
+    """Set ``T_B_C`` in a calibration file (OpenCV FileStorage or ROS camera_info), every other key kept.
+
+    The OpenCV file is edited as text (its ``T_B_C`` block replaced, or appended), so comments and keys
+    fidtrack does not read survive; the ROS file is rewritten through YAML. The result is read back and
+    its mount compared with ``T_B_C``.
+
+    Parameters
+    ----------
+    path : the calibration to read
+    T_B_C : (4, 4) array, camera to body frame (metres)
+    out : where to write (default: ``path`` itself)
+
+    Returns
+    -------
+    Path written.
+    """
+    import re
+
+    import yaml
+
+    path = Path(path)
+    out = path if out is None else Path(out)
+    load_camera(path)  # a valid calibration, or its own error
+    T = np.asarray(T_B_C, float)
+    text = path.read_text()
+    if _is_ros(text):
+        d = yaml.safe_load(text)
+        d["T_B_C"] = {"rows": 4, "cols": 4, "data": [float(x) for x in T.reshape(-1)]}
+        new = yaml.safe_dump(d, sort_keys=False)
+    else:
+        block = _opencv_matrix_block("T_B_C", T)
+        pat = re.compile(r"^T_B_C:.*?(?=^\S|\Z)", re.MULTILINE | re.DOTALL)
+        if pat.search(text):
+            new = pat.sub(lambda _: block, text, count=1)
+        else:
+            new = text.rstrip("\n") + "\n" + block
+    out.write_text(new)
+    back = load_camera(out).T_B_C
+    if not np.allclose(back, T, atol=1e-9):
+        raise CalibrationError(f"{out}: the mount read back differs from the one written")
+    return out

@@ -491,3 +491,97 @@ def calibrate(views, size, model: str = "pinhole", check: bool = True, **coverag
     return CalibrationResult(model=model, K=K, dist=dist, width=W, height=H, rms=rms_all, std=std,
                              per_view_rms=np.asarray(per_view), T_C_board=np.asarray(Ts), residuals=residuals,
                              views=views, dist_names=DIST_NAMES[model])
+
+
+# ---------------------------------------------------------------- the mount from one photo
+def board_on_floor(x: float, y: float, yaw: float, height: float = 0.0) -> np.ndarray:
+    """``T_B_board`` (4, 4) of a board lying printed side up on the ground in front of the robot.
+
+    Parameters
+    ----------
+    x, y : float
+        Position of the board's origin (the outer corner of the chessboard where its x and y edges meet:
+        the top-left corner as the board is printed and read) in the robot frame B (x forward, y left), m.
+    yaw : float
+        Angle of the board's x axis (along its first row of squares, left to right as read) from B's
+        forward axis, counter-clockwise seen from above, radians. A board lying "upright" for the
+        camera (its top edge away from the robot, read left to right) has ``yaw = -pi/2``.
+    height : float
+        Height of the printed surface above the ground (the board's thickness), m.
+
+    The board's z axis points into the board, so lying face up it points down (-z of B); its y axis
+    completes the frame: ``y_board = z_board x x_board = (sin yaw, -cos yaw, 0)``.
+    """
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    T[:3, 0] = (c, s, 0.0)
+    T[:3, 1] = (s, -c, 0.0)
+    T[:3, 2] = (0.0, 0.0, -1.0)
+    T[:3, 3] = (x, y, height)
+    return T
+
+
+@dataclass(frozen=True, eq=False)
+class MountResult:
+    """The camera mount from one photo of a board at a known place.
+
+    Attributes
+    ----------
+    T_B_C : (4, 4) array
+        Camera to robot body frame, metres.
+    T_C_board : (4, 4) array
+        The board's pose in the camera frame.
+    rms_px : float
+        RMS reprojection error of the board corners, pixels.
+    corners : int
+        Charuco corners used.
+    """
+
+    T_B_C: np.ndarray
+    T_C_board: np.ndarray
+    rms_px: float
+    corners: int
+
+    def angles_deg(self) -> dict:
+        """The mount's rotation against a camera looking straight forward (:func:`default_mount`), as
+        ``yaw`` (about B's z: to the left positive), ``pitch`` (about B's y: down positive) and ``roll``
+        (about B's x: the camera's left side up positive), degrees, with
+        ``R_B_C = Rz(yaw) Ry(pitch) Rx(roll) R_forward`` (docs/calibration.md, step 5)."""
+        R = self.T_B_C[:3, :3] @ default_mount()[:3, :3].T
+        pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+        yaw = math.atan2(R[1, 0], R[0, 0])
+        roll = math.atan2(R[2, 1], R[2, 2])
+        return {"yaw": math.degrees(yaw), "pitch": math.degrees(pitch), "roll": math.degrees(roll)}
+
+
+def solve_mount(view: BoardView, camera: CameraModel, T_B_board: np.ndarray) -> MountResult:
+    """``T_B_C = T_B_board @ inv(T_C_board)``, with the board's pose from its detected corners.
+
+    The corners are undistorted to normalised coordinates through the camera model (distortion and skew),
+    the pose solved by IPPE for a planar target (Collins and Bartoli, 2014) and refined by
+    Levenberg-Marquardt on the normalised reprojection error (``cv2.solvePnPRefineLM``).
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than 6 corners, or no pose.
+    """
+    import cv2
+
+    from vision.geometry.transforms import apply_T, inv_T
+
+    if len(view.ids) < 6:
+        raise CalibrationError(f"{view.name or 'the photo'}: only {len(view.ids)} board corners found; "
+                               "the mount needs at least 6 (the whole board in view, sharp, well lit)")
+    obj = np.asarray(view.object_points, float).reshape(-1, 1, 3)
+    xy = camera.pixels_to_normalised(view.corners).reshape(-1, 1, 2)
+    I3 = np.eye(3)
+    ok, rvec, tvec = cv2.solvePnP(obj, xy, I3, None, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        raise CalibrationError(f"{view.name or 'the photo'}: no board pose from {len(view.ids)} corners")
+    rvec, tvec = cv2.solvePnPRefineLM(obj, xy, I3, None, rvec, tvec)
+    T_C_board = _T(rvec, tvec)
+    uv = camera.project(apply_T(T_C_board, view.object_points))
+    rms = float(np.sqrt(np.mean(np.sum((uv - view.corners) ** 2, axis=1))))
+    T_B_C = np.asarray(T_B_board, float) @ inv_T(T_C_board)
+    return MountResult(T_B_C=T_B_C, T_C_board=T_C_board, rms_px=rms, corners=len(view.ids))

@@ -2,6 +2,9 @@
 
 * ``fidtrack calibrate board --out board.pdf``: the board (true scale, 100 mm
   scale bar, parameters on the page) and its description ``board.yaml``.
+* ``fidtrack calibrate mount --image PHOTO --calib camera.yaml --board board.yaml --board-x X --board-y Y
+  --board-yaw DEG``: the camera mount ``T_B_C`` from one photo of the board lying on the ground at a
+  measured place in front of the robot, written into the calibration (or ``--out``).
 * ``fidtrack calibrate --source DIR|VIDEO --board board.yaml --out camera.yaml``:
   detect the board in every frame, keep the views that add coverage, refuse
   (exit 2) when they are too few or leave parts of the image uncovered,
@@ -15,9 +18,11 @@ import sys
 
 
 def add_arguments(p):
-    p.add_argument("action", nargs="?", choices=["board"], help="`board`: write the printable board instead")
-    p.add_argument("--out", required=True, metavar="FILE",
-                   help="board: the PDF (board.pdf, plus board.yaml beside it); else the calibration YAML")
+    p.add_argument("action", nargs="?", choices=["board", "mount"],
+                   help="`board`: write the printable board instead; `mount`: the camera mount from one photo")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="board: the PDF (board.pdf, plus board.yaml beside it); mount: the calibration with the "
+                        "mount set (default: --calib itself); else the calibration YAML")
     g = p.add_argument_group("board")
     g.add_argument("--squares", default="7x5", metavar="NxM", help="squares across x down (default 7x5)")
     g.add_argument("--square", type=float, default=0.035, metavar="M", help="square side, metres (default 0.035)")
@@ -34,6 +39,17 @@ def add_arguments(p):
     c.add_argument("--report", default=None, metavar="DIR", help="write per-view RMS, coverage and residual plots")
     c.add_argument("--min-views", type=int, default=10, metavar="N", help="refuse fewer views (default 10)")
     c.add_argument("--name", default=None, help="camera_name in the output (default: the output file's stem)")
+    m = p.add_argument_group("mount (the board on the ground in front of the robot)")
+    m.add_argument("--image", default=None, metavar="PHOTO", help="one photo of the board, taken by the mounted camera")
+    m.add_argument("--calib", default=None, metavar="CAMERA.yaml", help="the camera's calibration (OpenCV or ROS)")
+    m.add_argument("--board-x", type=float, default=None, metavar="M",
+                   help="board origin (its printed top-left chessboard corner) ahead of the robot centre, m")
+    m.add_argument("--board-y", type=float, default=None, metavar="M", help="... to the left of it, m")
+    m.add_argument("--board-yaw", type=float, default=None, metavar="DEG",
+                   help="board x axis (its top edge, left to right) from the robot's forward axis, "
+                        "counter-clockwise from above, deg (-90: the board upright for the camera)")
+    m.add_argument("--board-height", type=float, default=0.0, metavar="M",
+                   help="height of the printed surface above the ground (board thickness), m (default 0)")
 
 
 def _board(args) -> int:
@@ -43,6 +59,8 @@ def _board(args) -> int:
     from vision.app.board_pdf import write_board_pdf
     from vision.camera.calibration import BoardSpec, parse_squares
 
+    if args.out is None:
+        raise UsageError("`calibrate board` needs --out board.pdf")
     if args.source is not None or args.board is not None:
         raise UsageError("`calibrate board` writes a board; --source/--board belong to `calibrate` without `board`")
     out = Path(args.out)
@@ -100,9 +118,34 @@ def _frames(source):
     return gen(), n
 
 
+def _mount(args) -> int:
+    import math
+
+    from markers.errors import UsageError
+    from vision.app.calibrate_mount import mount_from_photo
+
+    missing = [o for o, v in (("--image", args.image), ("--calib", args.calib), ("--board", args.board),
+                              ("--board-x", args.board_x), ("--board-y", args.board_y),
+                              ("--board-yaw", args.board_yaw)) if v is None]
+    if missing:
+        raise UsageError(f"`calibrate mount` needs {', '.join(missing)} (docs/calibration.md, step 5)")
+    res, out = mount_from_photo(args.image, args.calib, args.board, args.board_x, args.board_y,
+                                math.radians(args.board_yaw), args.board_height, out=args.out)
+    T = res.T_B_C
+    a = res.angles_deg()
+    print(f"camera mount T_B_C from {res.corners} board corners (reprojection RMS {res.rms_px:.2f} px): "
+          f"{T[0, 3]:.3f} m forward, {T[1, 3]:.3f} m left, {T[2, 3]:.3f} m up; pitch {a['pitch']:+.2f} deg "
+          f"(down +), yaw {a['yaw']:+.2f} deg (left +), roll {a['roll']:+.2f} deg")
+    print("T_B_C = " + " ".join(f"[{' '.join(f'{v:+.5f}' for v in row)}]" for row in T))
+    print(f"wrote the mount into {out}")
+    return 0
+
+
 def run(args) -> int:
     if args.action == "board":
         return _board(args)
+    if args.action == "mount":
+        return _mount(args)
     from pathlib import Path
 
     from tqdm import tqdm
@@ -125,8 +168,8 @@ def run(args) -> int:
     from vision.camera.imageio import to_gray8
     from vision.errors import CalibrationViewsError
 
-    if args.source is None or args.board is None:
-        raise UsageError("calibrate needs --source DIR|VIDEO and --board board.yaml "
+    if args.source is None or args.board is None or args.out is None:
+        raise UsageError("calibrate needs --source DIR|VIDEO and --board board.yaml and --out camera.yaml "
                          "(or `fidtrack calibrate board --out board.pdf` to print a board)")
     if args.min_views < 3:
         raise UsageError(f"--min-views must be >= 3, got {args.min_views}")
