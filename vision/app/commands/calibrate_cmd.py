@@ -233,5 +233,6 @@ def run(args) -> int:
     print(f"calibrated ({args.model}) from {len(used)} views ({len(views)} of {total} frames show the board): "
           f"RMS {res.rms:.3f} px; fx {pm('fx')}, fy {pm('fy')}, cx {pm('cx')}, cy {pm('cy')} px; {dist}")
     print(f"wrote {', '.join(files)}" + ("" if args.model == "fisheye" else
-                                        "; set T_B_C in it to the measured camera mount (docs/calibration.md)"))
+                                        "; next, the camera mount: `fidtrack calibrate mount` or a tape "
+                                        "(docs/calibration.md, step 5)"))
     return 0
