@@ -126,3 +126,26 @@ def test_live_record_draws_the_overlay(renderer, spec, tmp_path):
     src = cv2.imread(str(tmp_path / "f03.png"))
     darker = (frames[-1].astype(int).max(-1) < 90) & (src.max(-1) >= 90)
     assert darker[:240].sum() > 10000  # the label box above the robot: measured ~21000 px
+
+
+@pytest.mark.gl
+def test_detect_annotate_draws_the_robot(renderer, spec, tmp_path):
+    """`detect --annotate` with a calibration: the same overlay (label box above the robot, its e12)."""
+    import cv2
+
+    from markers.registry import Registry
+    from render.effects import CAMERA_LIKE
+    from render.world import render_leader
+    from vision.app.detect_run import DetectOptions, process_frame
+
+    cam = CameraModel.default()
+    renderer.set_camera(cam)
+    img = render_leader(renderer, spec, 2, (1.1, -0.05, 0.2), (0, 0, 0), CAMERA_LIKE, np.random.default_rng(2))
+    rec = process_frame(img, "frame.png", DetectOptions(registry=Registry(spec), camera=cam, annotate_dir=tmp_path))
+    assert rec["ok"] and rec["robots"][0]["planar"]["e12"] == pytest.approx(math.hypot(1.1, 0.05), abs=0.01)
+    out = cv2.imread(str(tmp_path / "frame.png"))
+    darker = (out.max(-1) < 90) & (img.max(-1) >= 90)
+    lines = robot_lines(rec["robots"][0])
+    assert len(lines) == 4  # no velocities without a filter
+    x0, y0, x1, y1, _ = label_box(lines, (0, 0), out.shape)
+    assert darker.sum() > 0.6 * (x1 - x0) * (y1 - y0)  # measured 0.86 of the box

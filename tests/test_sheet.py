@@ -173,6 +173,11 @@ def test_letter_and_svg(tmp_path, spec):
     boxes = re.findall(rb"/MediaBox \[ ?0 0 ([\d.]+) ([\d.]+) ?\]", data)
     assert len(boxes) == res.pages == 4
     assert all(abs(float(w) - 612) < 0.1 and abs(float(h) - 792) < 0.1 for w, h in boxes)
+    m = int((MARGIN - 1) * PX_PER_MM)
+    for img in _raster(res.files[0]):  # letter pages: the bar true, nothing in the margins
+        assert abs(_bar_length_mm(img) - 100.0) < 0.5  # measured 100.04 mm
+        ink = img < 200
+        assert not ink[:m].any() and not ink[-m:].any() and not ink[:, :m].any() and not ink[:, -m:].any()
     svg = write_sheet(spec.with_(robot_ids=(0,)), tmp_path / "s.svg")
     assert len(svg.files) == svg.pages == 4
     head = svg.files[0].read_text()[:2000]
