@@ -1,7 +1,7 @@
 """Sub-pixel corner refinement of dark squares on a light ground, by edge-line fitting.
 
 For each side of an approximate quad, intensity profiles are sampled across
-the edge (bilinear, ``cv2.remap``) at points along its middle part; the
+the edge (bilinear) at points along its middle part; the
 sub-pixel position where each profile crosses the half level between its
 dark and light plateaus is an edge point; a total-least-squares line is
 fitted to each side's points (one round of outlier rejection) and adjacent
@@ -9,9 +9,15 @@ lines are intersected. Antialiased or blurred edges are symmetric about the
 true edge, so the half-level crossing is unbiased, unlike corner-window
 methods (``cornerSubPix``), which pull convex corners inwards by 0.1-0.3 px.
 Several passes, each from the previous corners, pull in a corner that the
-quad detector put several pixels off. All quads of an image are refined
-together (vectorised). Pixel convention: OpenCV's (centre of the top-left
-pixel at (0, 0)).
+quad detector put several pixels off; a quad whose corners moved under
+0.02 px in a pass is settled and gets no further pass. Pixel convention:
+OpenCV's (centre of the top-left pixel at (0, 0)).
+
+The arithmetic runs compiled (:mod:`vision.detect.refine_kernel`, numba):
+~0.02 ms per quad and pass against ~0.2 ms of numpy call overhead per pass
+in the vectorised version, which is kept here (:func:`refine_quads_numpy`)
+as the second implementation the compiled one is tested against and
+benchmarked beside (``bench/bench_roi.py``).
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ _SAMPLES = 24  # profiles per side
 _POINTS = 25  # samples per profile
 _U = np.linspace(-1.0, 1.0, _POINTS)
 _FRAC = np.linspace(0.12, 0.88, _SAMPLES)
+_SETTLED_PX = 0.02  # a quad whose corners moved less than this in a pass is settled
 
 
 def _crossings(profiles: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -103,7 +110,7 @@ def _refine_once(img: np.ndarray, q: np.ndarray, cells: int) -> tuple[np.ndarray
     return np.where(ok[:, None, None], out, q), ok
 
 
-def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np.ndarray:
+def refine_quads_numpy(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np.ndarray:
     """Refine the corners of several dark quads on a light surround at once.
 
     Parameters
@@ -122,6 +129,10 @@ def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np
     -------
     (M, 4, 2) float64. A quad keeps its input corners where a side has too
     few edge points or the result moved more than a quarter of its shortest side.
+
+    The vectorised numpy version (``cv2.remap`` sampling; all quads refined
+    until the largest step of all is settled), the reference of
+    :func:`refine_quads`.
     """
     q0 = np.asarray(quads, np.float64).reshape(-1, 4, 2)
     if q0.size == 0:
@@ -131,7 +142,7 @@ def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np
     img = np.ascontiguousarray(gray, dtype=np.float32)
     q = q0.copy()
     for _ in range(max(1, int(passes))):
-        new, ok = _refine_once(img, q, int(cells))
+        new, _ = _refine_once(img, q, int(cells))
         step = np.max(np.linalg.norm(new - q, axis=2))
         q = new
         if step < 0.02:
@@ -148,3 +159,41 @@ def refine_quad_edges(gray: np.ndarray, quad, cells: int | None = None, passes: 
     if q.shape != (4, 2):
         raise GeometryError(f"a quad is 4 corners of (u, v), got shape {q.shape}")
     return refine_quads(gray, q[None], cells or 8, passes)[0]
+
+
+def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np.ndarray:
+    """Refine the corners of several dark quads on a light surround at once (compiled).
+
+    Parameters
+    ----------
+    gray : (H, W) array
+        Grey image (any numeric dtype).
+    quads : (M, 4, 2) array
+        Approximate corners, consecutive around each quad, pixels.
+    cells : int
+        Code cells across a quad (black border included); the profiles reach
+        0.45 of a cell either side of the edge, so they stay on the border.
+    passes : int
+        Refinement passes at most; a quad stops when its corners moved under
+        0.02 px in a pass.
+
+    Returns
+    -------
+    (M, 4, 2) float64. A quad keeps its input corners where a side has too
+    few edge points or the result moved more than a quarter of its shortest side.
+    """
+    from vision.detect.refine_kernel import refine_kernel
+
+    q0 = np.ascontiguousarray(np.asarray(quads, np.float64).reshape(-1, 4, 2))
+    if q0.size == 0:
+        return q0.copy()
+    if not np.all(np.isfinite(q0)):
+        raise GeometryError("quad corners must be finite")
+    img = np.asarray(gray)
+    if img.ndim != 2:
+        raise GeometryError(f"refinement needs a grey (H, W) image, got shape {img.shape}")
+    if img.dtype not in (np.uint8, np.uint16, np.float32, np.float64) or not img.flags.c_contiguous:
+        img = np.ascontiguousarray(img, np.float32)  # the kernel reads uint8 / uint16 / float directly
+    out = np.empty_like(q0)
+    refine_kernel(img, q0, int(cells), int(passes), _SETTLED_PX, _FRAC, _U, out, np.empty(len(q0), np.int64))
+    return out

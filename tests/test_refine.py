@@ -1,0 +1,79 @@
+"""The compiled edge-line corner fit against the numpy version and the rendered truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from render.effects import Effects
+from render.scenarios import envelope_world
+from vision.camera.model import CameraModel
+from vision.detect.backends import OpenCVBackend
+from vision.detect.refine import refine_quads, refine_quads_numpy
+from vision.errors import GeometryError
+
+
+@pytest.fixture(scope="module")
+def frames(renderer, spec):
+    """Envelope frames (noise sigma 2, blur 0.5 px) with OpenCV's raw quads and the truth corners."""
+    import cv2
+
+    cam = CameraModel.default()
+    renderer.set_camera(cam)
+    det = OpenCVBackend(spec.marker_family)
+    out = []
+    for i in range(0, 144, 9):
+        fr = renderer.render(envelope_world(i, 0, cam, spec), Effects(noise_sigma=2.0, blur_sigma=0.5),
+                             np.random.default_rng([0, i, 1]))
+        g = cv2.cvtColor(fr.image, cv2.COLOR_RGB2GRAY)
+        truth = {m["marker_id"]: np.asarray(m["corners"]) for m in fr.truth["markers"] if m["visible"]}
+        raw = [m for m in det.detect(g) if m.marker_id in truth]
+        if raw:
+            out.append((g, np.stack([m.corners for m in raw]), np.stack([truth[m.marker_id] for m in raw])))
+    return out
+
+
+def test_compiled_fit_matches_the_numpy_version_and_the_truth(frames):
+    """Same corners as the vectorised version (exact bilinear against remap's 1/32 px grid), and as close to
+    the truth."""
+    diff, err_c, err_n = [], [], []
+    for g, q, truth in frames:
+        a, b = refine_quads(g, q), refine_quads_numpy(g, q)
+        diff += list(np.linalg.norm(a - b, axis=2).ravel())
+        err_c += list(np.linalg.norm(a - truth, axis=2).ravel())
+        err_n += list(np.linalg.norm(b - truth, axis=2).ravel())
+    assert len(diff) >= 100
+    assert np.max(diff) <= 0.002  # measured 0.0003 px (0.0014 px over 48 frames)
+    assert np.median(err_c) <= 1.02 * np.median(err_n) + 1e-4  # measured 0.0653 vs 0.0653 px
+    assert np.median(err_c) <= 0.15  # measured 0.065 px; the raw OpenCV corners are 0.62 px off
+    raw = np.median(np.concatenate([np.linalg.norm(q - t, axis=2).ravel() for _, q, t in frames]))
+    assert np.median(err_c) < 0.5 * raw
+
+
+def test_a_settled_quad_gets_one_pass(frames):
+    """From corners already refined the first pass moves them under 0.02 px: the result is that pass's."""
+    from vision.detect import refine as R
+    from vision.detect.refine_kernel import refine_kernel
+
+    g, q, _ = frames[0]
+    done = refine_quads(g, q)
+    out, used = np.empty_like(done), np.empty(len(done), np.int64)
+    refine_kernel(g, done, 8, 3, R._SETTLED_PX, R._FRAC, R._U, out, used)
+    assert np.all(used == 1)
+    assert np.max(np.linalg.norm(out - done, axis=2)) < R._SETTLED_PX
+    out2, used2 = np.empty_like(q), np.empty(len(q), np.int64)
+    refine_kernel(g, np.ascontiguousarray(q + 1.5), 8, 3, R._SETTLED_PX, R._FRAC, R._U, out2, used2)
+    assert np.all(used2 >= 2)  # 1.5 px off: more than one pass
+
+
+def test_input_checks_and_degenerate_quads():
+    g = np.full((40, 40), 200, np.uint8)
+    with pytest.raises(GeometryError):
+        refine_quads(g, np.full((1, 4, 2), np.nan))
+    with pytest.raises(GeometryError):
+        refine_quads(np.zeros((40, 40, 3), np.uint8), np.zeros((1, 4, 2)))
+    q = np.array([[[5.0, 5], [20, 5], [20, 20], [5, 20]]])
+    assert np.array_equal(refine_quads(g, q), q)  # no edge in a flat image: the input is kept
+    tiny = np.array([[[5.0, 5], [7, 5], [7, 7], [5, 7]]])
+    assert np.array_equal(refine_quads(g, tiny), tiny)  # sides under 4 px
+    assert refine_quads(g, np.zeros((0, 4, 2))).shape == (0, 4, 2)
