@@ -20,6 +20,7 @@ A spec is a small YAML or JSON file; ``assets/structures/`` holds the default.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import asdict, dataclass, replace
@@ -243,6 +244,11 @@ class StructureSpec:
         return T
 
     def _square(self, face_index: int, w: float, h: float) -> np.ndarray:
+        # cached (a spec is frozen): the per-frame pipeline asks for the same corners several times a frame,
+        # and building them costs ~0.1 ms (np.cross and friends), a copy 1 us
+        return _square_of(self, face_index, w, h).copy()
+
+    def _square_uncached(self, face_index: int, w: float, h: float) -> np.ndarray:
         T = self.face_frame(face_index)
         local = np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]])  # TL TR BR BL
         return local[:, :1] * T[:3, 0] + local[:, 1:] * T[:3, 1] + T[:3, 3]
@@ -278,3 +284,8 @@ def load_structure(spec: str | Path | StructureSpec | None = None) -> StructureS
 
         spec = DEFAULT_STRUCTURE
     return StructureSpec.load(spec)
+
+
+@functools.lru_cache(maxsize=1024)
+def _square_of(spec: StructureSpec, face_index: int, w: float, h: float) -> np.ndarray:
+    return spec._square_uncached(face_index, w, h)

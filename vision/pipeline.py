@@ -36,14 +36,82 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vision.camera.imageio import to_gray8
 from vision.camera.model import CameraModel
+from vision.detect.backends import merge_boxes
 from vision.detect.detector import Detections, Detector
 from vision.detect.grouping import RobotObservation, group_faces
 from vision.errors import FidtrackError, UsageError
+from vision.geometry.transforms import T_from_planar, inv_T
 from vision.pose.result import RobotPose
 from vision.pose.robot import STRUCTURE_SOLVERS, solve_robot
 from vision.track.filters import FilterConfig, FilterError, RelativeFilter, Update, make_filter
 from vision.track.filters.base import measurement_problem
+from vision.track.kinematics import propagate
+
+
+@dataclass(frozen=True)
+class RoiConfig:
+    """Tracking regions of interest (see the module text).
+
+    Attributes
+    ----------
+    scan_every : int
+        A reduced-resolution pass over the whole frame every this many frames, for robots not yet tracked.
+    scan_scale : int
+        That pass's downsampling factor (``INTER_AREA``).
+    margin : float
+        Each predicted box grows by this fraction of its larger side on every side ...
+    min_margin_px : float
+        ... and by at least this many pixels.
+    max_area : float
+        Boxes covering more than this fraction of the frame: the full frame is searched instead.
+    """
+
+    scan_every: int = 15
+    scan_scale: int = 2
+    margin: float = 0.25
+    min_margin_px: float = 12.0
+    max_area: float = 0.5
+
+    def __post_init__(self):
+        if self.scan_every < 1 or self.scan_scale < 1 or not self.margin >= 0 or not self.min_margin_px >= 0 \
+                or not 0 < self.max_area <= 1:
+            raise UsageError(f"bad ROI settings {self}: scan_every and scan_scale >= 1, margins >= 0, "
+                             "0 < max_area <= 1")
+
+
+_FACES: dict = {}
+
+
+def _faces_of(spec) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 4, 3) code corners and (F, 3) outward normals of every face of ``spec``, in the robot frame."""
+    if spec not in _FACES:
+        _FACES[spec] = (spec.all_code_corners(), np.stack([spec.face_normal(f) for f in range(spec.faces_per_robot)]))
+    return _FACES[spec]
+
+
+def _gray_inside(image: np.ndarray, boxes) -> np.ndarray | None:
+    """The grey image converted only inside ``boxes`` (zero elsewhere), for a BGR uint8 frame; None for any
+    other kind of image (converted whole). The ROI search and the refinement read only inside the boxes."""
+    import cv2
+
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        return None
+    gray = np.zeros(image.shape[:2], np.uint8)
+    for x0, y0, x1, y1 in boxes:
+        gray[y0:y1, x0:x1] = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+    return gray
+
+
+@dataclass
+class _Track:
+    """What the ROI search keeps of one robot: its faces' corners (by marker id) in its last two frames."""
+
+    t: float
+    corners: dict
+    t_prev: float | None = None
+    corners_prev: dict | None = None
 
 
 @dataclass(eq=False)
@@ -77,12 +145,15 @@ class RobotResult:
 @dataclass(eq=False)
 class FrameResult:
     """What :meth:`Pipeline.process` returns for one frame: the detections, each robot's result (the robots
-    seen, then the robots only predicted by their filters, with ``observation=None``), timings (s)."""
+    seen, then the robots only predicted by their filters, with ``observation=None``), timings (s) and, in
+    ROI mode, how the frame was searched: ``roi = {"mode": "roi" | "full", "scan": bool, "boxes": [...],
+    "fallback": reason or None}``."""
 
     t: float
     detections: Detections
     robots: list[RobotResult]
     timings: dict = field(default_factory=dict)
+    roi: dict | None = None
 
     def robot(self, robot_id: int) -> RobotResult | None:
         return next((r for r in self.robots if r.robot_id == robot_id), None)
@@ -114,12 +185,15 @@ class Pipeline:
         A robot's filter restarts when more time than this passed since its last frame (s).
     reset_after_rejections : int
         A robot's filter restarts after this many rejected measurements in a row.
+    roi : RoiConfig or bool, optional
+        Search tracked robots in regions of interest (``True``: the default :class:`RoiConfig`); None or
+        False: every frame is searched whole, at full resolution.
     """
 
     def __init__(self, registry, camera: CameraModel | None = None, solver: str = "lowe",
                  sigma_px: float | None = None, robots=None, filter_name: str | None = None,
                  filter_cfg: FilterConfig | None = None, warm_start: bool = True, detector: Detector | None = None,
-                 max_gap_s: float = 1.0, reset_after_rejections: int = 9):
+                 max_gap_s: float = 1.0, reset_after_rejections: int = 9, roi: RoiConfig | bool | None = None):
         if solver not in STRUCTURE_SOLVERS:
             raise UsageError(f"unknown solver {solver!r}; use one of {', '.join(STRUCTURE_SOLVERS)}")
         self.registry, self.camera, self.solver, self.sigma_px = registry, camera, solver, sigma_px
@@ -136,16 +210,146 @@ class Pipeline:
                        "joseph_fallbacks": 0, "reset_filter_failed": 0, "reset_rejections": 0, "reset_time_gap": 0,
                        "reset_lost": 0}
         self.last_seen: dict[int, float] = {}
+        self.roi = RoiConfig() if roi is True else (roi or None)
+        self._tracks: dict[int, _Track] = {}
+        self._frames = 0
+        self._scan_next = False
+        #: ROI mode: frames searched in ROIs, searched whole, with a reduced-resolution scan, and fall-backs
+        #: to the whole frame by reason
+        self.roi_counts = {"roi_frames": 0, "full_frames": 0, "scan_frames": 0, "fallbacks": 0}
+        self.roi_fallbacks: dict[str, int] = {}
 
     # ---- stages ---------------------------------------------------------
     def detect(self, image: np.ndarray) -> tuple[Detections, list[RobotObservation]]:
         """Decoded faces and their grouping per registered robot (a robot whose faces were all flagged has
-        ``faces == []``)."""
+        ``faces == []``). The whole frame, at full resolution."""
         det = self.detector.detect(image)
         t0 = time.perf_counter()
         groups = group_faces(det.faces, self.registry, self.camera)
         det.timings["group"] = time.perf_counter() - t0
         return det, groups
+
+    # ---- regions of interest -------------------------------------------
+    def _tracked(self, rid: int) -> bool:
+        return self.robots is None or rid in self.robots
+
+    def _predicted_corners(self, rid: int, tr: _Track, t: float, u) -> list[np.ndarray]:
+        """Where robot ``rid``'s faces will be at ``t``: (4, 2) pixel quads (see the module text)."""
+        f = self.filters.get(rid)
+        T_prev = self.T_prev.get(rid)
+        if f is not None and T_prev is not None and self.camera is not None and rid in self.last_t:
+            # the filter's motion over dt, applied to the last pose: T_B2_B1(t) = P(x(t)) P(x)^-1 T_B2_B1
+            dt = max(0.0, t - self.last_t[rid])
+            x = np.asarray(f.x, float)
+            x_t = propagate(x, u, f.w, dt)
+            T_B_C = self.camera.T_B_C
+            T_B2_B1 = T_from_planar(*x_t) @ inv_T(T_from_planar(*x)) @ T_B_C @ T_prev
+            T_C_B1 = inv_T(T_B_C) @ T_B2_B1
+            corners, normals = _faces_of(self.registry.spec_of(rid))
+            P = corners @ T_C_B1[:3, :3].T + T_C_B1[:3, 3]  # (F, 4, 3) in the camera frame
+            n = normals @ T_C_B1[:3, :3].T
+            seen = np.all(P[:, :, 2] > 0, axis=1) & (np.einsum("fk,fk->f", n, P.mean(1)) < 0)  # facing the camera
+            if not seen.any():
+                return []
+            return list(self.camera.project(P[seen].reshape(-1, 3)).reshape(-1, 4, 2))
+        if tr.corners_prev and tr.t_prev is not None and tr.t > tr.t_prev:
+            # constant image velocity from the last two frames
+            k = (t - tr.t) / (tr.t - tr.t_prev)
+            return [c + k * (c - tr.corners_prev[m]) for m, c in tr.corners.items() if m in tr.corners_prev]
+        return []
+
+    def _roi_boxes(self, t: float, u, W: int, H: int) -> tuple[list | None, str | None]:
+        """Merged search boxes around every tracked robot's last and predicted faces, or (None, reason)."""
+        boxes = []
+        cfg = self.roi
+        for rid, tr in self._tracks.items():
+            pts = np.concatenate([*tr.corners.values(), *self._predicted_corners(rid, tr, t, u)])
+            if not np.all(np.isfinite(pts)):
+                return None, f"robot {rid}: its predicted corners are not finite"
+            lo, hi = pts.min(0), pts.max(0)
+            m = max(cfg.margin * float((hi - lo).max()), cfg.min_margin_px)
+            x0, y0 = max(0, int(lo[0] - m)), max(0, int(lo[1] - m))
+            x1, y1 = min(W, int(hi[0] + m) + 2), min(H, int(hi[1] + m) + 2)
+            if x1 - x0 < 8 or y1 - y0 < 8:
+                return None, f"robot {rid}: predicted outside the frame"
+            boxes.append((x0, y0, x1, y1))
+        boxes = merge_boxes(boxes)
+        area = sum((b[2] - b[0]) * (b[3] - b[1]) for b in boxes)
+        if area > cfg.max_area * W * H:
+            return None, f"the regions cover {area / (W * H):.0%} of the frame (limit {cfg.max_area:.0%})"
+        return boxes, None
+
+    def _fallback(self, why: str) -> None:
+        self.roi_counts["fallbacks"] += 1
+        key = why.split(": ", 1)[-1] if why.startswith("robot ") else why
+        self.roi_fallbacks[key] = self.roi_fallbacks.get(key, 0) + 1
+
+    def detect_roi(self, image: np.ndarray, t: float, u) -> tuple[Detections, list[RobotObservation], dict]:
+        """The ROI search of one frame (see the module text): detections, grouping and how it was searched."""
+        H, W = image.shape[:2]
+        self._frames += 1
+        cfg = self.roi
+        info = {"mode": "full", "scan": False, "boxes": [], "fallback": None}
+        t0 = time.perf_counter()
+        boxes, why = self._roi_boxes(t, u, W, H) if self._tracks else (None, None)
+        t_roi = time.perf_counter() - t0
+        scan = boxes is not None and (self._scan_next or (self._frames - 1) % cfg.scan_every == 0)
+        t0 = time.perf_counter()
+        part = _gray_inside(image, boxes) if boxes is not None and not scan else None
+        gray = part if part is not None else to_gray8(image)
+        t_convert = time.perf_counter() - t0
+        if why:
+            self._fallback(why)
+            info["fallback"] = why
+        if boxes is not None:
+            info.update(mode="roi", boxes=[list(b) for b in boxes])
+            det = self.detector.detect(gray, regions=boxes)
+            missing = [rid for rid in self._tracks if not any(f.robot_id == rid for f in det.faces)]
+            if missing:  # the prediction failed: the whole frame, at full resolution, this frame
+                why = f"robot {missing[0]}: not found in its region of interest"
+                self._fallback(why)
+                info.update(mode="full", fallback=why)
+                if part is not None:
+                    t0 = time.perf_counter()
+                    gray = to_gray8(image)
+                    t_convert += time.perf_counter() - t0
+                full = self.detector.detect(gray)
+                full.timings = {k: v + full.timings.get(k, 0.0) for k, v in det.timings.items()}
+                det = full
+            elif scan:
+                # the cheap pass for robots not tracked yet: the whole frame at reduced resolution
+                info["scan"] = True
+                self.roi_counts["scan_frames"] += 1
+                scan = self.detector.detect(gray, scale=cfg.scan_scale)
+                have = {f.marker_id for f in det.faces}
+                det.faces = sorted(det.faces + [f for f in scan.faces if f.marker_id not in have],
+                                   key=lambda f: (f.marker_id, float(f.corners[0, 0])))
+                det.timings = {k: v + scan.timings.get(k, 0.0) for k, v in det.timings.items()}
+            self._scan_next = False
+        else:
+            det = self.detector.detect(gray)
+        self.roi_counts["roi_frames" if info["mode"] == "roi" else "full_frames"] += 1
+        det.timings["convert"] += t_convert
+        det.timings["roi"] = t_roi
+        t0 = time.perf_counter()
+        groups = group_faces(det.faces, self.registry, self.camera)
+        det.timings["group"] = time.perf_counter() - t0
+        return det, groups, info
+
+    def _update_tracks(self, t: float, groups: list[RobotObservation]) -> None:
+        """Keep each found robot's face corners for the next frame's prediction; a tracked robot not found
+        is dropped from the ROI search (lost), and the next frame gets the reduced-resolution scan."""
+        found = {}
+        for obs in groups:
+            if obs.faces and self._tracked(obs.robot_id):
+                found[obs.robot_id] = {f.marker_id: f.corners for f in obs.faces}
+        for rid in list(self._tracks):
+            if rid not in found:
+                del self._tracks[rid]
+                self._scan_next = True
+        for rid, corners in found.items():
+            old = self._tracks.get(rid)
+            self._tracks[rid] = _Track(t, corners, old.t if old else None, old.corners if old else None)
 
     def solve(self, obs: RobotObservation, solver: str | None = None, T_prev=None) -> RobotResult:
         """Solve one grouped robot; a failure is a result with ``error`` set, never an exception."""
@@ -221,7 +425,11 @@ class Pipeline:
     # ---- one frame --------------------------------------------------------
     def process(self, image: np.ndarray, t: float = 0.0, u=(0.0, 0.0)) -> FrameResult:
         """Run every stage on one frame taken at ``t`` (s); ``u``: the follower's (v2, w2) since the last one."""
-        det, groups = self.detect(image)
+        roi = None
+        if self.roi is None:
+            det, groups = self.detect(image)
+        else:
+            det, groups, roi = self.detect_roi(image, t, u)
         timings = dict(det.timings)
         robots = []
         t0 = time.perf_counter()
@@ -245,4 +453,6 @@ class Pipeline:
             for res in robots:
                 self.filter_step(res, t, u)
             timings["filter"] = time.perf_counter() - t0
-        return FrameResult(t, det, robots, timings)
+        if self.roi is not None:
+            self._update_tracks(t, groups)
+        return FrameResult(t, det, robots, timings, roi)

@@ -167,16 +167,20 @@ class AprilTag3Backend:
         return out
 
 
-def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker],
-               min_side: float = 6.0) -> list[tuple[int, int, int, int]]:
-    """Crop boxes around rejected candidates (40 % margin), merged, skipping decoded markers' insides and
-    candidates with a side under ``min_side`` px (too small to hold a decodable code)."""
+def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker], min_side: float = 6.0,
+               max_short_side: float = np.inf, max_aspect: float = 2.0) -> list[tuple[int, int, int, int]]:
+    """Crop boxes around rejected candidates (40 % margin), merged, skipping decoded markers' insides,
+    candidates with a side under ``min_side`` px (too small to hold a decodable code) and big, near-frontal
+    candidates (shortest side ``max_short_side`` px or more and longest side at most ``max_aspect`` times
+    the shortest), where OpenCV would have read a code."""
     H, W = shape[:2]
     centres = [m.corners.mean(0) for m in found]
     spans = [np.ptp(m.corners, axis=0).max() for m in found]
     boxes = []
     for q in rejected:
-        if np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1).min() < min_side:
+        sides = np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)
+        short = sides.min()
+        if short < min_side or (short >= max_short_side and sides.max() <= max_aspect * short):
             continue
         c = q.mean(0)
         if any(np.linalg.norm(c - mc) < 0.5 * sp for mc, sp in zip(centres, spans)):
@@ -185,8 +189,15 @@ def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker],
         m = 0.4 * float((hi - lo).max()) + 4
         boxes.append([max(0, int(lo[0] - m)), max(0, int(lo[1] - m)), min(W, int(hi[0] + m) + 1),
                       min(H, int(hi[1] + m) + 1)])
+    return [b for b in merge_boxes(boxes) if b[2] - b[0] >= 8 and b[3] - b[1] >= 8]
+
+
+def merge_boxes(boxes) -> list[tuple[int, int, int, int]]:
+    """Overlapping boxes ``(x0, y0, x1, y1)`` (pixels, x1 and y1 exclusive) merged into their bounding boxes,
+    until none overlap, so that no marker is cut by a crop edge."""
+    boxes = [list(b) for b in boxes]
     merged = True
-    while merged and len(boxes) > 1:  # merge overlapping boxes so no tag is cut by a crop edge
+    while merged and len(boxes) > 1:
         merged = False
         out = []
         for b in boxes:
@@ -198,11 +209,19 @@ def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker],
             else:
                 out.append(list(b))
         boxes = out
-    return [tuple(b) for b in boxes if b[2] - b[0] >= 8 and b[3] - b[1] >= 8]
+    return [tuple(b) for b in boxes]
 
 
 class HybridBackend:
     name = "hybrid"
+
+    #: a rejected candidate whose shortest side has this many px per code cell or more, and whose longest
+    #: side is at most twice its shortest (big and near frontal), is not decoded again: OpenCV reads such
+    #: codes, and AprilTag 3 found none that OpenCV missed there (rendered envelope, the standard tracking
+    #: run, the real photos), while such crops (the robot's dark body, a 120 px square) cost it 3-15 ms each.
+    #: Strongly foreshortened candidates are still retried (a real 31 x 118 px tag in dt-rotation is
+    #: found only so). ``bench/bench_roi.py`` prints the markers found with and without this rule.
+    RETRY_BELOW_PX_PER_CELL = 3.0
 
     def __init__(self, family: MarkerFamily, opencv: dict | None = None, apriltag3: dict | None = None):
         self.family = family
@@ -211,7 +230,8 @@ class HybridBackend:
 
     def detect(self, gray: np.ndarray) -> list[RawMarker]:
         found, rejected = self._cv.detect_with_rejected(gray)
-        for x0, y0, x1, y1 in _boxes_for(rejected, gray.shape, found, min_side=0.8 * self.family.cells):
+        for x0, y0, x1, y1 in _boxes_for(rejected, gray.shape, found, min_side=0.8 * self.family.cells,
+                                         max_short_side=self.RETRY_BELOW_PX_PER_CELL * self.family.cells):
             found += [replace(m, backend=self.name) for m in self._at.detect(gray[y0:y1, x0:x1], offset=(x0, y0))]
         return found
 

@@ -148,12 +148,36 @@ class Detector:
                                      ref.robot_id if ref else None, ref.face_index if ref else None))
         return out
 
-    def detect(self, image: np.ndarray) -> Detections:
-        """Detect faces in a grey or colour (BGR), 8- or 16-bit image."""
+    def decode_regions(self, gray: np.ndarray, regions=None, scale: int = 1) -> list[RawMarker]:
+        """Decode the whole image (default), only inside ``regions`` or over the whole image at reduced resolution.
+
+        ``regions``: boxes ``(x0, y0, x1, y1)`` (pixels, x1 and y1 exclusive, not overlapping: see
+        :func:`vision.detect.backends.merge_boxes`), each decoded as a crop, its corners shifted back.
+        ``scale``: an integer factor > 1 decodes the image averaged down by ``scale`` (``INTER_AREA``) and
+        maps the corners back to full resolution: pixel centre ``x`` of the small image is at
+        ``scale * x + (scale - 1) / 2`` of the full one. Corners are refined at full resolution afterwards.
+        """
+        if regions is None and scale == 1:
+            return self.decode(gray)
+        if regions is None:
+            import cv2
+
+            H, W = gray.shape
+            small = cv2.resize(gray, (W // scale, H // scale), interpolation=cv2.INTER_AREA)
+            return [replace(m, corners=m.corners * scale + (scale - 1) / 2) for m in self.decode(small)]
+        out = []
+        for x0, y0, x1, y1 in regions:
+            off = np.array([x0, y0], float)
+            out += [replace(m, corners=m.corners + off) for m in self.decode(gray[y0:y1, x0:x1])]
+        return out
+
+    def detect(self, image: np.ndarray, regions=None, scale: int = 1) -> Detections:
+        """Detect faces in a grey or colour (BGR), 8- or 16-bit image (``regions``, ``scale``: see
+        :meth:`decode_regions`; the default searches the whole image at full resolution)."""
         t0 = time.perf_counter()
         gray = to_gray8(image)
         t1 = time.perf_counter()
-        raw = self.decode(gray)
+        raw = self.decode_regions(gray, regions, scale)
         t2 = time.perf_counter()
         raw = self.refine_corners(gray, raw)
         t3 = time.perf_counter()
@@ -161,4 +185,3 @@ class Detector:
         t4 = time.perf_counter()
         return Detections(faces, gray.shape[1], gray.shape[0],
                           {"convert": t1 - t0, "decode": t2 - t1, "refine": t3 - t2, "reconcile": t4 - t3})
-

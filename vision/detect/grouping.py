@@ -55,7 +55,9 @@ class RobotObservation:
 
 def _candidates(face: FaceDetection, spec: StructureSpec, camera: CameraModel) -> list[np.ndarray]:
     try:
-        return [c.T_cam_obj for c in planar_pose_candidates(spec.code_corners(face.face_index), face.corners, camera)]
+        # every candidate is tried alike (_pose_outliers), so their reprojection errors are not needed
+        return [c.T_cam_obj for c in planar_pose_candidates(spec.code_corners(face.face_index), face.corners, camera,
+                                                            rms=False)]
     except GeometryError:
         return []
 

@@ -40,11 +40,13 @@ def _rt_to_T(rvec, tvec) -> np.ndarray:
     return T
 
 
-def planar_pose_candidates(object_pts, corners_px, camera: CameraModel, square: bool = False) -> list[PoseCandidate]:
+def planar_pose_candidates(object_pts, corners_px, camera: CameraModel, square: bool = False,
+                           rms: bool = True) -> list[PoseCandidate]:
     """Both IPPE poses of coplanar ``object_pts`` (N, 3) seen at ``corners_px`` (N, 2), best first.
 
     ``square=True`` uses IPPE_SQUARE, which needs the 4 corners in the marker
-    frame order above.
+    frame order above. ``rms=False``: the reprojection errors are not computed (``rms_px`` NaN, the
+    candidates in IPPE's order), for a caller that uses every candidate alike.
     """
     import cv2
 
@@ -65,12 +67,15 @@ def planar_pose_candidates(object_pts, corners_px, camera: CameraModel, square: 
     out = []
     for rv, tv in zip(rvecs[:n], tvecs[:n]):
         T = _rt_to_T(rv, tv)
+        if not rms:
+            out.append(PoseCandidate(T, float("nan")))
+            continue
         uv = camera.project(apply_T(T, obj))
         rms = float(np.sqrt(np.mean(np.sum((uv - img) ** 2, axis=1)))) if np.all(np.isfinite(uv)) else np.inf
         out.append(PoseCandidate(T, rms))
     if not out:
         raise GeometryError("planar pose: no solution")
-    return sorted(out, key=lambda c: c.rms_px)
+    return sorted(out, key=lambda c: c.rms_px) if rms else out
 
 
 def marker_object_points(size: float) -> np.ndarray:
