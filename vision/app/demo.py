@@ -37,20 +37,42 @@ def _tile(images, cols=4, scale=0.5):
     return sheet
 
 
-def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float):
+def _roi_speed(out: Path, cam, spec) -> dict:
+    """ms per frame of the per-frame pipeline (detection, refinement, grouping, pose; image decode excluded)
+    on the tracking run's saved frames, with regions of interest and with the whole frame, in this process;
+    and how many frames gave the same face ids."""
+    import cv2
+
+    from markers.registry import Registry
+    from vision.pipeline import Pipeline
+
+    frames = [(float(p.stem), cv2.imread(str(p))) for p in sorted((out / "frames").iterdir())]
+    ms, ids = {}, {}
+    for mode in (True, False):
+        pipe = Pipeline(Registry(spec), cam, robots={0}, roi=mode)
+        ms[mode], ids[mode] = [], []
+        for t, img in frames:
+            fr = pipe.process(img, t)
+            ms[mode].append(1000 * sum(fr.timings.values()))
+            ids[mode].append(sorted(f.marker_id for f in fr.detections.known))
+    return {"roi_ms": float(np.mean(ms[True])), "full_ms": float(np.mean(ms[False])), "frames": len(frames),
+            "same_ids": sum(a == b for a, b in zip(ids[True], ids[False]))}
+
+
+def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, roi: bool = True):
     from vision.app.rendered import RenderedMeasurements
     from vision.app.track import run_track
     from vision.track.scenarios import load_scenario
 
     sc = load_scenario("standard").with_(duration=duration, seed=seed)
-    src = RenderedMeasurements(renderer, cam, spec, save_dir=out / "frames")
+    src = RenderedMeasurements(renderer, cam, spec, save_dir=out / "frames", roi=roi)
     s = run_track(sc, out / "tracking", ("dukf", "ukf", "ekf"), source=src, skip=min(2.0, duration / 3))
     lines = ["## 1. Tracking: a rendered leader-follower run", "",
              f"`standard` scenario, {duration:g} s at {sc.camera_rate:g} Hz: leader at {sc.leader_v:g} m/s, yaw rate "
              f"{sc.w_amplitude:g} sin(2 pi t / {sc.w_period:g}) rad/s; follower {sc.separation:g} m from it on its "
              f"controller. Every frame rendered, detected, "
              f"solved (Lowe) and filtered; {src.report()}. RMSE after "
-             f"{s['skip_s']:g} s:", "",
+             f"{s['skip_s']:g} s. " + _speed_text(_roi_speed(out, cam, spec), roi), "",
              "| | e (mm) | alpha (deg) | theta (deg) | v1 (m/s) | w1 (rad/s) | NEES (3 dof) | gated | ms / step |",
              "|---|---|---|---|---|---|---|---|---|"]
     raw = s["raw_rmse"]
@@ -64,6 +86,14 @@ def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float):
     lines += ["", "![trajectory](tracking/trajectory.png)", "", "![estimates](tracking/estimates.png)", "",
               "![errors](tracking/errors.png)", ""]
     return lines, s
+
+
+def _speed_text(sp: dict, roi: bool) -> str:
+    return (f"The run used {'regions of interest' if roi else 'the whole frame (--no-roi)'}; on its {sp['frames']} "
+            f"frames the pipeline (detection, refinement, grouping, pose; image decode excluded) takes "
+            f"{sp['roi_ms']:.2f} ms per frame with regions of interest and {sp['full_ms']:.2f} ms with the whole "
+            f"frame ({sp['full_ms'] / sp['roi_ms']:.1f}x; same face ids in {sp['same_ids']} of {sp['frames']} "
+            "frames; one process, timings under whatever else the machine runs).")
 
 
 def _solvers(out: Path, cam, spec, every: int = 3):
@@ -205,8 +235,9 @@ def _scenes(out: Path, renderer, cam, spec, seed: int):
     return lines + [""], tiles
 
 
-def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 2) -> Path:
-    """Write the report folder; return the path of ``report.md``."""
+def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 2, roi: bool = True) -> Path:
+    """Write the report folder; return the path of ``report.md``. ``roi``: the tracking run's pipeline
+    searches the leader in a region of interest (False: whole frames); the report gives both modes' speed."""
     import cv2
 
     from markers.registry import Registry
@@ -223,7 +254,7 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
     times = {}
     with SceneRenderer(cam) as r:
         t = time.perf_counter()
-        track_lines, _ = _tracking(out, r, cam, spec, seed, duration)
+        track_lines, _ = _tracking(out, r, cam, spec, seed, duration, roi)
         times["tracking"] = time.perf_counter() - t
         t = time.perf_counter()
         solver_lines = _solvers(out, cam, spec)

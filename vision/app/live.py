@@ -57,6 +57,19 @@ def _u_at(odo, t: float) -> tuple[float, float]:
     return (0.0, 0.0) if i < 0 else (float(us[i, 0]), float(us[i, 1]))
 
 
+#: the per-stage timings of a ``live`` line (ms), from the pipeline's finer ones (s)
+STAGES = {"detect": ("convert", "roi", "decode", "reconcile"), "refine": ("refine",), "group": ("group",),
+          "pose": ("pose",), "filter": ("filter",)}
+
+
+def stage_timings_ms(timings: dict, t_read: float) -> dict:
+    """``{"image_decode", "detect", "refine", "group", "pose", "filter"}`` in ms (a stage not run: 0)."""
+    out = {"image_decode": 1000 * t_read}
+    for name, keys in STAGES.items():
+        out[name] = 1000 * sum(timings.get(k, 0.0) for k in keys)
+    return {k: round(v, 4) for k, v in out.items()}
+
+
 NO_ODOMETRY_WARNING = ("live: warning: no --odometry: the follower's own motion (v2, w2) is taken as zero, so the "
                        "estimated (v1, w1) are the leader's motion relative to the follower, not its own velocities "
                        "(give --odometry FILE.csv with columns t, v2, w2)")
@@ -64,7 +77,7 @@ NO_ODOMETRY_WARNING = ("live: warning: no --odometry: the follower's own motion 
 
 def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry=None, record=None,
              max_frames: int | None = None, record_fps: float = 30.0, log=sys.stderr, stop=None,
-             max_gap_s: float = 1.0, tum=None) -> dict:
+             max_gap_s: float = 1.0, tum=None, roi: bool = True) -> dict:
     """Run the loop until the source ends (or ``max_frames``, or ``stop()`` is true); return counts and the rate.
 
     ``out``: path of the JSON-lines file (None: no file). ``odometry``: ``(t, u)`` from :func:`load_odometry`.
@@ -72,7 +85,13 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     frame (the CLI sets it on Ctrl-C, so a frame is never cut in half). ``max_gap_s``: a robot's filter
     restarts after a longer gap (:class:`vision.pipeline.Pipeline`). ``tum``: a folder for the leader's relative
     pose track in TUM format, per robot the measurements and the filter (``robot<id>_measured.tum``,
-    ``robot<id>_<filter>.tum``), for evo.
+    ``robot<id>_<filter>.tum``), for evo. ``roi``: search tracked robots in regions of interest
+    (:class:`vision.pipeline.RoiConfig`; False: every frame whole, at full resolution).
+
+    Every line carries ``timings_ms``: ``image_decode`` (reading the frame from its source: the image
+    file's decode for a folder), ``detect`` (grey conversion, region prediction, marker decoding,
+    reconciliation), ``refine``, ``group``, ``pose``, ``filter``; in ROI mode also ``roi`` (how the frame was
+    searched: ``mode``, ``scan``, ``fallback`` with its reason).
 
     A frame whose file cannot be read is a line with ``ok: false`` and the reason; a frame of another size
     than the calibration's is refused, unless it is the same camera at another resolution (a uniform
@@ -91,7 +110,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     say("live: " + mount_text(camera))
     if odometry is None:
         say(NO_ODOMETRY_WARNING)
-    pipe = Pipeline(Registry(spec), camera, "lowe", filter_name=filter_name, max_gap_s=max_gap_s)
+    pipe = Pipeline(Registry(spec), camera, "lowe", filter_name=filter_name, max_gap_s=max_gap_s, roi=roi)
     fh = open(out, "w", buffering=1) if out else None  # line-buffered: every frame reaches the disk
     tw = None
     if tum is not None:
@@ -104,16 +123,18 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     t_start = time.perf_counter()
     try:
         while (max_frames is None or n < max_frames) and not (stop is not None and stop()):
+            t_read = time.perf_counter()
             try:
                 fr = source.read()
             except SourceEnded:
                 break
+            t_read = time.perf_counter() - t_read
             n += 1
             if fr.image is None:
                 unreadable += 1
                 if fh:
                     fh.write(json.dumps({"frame": fr.index, "t": fr.t, "name": fr.name, "ok": False,
-                                         "error": fr.error}) + "\n")
+                                         "error": fr.error, "timings_ms": {"image_decode": 1000 * t_read}}) + "\n")
                 continue
             h, w = fr.image.shape[:2]
             if (w, h) != (pipe.camera.width, pipe.camera.height):
@@ -128,7 +149,10 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
                         "the same camera at another resolution is assumed (K rescaled); calibrate at this size "
                         "if it is not")
             res = pipe.process(fr.image, fr.t, _u_at(odometry, fr.t))
-            rec = {"frame": fr.index, "t": fr.t, "name": fr.name, "ok": True, "robots": []}
+            rec = {"frame": fr.index, "t": fr.t, "name": fr.name, "ok": True,
+                   "timings_ms": stage_timings_ms(res.timings, t_read), "robots": []}
+            if res.roi is not None:
+                rec["roi"] = {k: res.roi[k] for k in ("mode", "scan", "fallback")}
             for r in res.robots:
                 f = pipe.filters.get(r.robot_id)
                 R = r.R
@@ -170,8 +194,9 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
         source.close()
     dt = time.perf_counter() - t_start
     resets = {k[len("reset_"):]: v for k, v in pipe.counts.items() if k.startswith("reset_")}
+    roi_summary = None if pipe.roi is None else {**pipe.roi_counts, "fallback_reasons": dict(pipe.roi_fallbacks)}
     return {"frames": n, "frames_with_robot": seen, "unreadable_frames": unreadable, "fps": n / dt if dt > 0 else 0.0,
             "failed_solves": pipe.counts["failed_solves"], "gated": pipe.counts["gated"],
             "relocked": pipe.counts["relocked"], "refused_measurements": pipe.counts["refused_measurements"],
             "joseph_fallbacks": pipe.counts["joseph_fallbacks"], "resets": resets,
-            "retries": getattr(source, "retries", 0), "stopped": bool(stop is not None and stop())}
+            "retries": getattr(source, "retries", 0), "stopped": bool(stop is not None and stop()), "roi": roi_summary}

@@ -27,15 +27,18 @@ class RenderedMeasurements:
     the standard scenario's filtered / raw alpha12 was 0.49-0.56, with the model it is 0.65 (README,
     "Tracking"), while the model's covariance is the consistent one on the envelope (NEES 3.05 against 3.8
     for a residual-updated scale). ``save_dir``: every rendered frame as ``<t seconds>.png``, a folder
-    ``fidtrack live`` can run on.
+    ``fidtrack live`` can run on. ``roi``: the pipeline searches the leader in a region of interest
+    around its predicted faces (:class:`vision.pipeline.RoiConfig`), as ``fidtrack live`` does; False:
+    every frame whole, at full resolution.
     """
 
     def __init__(self, renderer, camera: CameraModel, spec: StructureSpec, robot_id: int = 0,
                  effects: Effects | None = None, solver: str = "lowe", corner_sigma_px: float | None = None,
-                 save_dir=None):
+                 save_dir=None, roi: bool = True):
         self.r, self.cam, self.spec, self.robot_id = renderer, camera, spec, robot_id
         self.fx = effects if effects is not None else CAMERA_LIKE
-        self.pipeline = Pipeline(Registry(spec), camera, solver, corner_sigma_px, robots={robot_id})
+        self.pipeline = Pipeline(Registry(spec), camera, solver, corner_sigma_px, robots={robot_id}, roi=roi)
+        self.ms: list[float] = []  # per frame: detection + refinement + grouping + pose (ms)
         self.frames = self.found = 0
         self.failures: dict[str, int] = {}
         self.save_dir = None if save_dir is None else Path(save_dir)
@@ -49,7 +52,9 @@ class RenderedMeasurements:
             import cv2
 
             cv2.imwrite(str(self.save_dir / f"{t:015.9f}.png"), img)
-        res = self.pipeline.process(img, t).robot(self.robot_id)
+        fr = self.pipeline.process(img, t)
+        self.ms.append(1000 * sum(fr.timings.values()))
+        res = fr.robot(self.robot_id)
         if res is None or res.pose is None:
             why = "leader not found" if res is None else res.error
             self.failures[why] = self.failures.get(why, 0) + 1
@@ -60,4 +65,10 @@ class RenderedMeasurements:
     def report(self) -> str:
         """``found N of M frames`` and why the others gave no measurement."""
         why = "; ".join(f"{n} {k}" for k, n in sorted(self.failures.items()))
-        return f"leader found in {self.found} of {self.frames} frames" + (f" (no measurement: {why})" if why else "")
+        p = self.pipeline
+        roi = ("" if p.roi is None else
+               f"; regions of interest: {p.roi_counts['roi_frames']} frames in ROIs, {p.roi_counts['full_frames']} "
+               f"whole, {p.roi_counts['fallbacks']} fall-backs"
+               + "".join(f", {n} x {k}" for k, n in sorted(p.roi_fallbacks.items())))
+        return (f"leader found in {self.found} of {self.frames} frames" + (f" (no measurement: {why})" if why else "")
+                + roi)

@@ -7,6 +7,8 @@ def add_arguments(p):
     p.add_argument("--out", default="fidtrack-demo", help="report folder (default: ./fidtrack-demo)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=5.0, help="seconds of the rendered tracking run (default 5)")
+    p.add_argument("--no-roi", action="store_true",
+                   help="the tracking run searches every frame whole (default: regions of interest)")
 
 
 def run(args) -> int:
@@ -15,6 +17,6 @@ def run(args) -> int:
 
     if not args.duration > 0:
         raise UsageError("--duration must be > 0")
-    report = run_demo(args.out, seed=args.seed, duration=args.duration)
+    report = run_demo(args.out, seed=args.seed, duration=args.duration, roi=not args.no_roi)
     print(f"demo report: {report.resolve()}")
     return 0

@@ -26,6 +26,9 @@ def add_arguments(p):
     p.add_argument("--topic", default=None, help="a ROS bag's image topic (sensor_msgs/Image or CompressedImage)")
     p.add_argument("--info-topic", default=None,
                    help="a ROS bag's camera_info topic (default: the bag's only one); used when --calib is not given")
+    p.add_argument("--no-roi", action="store_true",
+                   help="search every frame whole at full resolution (default: tracked robots in regions of "
+                        "interest, with a reduced-resolution scan every 15 frames; see vision.pipeline)")
     p.add_argument("--odometry-topic", default=None, metavar="TOPIC",
                    help="a ROS bag's nav_msgs/Odometry topic for the follower's (v2, w2), instead of --odometry")
 
@@ -45,6 +48,14 @@ def camera_mismatch(a, b, rel: float = 1e-3) -> list[str]:
     if not np.allclose(da, db, atol=1e-6, rtol=1e-3):
         out.append(f"distortion {np.round(da, 6).tolist()} vs {np.round(db, 6).tolist()}")
     return out
+
+
+def roi_text(r: dict) -> str:
+    """One line of the ROI counts: frames in ROIs, whole, scanned, fall-backs by reason."""
+    why = ", ".join(f"{n} x {k}" for k, n in sorted(r["fallback_reasons"].items()))
+    return (f"regions of interest: {r['roi_frames']} frames searched in ROIs, {r['full_frames']} whole, "
+            f"{r['scan_frames']} reduced-resolution scans, {r['fallbacks']} fall-backs to the whole frame"
+            + (f" ({why})" if why else ""))
 
 
 def run(args) -> int:
@@ -92,7 +103,8 @@ def run(args) -> int:
     previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         s = run_live(src, cam, spec, args.filter, out=args.out, odometry=odo, record=args.record,
-                     max_frames=args.max_frames, log=sys.stderr, stop=stop.is_set, tum=args.tum)
+                     max_frames=args.max_frames, log=sys.stderr, stop=stop.is_set, tum=args.tum,
+                     roi=not args.no_roi)
     except KeyboardInterrupt:  # the second Ctrl-C: run_live has flushed and closed everything on its way out
         s = None
     finally:
@@ -106,5 +118,6 @@ def run(args) -> int:
           f"{s['fps']:.1f} fps, {s['retries']} retried reads, {s['failed_solves']} failed solves, {s['gated']} gated "
           f"and {s['relocked']} re-locked measurements, {s['refused_measurements']} refused, "
           f"{s['joseph_fallbacks']} Joseph-form updates, filter resets: {resets}"
+          + (f"; {roi_text(s['roi'])}" if s.get("roi") else "; regions of interest off")
           + (f"; wrote {args.out}" if args.out else ""))
     return 0

@@ -16,6 +16,9 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--save-frames", default=None, metavar="DIR",
                    help="with --measurements render: keep every rendered frame as DIR/<t seconds>.png")
+    p.add_argument("--no-roi", action="store_true",
+                   help="with --measurements render: search every frame whole (default: the leader in a region of "
+                        "interest around its predicted faces)")
     p.add_argument("--tum", default=None, metavar="DIR",
                    help="the leader's relative pose track in TUM format: truth, measured and each filter, for evo")
     p.add_argument("--out", required=True, metavar="DIR")
@@ -49,7 +52,7 @@ def run(args) -> int:
 
         cam = CameraModel.default()
         renderer = SceneRenderer(cam)
-        source = RenderedMeasurements(renderer, cam, load_structure(), save_dir=args.save_frames)
+        source = RenderedMeasurements(renderer, cam, load_structure(), save_dir=args.save_frames, roi=not args.no_roi)
     try:
         s = run_track(sc, args.out, filters, source=source, closed_loop=args.closed_loop,
                       progress=sys.stderr.isatty(), tum=args.tum)
