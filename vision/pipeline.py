@@ -27,6 +27,31 @@ dropped in silence: a failed solve is a :class:`RobotResult` with ``error`` set;
 
 Each reset is written on the robot's result (``events``) with its reason and counted in
 :attr:`Pipeline.counts`.
+
+**Regions of interest** (``roi=True`` or a :class:`RoiConfig`; on in ``fidtrack live``, the tracker's
+rendered source and the demo, off with ``--no-roi``; off by default here, so ``eval`` and ``detect`` search
+every frame whole). A robot found in the previous frame is *tracked*: its faces are predicted at the new
+frame's time, from its filter's motion where it has a filter and a pose (the relative state propagated over
+dt with the follower's ``u`` and the filter's (v1, w1), applied to the last ``T_cam_robot``; every face
+turned towards the camera projected, so a face coming into view is inside the box too), else from the
+faces' image velocity over the last two frames. The box around the last and the predicted corners, grown by
+``margin`` of its size (at least ``min_margin_px``), overlapping boxes merged, is decoded at full
+resolution; the corners are refined on the full image, so a face found in a box has the corners the
+whole-frame search gives it (``tests/test_roi.py``: the same ids, corners within 0.005 px). Every
+``scan_every`` frames, and on the frame after a tracked robot was lost, the whole frame is also decoded at
+``1 / scan_scale`` resolution (refined at full resolution) for robots not tracked yet. With no robot
+tracked (the first frame, an empty view) the whole frame is searched at full resolution.
+
+*Fall-back*: the whole frame is searched at full resolution, the same frame, when the prediction fails:
+
+* a tracked robot has no face in its box (it jumped, or the prediction was wrong): reason ``not found in
+  its region of interest``;
+* the boxes cover more than ``max_area`` of the frame, a prediction is not finite or falls outside the
+  frame: reason as written.
+
+Each fall-back is counted (:attr:`Pipeline.roi_counts` ``["fallbacks"]``) with its reason
+(:attr:`Pipeline.roi_fallbacks`), and written on the frame (``FrameResult.roi["fallback"]``). A tracked robot
+not found even then is dropped from the tracking (lost).
 """
 
 from __future__ import annotations

@@ -1,0 +1,406 @@
+"""Detection at the speed limit: the full-frame and the ROI pipeline against AprilTag 3 and bare OpenCV.
+
+Same frames, one process, one thread each (``cv2.setNumThreads(1)``); every frame is given to every
+detector in turn (rotating order) and each is timed ``--repeats`` times, the fastest kept per frame, so a
+scheduler's pause on a loaded machine falls on one repeat, not on one detector. Sets:
+
+* **rendered envelope** (noise sigma 2, blur 0.5 px; ``bench/bench_detect.py``'s frames): full frame only
+  (independent frames);
+* **standard tracking run** (``fidtrack track --measurements render``'s scenario and camera look, 20 s at
+  30 Hz) at 640x480 and 1280x960: the full-frame and the ROI pipeline with the DUKF and the follower's
+  inputs, as ``fidtrack live`` runs them, against the peers on the same frames;
+* **the demo's sequence** (its 5 s ``standard`` run: the first 151 frames of the run above, through the
+  demo's pipeline: no filter, the leader only);
+* **real Duckietown photos** (../shared/data/real; AprilTag 3's reference corners): full frame only.
+
+ms/frame for fidtrack is detection + refinement + grouping (grey input, as the peers get). Recall: visible
+faces decoded; wrong ids: decoded ids no marker in the scene carries; corner error: median distance to the
+rendered truth (AprilTag 3's corners for the photos). Then met / not met for each acceptance target of
+issue 17, computed. Timings under load are what the machine gave; the ratios are the measurement.
+
+    python bench/bench_roi.py [--cache DIR] [--repeats 3] [--frames-1280 150]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import time
+from pathlib import Path
+
+import numpy as np
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "duckietown"
+SKIP_S = 2.0  # the filters' RMSE counts after this (as fidtrack track's)
+
+
+# ---- frames ---------------------------------------------------------------------------------------
+def tracking_frames(width: int, height: int, cache: Path | None, duration: float | None = None) -> list[dict]:
+    """The ``standard`` run as the follower's camera sees it: per frame t, grey image, u = (v2, w2), the true
+    relative state and the visible faces' true corners."""
+    import cv2
+
+    name = f"standard_{width}x{height}.pkl"
+    if cache is not None and (cache / name).exists():
+        return pickle.loads((cache / name).read_bytes())
+    from markers.structure import load_structure
+    from render.effects import CAMERA_LIKE
+    from render.renderer import SceneRenderer
+    from render.world import Robot, World
+    from vision.camera.model import CameraModel
+    from vision.geometry.transforms import planar_T
+    from vision.track.kinematics import relative_state
+    from vision.track.scenarios import load_scenario
+    from vision.track.simulate import formation_step
+
+    cam, spec = CameraModel.default().resized(width, height), load_structure()
+    sc = load_scenario("standard")
+    if duration is not None:
+        sc = sc.with_(duration=duration)
+    dt = 1.0 / sc.camera_rate
+    leader, follower = sc.start_poses()
+    out = []
+    with SceneRenderer(cam) as r:
+        for k in range(round(sc.duration * sc.camera_rate) + 1):
+            u = (0.0, 0.0)
+            if k:
+                v1, w1 = sc.leader_vw(k * dt)
+                leader, follower, u = formation_step(sc, leader, follower, relative_state(leader, follower),
+                                                     (v1, w1), v1, w1, dt)
+            fr = r.render(World(robots=(Robot(0, planar_T(*leader), spec),), T_W_follower=planar_T(*follower)),
+                          CAMERA_LIKE, np.random.default_rng([sc.seed, k]))
+            out.append({"t": k * dt, "img": np.ascontiguousarray(fr.image[:, :, ::-1]), "u": u,
+                        "x": relative_state(leader, follower),
+                        "markers": {m["marker_id"]: np.asarray(m["corners"]) for m in fr.truth["markers"]
+                                    if m["visible"]}})
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / name).write_bytes(pickle.dumps(out))
+    for f in out:
+        f["gray"] = cv2.cvtColor(f["img"], cv2.COLOR_BGR2GRAY)
+    return out
+
+
+def envelope_frames(n: int = 144) -> list[dict]:
+    import cv2
+
+    from markers.structure import load_structure
+    from render.effects import Effects, apply_effects
+    from render.renderer import SceneRenderer
+    from render.scenarios import envelope_world
+    from vision.camera.model import CameraModel
+
+    cam, spec = CameraModel.default(), load_structure()
+    out = []
+    with SceneRenderer(cam) as r:
+        for i in range(n):
+            fr = r.render(envelope_world(i, 0, cam, spec))
+            img = apply_effects(fr.image, Effects(noise_sigma=2.0, blur_sigma=0.5), np.random.default_rng([0, i, 1]))
+            out.append({"gray": cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), "all_ids": {m["marker_id"] for m in
+                                                                                  fr.truth["markers"]},
+                        "markers": {m["marker_id"]: np.asarray(m["corners"]) for m in fr.truth["markers"]
+                                    if m["visible"]}})
+    return out
+
+
+def real_frames() -> list[dict]:
+    import cv2
+
+    out = []
+    for line in (REAL / "reference_apriltag3.jsonl").read_text().splitlines():
+        ref = json.loads(line)
+        g = cv2.imread(str(REAL / ref["image"]), cv2.IMREAD_GRAYSCALE)
+        # the reference's corners are AprilTag 3's own: its order and pixel centres -> ours
+        out.append({"gray": g, "markers": {t["id"]: np.asarray(t["corners"], float)[[1, 0, 3, 2]] - 0.5
+                                           for t in ref["detections"]}})
+    return out
+
+
+# ---- detectors ------------------------------------------------------------------------------------
+class Peer:
+    """A stateless detector: gray -> {id: (4, 2) corners}, timed around the call."""
+
+    def __init__(self, name, fn):
+        self.name, self.fn = name, fn
+
+    def reset(self):
+        pass
+
+    def step(self, f):
+        t0 = time.perf_counter()
+        got = self.fn(f["gray"])
+        return got, time.perf_counter() - t0, None
+
+
+class Ours:
+    """fidtrack's pipeline (stateful: one per repeat); ms = detection + refinement + grouping."""
+
+    DETECT = ("convert", "roi", "decode", "refine", "reconcile", "group")
+
+    def __init__(self, name, make):
+        self.name, self.make = name, make
+        self.reset()
+
+    def reset(self):
+        self.pipe = self.make()
+
+    def step(self, f):
+        res = self.pipe.process(f["gray"], f.get("t", 0.0), f.get("u", (0.0, 0.0)))
+        got = {d.marker_id: d.corners for d in res.detections.faces}
+        return got, sum(res.timings.get(k, 0.0) for k in self.DETECT), res
+
+
+def peers(family: str = "tag36h11"):
+    import cv2
+
+    from vision.detect.backends import APRILTAG_TO_FIDTRACK, _safe_apriltag_detector
+
+    def at(decimate):
+        d = _safe_apriltag_detector()(families=family, nthreads=1, quad_decimate=decimate)
+        order = list(APRILTAG_TO_FIDTRACK)
+        return lambda g: {t.tag_id: np.asarray(t.corners, float)[order] - 0.5 for t in d.detect(g)}
+
+    bare = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11),
+                                   cv2.aruco.DetectorParameters())
+
+    def cv(g):
+        c, ids, _ = bare.detectMarkers(g)
+        return {} if ids is None else {int(i): q.reshape(4, 2).astype(float) for i, q in zip(ids.ravel(), c)}
+
+    return [Peer("AprilTag 3 default (quad_decimate 2)", at(2.0)), Peer("AprilTag 3 quad_decimate 1", at(1.0)),
+            Peer("OpenCV ArucoDetector (bare)", cv)]
+
+
+def run_set(frames, methods, repeats: int, on_result=None) -> dict:
+    """Every method on every frame (rotating order), ``repeats`` times; per method: per-frame best seconds,
+    the detections of the first repeat and (for ours) its FrameResults."""
+    n = len(frames)
+    for m in methods:  # warm up: compiled kernels loaded, lazy imports done, before any timing
+        m.reset()
+        for f in frames[:3]:
+            m.step(f)
+    best = {m.name: np.full(n, np.inf) for m in methods}
+    got = {m.name: [None] * n for m in methods}
+    results = {m.name: [None] * n for m in methods}
+    for rep in range(repeats):
+        for m in methods:
+            m.reset()
+        for i, f in enumerate(frames):
+            k = (i + rep) % len(methods)
+            for m in methods[k:] + methods[:k]:
+                g, dt, res = m.step(f)
+                best[m.name][i] = min(best[m.name][i], dt)
+                if rep == 0:
+                    got[m.name][i], results[m.name][i] = g, res
+    return {"best": best, "got": got, "results": results}
+
+
+def scores(frames, got) -> dict:
+    visible = found = wrong = 0
+    errs = []
+    for f, g in zip(frames, got):
+        truth = f["markers"]
+        allowed = f.get("all_ids", set(truth))
+        visible += len(truth)
+        wrong += len(set(g) - allowed - set(truth))
+        for mid, c in truth.items():
+            if mid in g:
+                found += 1
+                errs += list(np.linalg.norm(g[mid] - c, axis=1))
+    return {"recall": found / max(visible, 1), "wrong": wrong, "corner_px": float(np.median(errs)) if errs else np.nan}
+
+
+def table(title, frames, out, names) -> dict:
+    rows = {}
+    print(f"\n{title}: {len(frames)} frames, {frames[0]['gray'].shape[1]}x{frames[0]['gray'].shape[0]}")
+    print(f"{'detector':40s} {'ms/frame':>9s} {'recall':>7s} {'wrong ids':>9s} {'corner px':>9s}")
+    for name in names:
+        s = scores(frames, out["got"][name])
+        s["ms"] = 1000 * float(np.mean(out["best"][name]))
+        rows[name] = s
+        print(f"{name:40s} {s['ms']:9.3f} {s['recall']:7.3f} {s['wrong']:9d} {s['corner_px']:9.3f}")
+    return rows
+
+
+def filter_rmse(frames, results) -> np.ndarray:
+    """RMSE (e m, alpha rad, theta rad) of the DUKF's state after SKIP_S against the truth."""
+    from vision.geometry.transforms import wrap_angle
+
+    d = []
+    for f, res in zip(frames, results):
+        r = res.robot(0) if res is not None else None
+        if f["t"] < SKIP_S or r is None:
+            continue
+        x = getattr(r, "x_filter", None)
+        if x is None:
+            continue
+        e = np.asarray(x) - f["x"]
+        d.append([e[0], float(wrap_angle(e[1])), float(wrap_angle(e[2]))])
+    return np.sqrt(np.mean(np.square(d), axis=0)) if d else np.full(3, np.nan)
+
+
+class OursWithFilter(Ours):
+    """Ours, keeping each frame's filter state of robot 0 (for the RMSE) and the whole loop's time."""
+
+    LOOP = Ours.DETECT + ("pose", "filter")
+
+    def step(self, f):
+        got, dt, res = super().step(f)
+        r = res.robot(0)
+        flt = self.pipe.filters.get(0)
+        if r is not None:
+            r.x_filter = None if flt is None else np.asarray(flt.x, float).copy()
+        res.loop_s = sum(res.timings.get(k, 0.0) for k in self.LOOP)
+        return got, dt, res
+
+
+def verdict(ok: bool) -> str:
+    return "met" if ok else "NOT MET"
+
+
+def main() -> None:
+    import cv2
+
+    from markers.registry import Registry
+    from markers.structure import load_structure
+    from vision.camera.model import CameraModel
+    from vision.detect import refine as R
+    from vision.detect.backends import HybridBackend
+    from vision.detect.detector import Detector
+    from vision.pipeline import Pipeline
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cache", type=Path, default=None, help="keep / reuse the rendered runs here (pickles)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--frames-640", type=int, default=None, help="frames of the 640x480 run (default: all 601)")
+    ap.add_argument("--frames-1280", type=int, default=150, help="frames of the 1280x960 run (from its start)")
+    ap.add_argument("--envelope", type=int, default=144)
+    a = ap.parse_args()
+    cv2.setNumThreads(1)
+    spec = load_structure()
+    reg = Registry(spec)
+    targets = []
+
+    def full(cam, **kw):
+        return Ours("fidtrack full frame", lambda: Pipeline(reg, cam, **kw))
+
+    # ---- rendered envelope: full frame ----
+    env = envelope_frames(a.envelope)
+    cam = CameraModel.default()
+    ms_env = [full(cam, warm_start=False)] + peers()
+    out = run_set(env, ms_env, a.repeats)
+    rows = table("rendered envelope", env, out, [m.name for m in ms_env])
+    f, at = rows["fidtrack full frame"], rows["AprilTag 3 default (quad_decimate 2)"]
+    targets += [("full frame, envelope: detection + refine + grouping / AprilTag 3 default", f["ms"] / at["ms"],
+                 "<= 0.35", f["ms"] / at["ms"] <= 0.35),
+                ("full frame, envelope: corner error median (px)", f["corner_px"], "<= 0.08", f["corner_px"] <= 0.08),
+                ("full frame, envelope: recall", f["recall"], "= 1.000", f["recall"] >= 1.0)]
+    # the refinement alone: compiled against the numpy version, on the same quads
+    quads = [np.stack(list(g.values())) for g in out["got"]["fidtrack full frame"] if g]
+    grays = [fr["gray"] for fr, g in zip(env, out["got"]["fidtrack full frame"]) if g]
+    tr = {}
+    for fn in (R.refine_quads_numpy, R.refine_quads):
+        t = []
+        for _ in range(a.repeats):
+            t0 = time.perf_counter()
+            for g, q in zip(grays, quads):
+                fn(g, q, 8)
+            t.append((time.perf_counter() - t0) / len(grays))
+        tr[fn.__name__] = 1000 * min(t)
+    print(f"refinement per frame: compiled {tr['refine_quads']:.3f} ms, numpy {tr['refine_quads_numpy']:.3f} ms "
+          f"({tr['refine_quads'] / tr['refine_quads_numpy']:.2f}x)")
+
+    # ---- standard tracking run, 640x480 and 1280x960 ----
+    loop = {}
+    for W, H, nmax in ((640, 480, a.frames_640), (1280, 960, a.frames_1280)):
+        frames = tracking_frames(W, H, a.cache)[:nmax]
+        for fr in frames:
+            fr.setdefault("gray", cv2.cvtColor(fr["img"], cv2.COLOR_BGR2GRAY))
+            fr["all_ids"] = set(spec.marker_ids(0))  # the leader's faces seen at grazing angles are no wrong id
+        cam = CameraModel.default().resized(W, H)
+        ours = [OursWithFilter("fidtrack full frame", lambda cam=cam: Pipeline(reg, cam, filter_name="dukf")),
+                OursWithFilter("fidtrack ROI", lambda cam=cam: Pipeline(reg, cam, filter_name="dukf", roi=True))]
+        out = run_set(frames, ours + peers(), a.repeats)
+        rows = table(f"standard tracking run {W}x{H}", frames, out, [m.name for m in ours + peers()])
+        f, r = rows["fidtrack full frame"], rows["fidtrack ROI"]
+        cvb, at = rows["OpenCV ArucoDetector (bare)"], rows["AprilTag 3 default (quad_decimate 2)"]
+        rm = {k: filter_rmse(frames, out["results"][f"fidtrack {k}"]) for k in ("full frame", "ROI")}
+        ratio = rm["ROI"] / rm["full frame"]
+        pipe = out["results"]["fidtrack ROI"]
+        roi_modes = [x.roi["mode"] for x in pipe]
+        print(f"DUKF RMSE after {SKIP_S:g} s (e mm, alpha deg, theta deg): full frame "
+              f"{1000 * rm['full frame'][0]:.3f}, {np.degrees(rm['full frame'][1]):.4f}, "
+              f"{np.degrees(rm['full frame'][2]):.3f}; ROI {1000 * rm['ROI'][0]:.3f}, {np.degrees(rm['ROI'][1]):.4f}, "
+              f"{np.degrees(rm['ROI'][2]):.3f}; ROI / full {np.round(ratio, 4).tolist()}")
+        print(f"ROI: {roi_modes.count('roi')} frames in ROIs, {roi_modes.count('full')} whole, "
+              f"{sum(x.roi['scan'] for x in pipe)} scans, {sum(bool(x.roi['fallback']) for x in pipe)} fall-backs")
+        if W == 640:
+            targets += [("ROI 640x480: detection + refine + grouping / bare OpenCV", r["ms"] / cvb["ms"], "<= 1.0",
+                         r["ms"] / cvb["ms"] <= 1.0),
+                        ("ROI 640x480: recall / full frame's", r["recall"] / f["recall"], ">= 0.999",
+                         r["recall"] / f["recall"] >= 0.999),
+                        ("ROI 640x480: wrong ids", r["wrong"], "= 0", r["wrong"] == 0),
+                        ("ROI 640x480: DUKF RMSE / full frame's (worst of e, alpha, theta)", float(np.max(ratio)),
+                         "<= 1.05", float(np.max(ratio)) <= 1.05)]
+            # the whole per-frame loop in ROI mode (best of the repeats per frame), the image decode apart
+            best_loop = np.full(len(frames), np.inf)
+            for _ in range(a.repeats):
+                m = ours[1]
+                m.reset()
+                for i, fr in enumerate(frames):
+                    best_loop[i] = min(best_loop[i], m.step(fr)[2].loop_s)
+            pngs = [cv2.imencode(".png", fr["img"])[1] for fr in frames[::10]]
+            t0 = time.perf_counter()
+            for p in pngs:
+                cv2.imdecode(p, cv2.IMREAD_COLOR)
+            dec = 1000 * (time.perf_counter() - t0) / len(pngs)
+            fps = 1000 / (1000 * float(np.mean(best_loop)))
+            loop = {"fps": fps, "ms": 1000 * float(np.mean(best_loop)), "decode_ms": dec}
+            print(f"whole per-frame loop in ROI mode (detect, refine, group, pose, filter): {loop['ms']:.3f} ms, "
+                  f"{fps:.0f} frames/s; image decode (PNG, apart): {dec:.3f} ms/frame")
+            targets.append(("ROI 640x480: whole per-frame loop (frames/s, decode excluded)", fps, ">= 300",
+                            fps >= 300))
+            demo = frames[:151]
+        else:
+            label = f"ROI 1280x960 ({len(frames)} frames): detection + refine + grouping / AprilTag 3 default"
+            targets.append((label, r["ms"] / at["ms"], "<= 0.15", r["ms"] / at["ms"] <= 0.15))
+
+    # ---- the demo's sequence: the demo's pipeline (no filter, the leader only), both modes ----
+    cam = CameraModel.default()
+    ours = [Ours("fidtrack full frame", lambda: Pipeline(reg, cam, robots={0})),
+            Ours("fidtrack ROI", lambda: Pipeline(reg, cam, robots={0}, roi=True))]
+    out = run_set(demo, ours, a.repeats)
+    rows = table("the demo's sequence (standard, 5 s)", demo, out, [m.name for m in ours])
+    targets.append(("demo's sequence: ROI ms/frame / full frame's", rows["fidtrack ROI"]["ms"] /
+                    rows["fidtrack full frame"]["ms"], "< 1", rows["fidtrack ROI"]["ms"] < rows["fidtrack full frame"]["ms"]))
+
+    # ---- real photos: full frame ----
+    if REAL.is_dir():
+        real = real_frames()
+        ms_real = [Ours("fidtrack full frame", lambda: Pipeline(Registry(spec), None, warm_start=False,
+                                                                 detector=Detector(family="tag36h11")))] + peers()
+        out = run_set(real, ms_real, a.repeats)
+        table("real Duckietown photos (corner error against AprilTag 3's)", real, out, [m.name for m in ms_real])
+        sets = {"envelope": [x["gray"] for x in env], "real": [x["gray"] for x in real]}
+    else:
+        sets = {"envelope": [x["gray"] for x in env]}
+    # the hybrid's retry rule: the markers found with and without it
+    from markers.families import get_family
+
+    fam = get_family("tag36h11")
+    h_rule, h_all = HybridBackend(fam), HybridBackend(fam)
+    h_all.RETRY_BELOW_PX_PER_CELL = np.inf
+    for name, imgs in sets.items():
+        a1 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_rule.detect(g)}
+        a2 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_all.detect(g)}
+        print(f"hybrid retry rule on the {name} frames: {len(a1)} markers with it, {len(a2)} retrying every "
+              f"candidate, {len(a2 - a1)} lost")
+
+    print("\nAcceptance (issue 17):")
+    for label, value, target, ok in targets:
+        print(f"  {label}: {value:.4g} (target {target}): {verdict(ok)}")
+
+
+if __name__ == "__main__":
+    main()
