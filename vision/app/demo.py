@@ -71,13 +71,44 @@ class _Progress:
         return dt
 
 
-def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progress: bool) -> Section:
+def _roi_speed(out: Path, cam, spec) -> dict:
+    """ms per frame of the per-frame pipeline (detection, refinement, grouping, pose; image decode excluded)
+    on the tracking run's saved frames, with regions of interest and with the whole frame, in this process;
+    and how many frames gave the same face ids."""
+    import cv2
+
+    from markers.registry import Registry
+    from vision.pipeline import Pipeline
+
+    frames = [(float(p.stem), cv2.imread(str(p))) for p in sorted((out / "frames").iterdir())]
+    ms, ids = {}, {}
+    for mode in (True, False):
+        pipe = Pipeline(Registry(spec), cam, robots={0}, roi=mode)
+        ms[mode], ids[mode] = [], []
+        for t, img in frames:
+            fr = pipe.process(img, t)
+            ms[mode].append(1000 * sum(fr.timings.values()))
+            ids[mode].append(sorted(f.marker_id for f in fr.detections.known))
+    return {"roi_ms": float(np.mean(ms[True])), "full_ms": float(np.mean(ms[False])), "frames": len(frames),
+            "same_ids": sum(a == b for a, b in zip(ids[True], ids[False]))}
+
+
+def _speed_text(sp: dict, roi: bool) -> str:
+    return (f"The run used {'regions of interest' if roi else 'the whole frame (--no-roi)'}; on its {sp['frames']} "
+            f"frames the pipeline (detection, refinement, grouping, pose; image decode excluded) takes "
+            f"{sp['roi_ms']:.2f} ms per frame with regions of interest and {sp['full_ms']:.2f} ms with the whole "
+            f"frame ({sp['full_ms'] / sp['roi_ms']:.1f}x; same face ids in {sp['same_ids']} of {sp['frames']} "
+            "frames; one process, timings under whatever else the machine runs).")
+
+
+def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progress: bool,
+              roi: bool = True) -> Section:
     from vision.app.rendered import RenderedMeasurements
     from vision.app.track import run_track
     from vision.track.scenarios import load_scenario
 
     sc = load_scenario("standard").with_(duration=duration, seed=seed)
-    src = RenderedMeasurements(renderer, cam, spec, save_dir=out / "frames")
+    src = RenderedMeasurements(renderer, cam, spec, save_dir=out / "frames", roi=roi)
     s = run_track(sc, out / "tracking", ("dukf", "ukf", "ekf"), source=src, skip=min(2.0, duration / 3),
                   progress=progress)
     raw = s["raw_rmse"]
@@ -98,7 +129,7 @@ def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progre
               f"follower keeps {sc.separation:g} m behind it on its own controller. Every frame is rendered by the "
               f"synthetic camera, detected, solved (Lowe) and filtered by the DUKF (dual unscented Kalman filter: "
               f"one UKF for e12, alpha12, theta12, one for v1, w1), a joint UKF and an EKF on the same "
-              f"measurements; {src.report()}."),
+              f"measurements; {src.report()}. " + _speed_text(_roi_speed(out, cam, spec), roi)),
          Table(["", "e12 (mm)", "alpha12 (deg)", "theta12 (deg)", "v1 (m/s)", "w1 (rad/s)", "NEES", "gated",
                 "ms / step"], rows, f"RMSE after the first {_fmt_s(s['skip_s'])}:"),
          Figure("tracking/trajectory.png", "trajectory",
@@ -330,8 +361,10 @@ def _grid(tiles, cols: int = 2, gap: int = 8):
 
 
 def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 2,
-             progress: bool = True) -> tuple[Path, Path]:
-    """Write the report folder; return the paths of ``report.md`` and ``report.html``."""
+             progress: bool = True, roi: bool = True) -> tuple[Path, Path]:
+    """Write the report folder; return the paths of ``report.md`` and ``report.html``. ``roi``: the tracking
+    run's pipeline searches the leader in regions of interest (False: whole frames); the report gives both
+    modes' speed."""
     import cv2
 
     from markers.registry import Registry
@@ -349,7 +382,7 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
     n_frames = int(round(duration * 30))
     with SceneRenderer(cam) as r:
         pr.stage("tracking", f"rendering, detecting, solving and filtering {n_frames + 1} frames")
-        track, _ = _tracking(out, r, cam, spec, seed, duration, progress)
+        track, _ = _tracking(out, r, cam, spec, seed, duration, progress, roi)
         times["tracking"] = pr.done()
         pr.stage("pose solvers", "Lowe, PRA, WLS and ci on every third frame")
         solvers = _solvers(out, cam, spec, progress=progress)

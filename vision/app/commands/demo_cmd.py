@@ -8,6 +8,8 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=5.0, help="seconds of the rendered tracking run (default 5)")
     p.add_argument("--quiet", action="store_true", help="no progress on the terminal")
+    p.add_argument("--no-roi", action="store_true",
+                   help="the tracking run searches every frame whole (default: regions of interest)")
 
 
 def run(args) -> int:
@@ -16,6 +18,7 @@ def run(args) -> int:
 
     if not args.duration > 0:
         raise UsageError("--duration must be > 0")
-    md, page = run_demo(args.out, seed=args.seed, duration=args.duration, progress=not args.quiet)
+    md, page = run_demo(args.out, seed=args.seed, duration=args.duration, progress=not args.quiet,
+                         roi=not args.no_roi)
     print(f"demo report: {page.resolve()} (and {md.name} beside it)")
     return 0
