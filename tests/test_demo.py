@@ -60,6 +60,7 @@ def test_demo_writes_a_complete_report(demo):
     assert len(re.findall(r"!\[", report)) >= 7
     assert "leader found in 61 of 61 frames" in report
     assert "RMSE after the first 0.667 s" in report  # not "1.66667 s"
+    assert re.search(r"ms per frame with regions of interest and [0-9.]+ ms with the whole frame", report)
     for term in ("**e12**", "**alpha12**", "**theta12**", "**NEES**", "**gated**"):  # defined on first use
         assert term in report
 
