@@ -214,13 +214,17 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_slam_and_the_laser_import_only_their_short_lists():
-    """vision/slam imports numpy/scipy, vision.geometry, vision.estimation2d, vision.errors (and itself,
-    relatively); render/laser.py imports numpy, vision.geometry and markers only."""
-    ok = ("numpy", "scipy", "vision.geometry", "vision.estimation2d", "vision.errors", "rosbags")
+    """vision/slam imports numpy/scipy, vision.geometry, vision.estimation2d, vision.errors, the shared bag
+    reader vision.bagio (and itself, relatively); vision/bagio.py imports only rosbags and vision.errors;
+    render/laser.py imports numpy, vision.geometry and markers only."""
+    ok = ("numpy", "scipy", "vision.geometry", "vision.estimation2d", "vision.errors", "vision.bagio")
     std = {"__future__", "math", "dataclasses", "pathlib", "collections"}
     for f in (ROOT / "vision" / "slam").glob("*.py"):
         bad = {m for m in _imports(f) if m not in std and not m.startswith(ok)}
         assert not bad, f"{f.name} imports {bad}"
+    bad = {m for m in _imports(ROOT / "vision" / "bagio.py") if m not in std and not m.startswith(("rosbags",
+                                                                                                  "vision.errors"))}
+    assert not bad, f"bagio.py imports {bad}"
     bad = {m for m in _imports(ROOT / "render" / "laser.py")
            if m not in std and not m.startswith(("numpy", "vision.geometry", "markers"))}
     assert not bad

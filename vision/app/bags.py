@@ -10,7 +10,8 @@ or mcap): what ``fidtrack live --source run.bag --topic /camera/image_raw`` and 
 * :func:`odometry_from_bag`: ``(t, u)`` with ``u = (v2, w2)`` from a ``nav_msgs/Odometry`` topic (its twist),
   in the form :func:`vision.app.live.load_odometry` returns.
 
-``rosbags`` is an optional extra: ``pip install -e '.[ros]'``; without it a bag is refused with that line.
+Opening a bag, choosing a topic and reading stamps are :mod:`vision.bagio`'s (shared with the laser-log
+reader :func:`vision.slam.logs.read_rosbag`; re-exported here). ``rosbags`` is an optional extra: ``pip install -e '.[ros]'``; without it a bag is refused with that line.
 """
 
 from __future__ import annotations
@@ -19,60 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vision.bagio import BagError, connections, is_bag, open_bag, stamp
 from vision.camera.imageio import ImageError, decode_image
-from vision.errors import UsageError
-
-
-class BagError(UsageError):
-    """A bag that cannot be read, or lacks the topic asked for (exit 2)."""
-
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 ODOM_TYPE = "nav_msgs/msg/Odometry"
-
-
-def is_bag(path) -> bool:
-    """A ROS 1 ``.bag`` file or a ROS 2 bag folder (with its ``metadata.yaml``)."""
-    p = Path(path)
-    return (p.is_file() and p.suffix == ".bag") or (p.is_dir() and (p / "metadata.yaml").is_file())
-
-
-def open_bag(path):
-    """An open ``rosbags`` AnyReader of the bag (BagError when rosbags is missing or the bag unreadable)."""
-    try:
-        from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
-    except ImportError:
-        raise BagError(f"{path}: reading ROS bags needs the rosbags package: pip install -e '.[ros]'") from None
-    try:
-        r = AnyReader([Path(path)], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        r.open()
-    except Exception as e:  # rosbags raises its own errors for a file that is not a bag
-        raise BagError(f"{path}: not a readable ROS bag ({type(e).__name__}: {e})") from None
-    return r
-
-
-def connections(reader, path, types, topic, what):
-    """The connections of the one topic of ``types`` (``topic`` when given; BagError naming the topics)."""
-    conns = [c for c in reader.connections if c.msgtype in types]
-    if topic is not None:
-        conns = [c for c in conns if c.topic == topic]
-        if not conns:
-            have = sorted({c.topic for c in reader.connections if c.msgtype in types})
-            raise BagError(f"{path}: no {what} topic {topic!r}; {what} topics: {', '.join(have) or 'none'}")
-    topics = sorted({c.topic for c in conns})
-    if len(topics) != 1:
-        raise BagError(f"{path}: {'no' if not topics else 'several'} {what} topics"
-                              + (f" ({', '.join(topics)}): choose one with --topic" if topics else ""))
-    return [c for c in conns if c.topic == topics[0]]
-
-
-def stamp(msg, t_bag_ns: int) -> float:
-    """Seconds of a message's header stamp (the bag's receive time where the stamp is zero)."""
-    s = msg.header.stamp
-    sec, nsec = int(getattr(s, "sec", 0)), int(getattr(s, "nanosec", 0))
-    return sec + nsec * 1e-9 if (sec or nsec) else t_bag_ns * 1e-9
 
 
 def image_of(msg, msgtype: str) -> np.ndarray:
@@ -141,3 +94,7 @@ def odometry_from_bag(path, topic: str) -> tuple[np.ndarray, np.ndarray]:
     t, u = np.array(ts), np.array(us)
     o = np.argsort(t, kind="stable")
     return t[o], u[o]
+
+
+__all__ = ["BagError", "camera_from_bag", "connections", "image_of", "is_bag", "odometry_from_bag", "open_bag",
+           "stamp"]

@@ -174,37 +174,28 @@ def read_carmen(path, max_range: float = 80.0) -> LaserLog:
 
 
 def read_rosbag(path, scan_topic: str | None = None, odom_topic: str | None = None) -> LaserLog:
-    """Read sensor_msgs/LaserScan and nav_msgs/Odometry from a ROS 1 or ROS 2 bag (needs ``rosbags``).
+    """Read sensor_msgs/LaserScan and nav_msgs/Odometry from a ROS 1 or ROS 2 bag (needs ``rosbags``; opened
+    and its topics chosen by :mod:`vision.bagio`, the package's one bag reader helper).
 
-    Each scan takes the odometry pose interpolated at its time (the nearest one outside the odometry span).
+    Each topic is the one given, else the bag's only one (several: an error naming them; the odometry may be
+    absent). Each scan takes the odometry pose interpolated at its time (the nearest one outside the
+    odometry span); stamps are the header stamps (the bag's receive time where a stamp is zero).
     """
-    try:
-        from rosbags.highlevel import AnyReader
-    except ImportError as e:
-        raise LogError("reading ROS bags needs the optional 'rosbags' package (pip install rosbags)") from e
-    p = Path(path)
-    if not p.exists():
-        raise LogError(f"{p}: no such bag")
-    raw, odo = [], []
-    try:  # a typestore for bags that carry no message definitions (ROS 1, older ROS 2)
-        from rosbags.typesys import Stores, get_typestore
+    from vision.bagio import connections, open_bag, stamp
 
-        kw = {"default_typestore": get_typestore(Stores.ROS2_HUMBLE)}
-    except ImportError:  # pragma: no cover - older rosbags
-        kw = {}
-    with AnyReader([p], **kw) as reader:
-        conns = [c for c in reader.connections if c.msgtype in ("sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry")
-                 and (c.msgtype != "sensor_msgs/msg/LaserScan" or scan_topic in (None, c.topic))
-                 and (c.msgtype != "nav_msgs/msg/Odometry" or odom_topic in (None, c.topic))]
-        for kind in ("sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry"):
-            topics = sorted({c.topic for c in conns if c.msgtype == kind})
-            if len(topics) > 1:  # merging two lasers (or two odometries) into one stream would be wrong
-                raise LogError(f"{p}: several {kind} topics ({', '.join(topics)}): choose one "
-                               f"({'--scan-topic' if 'Laser' in kind else '--odom-topic'})")
-        for conn, _t, data in reader.messages(connections=conns):
+    p = Path(path)
+    raw, odo = [], []
+    reader = open_bag(p)
+    try:
+        cs = connections(reader, p, ("sensor_msgs/msg/LaserScan",), scan_topic, "sensor_msgs/LaserScan",
+                         "--scan-topic", required=False)
+        co = connections(reader, p, ("nav_msgs/msg/Odometry",), odom_topic, "nav_msgs/Odometry", "--odom-topic",
+                         required=False)
+        if not cs:
+            raise LogError(f"{p}: no sensor_msgs/LaserScan topic")
+        for conn, t_ns, data in reader.messages(connections=cs + co):
             msg = reader.deserialize(data, conn.msgtype)
-            st = msg.header.stamp
-            t = st.sec + st.nanosec * 1e-9
+            t = stamp(msg, t_ns)
             if conn.msgtype.endswith("LaserScan"):
                 r = np.asarray(msg.ranges, float)
                 a = msg.angle_min + np.arange(len(r)) * msg.angle_increment
@@ -214,6 +205,8 @@ def read_rosbag(path, scan_topic: str | None = None, odom_topic: str | None = No
                 q = msg.pose.pose.orientation
                 yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
                 odo.append((t, msg.pose.pose.position.x, msg.pose.pose.position.y, yaw))
+    finally:
+        reader.close()
     if not raw:
         raise LogError(f"{p}: no sensor_msgs/LaserScan messages")
     odo = np.array(sorted(odo), float).reshape(-1, 4)
