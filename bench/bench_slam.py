@@ -1,7 +1,7 @@
 """Line-feature SLAM (fidtrack slam) on the Intel Research Lab log and on a synthetic office, both fusion
 modes; prints the table of docs/slam.md and computes "met" / "not met" against the issue's targets.
 
-    python bench/bench_slam.py [--intel DIR] [--no-intel] [--length 200] [--seeds 5]    # ~5 min
+    python bench/bench_slam.py [--intel DIR] [--no-intel] [--length 200] [--seeds 5]    # ~15 min (2 cores)
 
 Intel: ATE RMSE after SE(2) alignment against intel-corrected.tum, relation error (Kuemmerle et al.) over
 the relations whose both times are scans of the log (split into consecutive scans and revisits more than
@@ -95,7 +95,7 @@ def synthetic(length, seed, fusion, refine):
             "loops": gi["loops"], "pose_nees": nees, "dr": s.counts["dead_reckoning"]}
 
 
-def intel(folder, fusion, refine, backend):
+def intel(folder, fusion, refine, backend, graph_options=None):
     from vision.app.slam_run import run_log
     from vision.slam.logs import read_carmen
     from vision.slam.slam import SlamParams
@@ -104,7 +104,7 @@ def intel(folder, fusion, refine, backend):
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.process_time()
         s = run_log(L, tmp, folder / "intel-corrected.tum", folder / "intel.relations", fusion,
-                    SlamParams(refine=refine), plots=False, backend=backend)
+                    SlamParams(refine=refine), plots=False, backend=backend, graph_options=graph_options)
         cpu = time.process_time() - t0
     s["cpu_rate"] = s["scans"] / cpu
     return s
@@ -130,6 +130,29 @@ def intel_odometry_stats(folder):
           f"{math.degrees(e[:, 2].std()):.2f} deg, drift {coef[0]:.4f} rad per metre driven, {coef[1] * 100:.1f} % "
           f"of the turn; translation error sd {e[:, 0].std():.3f} m (forward), {e[:, 1].std():.3f} m (lateral). "
           f"Lines per scan: median {np.median(n):.0f}, 10-90 % {np.percentile(n, 10):.0f}-{np.percentile(n, 90):.0f}\n")
+
+
+def _icp(g):
+    return f"{g['sequential_matched']} ({g['sequential_replaced']})" if g else ""
+
+
+SENSITIVITY = [("no sequential ICP edges (the back-end before)", {"sequential": False}),
+               ("ICP accepted at 30 % inliers", {"seq_inlier": 0.3}),
+               ("ICP accepted at 50 % inliers", {"seq_inlier": 0.5}),
+               ("ICP accepted at 60 % inliers (default: the loop closures' own test)", {}),
+               ("ICP floor doubled (0.02 m, 0.01 rad)", {"seq_floor": (0.02, 0.01)})]
+
+
+def sensitivity(folder):
+    """The back-end's sequential ICP edges, varied (EKF, no refinement, graph) on the Intel log."""
+    print("\nSensitivity of the back-end's sequential ICP edges (Intel, ekf, no refine, graph):\n")
+    print("| back-end variant | ATE RMSE | relation error | rotation mean | revisits | ICP steps (replaced) |")
+    print("|---|---|---|---|---|---|")
+    for name, opt in SENSITIVITY:
+        s = intel(folder, "ekf", False, "graph", opt)
+        r = s["relations"]
+        print(f"| {name} | {s['ate']['rmse']:.3f} m | {r['trans_mean']:.3f} m | {r['rot_mean_deg']:.2f} deg | "
+              f"{r['revisit']['trans_mean']:.3f} m | {_icp(s['graph'])} |")
 
 
 def cell(key, value):
@@ -181,19 +204,21 @@ def main(argv=None):
               f"{o['relations']['consecutive']['n']} consecutive, {o['relations']['revisit']['n']} revisits)\n")
         intel_odometry_stats(folder)
         print("| trajectory (fusion, refinement, back-end) | ATE RMSE | relation error (mean +- sd) | rotation mean | "
-              "consecutive | revisits | map lines | lines / m | DR fallbacks | loops | scans/s |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|")
+              "consecutive | revisits | map lines | lines / m | DR fallbacks | loops | ICP steps (replaced) | "
+              "scans/s |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         ro = o["relations_odometry"]
         print(f"| raw odometry | {o['ate']['odometry_rmse']:.2f} m | {ro['trans_mean']:.3f} +- {ro['trans_sd']:.3f} m | "
               f"{ro['rot_mean_deg']:.2f} deg | {ro['consecutive']['trans_mean']:.3f} m | "
-              f"{ro['revisit']['trans_mean']:.3f} m | | | | | |")
+              f"{ro['revisit']['trans_mean']:.3f} m | | | | | | |")
         for c, s in res.items():
             r = s["relations"]
             print(f"| SLAM, {_name(*c)} | {s['ate']['rmse']:.3f} m | {r['trans_mean']:.3f} +- {r['trans_sd']:.3f} m | "
                   f"{r['rot_mean_deg']:.2f} deg | {r['consecutive']['trans_mean']:.3f} m | "
                   f"{r['revisit']['trans_mean']:.3f} m | {s['map_lines']} | {s['lines_per_metre']:.2f} | "
                   f"{s['counts']['dead_reckoning']} | {s['graph']['loops'] if s['graph'] else ''} | "
-                  f"{s['cpu_rate']:.0f} |")
+                  f"{_icp(s['graph'])} | {s['cpu_rate']:.0f} |")
+        sensitivity(folder)
     else:
         print(f"(Intel log not found in {folder}: skipped)\n")
     print("\n### Acceptance (synthetic: the worst of the seeds)\n")
@@ -201,6 +226,7 @@ def main(argv=None):
           "Intel relation translation <= 0.10 m | Intel relation rotation <= 1.5 deg | Intel ATE <= 0.5 m | "
           "Intel >= 50 scans/s |")
     print("|---|---|---|---|---|---|---|---|")
+    met = {}
     for c in CONFIGS:
         f, rf, b = c
         rs = [r[b] for (seed, g, q), r in syn.items() if g == f and q == rf]
@@ -211,6 +237,13 @@ def main(argv=None):
             row += [cell("intel_rel_t", s["relations"]["trans_mean"]), cell("intel_rel_r", s["relations"]["rot_mean_deg"]),
                     cell("intel_ate", s["ate"]["rmse"]), cell("intel_rate", s["cpu_rate"])]
         print(f"| {_name(*c)} | " + " | ".join(row) + " |")
+        met[c] = (sum(" met" in x for x in row), len(row))
+    print("\n### Both fusion modes: the configuration of each that meets the most targets\n")
+    print("| fusion | configuration | targets met |")
+    print("|---|---|---|")
+    for f in ("ci", "ekf"):
+        c = max((c for c in CONFIGS if c[0] == f), key=lambda c: met[c][0])
+        print(f"| {f} | {_name(*c)} | {met[c][0]} of {met[c][1]}{' (all met)' if met[c][0] == met[c][1] else ''} |")
 
 
 if __name__ == "__main__":

@@ -479,10 +479,59 @@ def test_intel_relation_targets_with_the_graph_back_end(intel_graph):
 
 
 @needs_intel
-@pytest.mark.xfail(strict=True, reason="not met: ATE 0.561 m against the corrected reference (target 0.5 m) with "
-                                       "the graph back-end; see docs/slam.md")
 def test_intel_ate_target(intel_graph):
+    """Acceptance: ATE <= 0.5 m against the corrected reference (EKF, no refinement, graph back-end). What gets
+    there: the sequential ICP edges replace the front-end's wrong steps (a wrong line match turns a scan by
+    10-30 deg while the odometry is right); without them (``sequential=False``) the ATE was 0.561 m."""
     from vision.slam.logs import read_tum
 
     L, front, x, info = intel_graph
-    assert ate_rmse(x, read_tum(INTEL / "intel-corrected.tum")[:, 1:]) <= 0.5
+    ref = read_tum(INTEL / "intel-corrected.tum")[:, 1:]
+    assert ate_rmse(x, ref) <= 0.5                               # acceptance; measured 0.374 m
+    assert info["sequential_matched"] >= 400                     # measured 618 of 909 steps
+    assert info["sequential_replaced"] >= 50                     # measured 148 front-end steps replaced
+
+    def wrong_steps(p):  # steps whose heading differs from the reference's by more than 10 deg
+        e = se2.between(se2.between(ref[:-1], ref[1:]), se2.between(p[:-1], p[1:]))
+        return int((np.abs(e[:, 2]) > math.radians(10)).sum())
+
+    assert wrong_steps(front) >= 10                              # measured 15 of 909
+    assert wrong_steps(x) <= 12 and wrong_steps(x) < wrong_steps(front)   # measured 6
+
+
+def test_icp_against_the_true_relative_poses():
+    """Scan-to-scan point-to-line ICP on the synthetic office (30 m, 78 scans) from the odometry increment:
+    every step within 3 cm / 0.6 deg of the true relative pose (reference: the simulation's truth), far
+    better than the odometry; along a single straight wall the covariance shows the weak direction."""
+    from render.laser import simulate_office
+    from vision.errors import GeometryError
+    from vision.slam.icp import icp
+
+    run = simulate_office(30.0, seed=2)
+    a = run.laser.angles
+
+    def pts(r):
+        ok = np.isfinite(r)
+        return np.column_stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
+
+    et, er, eo, inl = [], [], [], []
+    for k in range(1, len(run.truth)):
+        zt, zo = se2.between(run.truth[k - 1], run.truth[k]), se2.between(run.odom[k - 1], run.odom[k])
+        r = icp(pts(run.ranges[k - 1]), pts(run.ranges[k])[::2], zo)
+        e = se2.between(zt, r.pose)
+        et.append(math.hypot(e[0], e[1]))
+        er.append(abs(e[2]))
+        eo.append(abs(se2.between(zt, zo)[2]))
+        inl.append(r.inliers)
+    assert max(et) <= 0.03                                 # measured 0.010 m
+    assert math.degrees(max(er)) <= 0.6                    # measured 0.20 deg
+    assert math.degrees(max(eo)) >= 3.0                    # the odometry's worst step: measured 7.8 deg
+    assert min(inl) >= 0.6                                 # measured 0.69 (median 0.82)
+    rng = np.random.default_rng(3)
+    wall = [np.column_stack([np.linspace(-3, 3, 200), np.full(200, 2.0)]) + rng.normal(0, 0.005, (200, 2))
+            for _ in range(2)]
+    try:
+        C = icp(wall[0], wall[1][::2], np.zeros(3)).cov
+        assert C[0, 0] >= 100 * C[1, 1]                    # the weak direction found: measured 1170x the variance
+    except GeometryError as e:
+        assert "unconstrained" in str(e)

@@ -94,11 +94,12 @@ def plot_map(path_base: Path, M, est, odom=None, ref=None, title: str = "") -> N
 
 
 def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", params: SlamParams | None = None,
-            progress: bool = False, plots: bool = True, backend: str = "graph") -> dict:
+            progress: bool = False, plots: bool = True, backend: str = "graph", graph_options: dict | None = None) -> dict:
     """Run SLAM on a log (path or :class:`LaserLog`) and write everything to ``out_dir``; returns the
     summary (also ``summary.json``). ``backend="graph"`` adds loop closures and a pose-graph optimisation
     after the incremental loop and rebuilds the map at the optimised poses (:mod:`vision.slam.graph`);
-    the front-end's trajectory is then kept as ``trajectory_frontend.tum`` and scored beside it."""
+    the front-end's trajectory is then kept as ``trajectory_frontend.tum`` and scored beside it;
+    ``graph_options`` are passed to :func:`vision.slam.graph.close_loops` (the bench's sensitivity runs)."""
     from vision.errors import UsageError
 
     if backend not in ("none", "graph"):
@@ -139,7 +140,7 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
 
         t0 = time.perf_counter()
         front = est
-        est, graph_info = close_loops(L.scans, est, slam)
+        est, graph_info = close_loops(L.scans, est, slam, **(graph_options or {}))
         M = rebuild_map(L.scans, est, p).map
         graph_info["seconds"] = time.perf_counter() - t0
         dts.append(graph_info["seconds"])
@@ -176,9 +177,17 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
     return summary
 
 
+def graph_note(g) -> str:
+    """`` (N loop closures, M steps re-measured by ICP of which R replaced the front-end's)`` or ``""``."""
+    if not g:
+        return ""
+    return (f" ({g['loops']} loop closures, {g.get('sequential_matched', 0)} steps re-measured by scan-to-scan ICP, "
+            f"{g.get('sequential_replaced', 0)} of them replacing a front-end step)")
+
+
 def format_summary(s: dict) -> str:
     lines = [f"{s['scans']} scans ({s['skipped']} malformed lines skipped), fusion {s['fusion']}, backend "
-             f"{s['backend']}{' (' + str(s['graph']['loops']) + ' loop closures)' if s['graph'] else ''}: "
+             f"{s['backend']}{graph_note(s['graph'])}: "
              f"{s['scans_per_second']:.0f} scans/s; map {s['map_lines']} lines "
              f"({s['lines_per_metre'] or 0:.2f} per metre of path); "
              f"{s['counts']['dead_reckoning']} scans on dead reckoning"]

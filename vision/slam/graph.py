@@ -3,6 +3,8 @@ line map rebuilt at the optimised poses (a back-end after the seed's incremental
 
 * Edges between consecutive scans: the front-end's relative pose ``z_k = x_{k-1}^-1 (+) x_k`` with
   covariance ``diag(s_t^2, s_t^2, s_r^2)``, ``s_t = 0.01 + 0.02 d`` (m), ``s_r = 0.005 + 0.01 |dyaw|`` (rad).
+* Sequential edges re-measured by scan-to-scan ICP where it succeeds (``sequential``, see
+  :func:`close_loops`), beside odometry edges with the prediction's covariance.
 * Loop closures: for scans j and i < j - ``min_gap`` whose optimised poses lie within ``radius`` and
   ``max_dyaw``, the points of j are matched against the lines of i (and its two neighbours, composed with the
   current relative poses) by the point-to-line Gauss-Newton of :meth:`vision.slam.slam.LineSlam._points_pose`
@@ -10,7 +12,7 @@ line map rebuilt at the optimised poses (a back-end after the seed's incremental
   i's lines and the result constrains all three directions; covariance ``diag(0.03^2, 0.03^2, 0.01^2)``.
 * Optimisation: Gauss-Newton on ``sum r^T Sigma^-1 r`` over all poses (the first fixed), with
   ``r = z^-1 (+) (x_a^-1 (+) x_b)`` (angle wrapped), sparse normal equations, Cauchy weights on the
-  loop edges (scale 3 sd) so that a wrong closure cannot bend the whole graph; then rounds repeat with
+  sequential and loop edges (scale 3 sd) so that a wrong closure cannot bend the whole graph; then rounds repeat with
   the new poses (closures that were out of reach come in).
 """
 
@@ -26,6 +28,7 @@ from vision.errors import GeometryError
 from vision.geometry.transforms import wrap_angle
 
 from . import se2
+from .icp import icp, normals
 from .linemap import LineMap, points_to_global, to_global
 from .lines import LineParams, extract_lines
 
@@ -91,23 +94,23 @@ def optimise(poses, edges, iterations: int = 15, robust=None):
     return x
 
 
+def _points(scan, stride: int = 2) -> np.ndarray:
+    """(K, 2) points of a scan's valid beams (every ``stride``-th) in the robot frame (m)."""
+    ok = np.isfinite(scan.ranges)
+    r, a = scan.ranges[ok][::stride], scan.angles[ok][::stride]
+    pts = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    return points_to_global(pts, scan.laser_offset) if np.any(scan.laser_offset) else pts
+
+
 def _scan_lines_and_points(scans, params: LineParams, stride: int = 2):
-    L, P = [], []
-    for s in scans:
-        ls = extract_lines(s.ranges, s.angles, params)
-        ok = np.isfinite(s.ranges)
-        r, a = s.ranges[ok][::stride], s.angles[ok][::stride]
-        pts = np.column_stack([r * np.cos(a), r * np.sin(a)])
-        if np.any(s.laser_offset):
-            pts = points_to_global(pts, s.laser_offset)
-        L.append(ls), P.append(pts)
-    return L, P
+    return [extract_lines(s.ranges, s.angles, params) for s in scans], [_points(s, stride) for s in scans]
 
 
-def _local_map(Ls, poses, i, cov_floor):
-    """A LineMap in scan i's frame from the lines of scans i-1, i, i+1 (front-end relative poses)."""
+def _local_map(Ls, poses, i, cov_floor, scans_=None):
+    """A LineMap in scan i's frame from the lines of the scans ``scans_`` (default i-1, i, i+1) placed with
+    the relative poses of ``poses``."""
     M = LineMap(cov_floor)
-    for k in (i - 1, i, i + 1):
+    for k in (i - 1, i, i + 1) if scans_ is None else scans_:
         if k < 0 or k >= len(Ls) or len(Ls[k]) == 0:
             continue
         rel = se2.between(poses[i], poses[k])
@@ -120,29 +123,98 @@ def _local_map(Ls, poses, i, cov_floor):
     return M
 
 
+def _inlier_fraction(M, pts, z, tol: float = 0.05) -> float:
+    """Fraction of the points (K, 2) at pose ``z`` (in M's frame) within ``tol`` (m) of M's segments."""
+    c, s = math.cos(z[2]), math.sin(z[2])
+    q = pts @ np.array([[c, s], [-s, c]]) + z[:2]
+    dist = np.full(len(q), np.inf)
+    for e in M.ends():
+        u = e[1] - e[0]
+        t = np.clip(((q - e[0]) @ u) / float(u @ u), 0, 1)
+        dist = np.minimum(dist, np.linalg.norm(e[0] + t[:, None] * u - q, axis=1))
+    return float((dist < tol).mean())
+
+
+def _match(helper, M, pts, guesses, min_inlier):
+    """Point-to-line match of ``pts`` against M from each guess; the result with the most inliers, or None
+    when none reaches ``min_inlier`` with all three directions constrained to 5 cm."""
+    best = None
+    helper.map = M
+    for g in guesses:
+        try:
+            z, Pz, _ = helper._points_pose(pts, g, np.diag([0.3**2, 0.3**2, math.radians(10) ** 2]))
+        except GeometryError:
+            continue
+        frac = _inlier_fraction(M, pts, z)
+        if frac >= min_inlier and np.linalg.eigvalsh(np.linalg.inv(Pz)).min() > 1 / 0.05**2 and \
+                (best is None or frac > best[1]):
+            best = (z, frac)
+    return best
+
+
 def close_loops(scans, poses, slam, rounds: int = 3, radius: float = 2.0, max_dyaw: float = math.radians(60),
-                min_gap: int = 20, min_inlier: float = 0.6, per_scan: int = 2, log=None):
+                min_gap: int = 20, min_inlier: float = 0.6, per_scan: int = 2, sequential: bool = True,
+                seq_inlier: float = 0.6, seq_floor=(0.01, 0.005), log=None):
     """Loop closures and pose-graph optimisation over the front-end ``poses`` (N, 3); returns
-    ``(optimised poses, info dict)`` with the number of closures tried and accepted per round."""
+    ``(optimised poses, info dict)`` with the number of closures tried and accepted per round.
+
+    With ``sequential`` each consecutive step is re-measured by scan-to-scan point-to-line ICP
+    (:func:`vision.slam.icp.icp`: the points of scan k onto the points of scan k-1), from the odometry
+    increment and from the front-end's step, the result with more inliers kept when at least ``seq_inlier``
+    of its points lie within 5 cm of the previous scan's local lines (default 0.6: the loop closures' own
+    acceptance fraction, one rule for both) and it constrains all three directions. An accepted match replaces the
+    front-end's edge for that step (``sequential_matched``), with the ICP covariance plus the floor
+    ``seq_floor`` = (m, rad) (the constant terms of the front-end edge's sd; the Hessian covariance of ICP
+    alone is overconfident, Censi 2007); ``sequential_replaced`` counts the steps where the two differ by
+    more than chi2_3(0.999) under both covariances, i.e. where the front-end's step was a wrong line
+    association. Why: the front-end's step is a fused pose that carries the map's errors (a wrong match
+    turns a scan by 10-30 deg on the Intel log while the odometry is right within 4 deg), and with its
+    residual zero at the start of the optimisation a robust kernel cannot flag it; a scan-to-scan match is
+    an independent measurement of the same step.
+    """
+    from scipy.stats import chi2
+
     from .slam import LineSlam, odometry_increment_cov
 
     x = np.array(poses, float)
     N = len(x)
     Ls, Ps = _scan_lines_and_points(scans, slam.p.lines)
-    seq = []
+    helper = LineSlam(slam.p)
+    odo = np.array([sc.odom for sc in scans])
+    loop_info = np.diag([1 / 0.03**2, 1 / 0.03**2, 1 / 0.01**2])
+    if sequential:
+        Ps_full = [_points(sc, 1) for sc in scans]
+        Ns = [normals(q) for q in Ps_full]
+    bound = float(chi2.ppf(0.999, 3))
+    seq, n_seq, n_repl = [], 0, 0
     for k in range(1, N):
         z = se2.between(x[k - 1], x[k])
         d = math.hypot(z[0], z[1])
         st, sr = 0.01 + 0.02 * d, 0.005 + 0.01 * abs(z[2])
-        seq.append((k - 1, k, z, np.diag([1 / st**2, 1 / st**2, 1 / sr**2])))
+        Iz = np.diag([1 / st**2, 1 / st**2, 1 / sr**2])
+        if sequential:
+            got = None
+            for g in (se2.between(odo[k - 1], odo[k]), z):
+                try:
+                    r = icp(Ps_full[k - 1], Ps[k], g, ref_normals=Ns[k - 1])
+                except GeometryError:
+                    continue
+                if r.inliers >= seq_inlier and np.linalg.eigvalsh(r.cov).max() < 0.05**2 and \
+                        (got is None or r.inliers > got.inliers):
+                    got = r
+            if got is not None:
+                Cz = got.cov + np.diag([seq_floor[0] ** 2, seq_floor[0] ** 2, seq_floor[1] ** 2])
+                e = se2.between(z, got.pose)
+                n_seq += 1
+                n_repl += int(e @ np.linalg.solve(np.linalg.inv(Iz) + Cz, e) > bound)
+                z, Iz = got.pose, np.linalg.inv(Cz)
+        seq.append((k - 1, k, z, Iz))
     # odometry edges beside the front-end's: when a front-end step was wrong (its Cauchy weight drops
     # under the loops' pull), the odometry increment carries that step
-    odo = np.array([sc.odom for sc in scans])
     for k in range(1, N):
         z = se2.between(odo[k - 1], odo[k])
         seq.append((k - 1, k, z, np.linalg.inv(odometry_increment_cov(z, slam.p))))
-    info = {"rounds": []}
-    helper = LineSlam(slam.p)
+    info = {"rounds": [], "sequential_matched": n_seq, "sequential_replaced": n_repl}
     loops, failed = {}, {}
     for rnd in range(rounds):
         tried = accepted = 0
@@ -173,30 +245,14 @@ def close_loops(scans, poses, slam, rounds: int = 3, radius: float = 2.0, max_dy
                 M = _local_map(Ls, x, i, slam.p.map_cov_floor)
                 if len(M) < 2:
                     continue
-                helper.map = M
-                try:
-                    z, Pz, n = helper._points_pose(Ps[j], z0, np.diag([0.3**2, 0.3**2, math.radians(10) ** 2]))
-                except GeometryError:
-                    continue
-                # inliers at the solution: points within 5 cm of i's lines
-                c, s = math.cos(z[2]), math.sin(z[2])
-                q = Ps[j] @ np.array([[c, s], [-s, c]]) + z[:2]
-                E = M.ends()
-                dist = np.full(len(q), np.inf)
-                for e in E:
-                    u = e[1] - e[0]
-                    L2 = float(u @ u)
-                    t = np.clip(((q - e[0]) @ u) / L2, 0, 1)
-                    dist = np.minimum(dist, np.linalg.norm(e[0] + t[:, None] * u - q, axis=1))
-                frac = float((dist < 0.05).mean())
-                ev = np.linalg.eigvalsh(np.linalg.inv(Pz))
-                if frac >= min_inlier and ev.min() > 1 / 0.05**2:
-                    loops[(i, j)] = (z, frac)
+                got = _match(helper, M, Ps[j], (z0,), min_inlier)
+                if got is not None:
+                    loops[(i, j)] = got
                     failed.pop((i, j), None)
                     accepted += 1
-        edges = seq + [(i, j, z, np.diag([1 / 0.03**2, 1 / 0.03**2, 1 / 0.01**2])) for (i, j), (z, _) in loops.items()]
+        edges = seq + [(i, j, z, loop_info) for (i, j), (z, _) in loops.items()]
         robust = np.r_[np.ones(N - 1, bool), np.zeros(N - 1, bool), np.ones(len(loops), bool)]
-        x = optimise(x, edges, robust=robust) if loops else x
+        x = optimise(x, edges, robust=robust) if loops or n_seq else x
         info["rounds"].append({"tried": tried, "accepted": accepted, "loops": len(loops)})
         if log:
             log(f"round {rnd}: tried {tried}, accepted {accepted}, loops {len(loops)}")
