@@ -320,9 +320,9 @@ def test_synthetic_graph_back_end_meets_the_targets_where_the_front_end_failed(o
     est = np.array([s.step(x.ranges, x.angles, x.odom, x.time).pose for x in scans])
     x, info = close_loops(scans, est, s)
     ate0, ate1 = ate_rmse(est, run.truth), ate_rmse(x, run.truth)
-    assert ate1 <= 0.05 and ate1 < ate0                   # measured 1.73 m -> 0.018 m
+    assert ate1 <= 0.03 and ate1 < ate0                   # acceptance 0.05 m; measured 1.73 m -> 0.0097 m
     dr, dt, n = _map_line_errors(rebuild_map(scans, x, s.p).map, run.world)
-    assert dr <= 0.03 and dt <= math.radians(0.5)         # measured 0.022 m, 0.12 deg
+    assert dr <= 0.03 and dt <= math.radians(0.25)        # acceptance 0.03 m, 0.5 deg; measured 0.013 m, 0.09 deg
 
 
 # -- CLI ---------------------------------------------------------------------------------------------------
@@ -472,9 +472,9 @@ def test_intel_relation_targets_with_the_graph_back_end(intel_graph):
     rel = read_relations(INTEL / "intel.relations")
     r0 = relation_errors(t, front, rel, tol=1e-4)
     r1 = relation_errors(t, x, rel, tol=1e-4)
-    assert info["loops"] >= 150                                 # measured 280
-    assert r1["trans_mean"] <= 0.10                             # acceptance; measured 0.051 m
-    assert math.degrees(r1["rot_mean"]) <= 1.5                  # acceptance; measured 1.38 deg
+    assert info["loops"] >= 150                                 # measured 285
+    assert r1["trans_mean"] <= 0.10                             # acceptance; measured 0.051 m (0.0506)
+    assert math.degrees(r1["rot_mean"]) <= 1.5                  # acceptance; measured 1.08 deg
     assert r1["trans_mean"] <= 0.5 * r0["trans_mean"]           # measured 0.051 against 0.226 m
 
 

@@ -186,23 +186,26 @@ def close_loops(scans, poses, slam, rounds: int = 3, radius: float = 2.0, max_dy
         Ps_full = [_points(sc, 1) for sc in scans]
         Ns = [normals(q) for q in Ps_full]
     bound = float(chi2.ppf(0.999, 3))
-    seq, n_seq, n_repl = [], 0, 0
+    seq, n_seq, n_repl, n_not = [], 0, 0, {"failed": 0, "refused": 0}
     for k in range(1, N):
         z = se2.between(x[k - 1], x[k])
         d = math.hypot(z[0], z[1])
         st, sr = 0.01 + 0.02 * d, 0.005 + 0.01 * abs(z[2])
         Iz = np.diag([1 / st**2, 1 / st**2, 1 / sr**2])
         if sequential:
-            got = None
+            got, why = None, "failed"
             for g in (se2.between(odo[k - 1], odo[k]), z):
                 try:
                     r = icp(Ps_full[k - 1], Ps[k], g, ref_normals=Ns[k - 1])
                 except GeometryError:
                     continue
+                why = "refused"
                 if r.inliers >= seq_inlier and np.linalg.eigvalsh(r.cov).max() < 0.05**2 and \
                         (got is None or r.inliers > got.inliers):
                     got = r
-            if got is not None:
+            if got is None:
+                n_not[why] += 1
+            else:
                 Cz = got.cov + np.diag([seq_floor[0] ** 2, seq_floor[0] ** 2, seq_floor[1] ** 2])
                 e = se2.between(z, got.pose)
                 n_seq += 1
@@ -214,7 +217,10 @@ def close_loops(scans, poses, slam, rounds: int = 3, radius: float = 2.0, max_dy
     for k in range(1, N):
         z = se2.between(odo[k - 1], odo[k])
         seq.append((k - 1, k, z, np.linalg.inv(odometry_increment_cov(z, slam.p))))
-    info = {"rounds": [], "sequential_matched": n_seq, "sequential_replaced": n_repl}
+    # steps without an ICP edge, counted with the reason: ICP failed from both guesses (too few pairs, an
+    # unconstrained direction) or its result did not pass the acceptance test
+    info = {"rounds": [], "sequential_matched": n_seq, "sequential_replaced": n_repl,
+            "sequential_icp_failed": n_not["failed"], "sequential_icp_refused": n_not["refused"]}
     loops, failed = {}, {}
     for rnd in range(rounds):
         tried = accepted = 0
