@@ -1,7 +1,7 @@
 """Line-feature SLAM (fidtrack slam) on the Intel Research Lab log and on a synthetic office, both fusion
 modes; prints the table of docs/slam.md and computes "met" / "not met" against the issue's targets.
 
-    python bench/bench_slam.py [--intel DIR] [--no-intel] [--length 200] [--seeds 5]    # ~15 min (2 cores)
+    python bench/bench_slam.py [--intel DIR] [--no-intel] [--length 200] [--seeds 5]    # ~20 min on the shared 2-core machine
 
 Intel: ATE RMSE after SE(2) alignment against intel-corrected.tum, relation error (Kuemmerle et al.) over
 the relations whose both times are scans of the log (split into consecutive scans and revisits more than
