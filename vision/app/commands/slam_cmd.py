@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 
@@ -16,8 +17,9 @@ def add_arguments(p):
     p.add_argument("--backend", default="graph", choices=("none", "graph"),
                    help="graph (default): loop closures and a pose-graph optimisation after the incremental loop; "
                         "none: the incremental loop only")
-    p.add_argument("--no-refine", action="store_true",
-                   help="line features only (no point-to-map-line refinement of the map pose)")
+    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=False,
+                   help="refine the map pose by the scan's points against the map lines (default off: on the Intel "
+                        "log it keeps the relation targets but triples the absolute error; docs/slam.md)")
     p.add_argument("--joint-compatibility", action="store_true",
                    help="drop matches until the matched set is jointly compatible (measured worse; docs/slam.md)")
     p.add_argument("--max-range", type=float, default=80.0, help="FLASER ranges at or above it are no return (m)")
@@ -35,7 +37,7 @@ def run(args) -> int:
         print(f"fidtrack slam: {args.log}:{n}: {why} (skipped)", file=sys.stderr)
     if len(log.skipped) > 20:
         print(f"fidtrack slam: ... {len(log.skipped) - 20} more malformed lines skipped", file=sys.stderr)
-    s = run_log(log, args.out, args.reference, args.relations, args.fusion, SlamParams(refine=not args.no_refine,
+    s = run_log(log, args.out, args.reference, args.relations, args.fusion, SlamParams(refine=args.refine,
                                                                          joint_compatibility=args.joint_compatibility),
                 progress=sys.stderr.isatty(), backend=args.backend)
     print(format_summary(s))
