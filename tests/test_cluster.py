@@ -56,7 +56,8 @@ def serial_eval(tmp_path_factory):
     code = ("import json, sys; from vision.app.cli import main; rc = main(['eval', '--out', sys.argv[1] + '/', "
             f"*{EVAL!r}]); print('MODULES', json.dumps(sorted(m for m in sys.modules "
             "if m.split('.')[0] in ('dask', 'distributed')))); sys.exit(rc)")
-    p = subprocess.run([PY, "-c", code, str(out)], capture_output=True, text=True, timeout=600, env=_env())
+    p = subprocess.run([PY, "-c", code, str(out)], capture_output=True, text=True, timeout=600, env=_env(),
+                       check=False)
     assert p.returncode == 0, p.stderr[-2000:]
     return out, p
 
@@ -219,7 +220,7 @@ def test_sweep_killed_halfway_and_rerun_lists_every_cell_once(tmp_path):
     n_before = sum(len(r["frames"]) for r in before)
     assert 10 <= n_before < 24
     r = subprocess.run([PY, "-m", "vision.app.cli", "sweep", str(cfg), "--out", str(out)], env=_env(),
-                       capture_output=True, text=True, timeout=600)
+                       capture_output=True, text=True, timeout=600, check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     assert f"{24 - n_before} frames computed" in r.stdout, r.stdout
     seen: dict = {}

@@ -1,0 +1,59 @@
+"""``fidtrack eval --count N --workers 1`` against ``--workers 2`` (a LocalCluster of 2 processes): wall time of
+each (fresh output folders, fresh processes, one run each), their ratio and the target (issue 19: <= 0.65 on a
+2-core machine). The two runs' frames.csv are compared too (every column but the timing column ``ms``).
+
+    python bench/bench_workers.py [--count 288] [--workers 2]
+
+The time is the whole command's: start-up (the cluster's too), rendering, detection, every solver, writing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TARGET = 0.65
+
+
+def run(out: Path, count: int, workers: int) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "vision.app.cli", "eval", "--out", str(out), "--count", str(count),
+                    "--workers", str(workers)], check=True, stdout=subprocess.DEVNULL,
+                   env=dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                                                    os.environ.get("PYTHONPATH", "")])))
+    return time.perf_counter() - t0
+
+
+def same_frames(a: Path, b: Path) -> bool:
+    ra, rb = (list(csv.DictReader((d / "frames.csv").open())) for d in (a, b))
+    drop = {"ms"}
+    return len(ra) == len(rb) and all({k: v for k, v in x.items() if k not in drop} ==
+                                      {k: v for k, v in y.items() if k not in drop} for x, y in zip(ra, rb))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=288, help="envelope frames (the side sweep gets as many)")
+    ap.add_argument("--workers", type=int, default=2)
+    a = ap.parse_args()
+    load0 = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        one = run(Path(tmp) / "w1", a.count, 1)
+        many = run(Path(tmp) / "wn", a.count, a.workers)
+        same = same_frames(Path(tmp) / "w1", Path(tmp) / "wn")
+    ratio = many / one
+    print(f"eval --count {a.count} (+ {a.count} side frames) on {os.cpu_count()} cores; load average (1 min) "
+          f"{load0:.1f} before, {os.getloadavg()[0]:.1f} after (other work on the machine slows both runs)")
+    print(f"--workers 1: {one:.1f} s   --workers {a.workers}: {many:.1f} s   ratio {ratio:.3f} "
+          f"(target <= {TARGET}: {'met' if ratio <= TARGET else 'not met'})")
+    print(f"frames.csv identical but for the timing column: {'yes' if same else 'NO'}")
+
+
+if __name__ == "__main__":
+    main()
