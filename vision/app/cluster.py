@@ -67,11 +67,23 @@ def worker_cached(key, factory):
         return _CACHE[key]
 
 
+def _single_threaded() -> None:
+    """A worker process runs one task at a time and there is one worker process per core: OpenCV and Mesa's
+    software rasteriser (llvmpipe) in it use one thread, rather than each spreading over every core."""
+    import os
+
+    os.environ.setdefault("LP_NUM_THREADS", "1")  # read when the worker's GL context is created
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _own_thread(fn, *args):
     """Run ``fn(*args)`` on the process's one long-lived work thread: an OpenGL context is current on one
     thread, and Dask may run successive tasks on different threads of its pool."""
     with _CACHE_LOCK:
         if not _THREAD:
+            _single_threaded()
             _THREAD.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="fidtrack-worker"))
     return _THREAD[0].submit(fn, *args).result()
 
