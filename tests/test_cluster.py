@@ -219,7 +219,8 @@ def test_sweep_killed_halfway_and_rerun_lists_every_cell_once(tmp_path):
     before = [json.loads(line) for line in store.read_text().splitlines() if line.strip()]
     n_before = sum(len(r["frames"]) for r in before)
     assert 10 <= n_before < 24
-    r = subprocess.run([PY, "-m", "vision.app.cli", "sweep", str(cfg), "--out", str(out)], env=_env(),
+    # the rerun on a LocalCluster of 2: the engine changes, the cells and their ids do not
+    r = subprocess.run([PY, "-m", "vision.app.cli", "sweep", str(cfg), "--out", str(out), "--workers", "2"], env=_env(),
                        capture_output=True, text=True, timeout=600, check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     assert f"{24 - n_before} frames computed" in r.stdout, r.stdout

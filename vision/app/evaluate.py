@@ -371,7 +371,8 @@ def summarise(rows, solvers, sigma, count, side_count=0) -> tuple[dict, list]:
                 bo = [r for r in b if "e12_err" in r]
                 if not b:
                     if s == solvers[0]:
-                        summary["empty_bins"].append({"distance": f"{lo:g}-{hi:g}", "heading_deg": f"{hl:.0f}..{hh:.0f}"})
+                        summary["empty_bins"].append({"distance": f"{lo:g}-{hi:g}",
+                                                      "heading_deg": f"{hl:.0f}..{hh:.0f}"})
                     continue
                 table.append({"solver": s, "distance": f"{lo:g}-{hi:g}", "heading_deg": f"{hl:.0f}..{hh:.0f}",
                               "frames": len(b), "detection_rate": round(len(bo) / len(b), 3),

@@ -147,7 +147,8 @@ def plot_axis(out: Path, cfg, rows: list, axis: str) -> Path:
         name = ", ".join(f"{a} {v}" for a, v in zip(others + ["solver"], label))
         for ax, (col, _) in zip(axes, PLOTTED):
             y = [float(pts[x][col]) if x in pts else float("nan") for x in xs]
-            ax.plot(range(len(xs)), y, styles[k % len(styles)], color=f"C{k % 10}", label=name if ax is axes[0] else None)
+            ax.plot(range(len(xs)), y, styles[k % len(styles)], color=f"C{k % 10}",
+                    label=name if ax is axes[0] else None)
     for ax, (_, ylab) in zip(axes, PLOTTED):
         ax.set_xticks(range(len(xs)))
         ax.set_xticklabels(xs, rotation=30, ha="right", fontsize=8)
