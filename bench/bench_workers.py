@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -21,13 +22,17 @@ from pathlib import Path
 TARGET = 0.65
 
 
-def run(out: Path, count: int, workers: int) -> float:
+def run(out: Path, count: int, workers: int) -> tuple[float, float]:
+    """Wall time (s) and CPU time (s, user + system of the command and its worker processes)."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "vision.app.cli", "eval", "--out", str(out), "--count", str(count),
                     "--workers", str(workers)], check=True, stdout=subprocess.DEVNULL,
                    env=dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]),
                                                                     os.environ.get("PYTHONPATH", "")])))
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def same_frames(a: Path, b: Path) -> bool:
@@ -44,14 +49,16 @@ def main() -> None:
     a = ap.parse_args()
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
-        one = run(Path(tmp) / "w1", a.count, 1)
-        many = run(Path(tmp) / "wn", a.count, a.workers)
+        one, cpu1 = run(Path(tmp) / "w1", a.count, 1)
+        many, cpun = run(Path(tmp) / "wn", a.count, a.workers)
         same = same_frames(Path(tmp) / "w1", Path(tmp) / "wn")
     ratio = many / one
     print(f"eval --count {a.count} (+ {a.count} side frames) on {os.cpu_count()} cores; load average (1 min) "
           f"{load0:.1f} before, {os.getloadavg()[0]:.1f} after (other work on the machine slows both runs)")
     print(f"--workers 1: {one:.1f} s   --workers {a.workers}: {many:.1f} s   ratio {ratio:.3f} "
           f"(target <= {TARGET}: {'met' if ratio <= TARGET else 'not met'})")
+    print(f"CPU time (all processes): --workers 1 {cpu1:.1f} s ({cpu1 / one:.2f} cores busy), --workers {a.workers} "
+          f"{cpun:.1f} s ({cpun / many:.2f} cores busy): a loaded machine gives the runs fewer cores than it has")
     print(f"frames.csv identical but for the timing column: {'yes' if same else 'NO'}")
 
 
