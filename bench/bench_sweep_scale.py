@@ -72,8 +72,8 @@ def main() -> None:
     cs, fs, png = sizes()
     print(f"sent per task: the cell's settings {cs} B (+ the frame indices); back per frame: scores {fs} B "
           f"(sweep), + PNG {png / 1e3:.0f} kB (eval, render)")
-    for w in (1, 2):
-        print(f"scheduler round trip per empty task, {w} worker(s): {1e3 * task_overhead(w):.2f} ms")
+    print(f"round trip per empty task: in this process {1e6 * task_overhead(1):.1f} us; through the scheduler to 2 "
+          f"local workers {1e3 * task_overhead(2):.2f} ms")
     print("\n| cells | frames a cell | workers | wall (s) | per frame (ms) |\n|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for c, f, w in runs:
