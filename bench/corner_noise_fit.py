@@ -5,7 +5,9 @@
 Renders the envelope sweep (noise 2, blur 0.5, as ``fidtrack eval``), detects every frame and, for every decoded
 face the truth knows (grazing ones included), records the per-axis corner error against the truth with the face's
 size in pixels and its foreshortening as the image shows them, and the truth's view angle. Prints the fit of the
-model's two coefficients and the predicted / measured RMS by view-angle bin.
+model's coefficients and the predicted / measured RMS by view-angle bin; then the correlation templates of a
+face's eight corner errors by view-angle bin (``TEMPLATES`` in the module: errors in the face's edge frame, in
+units of its predicted sigma^2, symmetrised) as the Python literal the module holds.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ def collect(out: Path, count: int, seed: int, noise: float = 2.0, blur: float = 
     from render.effects import Effects
     from vision.app.render_run import render_to_dir
     from vision.camera.model import CameraModel
-    from vision.detect.corner_noise import face_geometry
+    from vision.detect.corner_noise import face_geometry, local_errors, predicted_sigma
     from vision.pipeline import Pipeline
 
     cam, spec = CameraModel.default(), load_structure()
@@ -43,8 +45,21 @@ def collect(out: Path, count: int, seed: int, noise: float = 2.0, blur: float = 
                 continue
             side, cos_v = face_geometry(f.corners)
             d = np.asarray(f.corners) - np.asarray(m["corners"])
-            rows.append((side, cos_v, m["view_angle_deg"], float(np.mean(d**2)), bool(m["visible"])))
+            loc = local_errors(f.corners, d) / float(predicted_sigma(side, cos_v))
+            rows.append((side, cos_v, m["view_angle_deg"], float(np.mean(d**2)), bool(m["visible"]), *loc))
     return np.array(rows, float)
+
+
+def templates(cos_v, loc) -> np.ndarray:
+    """(bins, 8, 8): per view-angle bin (by the corners' cos v), the symmetrised mean outer product of ``loc``."""
+    from vision.detect.corner_noise import symmetrised, template_bin
+
+    b = np.array([template_bin(c) for c in cos_v])
+    out = []
+    for k in range(int(b.max()) + 1):
+        v = loc[b == k]
+        out.append(symmetrised(v.T @ v / max(len(v), 1)))
+    return np.array(out)
 
 
 def main():
@@ -65,6 +80,15 @@ def main():
         m = (ang >= lo) & (ang < hi)
         if m.any():
             print(f"| {lo}-{hi} | {m.sum()} | {np.sqrt(msq[m].mean()):.3f} | {np.sqrt(np.mean(pred[m]**2)):.3f} |")
+    T = templates(cos_v, R[:, 5:13])
+    from vision.detect.corner_noise import template_bin
+
+    counts = np.bincount([template_bin(c) for c in cos_v], minlength=len(T))
+    print(f"\ncorrelation templates (faces per bin: {', '.join(map(str, counts))}):")
+    print("TEMPLATES = np.array([")
+    for M in T:
+        print("    [" + ",\n     ".join("[" + ", ".join(f"{v:.3f}" for v in row) + "]" for row in M) + "],")
+    print("])")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,18 @@ sigma^2) on rendered envelope frames, noise 2, blur 0.5 (``bench/corner_noise_fi
 400 decoded faces; of the forms tried, cos^1..3, side^0.5..1, with and without saturation, the best likelihood).
 Measured / predicted RMS by view-angle bin on those faces: 1.10 (0-30 deg), 0.97 (30-55), 0.90 (55-65),
 1.28 (65-75), 0.66 (75-90).
+
+**The corners of one face are not independent.** On those frames a face's eight errors are strongly
+correlated: the two corners of a side edge move together across it (correlation 0.95-0.98 below 65 deg),
+and the two ends of a side edge move apart along it, the left edge against the right (the pattern of a small
+turn of the face about its vertical axis: the corner refinement fits the top and bottom edges as lines, and
+their angle errors dominate their offset errors). Treated as independent, that error pattern is invisible to
+a face's own pose covariance: the per-face ground features of the WLS solver then carried 1.6x the variance
+their covariance claimed (mean NEES 4.9 on the envelope frames against 3). :func:`face_covariance` gives the
+face's 8x8 corner covariance ``sigma^2 ((1 - l) T_b + l tr(T_b)/8 I)``: ``T_b`` the measured correlation
+template of the face's view-angle bin (errors in the face's own edge frame, in units of its predicted sigma^2,
+symmetrised left-right and top-bottom), ``l`` = :data:`TEMPLATE_IID` an independent share that keeps the
+covariance well conditioned (``bench/corner_noise_fit.py`` fits both on the same frames as the sigma).
 """
 
 from __future__ import annotations
@@ -25,6 +37,43 @@ from vision.detect.grouping import RobotObservation
 S0_PX, K_PX2, CAP_PX = 0.054, 0.730, 0.407
 #: a face whose predicted sigma exceeds this many times the least of its robot's faces is left out
 DROP_RATIO = 5.0
+
+
+#: with the model (no sigma given), the pose solvers that weigh corners one by one (Lowe, the WLS solver's face
+#: poses) take each face's correlated 8x8 covariance (True) or independent corners of its sigma (False)
+CORRELATED = True
+#: view-angle bin edges (deg, from the corners' cos v) of the correlation templates
+TEMPLATE_BINS_DEG = (40.0, 65.0)
+#: the independent share mixed into each template
+TEMPLATE_IID = 0.1
+#: per bin, the (8, 8) covariance of a face's corner errors TL TR BR BL, each (along, across) its top edge's
+#: direction, in units of the face's predicted per-axis sigma^2 (bench/corner_noise_fit.py, seed 1, 144 frames)
+TEMPLATES = np.array([  # faces per bin: 223, 120, 57
+    [[1.218, -0.016, 0.018, 0.104, 0.024, -0.103, 1.197, 0.015],
+     [-0.016, 0.975, -0.104, -0.363, -0.103, 0.353, -0.015, -0.956],
+     [0.018, -0.104, 1.218, 0.016, 1.197, -0.015, 0.024, 0.103],
+     [0.104, -0.363, 0.016, 0.975, 0.015, -0.956, 0.103, 0.353],
+     [0.024, -0.103, 1.197, 0.015, 1.218, -0.016, 0.018, 0.104],
+     [-0.103, 0.353, -0.015, -0.956, -0.016, 0.975, -0.104, -0.363],
+     [1.197, -0.015, 0.024, 0.103, 0.018, -0.104, 1.218, 0.016],
+     [0.015, -0.956, 0.103, 0.353, 0.104, -0.363, 0.016, 0.975]],
+    [[0.914, 0.033, -0.006, -0.017, -0.006, 0.020, 0.879, -0.036],
+     [0.033, 0.558, 0.017, -0.365, 0.020, 0.353, 0.036, -0.519],
+     [-0.006, 0.017, 0.914, -0.033, 0.879, 0.036, -0.006, -0.020],
+     [-0.017, -0.365, -0.033, 0.558, -0.036, -0.519, -0.020, 0.353],
+     [-0.006, 0.020, 0.879, -0.036, 0.914, 0.033, -0.006, -0.017],
+     [0.020, 0.353, 0.036, -0.519, 0.033, 0.558, 0.017, -0.365],
+     [0.879, 0.036, -0.006, -0.020, -0.006, 0.017, 0.914, -0.033],
+     [-0.036, -0.519, -0.020, 0.353, -0.017, -0.365, -0.033, 0.558]],
+    [[1.657, 0.662, -0.073, -0.007, -0.048, -0.040, -0.918, 0.336],
+     [0.662, 0.689, 0.007, -0.197, -0.040, 0.106, -0.336, -0.192],
+     [-0.073, 0.007, 1.657, -0.662, -0.918, -0.336, -0.048, 0.040],
+     [-0.007, -0.197, -0.662, 0.689, 0.336, -0.192, 0.040, 0.106],
+     [-0.048, -0.040, -0.918, 0.336, 1.657, 0.662, -0.073, -0.007],
+     [-0.040, 0.106, -0.336, -0.192, 0.662, 0.689, 0.007, -0.197],
+     [-0.918, -0.336, -0.048, 0.040, -0.073, 0.007, 1.657, -0.662],
+     [0.336, -0.192, 0.040, 0.106, -0.007, -0.197, -0.662, 0.689]],
+])
 
 
 def face_geometry(corners) -> tuple:
@@ -47,6 +96,54 @@ def face_sigma(corners) -> float:
     """Predicted per-axis corner error (px) of one decoded face."""
     side, cos_v = face_geometry(corners)
     return float(predicted_sigma(side, cos_v))
+
+
+def _edge_frame(corners) -> np.ndarray:
+    """(2, 2) rotation whose columns are the face's top-edge direction (TL to TR) and its normal (image y down)."""
+    c = np.asarray(corners, float)
+    u = c[1] - c[0]
+    u = u / max(float(np.hypot(*u)), 1e-12)
+    return np.array([[u[0], -u[1]], [u[1], u[0]]])
+
+
+def local_errors(corners, errors) -> np.ndarray:
+    """(8,) corner errors (4, 2 px, image axes) in the face's edge frame (:func:`_edge_frame`), TL TR BR BL."""
+    return (np.asarray(errors, float) @ _edge_frame(corners)).reshape(-1)
+
+
+def template_bin(cos_v) -> int:
+    """Index of the correlation template for a face seen at ``acos(cos_v)``."""
+    ang = np.degrees(np.arccos(np.clip(float(cos_v), -1.0, 1.0)))
+    return int(np.searchsorted(TEMPLATE_BINS_DEG, ang, side="right"))
+
+
+def symmetrised(C: np.ndarray) -> np.ndarray:
+    """An (8, 8) corner-error covariance averaged with its left-right and top-bottom mirror images."""
+    # left-right: TL<->TR, BL<->BR, the along-edge axis flips; top-bottom: TL<->BL, TR<->BR, the across axis flips
+    out = np.zeros((8, 8))
+    for perm, sign in (((0, 1, 2, 3), (1, 1)), ((1, 0, 3, 2), (-1, 1)), ((3, 2, 1, 0), (1, -1)),
+                       ((2, 3, 0, 1), (-1, -1))):
+        M = np.zeros((8, 8))
+        for i, j in enumerate(perm):
+            M[2 * i:2 * i + 2, 2 * j:2 * j + 2] = np.diag(sign)
+        out += M @ C @ M.T
+    return out / 4
+
+
+def face_covariance(corners, sigma: float | None = None) -> np.ndarray:
+    """(8, 8) covariance (px^2) of one face's corners (4, 2) TL TR BR BL, flattened (x0, y0, x1, ...).
+
+    ``sigma`` (px, per axis) given: independent corners, ``sigma^2 I`` (what a Monte Carlo with independent
+    noise needs). None: the model, ``sigma_model^2 ((1 - l) T_b + l tr(T_b)/8 I)`` rotated from the face's
+    edge frame into the image axes (module text).
+    """
+    if sigma is not None:
+        return np.eye(8) * float(sigma) ** 2
+    side, cos_v = face_geometry(corners)
+    T = TEMPLATES[template_bin(cos_v)]
+    C = (1 - TEMPLATE_IID) * T + TEMPLATE_IID * np.trace(T) / 8 * np.eye(8)
+    R = np.kron(np.eye(4), _edge_frame(corners))
+    return float(predicted_sigma(side, cos_v)) ** 2 * (R @ C @ R.T)
 
 
 def fit(side_px, cos_v, mean_sq_err) -> tuple:

@@ -24,13 +24,13 @@ import numpy as np
 from vision.errors import GeometryError
 from vision.geometry.se3 import exp_left
 from vision.geometry.so3 import rotation_angle
-from vision.pose.reprojection import NormalEquations, inverse_pd, solve6
+from vision.pose.reprojection import NormalEquations, inverse_pd, solve6, whitening
 from vision.pose.result import PoseResult, check_correspondences
 
 
 def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, max_iter: int = 50,
          tol: float = 1e-6, sigma_px: float | None = None, lam0: float = 1e-3, T_true: np.ndarray | None = None,
-         check: bool = True) -> PoseResult:
+         check: bool = True, corner_cov: np.ndarray | None = None) -> PoseResult:
     """Refine ``T_init`` (4x4, object to camera) by Lowe's method.
 
     Parameters
@@ -50,6 +50,9 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
         each point its own sigma: the residuals are weighted by it (weighted least squares) and the
         covariance is ``(J^T W J)^-1``, ``W = diag(1 / sigma_i^2)``.
     lam0 : first damping factor, relative to the diagonal of ``J^T J``.
+    corner_cov : (B, 2k, 2k) px^2, optional: the covariance of each group of k consecutive points (a face's
+        4 corners, flattened x0, y0, x1, ...), for correlated corner noise (generalised least squares: the
+        residuals whitened block by block, covariance ``(J^T S^-1 J)^-1``); replaces ``sigma_px``.
     T_true : optional truth, recorded in the history as rot_err / trans_err.
     """
     if check:
@@ -64,7 +67,13 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
             raise GeometryError(f"per-point sigma_px must be ({len(P)},) positive, got shape {sp.shape}")
         s_ref = float(sp.min())
         wts = s_ref / sp
-    ne = NormalEquations(P, x, A, wts)
+    Wb = None
+    if corner_cov is not None:
+        S = np.asarray(corner_cov, float)
+        s_ref = float(np.sqrt(np.min(np.trace(S, axis1=1, axis2=2) / S.shape[1])))  # px, the sharpest block
+        Wb = whitening(S) * s_ref
+        wts = None
+    ne = NormalEquations(P, x, A, wts, Wb)
     T_init = np.asarray(T_init, float)
     R, t = T_init[:3, :3].copy(), T_init[:3, 3].copy()
     G = ne.at(R, t)
@@ -131,7 +140,7 @@ def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, 
     sig = s_ref if s_ref is not None else float(np.sqrt(cost / dof))
     converged = reason in ("tolerance", "converged (no decrease)")
     rms_px = rms[-1]
-    if wts is not None:  # the reported RMS is the plain (unweighted) reprojection RMS
+    if wts is not None or Wb is not None:  # the reported RMS is the plain (unweighted) reprojection RMS
         e = NormalEquations(P, x, A).residuals(R, t)
         rms_px = float(np.sqrt(np.vdot(e, e) / n)) if e is not None else float("nan")
     return PoseResult(T_cam_obj=T, solver="lowe", iterations=it, history=hist, converged=converged, reason=reason,

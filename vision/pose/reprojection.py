@@ -95,10 +95,19 @@ class NormalEquations:
     _E[:, 3:] = np.eye(3)
     _E = _E.ravel()
 
-    def __init__(self, P: np.ndarray, x: np.ndarray, A: np.ndarray, w: np.ndarray | None = None):
-        """``w`` (N,), optional: each point's residual weight (its reference sigma over its own)."""
+    def __init__(self, P: np.ndarray, x: np.ndarray, A: np.ndarray, w: np.ndarray | None = None,
+                 W: np.ndarray | None = None):
+        """``w`` (N,), optional: each point's residual weight (its reference sigma over its own). ``W``
+        (B, 2k, 2k), optional: whitening blocks over consecutive groups of k = N / B points (a face's corners),
+        the residuals and Jacobian of block b multiplied by ``W[b]`` (correlated corner noise: ``W^T W``
+        proportional to the block's inverse covariance); not with ``w``."""
         self.P, self.x, self.A, self.n = P, x, A, len(P)
         self.w = None if w is None else np.asarray(w, float)[:, None]
+        self.W = None if W is None else np.asarray(W, float)
+        if self.W is not None and (self.W.ndim != 3 or self.W.shape[1] != self.W.shape[2]
+                                   or self.W.shape[0] * self.W.shape[1] != 2 * self.n):
+            raise GeometryError(f"whitening blocks must be (B, 2k, 2k) with B k = {self.n} points, "
+                                f"got {self.W.shape}")
         self.skew = A[0, 1] != 0.0 or A[1, 0] != 0.0
         self.dA = A.diagonal().copy()
         self.mdA = -self.dA
@@ -113,6 +122,8 @@ class NormalEquations:
             return None
         e = self.x - q[:, :2] / z
         e = e @ self.A.T if self.skew else e * self.dA
+        if self.W is not None:
+            return np.einsum("bij,bj->bi", self.W, e.reshape(len(self.W), -1)).reshape(self.n, 2)
         return e if self.w is None else e * self.w
 
     def at(self, R: np.ndarray, t: np.ndarray) -> np.ndarray | None:
@@ -133,6 +144,9 @@ class NormalEquations:
             np.multiply(self.x - uv, self.dA, out=self.JR[:, :, 6])
         if self.w is not None:
             self.JR *= self.w[:, :, None]
+        if self.W is not None:
+            JRw = np.matmul(self.W, self.JR2.reshape(len(self.W), -1, 7)).reshape(-1, 7)
+            return JRw.T @ JRw
         return self.JR2.T @ self.JR2
 
 
@@ -160,6 +174,21 @@ def inverse_pd(H: np.ndarray) -> np.ndarray:
     return (C + C.T) * 0.5
 
 
-def covariance(J: np.ndarray, sigma_px: float) -> np.ndarray:
-    """``sigma^2 (J^T J)^-1``; NaN matrix when J^T J is singular (not positive definite)."""
+def covariance(J: np.ndarray, sigma_px) -> np.ndarray:
+    """``sigma^2 (J^T J)^-1``; NaN matrix when J^T J is singular (not positive definite).
+
+    ``sigma_px`` a (2N, 2N) matrix: the corners' covariance S (px^2, correlated noise), ``(J^T S^-1 J)^-1``.
+    """
+    if np.ndim(sigma_px) == 2:
+        return inverse_pd(J.T @ np.linalg.solve(sigma_px, J))
     return inverse_pd(J.T @ J) * sigma_px**2
+
+
+def whitening(covs) -> np.ndarray:
+    """(B, m, m) blocks ``W`` with ``W^T W = S^-1`` for each (m, m) covariance ``S`` of ``covs`` (Cholesky)."""
+    S = np.asarray(covs, float)
+    try:
+        L = np.linalg.cholesky(np.linalg.inv(S))
+    except np.linalg.LinAlgError:
+        raise GeometryError("a corner covariance is not positive definite") from None
+    return np.transpose(L, (0, 2, 1))

@@ -12,19 +12,60 @@ from __future__ import annotations
 import numpy as np
 
 from vision.camera.model import CameraModel
-from vision.detect.corner_noise import weigh_faces
+from vision.detect import corner_noise
+from vision.detect.corner_noise import face_covariance, weigh_faces
 from vision.detect.grouping import RobotObservation
 from vision.detect.marker_pose import planar_pose_candidates
 from vision.errors import GeometryError
 from vision.estimation2d.covariance_intersection import covariance_intersection
 from vision.pose.ambiguity import choose_planar_candidate, start_from_faces, unseen_faces
 from vision.pose.measurement import planar_measurement
+from vision.pose.reprojection import residuals
 from vision.pose.result import RobotPose
 from vision.pose.solvers import DEFAULT_SOLVER, SOLVERS, normalised, solve_normalised
 from vision.pose.structure_wls import solve_robot_wls
 
 #: every solver a robot can be solved with: the pose solvers and the WLS planar solver
 STRUCTURE_SOLVERS = SOLVERS + ("wls", "ci")
+
+
+#: with three faces or more, a face whose corners disagree with the robot's joint pose beyond this chi-square
+#: (whitened residual, 8 dof) is flagged and the robot re-solved without it: a corner refinement that failed.
+#: On 288 rendered envelope frames (``fidtrack eval``, seeds 0 and 2) the good faces reach at most 105 (the
+#: model's tails: the 0.999 quantile, 26, flagged 6 good faces) and the three failed ones (1.4-4.3 px off) 175,
+#: 218 and 11244
+FACE_GATE_CHI2 = 150.0
+
+
+def gate_faces(obs: RobotObservation, camera: CameraModel, sigma_px: float | None = None) -> RobotObservation:
+    """``obs`` with the one face (if any) whose corners disagree with the others moved to ``flagged``.
+
+    Lowe's joint pose of all faces, then each face's chi-square ``r_k^T S_k^-1 r_k`` (its 8 pixel residuals,
+    S_k its corner covariance: the model's, or ``sigma_px^2 I``); the worst face beyond the
+    :data:`FACE_GATE_CHI2` is flagged with its value. Needs three faces (with two, a
+    gross face cannot be told from the other).
+    """
+    if len(obs.faces) < 3:
+        return obs
+    obs_w, face_sig = weigh_faces(obs, sigma_px)
+    if len(obs_w.faces) < 3:
+        return obs
+    rp = _solve_robot(obs_w, camera, "lowe", sigma_px=sigma_px)
+    S = [face_covariance(f.corners) if sigma_px is None and corner_noise.CORRELATED else np.eye(8) * s**2
+         for f, s in zip(obs_w.faces, face_sig)]
+    spec, A = obs.spec, camera.K[:2, :2]
+    r = residuals(rp.pose.T_cam_obj, np.concatenate([spec.code_corners(f.face_index) for f in obs_w.faces]),
+                  normalised(camera, np.concatenate([f.corners for f in obs_w.faces])), A)
+    if r is None:
+        return obs
+    q = [float(rk @ np.linalg.solve(Sk, rk)) for rk, Sk in zip(r.reshape(-1, 8), S)]
+    k, lim = int(np.argmax(q)), FACE_GATE_CHI2
+    if q[k] <= lim:
+        return obs_w
+    bad = obs_w.faces[k]
+    why = f"corners disagree with the other faces' pose (chi-square {q[k]:.0f} > {lim:g}, 8 dof)"
+    return RobotObservation(obs.robot_id, spec, [f for f in obs_w.faces if f is not bad],
+                            list(obs_w.flagged) + [(bad, why)])
 
 
 def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAULT_SOLVER,
@@ -35,13 +76,21 @@ def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAUL
     (:mod:`vision.pose.structure_wls`: the planar pose from the faces' ground features in closed form), or
     ``"ci"``: Lowe's and the WLS planar results fused by covariance intersection
     (:mod:`vision.estimation2d.covariance_intersection`; the two come from the same corners, so their
-    correlation is unknown); its pose is Lowe's.
+    correlation is unknown); its pose is Lowe's. With three faces or more, ``lowe``, ``wls`` and ``ci`` first
+    leave out a face whose corners disagree with the others (:func:`gate_faces`, flagged with its reason).
     """
+    if solver in ("lowe", "wls", "ci") and FACE_GATE_CHI2 is not None:
+        obs = gate_faces(obs, camera, sigma_px)
+    return _solve_robot(obs, camera, solver, T_prev, sigma_px, **kw)
+
+
+def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAULT_SOLVER,
+                 T_prev: np.ndarray | None = None, sigma_px: float | None = None, **kw) -> RobotPose:
     if solver == "ci":
-        lw = solve_robot(obs, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, **kw)
+        lw = _solve_robot(obs, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, **kw)
         lw.pose.solver = "ci"
         try:
-            wl = solve_robot(obs, camera, "wls", T_prev=T_prev, sigma_px=sigma_px)
+            wl = _solve_robot(obs, camera, "wls", T_prev=T_prev, sigma_px=sigma_px)
         except GeometryError as e:
             lw.pose.fallback = f"lowe: the WLS solve failed ({e})"
             return lw
@@ -57,9 +106,13 @@ def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAUL
         return solve_robot_wls(obs, camera, T_prev=T_prev, sigma_px=sigma_px)
     if not obs.faces:
         raise GeometryError(f"robot {obs.robot_id}: no consistent face to solve with")
+    model = sigma_px is None
     obs, face_sig = weigh_faces(obs, sigma_px)
     sig_pts = np.repeat(face_sig, 4)
-    # Lowe weighs each corner by its own sigma; the other solvers take one sigma (the corners' RMS)
+    # Lowe weighs each corner by its own sigma, and with the corner-noise model each face's corners by their
+    # correlated 8x8 covariance (vision/detect/corner_noise.py); the other solvers take one sigma (the RMS)
+    if solver == "lowe" and model and corner_noise.CORRELATED:
+        kw["corner_cov"] = np.array([face_covariance(f.corners) for f in obs.faces])
     sigma_px = sig_pts if solver == "lowe" else float(np.sqrt(np.mean(sig_pts**2)))
     spec = obs.spec
     P = np.concatenate([spec.code_corners(f.face_index) for f in obs.faces])

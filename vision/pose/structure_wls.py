@@ -28,14 +28,16 @@ import math
 import numpy as np
 
 from vision.camera.model import CameraModel
-from vision.detect.corner_noise import weigh_faces
-from vision.detect.marker_pose import planar_pose_candidates
+from vision.detect import corner_noise
+from vision.detect.corner_noise import face_covariance, weigh_faces
+from vision.detect.marker_pose import PoseCandidate, planar_pose_candidates
 from vision.errors import GeometryError
 from vision.estimation2d.wls import Features, wls_pose
 from vision.geometry.jacobian import central_difference
 from vision.geometry.se3 import apply_update
 from vision.geometry.transforms import inv_T, planar_T, wrap_angle
 from vision.pose.ambiguity import choose_planar_candidate, unseen_faces
+from vision.pose.lowe import lowe
 from vision.pose.reprojection import covariance, residuals, residuals_and_jacobian
 from vision.pose.result import PoseResult, RobotPose
 from vision.pose.solvers import normalised
@@ -43,6 +45,7 @@ from vision.pose.solvers import normalised
 _H = 1e-6
 #: linearise each face's feature covariance at the solved robot pose (True) or at the face's own IPPE pose
 LINEARISE_AT_SOLUTION = True
+REFINE_FACES = True
 
 
 def _ground_features(T_C_B1: np.ndarray, T_B2_C: np.ndarray, centre_B1: np.ndarray, normal_B1: np.ndarray):
@@ -113,6 +116,21 @@ def _wls_covariance(F, t, phi, face_covs) -> np.ndarray:
     return (C + C.T) / 2
 
 
+def _face_candidates(P, corners, xy, camera, A):
+    cands = planar_pose_candidates(P, corners, camera)
+    if not REFINE_FACES:
+        return cands
+    out = []
+    for c in cands:
+        try:
+            r = lowe(P, xy, c.T_cam_obj, A=A, check=False)
+        except GeometryError:
+            out.append(c)
+            continue
+        out.append(PoseCandidate(r.T_cam_obj, r.rms_px))
+    return out
+
+
 def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | None = None):
     """:class:`~vision.pose.result.RobotPose` of one grouped robot by the WLS planar solver."""
 
@@ -121,14 +139,17 @@ def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | Non
     spec = obs.spec
     T_B2_C = camera.T_B_C
     A = camera.K[:2, :2]
+    correlated = sigma_px is None and corner_noise.CORRELATED
     obs, face_sig = weigh_faces(obs, sigma_px)
+    # each face's corner covariance (8, 8): the model's correlated one, or independent corners of its sigma
+    face_S = [face_covariance(f.corners) if correlated else np.eye(8) * s**2 for f, s in zip(obs.faces, face_sig)]
     per_face = []
-    for f, sig in zip(obs.faces, face_sig):
+    for f, sig in zip(obs.faces, face_S):
         P = spec.code_corners(f.face_index)
         xy = normalised(camera, f.corners)
         centre, normal = P.mean(0), spec.face_normal(f.face_index)
         opts = []
-        for cand in planar_pose_candidates(P, f.corners, camera):
+        for cand in _face_candidates(P, f.corners, xy, camera, A):
             _, J = residuals_and_jacobian(cand.T_cam_obj, P, xy, A)
             opts.append((cand, _face_features(cand.T_cam_obj, covariance(J, sig), T_B2_C, centre, normal)))
         if not opts:
@@ -169,7 +190,8 @@ def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | Non
         zc, _ = _planar_from_wls(res.t, res.phi, np.zeros((3, 3)))
         r = residuals(inv_T(T_B2_C) @ planar_T(zc[0] * math.cos(zc[1]), zc[0] * math.sin(zc[1]), zc[2]),
                       P_all, xy_all, A)
-        c = float(np.sum((r.reshape(-1, 8) / np.asarray(face_sig)[:, None]) ** 2)) if r is not None else np.inf
+        c = float(sum(rk @ np.linalg.solve(Sk, rk) for rk, Sk in zip(r.reshape(-1, 8), face_S))) \
+            if r is not None else np.inf
         if c < best_cost:
             best_res, best_cost, best_F, best_c4 = res, c, F, c4s
     if best_res is None:
@@ -180,7 +202,7 @@ def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | Non
         z0, _ = _planar_from_wls(best_res.t, best_res.phi, np.zeros((3, 3)))
         T_sol = inv_T(T_B2_C) @ planar_T(z0[0] * math.cos(z0[1]), z0[0] * math.sin(z0[1]), z0[2])
         best_c4 = []
-        for f, sig in zip(obs.faces, face_sig):
+        for f, sig in zip(obs.faces, face_S):
             P = spec.code_corners(f.face_index)
             _, J = residuals_and_jacobian(T_sol, P, normalised(camera, f.corners), A)
             best_c4.append(_face_features(T_sol, covariance(J, sig), T_B2_C, P.mean(0),
