@@ -79,7 +79,8 @@ TEMPLATES = np.array([  # faces per bin: 223, 120, 57
 def face_geometry(corners) -> tuple:
     """(side px, cos of the view angle) of one face from its (4, 2) corners TL TR BR BL; arrays for (N, 4, 2)."""
     c = np.asarray(corners, float)
-    e = np.linalg.norm(np.roll(c, -1, axis=-2) - c, axis=-1)          # edges TL-TR, TR-BR, BR-BL, BL-TL
+    d = c[..., [1, 2, 3, 0], :] - c
+    e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)                       # edges TL-TR, TR-BR, BR-BL, BL-TL
     a, b = (e[..., 0] + e[..., 2]) / 2, (e[..., 1] + e[..., 3]) / 2
     long, short = np.maximum(a, b), np.minimum(a, b)
     return long, np.clip(short / np.maximum(long, 1e-9), 1e-3, 1.0)
@@ -142,8 +143,9 @@ def face_covariance(corners, sigma: float | None = None) -> np.ndarray:
     side, cos_v = face_geometry(corners)
     T = TEMPLATES[template_bin(cos_v)]
     C = (1 - TEMPLATE_IID) * T + TEMPLATE_IID * np.trace(T) / 8 * np.eye(8)
-    R = np.kron(np.eye(4), _edge_frame(corners))
-    return float(predicted_sigma(side, cos_v)) ** 2 * (R @ C @ R.T)
+    E = _edge_frame(corners)
+    C = np.einsum("ab,ibjd,cd->iajc", E, C.reshape(4, 2, 4, 2), E).reshape(8, 8)   # each corner's 2x2 rotated
+    return float(predicted_sigma(side, cos_v)) ** 2 * C
 
 
 def fit(side_px, cos_v, mean_sq_err) -> tuple:

@@ -117,7 +117,8 @@ R_FLOOR = np.diag([1e-6, 1e-7, 1e-6])
 @dataclass(eq=False)
 class RobotPose:
     """One robot's solved pose: ``pose.T_cam_obj`` is ``T_cam_robot``; ``planar`` is (e12, alpha12, theta12)
-    in the follower frame with covariance ``planar_cov``."""
+    in the follower frame with covariance ``planar_cov``. ``left_out``: the faces the solve left out (beyond
+    the grouping's flagged ones), each ``{"face_index", "marker_id", "reason"}``."""
 
     robot_id: int
     faces: list[int]
@@ -125,6 +126,7 @@ class RobotPose:
     T_B2_B1: np.ndarray
     planar: np.ndarray
     planar_cov: np.ndarray
+    left_out: list = field(default_factory=list)
 
     @property
     def filter_R(self) -> np.ndarray:
@@ -137,6 +139,7 @@ class RobotPose:
                 "T_cam_robot": np.round(p.T_cam_obj, 9).tolist(), "iterations": p.iterations,
                 "converged": p.converged, "reason": p.reason, "reprojection_rms_px": round(p.rms_px, 5),
                 "ambiguous": p.ambiguous, **({"fallback": p.fallback} if p.fallback else {}),
+                **({"left_out": self.left_out} if self.left_out else {}),
                 "planar": {"e12": float(self.planar[0]), "alpha12": float(self.planar[1]),
                            "theta12": float(self.planar[2])},
                 "planar_cov": np.asarray(self.planar_cov).tolist() if np.all(np.isfinite(self.planar_cov))

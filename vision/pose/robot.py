@@ -38,7 +38,14 @@ FACE_GATE_CHI2 = 150.0
 
 
 def gate_faces(obs: RobotObservation, camera: CameraModel, sigma_px: float | None = None) -> RobotObservation:
-    """``obs`` with the one face (if any) whose corners disagree with the others moved to ``flagged``.
+    """``obs`` with the one face (if any) whose corners disagree with the others moved to ``flagged``
+    (:func:`_gate`)."""
+    return _gate(obs, camera, sigma_px)[0]
+
+
+def _gate(obs: RobotObservation, camera: CameraModel, sigma_px=None, T_prev=None, **kw):
+    """(observation, Lowe's RobotPose of it or None): the face (if any) whose corners disagree with the others
+    moved to ``flagged``; the pose is returned when no face was flagged (it is then the robot's Lowe solve).
 
     Lowe's joint pose of all faces, then each face's chi-square ``r_k^T S_k^-1 r_k`` (its 8 pixel residuals,
     S_k its corner covariance: the model's, or ``sigma_px^2 I``); the worst face beyond the
@@ -46,26 +53,28 @@ def gate_faces(obs: RobotObservation, camera: CameraModel, sigma_px: float | Non
     gross face cannot be told from the other).
     """
     if len(obs.faces) < 3:
-        return obs
+        return obs, None
     obs_w, face_sig = weigh_faces(obs, sigma_px)
     if len(obs_w.faces) < 3:
-        return obs
-    rp = _solve_robot(obs_w, camera, "lowe", sigma_px=sigma_px)
+        return obs, None
     S = [face_covariance(f.corners) if sigma_px is None and corner_noise.CORRELATED else np.eye(8) * s**2
          for f, s in zip(obs_w.faces, face_sig)]
+    if sigma_px is None and corner_noise.CORRELATED:
+        kw = {**kw, "corner_cov": np.array(S)}
+    rp = _solve_robot(obs_w, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, **kw)
     spec, A = obs.spec, camera.K[:2, :2]
     r = residuals(rp.pose.T_cam_obj, np.concatenate([spec.code_corners(f.face_index) for f in obs_w.faces]),
                   normalised(camera, np.concatenate([f.corners for f in obs_w.faces])), A)
     if r is None:
-        return obs
+        return obs, None
     q = [float(rk @ np.linalg.solve(Sk, rk)) for rk, Sk in zip(r.reshape(-1, 8), S)]
     k, lim = int(np.argmax(q)), FACE_GATE_CHI2
     if q[k] <= lim:
-        return obs_w
+        return obs_w, rp
     bad = obs_w.faces[k]
     why = f"corners disagree with the other faces' pose (chi-square {q[k]:.0f} > {lim:g}, 8 dof)"
     return RobotObservation(obs.robot_id, spec, [f for f in obs_w.faces if f is not bad],
-                            list(obs_w.flagged) + [(bad, why)])
+                            list(obs_w.flagged) + [(bad, why)]), None
 
 
 def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAULT_SOLVER,
@@ -79,9 +88,14 @@ def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAUL
     correlation is unknown); its pose is Lowe's. With three faces or more, ``lowe``, ``wls`` and ``ci`` first
     leave out a face whose corners disagree with the others (:func:`gate_faces`, flagged with its reason).
     """
+    before = {id(f) for f, _ in obs.flagged}
+    lw = None
     if solver in ("lowe", "wls", "ci") and FACE_GATE_CHI2 is not None:
-        obs = gate_faces(obs, camera, sigma_px)
-    return _solve_robot(obs, camera, solver, T_prev, sigma_px, **kw)
+        obs, lw = _gate(obs, camera, sigma_px, T_prev, **kw)
+    rp = lw if lw is not None and solver == "lowe" else _solve_robot(obs, camera, solver, T_prev, sigma_px, **kw)
+    rp.left_out = [{"face_index": f.face_index, "marker_id": f.marker_id, "reason": why}
+                   for f, why in weigh_faces(obs, sigma_px)[0].flagged if id(f) not in before]
+    return rp
 
 
 def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAULT_SOLVER,
@@ -111,7 +125,7 @@ def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAU
     sig_pts = np.repeat(face_sig, 4)
     # Lowe weighs each corner by its own sigma, and with the corner-noise model each face's corners by their
     # correlated 8x8 covariance (vision/detect/corner_noise.py); the other solvers take one sigma (the RMS)
-    if solver == "lowe" and model and corner_noise.CORRELATED:
+    if solver == "lowe" and model and corner_noise.CORRELATED and "corner_cov" not in kw:
         kw["corner_cov"] = np.array([face_covariance(f.corners) for f in obs.faces])
     sigma_px = sig_pts if solver == "lowe" else float(np.sqrt(np.mean(sig_pts**2)))
     spec = obs.spec
