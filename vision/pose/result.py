@@ -110,8 +110,9 @@ def check_in_front(T_cam_obj, object_pts) -> None:
 
 
 #: added to a planar covariance to make it a filter's measurement covariance (keeps R positive definite when
-#: a fit is exact): (m^2, rad^2, rad^2)
-R_FLOOR = np.diag([1e-6, 1e-7, 1e-6])
+#: a fit is exact): (m^2, rad^2, rad^2), sd 0.1 mm, 0.03 mrad, 0.1 mrad. (It was 100x that, sd 1 mm: on the
+#: rendered standard run R's e12 sd was then 1.07 mm against a raw error of 0.30 mm.)
+R_FLOOR = np.diag([1e-8, 1e-9, 1e-8])
 
 
 @dataclass(eq=False)

@@ -80,6 +80,9 @@ class DUKF(RelativeFilter):
     def _inflate_w(self, add):
         self.ukf_w.P = self.ukf_w.P + np.diag(add)
 
+    def _inflate_x(self, add):
+        self.ukf_x.P = self.ukf_x.P + np.diag(add)
+
     x = property(lambda self: self.ukf_x.x)
     P = property(lambda self: self.ukf_x.P)
     w = property(lambda self: self.ukf_w.x)

@@ -53,6 +53,9 @@ class EKF(RelativeFilter):
     def _inflate_w(self, add):
         self.S[3:, 3:] += np.diag(add)
 
+    def _inflate_x(self, add):
+        self.S[:3, :3] += np.diag(add)
+
     x = property(lambda self: self.s[:3])
     P = property(lambda self: self.S[:3, :3])
     w = property(lambda self: self.s[3:])

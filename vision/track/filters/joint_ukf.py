@@ -43,6 +43,9 @@ class JointUKF(RelativeFilter):
     def _inflate_w(self, add):
         self.f.P[3:, 3:] += np.diag(add)
 
+    def _inflate_x(self, add):
+        self.f.P[:3, :3] += np.diag(add)
+
     x = property(lambda self: self.f.x[:3])
     P = property(lambda self: self.f.P[:3, :3])
     w = property(lambda self: self.f.x[3:])
