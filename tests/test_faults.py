@@ -46,11 +46,12 @@ def _hostile_steps(rng, n: int = 8):
 
 
 def _hostile_sequence():
-    """Hostile steps until a sequence breaks a DUKF numerically (found by this search within ~300 sequences)."""
+    """Hostile steps until a sequence breaks a DUKF numerically: sequences of 16 steps, the 198th breaks it
+    (with 8 steps none of the first 1000 did once a re-lock opens the state covariance too)."""
     rng = np.random.default_rng(0)
     for _ in range(1000):
         f, seq = make_filter("dukf", [1.0, 0.0, 0.0]), []
-        for u, dt, z, R in _hostile_steps(rng):
+        for u, dt, z, R in _hostile_steps(rng, 16):
             seq.append((u, dt, z, R))
             try:
                 f.predict(u, dt)
@@ -78,7 +79,10 @@ def test_a_filter_that_fails_numerically_is_reset_and_the_other_robot_goes_on():
         clean.predict(u, dt)
         clean.update([1.0, 0.0, 0.0], R_clean)
     assert pipe.counts["reset_filter_failed"] == 1 and 0 not in pipe.filters
-    assert len(events) == 1 and "filter failed" in events[0] and "positive definite" in events[0]
+    fails = [e for e in events if "filter failed" in e]
+    assert len(fails) == 1 and "positive definite" in fails[0], events
+    # before failing, the filter may have redone an update in Joseph form (each one an event of its own)
+    assert all("Joseph form" in e for e in events if e not in fails), events
     np.testing.assert_allclose(pipe.filters[1].x, clean.x, atol=1e-12)  # robot 1 never noticed
     restart = _Given(0, [1.2, 0.1, 0.2], R_clean)
     pipe.filter_step(restart, t + 0.03, (0.0, 0.0))
