@@ -110,14 +110,16 @@ def check_in_front(T_cam_obj, object_pts) -> None:
 
 
 #: added to a planar covariance to make it a filter's measurement covariance (keeps R positive definite when
-#: a fit is exact): (m^2, rad^2, rad^2)
-R_FLOOR = np.diag([1e-6, 1e-7, 1e-6])
+#: a fit is exact): (m^2, rad^2, rad^2), sd 0.1 mm, 0.03 mrad, 0.1 mrad. (It was 100x that, sd 1 mm: on the
+#: rendered standard run R's e12 sd was then 1.07 mm against a raw error of 0.30 mm.)
+R_FLOOR = np.diag([1e-8, 1e-9, 1e-8])
 
 
 @dataclass(eq=False)
 class RobotPose:
     """One robot's solved pose: ``pose.T_cam_obj`` is ``T_cam_robot``; ``planar`` is (e12, alpha12, theta12)
-    in the follower frame with covariance ``planar_cov``."""
+    in the follower frame with covariance ``planar_cov``. ``left_out``: the faces the solve left out (beyond
+    the grouping's flagged ones), each ``{"face_index", "marker_id", "reason"}``."""
 
     robot_id: int
     faces: list[int]
@@ -125,6 +127,7 @@ class RobotPose:
     T_B2_B1: np.ndarray
     planar: np.ndarray
     planar_cov: np.ndarray
+    left_out: list = field(default_factory=list)
 
     @property
     def filter_R(self) -> np.ndarray:
@@ -137,6 +140,7 @@ class RobotPose:
                 "T_cam_robot": np.round(p.T_cam_obj, 9).tolist(), "iterations": p.iterations,
                 "converged": p.converged, "reason": p.reason, "reprojection_rms_px": round(p.rms_px, 5),
                 "ambiguous": p.ambiguous, **({"fallback": p.fallback} if p.fallback else {}),
+                **({"left_out": self.left_out} if self.left_out else {}),
                 "planar": {"e12": float(self.planar[0]), "alpha12": float(self.planar[1]),
                            "theta12": float(self.planar[2])},
                 "planar_cov": np.asarray(self.planar_cov).tolist() if np.all(np.isfinite(self.planar_cov))
