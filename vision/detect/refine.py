@@ -111,29 +111,9 @@ def _refine_once(img: np.ndarray, q: np.ndarray, cells: int) -> tuple[np.ndarray
 
 
 def refine_quads_numpy(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np.ndarray:
-    """Refine the corners of several dark quads on a light surround at once.
-
-    Parameters
-    ----------
-    gray : (H, W) array
-        Grey image (any numeric dtype).
-    quads : (M, 4, 2) array
-        Approximate corners, consecutive around each quad, pixels.
-    cells : int
-        Code cells across a quad (black border included); the profiles reach
-        0.45 of a cell either side of the edge, so they stay on the border.
-    passes : int
-        Refinement passes.
-
-    Returns
-    -------
-    (M, 4, 2) float64. A quad keeps its input corners where a side has too
-    few edge points or the result moved more than a quarter of its shortest side.
-
-    The vectorised numpy version (``cv2.remap`` sampling; all quads refined
-    until the largest step of all is settled), the reference of
-    :func:`refine_quads`.
-    """
+    """The vectorised numpy version of :func:`refine_quads` (same parameters and result; ``cv2.remap``
+    sampling; all quads refined until the largest step of all is settled): the reference the compiled
+    version is tested against."""
     q0 = np.asarray(quads, np.float64).reshape(-1, 4, 2)
     if q0.size == 0:
         return q0.copy()
