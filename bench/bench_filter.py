@@ -81,7 +81,7 @@ def main():
     print(f"standard scenario, {len(meas)} steps; ms per step (predict + update), median over steps, best of "
           f"{a.runs} runs")
     for name, v in best.items():
-        extra = "   (target <= 1 ms)" if name == "dukf" else ""
+        extra = f"   (target <= 1 ms: {'met' if v <= 1e-3 else 'NOT met'})" if name == "dukf" else ""
         print(f"{name:9s}: {1000 * v:6.3f} ms   ratio to plain filterpy UKF {v / best['filterpy']:5.2f}{extra}")
 
 

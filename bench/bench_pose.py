@@ -69,7 +69,7 @@ def main():
     print(f"{a.problems} problems, 12 points (3 faces), sigma 0.5 px; microseconds per solve "
           f"(median over problems of the best of {a.reps} interleaved repeats)")
     print(f"Lowe (ours, SQPnP start + GN)  : {t_lowe:8.1f} us   ratio to ITERATIVE {t_lowe / t_it:5.2f} "
-          f"(target <= 1.5)")
+          f"(target <= 1.5: {'met' if t_lowe / t_it <= 1.5 else 'NOT met'})")
     print(f"  of which the GN iterations   : {t_lowe_only:8.1f} us")
     print(f"Lowe (ours, IPPE face start)   : {med['lowe_ippe']:8.1f} us   ratio to ITERATIVE "
           f"{med['lowe_ippe'] / t_it:5.2f}")

@@ -91,3 +91,11 @@ def test_markers_command_writes_sheet(tmp_path, capsys):
 def test_console_script_runs():
     out = subprocess.run([sys.executable, "-m", "vision.app.cli", "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "render" in out.stdout and "demo" in out.stdout
+
+
+def test_an_unwritable_output_is_one_line_and_exit_2(tmp_path, capsys):
+    """A path the command cannot write is the package's one line naming it, not a traceback."""
+    bad = tmp_path / "missing-folder" / "sheet.pdf"
+    assert main(["markers", "--out", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fidtrack markers: error:") and str(bad) in err[0]

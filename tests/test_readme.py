@@ -28,7 +28,7 @@ def _block(tag: str) -> list[str]:
 
 def test_readme_is_short():
     words = len(re.sub(r"```.*?```", " ", README, flags=re.S).split())
-    assert words <= 1500, words  # measured 1337 with the code blocks
+    assert words <= 1500, words  # measured 1241 outside the code blocks (1344 by wc -w)
 
 
 def test_readme_links_exist():

@@ -29,11 +29,15 @@ def mount_from_photo(image, calib, board, x: float, y: float, yaw: float, height
     from vision.camera.calib_io import load_camera, write_mount
     from vision.camera.calibration import board_on_floor, detect_board, load_board, solve_mount
     from vision.camera.imageio import load_image, to_gray8
-    from vision.errors import CalibrationError
+    from vision.camera.imageio import ImageError
+    from vision.errors import CalibrationError, UsageError
 
     cam = load_camera(calib)
     spec = load_board(board)
-    gray = to_gray8(load_image(image))
+    try:
+        gray = to_gray8(load_image(image))
+    except ImageError as e:  # the photo's name in the one line, and exit 2 like every other bad argument
+        raise UsageError(f"--image {image}: {e}") from None
     if (gray.shape[1], gray.shape[0]) != (cam.width, cam.height):
         raise CalibrationError(f"{image} is {gray.shape[1]}x{gray.shape[0]}, the calibration {calib} is for "
                                f"{cam.width}x{cam.height}: take the photo at the calibrated resolution")

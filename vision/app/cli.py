@@ -63,6 +63,10 @@ def main(argv=None) -> int:
     except FidtrackError as e:
         print(f"fidtrack {args.command}: error: {e}", file=sys.stderr)
         return e.exit_code
+    except OSError as e:  # a path the command cannot read or write (no such folder, no permission, disk full)
+        where = f": {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"fidtrack {args.command}: error: {e.strerror or e}{where}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"fidtrack {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -310,6 +310,7 @@ def write_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Path:
     -------
     Path written.
     """
+    import os
     import re
 
     import yaml
@@ -330,8 +331,13 @@ def write_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Path:
             new = pat.sub(lambda _: block, text, count=1)
         else:
             new = text.rstrip("\n") + "\n" + block
-    out.write_text(new)
-    back = load_camera(out).T_B_C
-    if not np.allclose(back, T, atol=1e-9):
-        raise CalibrationError(f"{out}: the mount read back differs from the one written")
+    tmp = out.with_name(f".{out.stem}.partial{out.suffix}")  # checked before it replaces anything
+    tmp.write_text(new)
+    try:
+        back = load_camera(tmp).T_B_C
+        if not np.allclose(back, T, atol=1e-9):
+            raise CalibrationError(f"{out}: the mount read back differs from the one written; {out} is unchanged")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
