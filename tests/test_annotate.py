@@ -92,7 +92,7 @@ def test_axes_at_the_structure_centre_on_a_rendered_frame(renderer, spec):
     assert (bw, bh) == (x1 - x0, y1 - y0)
     assert area > 0.6 * bw * bh  # the rest is the white text: measured 0.86
     assert lines[1] == f"e12 {robots[0]['planar']['e12']:.3f} m"
-    assert abs(robots[0]["planar"]["e12"] - math.hypot(1.3, 0.1)) < 0.01  # truth e12: measured 0.0003 m off
+    assert abs(robots[0]["planar"]["e12"] - math.hypot(1.3, 0.1)) < 0.001  # truth e12: measured 0.0003 m off
 
 
 @pytest.mark.gl

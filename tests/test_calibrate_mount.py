@@ -129,6 +129,6 @@ def test_printed_origin_mark_is_the_board_frame_origin(tmp_path):
     s = board.square_length * 1000
     c0 = view.corners[list(view.ids).index(0)] / k
     print("corner 0 off by", np.abs(c0 - (o + s * ex + s * ey)).max(), "mm")
-    np.testing.assert_allclose(c0, o + s * ex + s * ey, atol=0.3)  # measured 0.05 mm
+    np.testing.assert_allclose(c0, o + s * ex + s * ey, atol=0.15)  # measured 0.05 mm
     c1 = view.corners[list(view.ids).index(1)] / k  # corner 1 is one square further along x
     np.testing.assert_allclose(c1 - c0, s * ex, atol=0.3)
