@@ -231,8 +231,8 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, workers: int = 1, scheduler
     from vision.app.reports.sweep import write_sweep
 
     out = Path(out_dir)
+    all_cells = cells(cfg)  # a config refused here leaves no output folder behind
     out.mkdir(parents=True, exist_ok=True)
-    all_cells = cells(cfg)
     store = out / "frames.jsonl"
     done: dict = {}
     for rec in load_done(store, key="cell")[0]:
