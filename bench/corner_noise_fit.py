@@ -73,7 +73,7 @@ def main():
     R = collect(Path(a.out), a.count, a.seed)
     np.save(Path(a.out) / "faces.npy", R)
     side, cos_v, ang, msq = R[:, 0], R[:, 1], R[:, 2], R[:, 3]
-    print(f"{len(R)} faces; fitted coefficients (s0 px, k px): {fit(side, cos_v, msq)}")
+    print(f"{len(R)} faces; fitted coefficients (s0 px, k px^2, c px, p): {fit(side, cos_v, msq)}")
     pred = predicted_sigma(side, cos_v)
     print("| view angle (truth, deg) | faces | measured per-axis RMS (px) | predicted (px) |\n|---|---|---|---|")
     for lo, hi in ((0, 30), (30, 45), (45, 55), (55, 65), (65, 75), (75, 90)):

@@ -43,9 +43,9 @@ def test_compiled_fit_matches_the_numpy_version_and_the_truth(frames):
         err_c += list(np.linalg.norm(a - truth, axis=2).ravel())
         err_n += list(np.linalg.norm(b - truth, axis=2).ravel())
     assert len(diff) >= 100
-    assert np.max(diff) <= 0.002  # measured 0.0003 px (0.0014 px over 48 frames)
-    assert np.median(err_c) <= 1.02 * np.median(err_n) + 1e-4  # measured 0.0653 vs 0.0653 px
-    assert np.median(err_c) <= 0.15  # measured 0.065 px; the raw OpenCV corners are 0.62 px off
+    assert np.max(diff) <= 0.004  # measured 0.0014 px (first-moment edges)
+    assert np.median(err_c) <= 1.02 * np.median(err_n) + 1e-4  # measured 0.0328 vs 0.0328 px
+    assert np.median(err_c) <= 0.08  # measured 0.033 px (0.065 with half-level crossings); raw OpenCV 0.62 px
     raw = np.median(np.concatenate([np.linalg.norm(q - t, axis=2).ravel() for _, q, t in frames]))
     assert np.median(err_c) < 0.5 * raw
 
@@ -58,11 +58,11 @@ def test_a_settled_quad_gets_one_pass(frames):
     g, q, _ = frames[0]
     done = refine_quads(g, q)
     out, used = np.empty_like(done), np.empty(len(done), np.int64)
-    refine_kernel(g, done, 8, 3, R._SETTLED_PX, R._FRAC, R._U, out, used)
+    refine_kernel(g, done, 8, 3, R._SETTLED_PX, R._FRAC, R._U, R._R_CELLS, R._END, out, used)
     assert np.all(used == 1)
     assert np.max(np.linalg.norm(out - done, axis=2)) < R._SETTLED_PX
     out2, used2 = np.empty_like(q), np.empty(len(q), np.int64)
-    refine_kernel(g, np.ascontiguousarray(q + 1.5), 8, 3, R._SETTLED_PX, R._FRAC, R._U, out2, used2)
+    refine_kernel(g, np.ascontiguousarray(q + 1.5), 8, 3, R._SETTLED_PX, R._FRAC, R._U, R._R_CELLS, R._END, out2, used2)
     assert np.all(used2 >= 2)  # 1.5 px off: more than one pass
 
 

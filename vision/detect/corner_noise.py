@@ -6,13 +6,14 @@ unforeshortened axis and ``side cos v`` along the other; ``face_geometry`` reads
 (the mean lengths of opposite edges; its cos v matches the truth's to a median 0.016 on rendered frames). The
 corner error grows as the face shrinks and as it turns away, and saturates at grazing angles::
 
-    g = (k / (side cos^3 v))^2,   sigma^2 = s0^2 + g c^2 / (g + c^2)        (pixels, per axis)
+    g = (k / (side cos^p v))^2,   sigma^2 = s0^2 + g c^2 / (g + c^2)        (pixels, per axis)
 
-``s0``, ``k``, ``c`` are the maximum-likelihood fit (each face's 8 per-axis errors Gaussian with variance
+``s0``, ``k``, ``c``, ``p`` are the maximum-likelihood fit (each face's 8 per-axis errors Gaussian with variance
 sigma^2) on rendered envelope frames, noise 2, blur 0.5 (``bench/corner_noise_fit.py``, seed 1, 144 frames,
-400 decoded faces; of the forms tried, cos^1..3, side^0.5..1, with and without saturation, the best likelihood).
-Measured / predicted RMS by view-angle bin on those faces: 1.10 (0-30 deg), 0.97 (30-55), 0.90 (55-65),
-1.28 (65-75), 0.66 (75-90).
+400 decoded faces). With the first-moment edge fit (:mod:`vision.detect.refine`) the error is nearly flat
+(0.033 px per axis) up to 55 deg and rises steeply past 65 deg, hence the free power ``p`` (5.9; with p fixed
+at 3 the 55-65 deg bin was over-predicted 1.6x). Measured / predicted RMS by view-angle bin on those faces:
+1.02 (0-30 deg), 1.00 (30-45), 0.99 (45-55), 1.07 (55-65), 1.10 (65-75), 0.93 (75-90).
 
 **The corners of one face are not independent.** On those frames a face's eight errors are strongly
 correlated: the two corners of a side edge move together across it (correlation 0.95-0.98 below 65 deg),
@@ -33,8 +34,8 @@ import numpy as np
 
 from vision.detect.grouping import RobotObservation
 
-#: fitted by bench/corner_noise_fit.py (seed 1, 144 envelope frames): s0 (px), k (px^2), c (px)
-S0_PX, K_PX2, CAP_PX = 0.054, 0.730, 0.407
+#: fitted by bench/corner_noise_fit.py (seed 1, 144 envelope frames): s0 (px), k (px^2), c (px), the power p
+S0_PX, K_PX2, CAP_PX, COS_POWER = 0.032, 0.0286, 0.446, 5.93
 #: a face whose predicted sigma exceeds this many times the least of its robot's faces is left out
 DROP_RATIO = 5.0
 
@@ -48,31 +49,31 @@ TEMPLATE_BINS_DEG = (40.0, 65.0)
 TEMPLATE_IID = 0.1
 #: per bin, the (8, 8) covariance of a face's corner errors TL TR BR BL, each (along, across) its top edge's
 #: direction, in units of the face's predicted per-axis sigma^2 (bench/corner_noise_fit.py, seed 1, 144 frames)
-TEMPLATES = np.array([  # faces per bin: 223, 120, 57
-    [[1.218, -0.016, 0.018, 0.104, 0.024, -0.103, 1.197, 0.015],
-     [-0.016, 0.975, -0.104, -0.363, -0.103, 0.353, -0.015, -0.956],
-     [0.018, -0.104, 1.218, 0.016, 1.197, -0.015, 0.024, 0.103],
-     [0.104, -0.363, 0.016, 0.975, 0.015, -0.956, 0.103, 0.353],
-     [0.024, -0.103, 1.197, 0.015, 1.218, -0.016, 0.018, 0.104],
-     [-0.103, 0.353, -0.015, -0.956, -0.016, 0.975, -0.104, -0.363],
-     [1.197, -0.015, 0.024, 0.103, 0.018, -0.104, 1.218, 0.016],
-     [0.015, -0.956, 0.103, 0.353, 0.104, -0.363, 0.016, 0.975]],
-    [[0.914, 0.033, -0.006, -0.017, -0.006, 0.020, 0.879, -0.036],
-     [0.033, 0.558, 0.017, -0.365, 0.020, 0.353, 0.036, -0.519],
-     [-0.006, 0.017, 0.914, -0.033, 0.879, 0.036, -0.006, -0.020],
-     [-0.017, -0.365, -0.033, 0.558, -0.036, -0.519, -0.020, 0.353],
-     [-0.006, 0.020, 0.879, -0.036, 0.914, 0.033, -0.006, -0.017],
-     [0.020, 0.353, 0.036, -0.519, 0.033, 0.558, 0.017, -0.365],
-     [0.879, 0.036, -0.006, -0.020, -0.006, 0.017, 0.914, -0.033],
-     [-0.036, -0.519, -0.020, 0.353, -0.017, -0.365, -0.033, 0.558]],
-    [[1.657, 0.662, -0.073, -0.007, -0.048, -0.040, -0.918, 0.336],
-     [0.662, 0.689, 0.007, -0.197, -0.040, 0.106, -0.336, -0.192],
-     [-0.073, 0.007, 1.657, -0.662, -0.918, -0.336, -0.048, 0.040],
-     [-0.007, -0.197, -0.662, 0.689, 0.336, -0.192, 0.040, 0.106],
-     [-0.048, -0.040, -0.918, 0.336, 1.657, 0.662, -0.073, -0.007],
-     [-0.040, 0.106, -0.336, -0.192, 0.662, 0.689, 0.007, -0.197],
-     [-0.918, -0.336, -0.048, 0.040, -0.073, 0.007, 1.657, -0.662],
-     [0.336, -0.192, 0.040, 0.106, -0.007, -0.197, -0.662, 0.689]],
+TEMPLATES = np.array([  # faces per bin: 222, 122, 56
+    [[1.604, 0.100, 0.006, 0.033, 0.048, -0.036, 1.336, -0.079],
+     [0.100, 0.484, -0.033, -0.200, -0.036, 0.120, 0.079, -0.350],
+     [0.006, -0.033, 1.604, -0.100, 1.336, 0.079, 0.048, 0.036],
+     [0.033, -0.200, -0.100, 0.484, -0.079, -0.350, 0.036, 0.120],
+     [0.048, -0.036, 1.336, -0.079, 1.604, 0.100, 0.006, 0.033],
+     [-0.036, 0.120, 0.079, -0.350, 0.100, 0.484, -0.033, -0.200],
+     [1.336, 0.079, 0.048, 0.036, 0.006, -0.033, 1.604, -0.100],
+     [-0.079, -0.350, 0.036, 0.120, 0.033, -0.200, -0.100, 0.484]],
+    [[1.624, 0.058, 0.073, 0.042, 0.123, -0.033, 1.145, -0.056],
+     [0.058, 0.271, -0.042, -0.098, -0.033, 0.010, 0.056, -0.092],
+     [0.073, -0.042, 1.624, -0.058, 1.145, 0.056, 0.123, 0.033],
+     [0.042, -0.098, -0.058, 0.271, -0.056, -0.092, 0.033, 0.010],
+     [0.123, -0.033, 1.145, -0.056, 1.624, 0.058, 0.073, 0.042],
+     [-0.033, 0.010, 0.056, -0.092, 0.058, 0.271, -0.042, -0.098],
+     [1.145, 0.056, 0.123, 0.033, 0.073, -0.042, 1.624, -0.058],
+     [-0.056, -0.092, 0.033, 0.010, 0.042, -0.098, -0.058, 0.271]],
+    [[1.243, 0.497, -0.133, 0.020, -0.067, -0.023, -0.678, 0.239],
+     [0.497, 0.622, -0.020, -0.206, -0.023, 0.032, -0.239, -0.071],
+     [-0.133, -0.020, 1.243, -0.497, -0.678, -0.239, -0.067, 0.023],
+     [0.020, -0.206, -0.497, 0.622, 0.239, -0.071, 0.023, 0.032],
+     [-0.067, -0.023, -0.678, 0.239, 1.243, 0.497, -0.133, 0.020],
+     [-0.023, 0.032, -0.239, -0.071, 0.497, 0.622, -0.020, -0.206],
+     [-0.678, -0.239, -0.067, 0.023, -0.133, -0.020, 1.243, -0.497],
+     [0.239, -0.071, 0.023, 0.032, 0.020, -0.206, -0.497, 0.622]],
 ])
 
 
@@ -86,10 +87,11 @@ def face_geometry(corners) -> tuple:
     return long, np.clip(short / np.maximum(long, 1e-9), 1e-3, 1.0)
 
 
-def predicted_sigma(side_px, cos_v, s0: float = S0_PX, k: float = K_PX2, cap: float = CAP_PX):
+def predicted_sigma(side_px, cos_v, s0: float = S0_PX, k: float = K_PX2, cap: float = CAP_PX,
+                    p: float = COS_POWER):
     """Predicted per-axis corner error (px) of a face ``side_px`` wide seen at ``acos(cos_v)``."""
     side_px, cos_v = np.asarray(side_px, float), np.asarray(cos_v, float)
-    g = (k / (side_px * cos_v**3)) ** 2
+    g = (k / (side_px * cos_v**p)) ** 2
     return np.sqrt(s0**2 + g * cap**2 / (g + cap**2))
 
 
@@ -149,7 +151,7 @@ def face_covariance(corners, sigma: float | None = None) -> np.ndarray:
 
 
 def fit(side_px, cos_v, mean_sq_err) -> tuple:
-    """(s0, k, c) by maximum likelihood on the faces' mean squared per-axis errors (8 errors a face)."""
+    """(s0, k, c, p) by maximum likelihood on the faces' mean squared per-axis errors (8 errors a face)."""
     from scipy.optimize import minimize
 
     side_px, cos_v, msq = (np.asarray(a, float) for a in (side_px, cos_v, mean_sq_err))
@@ -158,7 +160,8 @@ def fit(side_px, cos_v, mean_sq_err) -> tuple:
         s2 = predicted_sigma(side_px, cos_v, *np.exp(th)) ** 2
         return float(np.sum(msq / s2 + np.log(s2)))
 
-    r = minimize(nll, np.log([0.06, 1.0, 0.3]), method="Nelder-Mead", options={"maxiter": 4000})
+    r = minimize(nll, np.log([0.03, 0.5, 0.6, 3.0]), method="Nelder-Mead",
+                 options={"maxiter": 20000, "xatol": 1e-6, "fatol": 1e-6})
     return tuple(float(v) for v in np.exp(r.x))
 
 

@@ -1,17 +1,32 @@
 """Sub-pixel corner refinement of dark squares on a light ground, by edge-line fitting.
 
 For each side of an approximate quad, intensity profiles are sampled across
-the edge (bilinear) at points along its middle part; the
-sub-pixel position where each profile crosses the half level between its
-dark and light plateaus is an edge point; a total-least-squares line is
+the edge (bilinear) at points along its middle part; each profile gives
+an edge point by its first moment: with the dark and light levels read at
+the profile's two ends, the normalised profile ``p`` (0 on the dark
+plateau, 1 on the light one) integrates to the distance from the edge to
+the light end, ``e = r - integral(p, -r, r)``. A total-least-squares line is
 fitted to each side's points (one round of outlier rejection) and adjacent
-lines are intersected. Antialiased or blurred edges are symmetric about the
-true edge, so the half-level crossing is unbiased, unlike corner-window
-methods (``cornerSubPix``), which pull convex corners inwards by 0.1-0.3 px.
-Several passes, each from the previous corners, pull in a corner that the
-quad detector put several pixels off; a quad whose corners moved under
-0.02 px in a pass is settled and gets no further pass. Pixel convention:
-OpenCV's (centre of the top-left pixel at (0, 0)).
+lines are intersected. Several passes, each from the previous corners, pull
+in a corner that the quad detector put several pixels off; a quad whose
+corners moved under 0.02 px in a pass is settled and gets no further pass.
+Pixel convention: OpenCV's (centre of the top-left pixel at (0, 0)).
+
+Why the first moment: a camera pixel integrates the light over its area
+and blur spreads it, and both keep the area under the profile; the
+half-level crossing of the interpolated profile (the fit before) does not:
+for a step edge at sub-pixel phase ``f`` the pixel on the edge holds ``f``,
+and the straight line between pixel centres crosses one half up to
+0.08 px from the edge, the same along a near-axis-aligned side. On the
+rendered envelope (``bench/bench_roi.py``) the median corner error fell
+from 0.073 px to about half. Corner-window methods (``cornerSubPix``) pull
+convex corners inwards by 0.1-0.3 px.
+
+Profile half-length ``r``: half a code cell of the two sides that meet this
+side (their mean length / ``cells``), so a profile reaches the middle of the
+black border cell on one side and of the white quiet zone (one cell, the
+structure's ``min_margin_cells``) on the other; on a foreshortened face the
+long sides get long profiles and the short ones short, never under 0.75 px.
 
 The arithmetic runs compiled (:mod:`vision.detect.refine_kernel`, numba):
 ~0.02 ms per quad and pass against ~0.2 ms of numpy call overhead per pass
@@ -31,25 +46,25 @@ _POINTS = 25  # samples per profile
 _U = np.linspace(-1.0, 1.0, _POINTS)
 _FRAC = np.linspace(0.12, 0.88, _SAMPLES)
 _SETTLED_PX = 0.02  # a quad whose corners moved less than this in a pass is settled
+_R_CELLS = 0.5  # profile half-length in code cells of the neighbouring sides
+_END = 3  # samples averaged at each end of a profile for its dark and light levels
 
 
-def _crossings(profiles: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Sub-pixel half-level crossing nearest 0 for each row of ``profiles`` (offsets ``s``, same shape).
+def _edge_offsets(profiles: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Edge position along each row of ``profiles`` (offsets ``s`` from -r to r, same shape), by the
+    first moment of the normalised profile: ``e = r - integral(p)`` (trapezoids), ``p = (v - v(-r)) /
+    (v(r) - v(-r))`` with each end level the mean of its ``_END`` samples.
 
-    NaN where a row has no crossing or under 10 grey levels of contrast.
+    NaN where a row has under 10 grey levels of contrast or the edge falls outside the profile.
     """
-    lo = profiles.min(1, keepdims=True)
-    hi = profiles.max(1, keepdims=True)
-    thr = (lo + hi) / 2
-    a = profiles[:, :-1] - thr
-    b = profiles[:, 1:] - thr
-    change = (a * b <= 0) & (a != b)
+    lo = profiles[:, :_END].mean(1)
+    c = profiles[:, -_END:].mean(1) - lo
     with np.errstate(invalid="ignore", divide="ignore"):
-        pos = s[:, :-1] + a / (a - b) * (s[:, 1:] - s[:, :-1])
-    pos = np.where(change, pos, np.inf)
-    idx = np.argmin(np.abs(pos), axis=1)
-    out = pos[np.arange(len(pos)), idx]
-    out[~np.isfinite(out) | ((hi - lo).ravel() < 10)] = np.nan
+        p = (profiles - lo[:, None]) / c[:, None]
+    integral = (0.5 * (p[:, 1:] + p[:, :-1]) * np.diff(s, axis=1)).sum(1)
+    r = s[:, -1]
+    out = r - integral
+    out[~(np.abs(c) >= 10) | ~(np.abs(out) < r)] = np.nan
     return out
 
 
@@ -77,15 +92,16 @@ def _refine_once(img: np.ndarray, q: np.ndarray, cells: int) -> tuple[np.ndarray
     Ls = np.maximum(L, 1e-9)
     d = (p1 - q) / Ls[..., None]
     n = np.stack([-d[..., 1], d[..., 0]], -1)
-    r = np.maximum(0.45 * L.min(1) / cells, 0.75)  # (M,) profile half-length: stays on the border cell
+    adjacent = 0.5 * (np.roll(L, 1, axis=1) + np.roll(L, -1, axis=1))  # (M, 4) the sides meeting side k
+    r = np.maximum(_R_CELLS * adjacent / cells, 0.75)  # (M, 4) profile half-length: half a cell
     base = q[:, :, None, :] + (_FRAC[None, None, :, None] * L[:, :, None, None]) * d[:, :, None, :]  # (M,4,S,2)
-    s = r[:, None, None, None] * _U  # (M,1,1,P)
+    s = r[:, :, None, None] * _U  # (M,4,1,P)
     pts = base[..., None, :] + s[..., None] * n[:, :, None, None, :]  # (M,4,S,P,2)
     flat = pts.reshape(-1, _POINTS, 2).astype(np.float32)
     prof = cv2.remap(img, np.ascontiguousarray(flat[..., 0]), np.ascontiguousarray(flat[..., 1]), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
     s_rows = np.broadcast_to(s, (M, 4, _SAMPLES, _POINTS)).reshape(-1, _POINTS)
-    cr = _crossings(prof.astype(np.float64), s_rows).reshape(M, 4, _SAMPLES)
+    cr = _edge_offsets(prof.astype(np.float64), s_rows).reshape(M, 4, _SAMPLES)
     w = np.isfinite(cr).astype(np.float64)
     edge = base + np.nan_to_num(cr)[..., None] * n[:, :, None, :]
     c, dirv = _fit_lines(edge, w)
@@ -152,7 +168,7 @@ def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np
         Approximate corners, consecutive around each quad, pixels.
     cells : int
         Code cells across a quad (black border included); the profiles reach
-        0.45 of a cell either side of the edge, so they stay on the border.
+        half a cell either side of the edge (see the module text).
     passes : int
         Refinement passes at most; a quad stops when its corners moved under
         0.02 px in a pass.
@@ -175,5 +191,6 @@ def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np
     if img.dtype not in (np.uint8, np.uint16, np.float32, np.float64) or not img.flags.c_contiguous:
         img = np.ascontiguousarray(img, np.float32)  # the kernel reads uint8 / uint16 / float directly
     out = np.empty_like(q0)
-    refine_kernel(img, q0, int(cells), int(passes), _SETTLED_PX, _FRAC, _U, out, np.empty(len(q0), np.int64))
+    refine_kernel(img, q0, int(cells), int(passes), _SETTLED_PX, _FRAC, _U, _R_CELLS, _END, out,
+                  np.empty(len(q0), np.int64))
     return out

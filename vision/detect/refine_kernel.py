@@ -65,10 +65,11 @@ def _fit_line(ex, ey, w, n):
 
 
 @njit(**_JIT)
-def _side(img, x0, y0, x1, y1, r, frac, u, ex, ey, w, res, prof):
+def _side(img, x0, y0, x1, y1, r, frac, u, nend, ex, ey, w, res, prof):
     """Edge points of one side (p0 -> p1) and its line fitted with one round of outlier rejection.
 
-    Returns (cx, cy, dx, dy, number of points used)."""
+    Each profile's edge point is its first moment (``e = r - integral(p)``, see
+    :mod:`vision.detect.refine`). Returns (cx, cy, dx, dy, number of points used)."""
     S = frac.shape[0]
     P = u.shape[0]
     L = math.hypot(x1 - x0, y1 - y0)
@@ -79,26 +80,25 @@ def _side(img, x0, y0, x1, y1, r, frac, u, ex, ey, w, res, prof):
     for j in range(S):
         bx = x0 + frac[j] * L * dx
         by = y0 + frac[j] * L * dy
-        lo = math.inf
-        hi = -math.inf
         for k in range(P):
-            v = _bilinear(img, bx + r * u[k] * nx, by + r * u[k] * ny)
-            prof[k] = v
-            lo = min(lo, v)
-            hi = max(hi, v)
-        thr = 0.5 * (lo + hi)
-        best = math.inf
-        for k in range(P - 1):  # the half-level crossing nearest the sampled position
-            a = prof[k] - thr
-            b = prof[k + 1] - thr
-            if a * b <= 0.0 and a != b:
-                pos = r * u[k] + a / (a - b) * (r * u[k + 1] - r * u[k])
-                if abs(pos) < abs(best):
-                    best = pos
-        if math.isfinite(best) and hi - lo >= 10.0:  # under 10 grey levels of contrast: no edge
+            prof[k] = _bilinear(img, bx + r * u[k] * nx, by + r * u[k] * ny)
+        lo = 0.0
+        hi = 0.0
+        for k in range(nend):
+            lo += prof[k]
+            hi += prof[P - 1 - k]
+        lo /= nend
+        c = hi / nend - lo
+        e = math.nan
+        if abs(c) >= 10.0:  # under 10 grey levels of contrast: no edge
+            integral = 0.0
+            for k in range(P - 1):  # trapezoids over the normalised profile
+                integral += 0.5 * (prof[k] + prof[k + 1] - 2.0 * lo) / c * (r * u[k + 1] - r * u[k])
+            e = r - integral
+        if abs(e) < r:  # False for NaN
             w[j] = 1.0
-            ex[j] = bx + best * nx
-            ey[j] = by + best * ny
+            ex[j] = bx + e * nx
+            ey[j] = by + e * ny
         else:
             w[j] = 0.0
             ex[j] = bx
@@ -127,11 +127,12 @@ def _side(img, x0, y0, x1, y1, r, frac, u, ex, ey, w, res, prof):
 
 
 @njit(**_JIT)
-def refine_kernel(img, q0, cells, passes, settle, frac, u, out, used):
+def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, out, used):
     """Refine (M, 4, 2) quads ``q0`` on float image ``img`` into ``out``; ``used[m]``: passes spent on quad m.
 
     Per pass and side: ``frac.size`` profiles across the side at fractions ``frac`` of its length, each of
-    ``u.size`` samples at offsets ``u * r`` along the normal, ``r = max(0.45 L_min / cells, 0.75)``; corner
+    ``u.size`` samples at offsets ``u * r`` along the normal, ``r = max(r_cells * (mean length of the two
+    sides meeting it) / cells, 0.75)``, the end levels each the mean of ``nend`` samples; corner
     k is the intersection of the lines of sides k-1 and k. A pass that fails (a side under 4 px or with
     under 4 edge points, parallel lines, a non-finite corner) leaves the quad as it was; a quad stops once
     its largest corner step is under ``settle`` px. A quad whose result moved more than a quarter of its
@@ -161,11 +162,13 @@ def refine_kernel(img, q0, cells, passes, settle, frac, u, out, used):
                 Lmin = min(Lmin, math.hypot(q[(k + 1) % 4, 0] - q[k, 0], q[(k + 1) % 4, 1] - q[k, 1]))
             if not Lmin >= 4.0:
                 break
-            r = max(0.45 * Lmin / cells, 0.75)  # the profile half-length: stays on the border cell
             ok = True
             for k in range(4):
+                la = math.hypot(q[k, 0] - q[(k + 3) % 4, 0], q[k, 1] - q[(k + 3) % 4, 1])
+                lb = math.hypot(q[(k + 2) % 4, 0] - q[(k + 1) % 4, 0], q[(k + 2) % 4, 1] - q[(k + 1) % 4, 1])
+                r = max(r_cells * 0.5 * (la + lb) / cells, 0.75)  # half a cell of the sides meeting side k
                 cx, cy, dx, dy, cnt = _side(img, q[k, 0], q[k, 1], q[(k + 1) % 4, 0], q[(k + 1) % 4, 1], r, frac,
-                                            u, ex, ey, w, res, prof)
+                                            u, nend, ex, ey, w, res, prof)
                 lines[k, 0] = cx
                 lines[k, 1] = cy
                 lines[k, 2] = dx
