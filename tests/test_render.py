@@ -63,8 +63,10 @@ def test_projected_corners_agree_with_corners_found_in_the_image(renderer, spec,
         renderer.set_camera(CameraModel.default())
     errs = np.asarray(errs)
     assert len(errs) >= 60
-    assert errs.mean() <= 0.15, f"mean corner disagreement {errs.mean():.3f} px"
-    assert errs.max() <= 0.5, f"max corner disagreement {errs.max():.3f} px"
+    # measured (python bench/known_intrinsics.py): mean 0.039 / 0.041 / 0.016 px, max 0.078 / 0.135 / 0.057 px
+    # (the targets were 0.15 and 0.5)
+    assert errs.mean() <= 0.10, f"mean corner disagreement {errs.mean():.3f} px"
+    assert errs.max() <= 0.30, f"max corner disagreement {errs.max():.3f} px"
 
 
 def test_every_visible_face_over_the_envelope_is_decodable(renderer, spec):

@@ -17,15 +17,18 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from markers.registry import Registry
 from markers.structure import StructureSpec
 from render.scenarios import DIST_EDGES, HEAD_EDGES
 from vision.app.reports.evaluation import write_eval
 from vision.camera.model import CameraModel
+from vision.detect.corner_noise import face_covariance
 from vision.geometry.transforms import wrap_angle
 from vision.pipeline import Pipeline
 from vision.pose.crlb import crlb, pose_error
+from vision.pose.measurement import planar_measurement
 
 EVAL_SOLVERS = ("lowe", "pra", "wls", "ci", "sqpnp", "iterative")
 
@@ -155,6 +158,11 @@ def score_frame(rec: dict, img: np.ndarray | None, sweep: str, spec, pipe: Pipel
     o = obs[0]
     P = np.concatenate([spec.code_corners(f.face_index) for f in o.faces])
     bound = np.diag(crlb(T_true, P, pipe.camera, 1.0))  # per unit pixel variance
+    # the bound on the planar measurement at the truth with the corner-noise model's covariance of these faces
+    # (the covariance the NEES columns check): what no unbiased solver can beat on this frame
+    S = block_diag(*[face_covariance(f.corners) for f in o.faces])
+    _, Pc = planar_measurement(T_true, pipe.camera.T_B_C, crlb(T_true, P, pipe.camera, cov_px=S))
+    sd_bound = np.sqrt(np.diag(Pc))
     for s in solvers:
         res, dt = _timed_solve(pipe, o, s)
         if res.pose is None:
@@ -176,6 +184,7 @@ def score_frame(rec: dict, img: np.ndarray | None, sweep: str, spec, pipe: Pipel
                      "theta12_err_deg": math.degrees(wrap_angle(z[2] - tp["theta12"])),
                      "rot_err_deg": math.degrees(float(np.linalg.norm(e6[:3]))),
                      "trans_err_m": float(np.linalg.norm(e6[3:])), "ms": 1000 * dt,
+                     "crlb_sd_e12": float(sd_bound[0]), "crlb_sd_theta12_deg": math.degrees(sd_bound[2]),
                      "iterations": rp.pose.iterations, "ambiguous": rp.pose.ambiguous,
                      **{f"e6_{k}": float(e6[k]) for k in range(6)},
                      **{f"crlb1_{k}": float(bound[k]) for k in range(6)}})
@@ -355,6 +364,9 @@ def summarise(rows, solvers, sigma, count, side_count=0) -> tuple[dict, list]:
             # pooled over the frames (each frame's sd from its planar covariance)
             "e12_rel_err_predicted": _predicted([r["sd_e12"] / r["e12_true"] for r in ok]),
             "theta12_err_deg_predicted": _predicted([r["sd_theta12_deg"] for r in ok]),
+            # the same statistics for an estimator at the CRLB (the truth, the corner-noise model's covariance)
+            "e12_rel_err_crlb": _predicted([r["crlb_sd_e12"] / r["e12_true"] for r in ok]),
+            "theta12_err_deg_crlb": _predicted([r["crlb_sd_theta12_deg"] for r in ok]),
             "rot_err_deg_median": _stats([r["rot_err_deg"] for r in ok])[0],
             "trans_err_m_median": _stats([r["trans_err_m"] for r in ok])[0],
             "ms_per_solve_median": _stats([r["ms"] for r in ok])[0],
@@ -384,4 +396,39 @@ def summarise(rows, solvers, sigma, count, side_count=0) -> tuple[dict, list]:
                               "rot_err_deg_median": round(_stats([r["rot_err_deg"] for r in bo])[0], 3),
                               "trans_err_mm_median": round(1000 * _stats([r["trans_err_m"] for r in bo])[0], 2),
                               "ms_median": round(_stats([r["ms"] for r in bo])[0], 3)})
+    summary["targets"] = targets(summary)
     return summary, table
+
+
+#: the envelope's accuracy targets (issue 14): (solver, summary key, limit, what); medians are of |error|
+TARGETS = (("lowe", "e12_rel_err_p95", 0.001, "e12 error p95 <= 0.10 % of e12"),
+           ("lowe", "theta12_err_deg_p95", 0.15, "theta12 error p95 <= 0.15 deg"),
+           ("lowe", "e12_rel_err_median", 0.01, "e12 error median <= 1 %"),
+           ("lowe", "alpha12_err_deg_median", 0.3, "alpha12 error median <= 0.3 deg"),
+           ("lowe", "theta12_err_deg_median", 2.0, "theta12 error median <= 2 deg"))
+#: for a target on an error statistic, the summary key of the same statistic at the CRLB ([median, p95])
+_BOUND = {"e12_rel_err_p95": ("e12_rel_err_crlb", 1), "theta12_err_deg_p95": ("theta12_err_deg_crlb", 1),
+          "e12_rel_err_median": ("e12_rel_err_crlb", 0), "theta12_err_deg_median": ("theta12_err_deg_crlb", 0)}
+
+
+def targets(summary: dict) -> list[dict]:
+    """Each target of :data:`TARGETS` and the mean-NEES bands of lowe, wls and ci, computed: the measured value,
+    met or not, and, for an error statistic, what an estimator at the CRLB would reach on the same frames (a
+    target below that bound cannot be met with these corners)."""
+    out = []
+    for s, key, limit, what in TARGETS:
+        v = summary["solvers"].get(s)
+        if v is None:
+            continue
+        b = _BOUND.get(key)
+        bound = v[b[0]][b[1]] if b else None
+        out.append({"solver": s, "target": what, "limit": limit, "measured": v[key], "met": bool(v[key] <= limit),
+                    "crlb": bound, "below_crlb": bool(bound is not None and limit < bound)})
+    for s in ("lowe", "wls", "ci"):
+        v = summary["solvers"].get(s)
+        if v is not None:
+            n = v["nees_planar"]["all"]
+            out.append({"solver": s, "target": f"mean planar NEES inside {n['band95'][0]:.2f}-{n['band95'][1]:.2f}",
+                        "limit": n["band95"], "measured": n["mean"], "met": bool(n["inside"]), "crlb": None,
+                        "below_crlb": False})
+    return out

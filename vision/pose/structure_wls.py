@@ -116,14 +116,17 @@ def _wls_covariance(F, t, phi, face_covs) -> np.ndarray:
     return (C + C.T) / 2
 
 
-def _face_candidates(P, corners, xy, camera, A):
+def _face_candidates(P, corners, xy, camera, A, S):
+    """The face's planar (IPPE) pose candidates, each refined by Lowe's method weighted by the face's corner
+    covariance ``S`` (8, 8): the estimate whose covariance ``(J^T S^-1 J)^-1`` the features then carry (an
+    unweighted refinement under correlated corners has a larger one: WLS NEES 3.50 -> see docs/methods.md)."""
     cands = planar_pose_candidates(P, corners, camera)
     if not REFINE_FACES:
         return cands
     out = []
     for c in cands:
         try:
-            r = lowe(P, xy, c.T_cam_obj, A=A, check=False)
+            r = lowe(P, xy, c.T_cam_obj, A=A, check=False, corner_cov=S[None])
         except GeometryError:
             out.append(c)
             continue
@@ -149,7 +152,7 @@ def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | Non
         xy = normalised(camera, f.corners)
         centre, normal = P.mean(0), spec.face_normal(f.face_index)
         opts = []
-        for cand in _face_candidates(P, f.corners, xy, camera, A):
+        for cand in _face_candidates(P, f.corners, xy, camera, A, sig):
             _, J = residuals_and_jacobian(cand.T_cam_obj, P, xy, A)
             opts.append((cand, _face_features(cand.T_cam_obj, covariance(J, sig), T_B2_C, centre, normal)))
         if not opts:

@@ -56,13 +56,27 @@ def write_eval(out: Path, rows, summary: dict, table: list, solvers, corner_errs
                   f"{sf['mean']:.2f} | {a['no_covariance']} | {v['failed_solves']} | {v['fallbacks']} |")
     md += ["", "Measured errors against what each solver's own covariance predicts (median and p95 of |N(0, sd^2)| "
            "pooled over the frames):", "",
-           "| solver | e12 err median / p95 (% of e12) | predicted | theta12 err median / p95 (deg) | predicted |",
-           "|---|---|---|---|---|"]
+           "| solver | e12 err median / p95 (% of e12) | predicted | at the CRLB | theta12 err median / p95 (deg) | "
+           "predicted | at the CRLB |", "|---|---|---|---|---|---|---|"]
     for s, v in summary["solvers"].items():
         pe, pt = v["e12_rel_err_predicted"], v["theta12_err_deg_predicted"]
+        be, bt = v["e12_rel_err_crlb"], v["theta12_err_deg_crlb"]
         md.append(f"| {s} | {100 * v['e12_rel_err_median']:.3f} / {100 * v['e12_rel_err_p95']:.3f} | "
-                  f"{100 * pe[0]:.3f} / {100 * pe[1]:.3f} | {v['theta12_err_deg_median']:.3f} / "
-                  f"{v['theta12_err_deg_p95']:.3f} | {pt[0]:.3f} / {pt[1]:.3f} |")
+                  f"{100 * pe[0]:.3f} / {100 * pe[1]:.3f} | {100 * be[0]:.3f} / {100 * be[1]:.3f} | "
+                  f"{v['theta12_err_deg_median']:.3f} / {v['theta12_err_deg_p95']:.3f} | {pt[0]:.3f} / {pt[1]:.3f} | "
+                  f"{bt[0]:.3f} / {bt[1]:.3f} |")
+    md += ["", "\"At the CRLB\": the same statistics for an unbiased estimator at the Cramer-Rao bound of each frame "
+           "(the true pose, the decoded faces, the corner-noise model's covariance: docs/methods.md, \"Corner noise "
+           "per face\")."]
+    if summary.get("targets"):
+        md += ["", "## Targets (computed)", "", "| solver | target | measured | at the CRLB | |",
+               "|---|---|---|---|---|"]
+        for t in summary["targets"]:
+            pct = "%" in t["target"]
+            fmt = (lambda x: f"{100 * x:.3f} %") if pct else (lambda x: f"{x:.3f}")
+            verdict = "met" if t["met"] else ("not met: below the CRLB" if t["below_crlb"] else "not met")
+            md.append(f"| {t['solver']} | {t['target']} | {fmt(t['measured'])} | "
+                      f"{fmt(t['crlb']) if t['crlb'] is not None else '-'} | {verdict} |")
     md += ["", "The `side` sweep (mostly one face; the envelope NEES above is over multi-face frames):", "",
            "| solver | frames | mean NEES | median | band |", "|---|---|---|---|---|"]
     for s, v in summary["solvers"].items():
