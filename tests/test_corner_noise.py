@@ -71,8 +71,8 @@ def test_lowe_and_wls_covariances_match_the_spread_under_correlated_corners(spec
     """Corners drawn with the model's correlated noise (400 trials): the planar NEES of Lowe (generalised least
     squares over each face's 8x8 covariance) and of the WLS solver (face poses from the same covariances) sits
     at 3; taking the corners as independent leaves the WLS covariance too small. Measured (seed 3): lowe
-    2.95 / 2.95, wls 3.04 / 3.12 for 3 / 2 faces (95 % band of a 400-trial mean: 2.76-3.24); with independent
-    corners wls 3.86 / 4.66, and Lowe's e12 RMSE 1.14 / 1.18x the correlated fit's (theta12 1.02-1.04x)."""
+    2.89 / 3.00, wls 2.94 / 3.02 for 3 / 2 faces (95 % band of a 400-trial mean: 2.76-3.24); with independent
+    corners wls 4.56 / 5.19, and Lowe's e12 RMSE 1.43 / 1.40x the correlated fit's (theta12 1.01-1.08x)."""
     cam = CameraModel.default()
     _, uvs, zt = _truth(spec, cam, faces)
     rng = np.random.default_rng(3)
@@ -93,9 +93,9 @@ def test_lowe_and_wls_covariances_match_the_spread_under_correlated_corners(spec
             corner_noise.CORRELATED = True
     m = {k: float(np.mean(v)) for k, v in nees.items()}
     assert 2.76 <= m["lowe"] <= 3.24 and 2.76 <= m["wls"] <= 3.24, m
-    assert m["wls_iid"] > 3.5, m  # 3.86 / 4.66 measured
+    assert m["wls_iid"] > 3.8, m  # 4.56 / 5.19 measured
     gain = np.sqrt(np.mean(np.square(err["lowe_iid"]), 0) / np.mean(np.square(err["lowe"]), 0))
-    assert gain[0] > 1.07, gain  # 1.14 / 1.18 measured
+    assert gain[0] > 1.2, gain  # 1.43 / 1.40 measured
 
 
 @pytest.mark.parametrize("faces", [(1, 2, 3), (2, 3)])
