@@ -9,19 +9,18 @@ corner error grows as the face shrinks and as it turns away, and saturates at gr
     g = (k / (side cos^p v))^2,   sigma^2 = s0^2 + g c^2 / (g + c^2)        (pixels, per axis)
 
 ``s0``, ``k``, ``c``, ``p`` are the maximum-likelihood fit (each face's 8 per-axis errors Gaussian with variance
-sigma^2) on rendered envelope frames, noise 2, blur 0.5 (``bench/corner_noise_fit.py``, seed 1, 144 frames,
-400 decoded faces). With the first-moment edge fit (:mod:`vision.detect.refine`) the error is nearly flat
-(0.033 px per axis) up to 55 deg and rises steeply past 65 deg, hence the free power ``p`` (5.9; with p fixed
-at 3 the 55-65 deg bin was over-predicted 1.6x). Measured / predicted RMS by view-angle bin on those faces:
-1.02 (0-30 deg), 1.00 (30-45), 0.99 (45-55), 1.07 (55-65), 1.10 (65-75), 0.93 (75-90).
+sigma^2) on rendered envelope frames, noise 2, blur 0.5 (``bench/corner_noise_fit.py --count 432``, seed 1, 432
+frames, 1203 decoded faces). With the first-moment edge fit (:mod:`vision.detect.refine`) the error is nearly
+flat (0.033 px per axis) up to 55 deg and rises steeply past 65 deg, hence the free power ``p`` (4.8; with p
+fixed at 3 the 55-65 deg bin was over-predicted 1.6x). Measured / predicted RMS by view-angle bin on those
+faces: 1.03 (0-30 deg), 1.00 (30-45), 1.12 (45-55), 0.98 (55-65), 1.11 (65-75), 0.95 (75-90).
 
-**The corners of one face are not independent.** On those frames a face's eight errors are strongly
-correlated: the two corners of a side edge move together across it (correlation 0.95-0.98 below 65 deg),
-and the two ends of a side edge move apart along it, the left edge against the right (the pattern of a small
-turn of the face about its vertical axis: the corner refinement fits the top and bottom edges as lines, and
-their angle errors dominate their offset errors). Treated as independent, that error pattern is invisible to
-a face's own pose covariance: the per-face ground features of the WLS solver then carried 1.6x the variance
-their covariance claimed (mean NEES 4.9 on the envelope frames against 3). :func:`face_covariance` gives the
+**The corners of one face are not independent.** On those frames, below 40 deg, the errors along the top edge
+are 1.8x those across it (std), the two corners of a side edge move together along the top edge (correlation
+0.84: the side edge, near vertical in the image, is off as a whole) and across it the two ends of a diagonal
+move against each other (-0.74). Treated as independent, that error pattern is invisible to a face's own pose
+covariance: the WLS solver's NEES is then 4.6-5.2 on corners drawn from the model (``tests/test_corner_noise.py``).
+:func:`face_covariance` gives the
 face's 8x8 corner covariance ``sigma^2 ((1 - l) T_b + l tr(T_b)/8 I)``: ``T_b`` the measured correlation
 template of the face's view-angle bin (errors in the face's own edge frame, in units of its predicted sigma^2,
 symmetrised left-right and top-bottom), ``l`` = :data:`TEMPLATE_IID` an independent share that keeps the
