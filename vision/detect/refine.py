@@ -48,6 +48,7 @@ _FRAC = np.linspace(0.12, 0.88, _SAMPLES)
 _SETTLED_PX = 0.02  # a quad whose corners moved less than this in a pass is settled
 _R_CELLS = 0.5  # profile half-length in code cells of the neighbouring sides
 _END = 3  # samples averaged at each end of a profile for its dark and light levels
+_FLAT = 0.2  # an end is a plateau when its first and last averaged samples differ by at most this share of the contrast
 
 
 def _edge_offsets(profiles: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -55,6 +56,8 @@ def _edge_offsets(profiles: np.ndarray, s: np.ndarray) -> np.ndarray:
     first moment of the normalised profile: ``e = r - integral(p)`` (trapezoids), ``p = (v - v(-r)) /
     (v(r) - v(-r))`` with each end level the mean of its ``_END`` samples.
 
+    A row whose ends are not plateaus (first and last of an end's samples more than ``_FLAT`` of the contrast
+    apart: a face a few pixels wide, where half a cell holds no plateau) takes the half-level crossing instead.
     NaN where a row has under 10 grey levels of contrast or the edge falls outside the profile.
     """
     lo = profiles[:, :_END].mean(1)
@@ -64,7 +67,24 @@ def _edge_offsets(profiles: np.ndarray, s: np.ndarray) -> np.ndarray:
     integral = (0.5 * (p[:, 1:] + p[:, :-1]) * np.diff(s, axis=1)).sum(1)
     r = s[:, -1]
     out = r - integral
+    flat = (np.abs(profiles[:, 0] - profiles[:, _END - 1]) <= _FLAT * np.abs(c)) & \
+        (np.abs(profiles[:, -1] - profiles[:, -_END]) <= _FLAT * np.abs(c))
+    out = np.where(flat, out, _crossings(profiles, s))  # no plateau at an end: the half-level crossing
     out[~(np.abs(c) >= 10) | ~(np.abs(out) < r)] = np.nan
+    return out
+
+
+def _crossings(profiles: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Half-level ((min + max) / 2) crossing nearest 0 of each row (linear interpolation), NaN without one."""
+    thr = (profiles.min(1, keepdims=True) + profiles.max(1, keepdims=True)) / 2
+    a = profiles[:, :-1] - thr
+    b = profiles[:, 1:] - thr
+    change = (a * b <= 0) & (a != b)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pos = s[:, :-1] + a / (a - b) * (s[:, 1:] - s[:, :-1])
+    pos = np.where(change, pos, np.inf)
+    out = pos[np.arange(len(pos)), np.argmin(np.abs(pos), axis=1)]
+    out[~np.isfinite(out)] = np.nan
     return out
 
 

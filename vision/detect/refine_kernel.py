@@ -17,6 +17,8 @@ import numpy as np
 from numba import njit
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+#: a profile end is a plateau when its first and last averaged samples differ by at most this share of the contrast
+_FLAT = 0.2
 
 
 @njit(**_JIT)
@@ -90,11 +92,26 @@ def _side(img, x0, y0, x1, y1, r, frac, u, nend, ex, ey, w, res, prof):
         lo /= nend
         c = hi / nend - lo
         e = math.nan
-        if abs(c) >= 10.0:  # under 10 grey levels of contrast: no edge
+        flat = abs(prof[0] - prof[nend - 1]) <= _FLAT * abs(c) and abs(prof[P - 1] - prof[P - nend]) <= _FLAT * abs(c)
+        if abs(c) >= 10.0 and flat:  # the first moment, both plateaus reached
             integral = 0.0
             for k in range(P - 1):  # trapezoids over the normalised profile
                 integral += 0.5 * (prof[k] + prof[k + 1] - 2.0 * lo) / c * (r * u[k + 1] - r * u[k])
             e = r - integral
+        elif abs(c) >= 10.0:  # no plateau at an end (a face a few pixels wide): the half-level crossing
+            mn = math.inf
+            mx = -math.inf
+            for k in range(P):
+                mn = min(mn, prof[k])
+                mx = max(mx, prof[k])
+            thr = 0.5 * (mn + mx)
+            for k in range(P - 1):  # the crossing nearest the sampled position
+                a = prof[k] - thr
+                b = prof[k + 1] - thr
+                if a * b <= 0.0 and a != b:
+                    pos = r * u[k] + a / (a - b) * (r * u[k + 1] - r * u[k])
+                    if not abs(pos) >= abs(e):  # True while e is NaN
+                        e = pos
         if abs(e) < r:  # False for NaN
             w[j] = 1.0
             ex[j] = bx + e * nx
