@@ -61,7 +61,7 @@ avg_reprojection_error: 0.21
 
 @pytest.mark.parametrize("content, match", [
     (None, "does not exist|cannot read"),
-    ("not: [valid", "not"),
+    ("not: [valid", "not a calibration OpenCV can parse: give an OpenCV FileStorage YAML"),
     ("image_width: 640\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [1, 2]}\n", "9"),
     ("image_width: 640\ncamera_matrix: {rows: 3, cols: 3, data: [500,0,320,0,500,240,0,0,1]}\n", "image_height"),
     ("image_width: 640\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [-5,0,320,0,500,240,0,0,1]}\n",

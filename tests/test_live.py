@@ -73,9 +73,11 @@ def test_video_file_ends_cleanly_and_bad_sources_are_refused(tmp_path):
     finally:
         src.close()  # release the capture (and its decoder threads) here, not at some later collection
     assert len(frames) == 5 and frames[1].t == pytest.approx(1 / 30)
-    for bad in (str(tmp_path / "missing.avi"), str(tmp_path)):
-        with pytest.raises(SourceOpenError):
+    for bad in (str(tmp_path / "missing.avi"), str(tmp_path / "missing.bag"), "missing.mp4"):
+        with pytest.raises(SourceOpenError, match="no such file"):
             open_source(bad)
+    with pytest.raises(SourceOpenError):
+        open_source(str(tmp_path))  # a folder without images
 
 
 class _Flaky:

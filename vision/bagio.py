@@ -8,7 +8,8 @@ library module may not import :mod:`vision.app` (``tests/test_layering.py``). It
 
 * :func:`is_bag`: a ``.bag`` file or a ROS 2 bag folder;
 * :func:`open_bag`: an open ``AnyReader`` with the ROS 2 Humble typestore for bags without message
-  definitions (:class:`BagError` when ``rosbags`` is missing or the file is not a bag);
+  definitions (:class:`~vision.errors.PackageError`, exit 3, when ``rosbags`` is missing; :class:`BagError`
+  when the file is not a bag);
 * :func:`connections`: the connections of the one topic of a message type (the one asked for, else the
   bag's only one), :class:`BagError` naming the topics otherwise;
 * :func:`stamp`: a message's header stamp in seconds (the bag's receive time where the stamp is zero).
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from vision.errors import UsageError
+from vision.errors import PackageError, UsageError
 
 
 class BagError(UsageError):
@@ -32,12 +33,13 @@ def is_bag(path) -> bool:
 
 
 def open_bag(path):
-    """An open ``rosbags`` AnyReader of the bag (BagError when rosbags is missing or the bag unreadable)."""
+    """An open ``rosbags`` AnyReader of the bag (PackageError when rosbags is missing, BagError when the bag is
+    unreadable)."""
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
     except ImportError:
-        raise BagError(f"{path}: reading ROS bags needs the rosbags package: pip install -e '.[ros]'") from None
+        raise PackageError(f"{path}: reading ROS bags needs the rosbags package: pip install -e '.[ros]'") from None
     if not Path(path).exists():
         raise BagError(f"{path}: no such bag")
     try:

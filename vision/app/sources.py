@@ -253,4 +253,7 @@ def open_source(spec: str, topic: str | None = None):
         return FolderSource(p)
     if p.is_file() or "://" in s:
         return CaptureSource(s)
-    raise SourceOpenError(f"--source {s!r}: not a folder, a video file, a camera index, a URL or render[:SCENARIO]")
+    if not p.exists() and (p.suffix or p.parent != Path(".")):  # it names a path: say that it is not there
+        raise SourceOpenError(f"--source {s!r}: no such file or folder")
+    raise SourceOpenError(f"--source {s!r}: not a folder, a video file, a ROS bag, a camera index, a URL or "
+                          "render[:SCENARIO]")

@@ -98,9 +98,8 @@ def load_opencv_yaml(path: str | Path, T_B_C=None) -> CameraModel:
         raise CalibrationError(f"calibration file {path} does not exist")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except Exception as e:  # cv2.error, or SystemError from the bindings on a malformed file
-        msg = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
-        raise CalibrationError(f"{path} is not an OpenCV FileStorage file: {msg}") from None
+    except Exception:  # cv2.error, or SystemError from the bindings on a malformed file (its text says nothing)
+        raise CalibrationError(f"{path} is not a calibration OpenCV can parse: give {FORMATS}") from None
     try:
         if not fs.isOpened():
             raise CalibrationError(f"{path} is not an OpenCV FileStorage file")
