@@ -250,7 +250,8 @@ def test_sweep_config_refuses_unknown_keys(tmp_path, capsys):
     cfg.write_text("frames: 2\nfamilly: [tag36h11]\n")
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "unknown key 'familly'" in err and "known: scenario, family, code_size" in err
+    assert "unknown key 'familly' (did you mean 'family'?)" in err
+    assert "known keys: scenario, family, code_size" in err
     cfg.write_text("scenario: [envelope, moon]\n")
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "o")]) == 2
     assert "unknown scenario 'moon'" in capsys.readouterr().err

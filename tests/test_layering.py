@@ -14,7 +14,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("markers", "render", "vision")
 
-#: what each library subpackage of vision may import of vision (besides itself, vision.errors and markers);
+#: what each library subpackage of vision may import of vision (besides itself, vision.errors, vision.config and
+#: markers);
 #: the direction of the data flow: geometry <- camera <- detect <- pose <- track, estimation2d and slam beside
 LIBRARY = {
     "vision.geometry": set(),
@@ -27,6 +28,7 @@ LIBRARY = {
     "vision.pipeline": {"vision.geometry", "vision.camera", "vision.detect", "vision.pose", "vision.track",
                         "vision.estimation2d"},
     "vision.errors": set(),
+    "vision.config": set(),
     "vision": {"vision.camera"},  # the package face
 }
 #: never imported by the library (vision outside vision.app): the synthetic sensors, plotting, progress bars,
@@ -104,7 +106,7 @@ def violations(root: Path) -> list[str]:
                 if bad:
                     out.append(f"{where} (the library never imports {bad}: only vision.app does)")
                     continue
-                if top != "vision" or _within(name, "vision.errors"):
+                if top != "vision" or _within(name, "vision.errors") or _within(name, "vision.config"):
                     continue
                 part, target = _library_part(mod), _library_part(name)
                 if target is not None and target != part and target not in LIBRARY[part] and target != "vision":

@@ -28,8 +28,7 @@ def mount_from_photo(image, calib, board, x: float, y: float, yaw: float, height
     """
     from vision.camera.calib_io import load_camera, write_mount
     from vision.camera.calibration import board_on_floor, detect_board, load_board, solve_mount
-    from vision.camera.imageio import load_image, to_gray8
-    from vision.camera.imageio import ImageError
+    from vision.camera.imageio import ImageError, load_image, to_gray8
     from vision.errors import CalibrationError, UsageError
 
     cam = load_camera(calib)

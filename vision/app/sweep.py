@@ -69,23 +69,12 @@ class SweepConfig:
 
 def load_sweep(path: str | Path) -> SweepConfig:
     """Read and check a sweep config (see the module text); bad input raises :class:`UsageError`."""
-    import yaml
-
+    from vision.config import check_keys, read_mapping
     from vision.pose.robot import STRUCTURE_SOLVERS
 
     p = Path(path)
-    try:
-        d = yaml.safe_load(p.read_text())
-    except OSError as e:
-        raise UsageError(f"sweep config {p}: cannot read it ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        raise UsageError(f"sweep config {p}: not YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(d, dict):
-        raise UsageError(f"sweep config {p}: expected a mapping of axes and settings")
-    known = AXES + SETTINGS
-    unknown = sorted(set(d) - set(known))
-    if unknown:
-        raise UsageError(f"sweep config {p}: unknown key {unknown[0]!r} (known: {', '.join(known)})")
+    d = read_mapping(p, "sweep config")
+    check_keys(sorted(d), AXES + SETTINGS, f"sweep config {p}")
     axes = {}
     for a in AXES:
         v = d.get(a, DEFAULTS[a])

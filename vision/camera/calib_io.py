@@ -44,14 +44,9 @@ SUPPORTED_MODELS = ("plumb_bob", "rational_polynomial")
 
 
 def _check_keys(keys, known, path, kind: str) -> None:
-    import difflib
+    from vision.config import check_keys
 
-    for k in keys:
-        if k not in known:
-            close = difflib.get_close_matches(str(k), list(known), n=1, cutoff=0.6)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise CalibrationError(f"{path}: unknown key {k!r}{hint} in {kind} calibration; "
-                                   f"known keys: {', '.join(known)}")
+    check_keys(keys, known, f"{path} ({kind} calibration)", CalibrationError)
 
 
 def _check_model(model, path) -> None:
@@ -203,17 +198,10 @@ def _matrix(node, key: str, shape, path) -> np.ndarray:
 
 def load_camera_info(path: str | Path, T_B_C=None) -> CameraModel:
     """Read a ROS ``camera_info`` YAML calibration."""
-    import yaml
+    from vision.config import read_mapping
 
     path = Path(path)
-    try:
-        d = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise CalibrationError(f"cannot read calibration {path}: {e.strerror or e}") from None
-    except yaml.YAMLError as e:
-        raise CalibrationError(f"{path} is not valid YAML: {e}") from None
-    if not isinstance(d, dict):
-        raise CalibrationError(f"{path} is not a camera_info mapping")
+    d = read_mapping(path, "calibration", CalibrationError)
     _check_keys(d, ROS_KEYS, path, "ROS camera_info")
     for key in ("image_width", "image_height", "camera_matrix"):
         if key not in d:

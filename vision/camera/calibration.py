@@ -21,7 +21,6 @@ regions named.
 
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -154,10 +153,9 @@ def board_from_dict(d, where: str = "board") -> BoardSpec:
     """A :class:`BoardSpec` from the board file's mapping; unknown keys are an error naming them."""
     if not isinstance(d, dict):
         raise CalibrationError(f"{where}: a board file must be a mapping of {', '.join(BOARD_KEYS)}")
-    unknown = [k for k in d if k not in BOARD_KEYS]
-    if unknown:
-        raise CalibrationError(f"{where}: unknown key {unknown[0]!r}{_did_you_mean(unknown[0], BOARD_KEYS)}; "
-                               f"known keys: {', '.join(BOARD_KEYS)}")
+    from vision.config import check_keys
+
+    check_keys(d, BOARD_KEYS, where, CalibrationError)
     if d.get("type", "charuco") != "charuco":
         raise CalibrationError(f"{where}: board type {d.get('type')!r} is not supported (charuco)")
     kw = {k: d[k] for k in BOARD_KEYS[1:] if k in d}
@@ -169,22 +167,12 @@ def board_from_dict(d, where: str = "board") -> BoardSpec:
 
 def load_board(path: str | Path) -> BoardSpec:
     """Read a board YAML (written by ``fidtrack calibrate board``)."""
-    import yaml
+    from vision.config import read_mapping
 
     path = Path(path)
-    try:
-        d = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise CalibrationError(f"cannot read board file {path}: {e.strerror or e}; "
-                               "write one with `fidtrack calibrate board --out board.pdf`") from None
-    except yaml.YAMLError as e:
-        raise CalibrationError(f"{path} is not valid YAML: {str(e).splitlines()[0]}") from None
+    d = read_mapping(path, "board file", CalibrationError,
+                     hint="; write one with `fidtrack calibrate board --out board.pdf`")
     return board_from_dict(d, str(path))
-
-
-def _did_you_mean(key: str, known) -> str:
-    close = difflib.get_close_matches(str(key), list(known), n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 # ---------------------------------------------------------------- detection

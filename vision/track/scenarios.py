@@ -99,20 +99,14 @@ def load_scenario(name_or_path: str) -> Scenario:
     p = Path(name_or_path)
     if not p.is_file():
         raise UsageError(f"unknown scenario {name_or_path!r}: not one of {', '.join(NAMED)} and not a file")
-    import yaml
+    from vision.config import check_keys, read_mapping
 
-    try:
-        d = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise UsageError(f"scenario {p} is not valid YAML: {e}") from None
-    if not isinstance(d, dict):
-        raise UsageError(f"scenario {p} must be a mapping")
+    d = read_mapping(p, "scenario", empty_ok=True)
     for where, got, known in (("", d, SCENARIO_KEYS), ("follower.", d.get("follower") or {}, FOLLOWER_KEYS),
                               ("noise.", d.get("noise") or {}, NOISE_KEYS),
                               ("leader_w_sin.", d.get("leader_w_sin") or {}, W_SIN_KEYS)):
-        unknown = sorted(set(got) - set(known)) if isinstance(got, dict) else []
-        if unknown:
-            raise UsageError(f"scenario {p}: unknown key {where}{unknown[0]!r} (known: {', '.join(known)})")
+        if isinstance(got, dict):
+            check_keys(sorted(got), known, f"scenario {p}", prefix=where)
     kw = {"name": str(d.get("name", p.stem))}
     try:
         for k in ("duration", "camera_rate", "leader_v", "dropout", "outliers"):
