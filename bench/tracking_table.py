@@ -29,8 +29,8 @@ def main():
     ap.add_argument("runs", nargs="+")
     ap.add_argument("--clean", default=None, help="the clean run the dropout / outlier run is compared with")
     a = ap.parse_args()
-    print("| run | filter | v1 / w1 RMSE | filtered / raw e12, alpha12, theta12 | state NEES (3 dof) | "
-          "w1 recovery (s) | gated / relocks |\n|---|---|---|---|---|---|---|")
+    print("| run | filter | v1 / w1 RMSE | filtered / raw e12, alpha12, theta12 | the same on frames taken | "
+          "state NEES (3 dof) | w1 recovery (s) | gated / relocks |\n|---|---|---|---|---|---|---|---|")
     verdicts = []
     clean = load(a.clean) if a.clean else None
     for d in a.runs:
@@ -40,9 +40,12 @@ def main():
             r, q = v["rmse"], v["rmse_over_raw"]
             rec = ", ".join("-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.2f}"
                             for x in v["recovery_s_w1"]) or "-"
+            qt = v.get("rmse_over_raw_taken", {})
             print(f"| {name} | {f} | {r['v1']:.4f} / {r['w1']:.4f} | "
                   f"{q.get('e', float('nan')):.2f}, {q.get('alpha', float('nan')):.2f}, "
-                  f"{q.get('theta', float('nan')):.2f} | {v['nees_mean']:.2f} | {rec} | {v['gated']} / {v['relocks']} |")
+                  f"{q.get('theta', float('nan')):.2f} | {qt.get('e', float('nan')):.2f}, "
+                  f"{qt.get('alpha', float('nan')):.2f}, {qt.get('theta', float('nan')):.2f} | {v['nees_mean']:.2f} | "
+                  f"{rec} | {v['gated']} / {v['relocks']} |")
         if "render" not in Path(d).name and "syn" in Path(d).name:
             continue
         dk = s["filters"].get("dukf")

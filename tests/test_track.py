@@ -103,3 +103,25 @@ def test_dead_reckoning_odometry_feeds_the_filters(tmp_path):
 
     with pytest.raises(UsageError, match="odometry"):
         load_scenario(str(f))
+
+
+def test_frames_a_filter_gated_are_counted_and_left_out_of_the_taken_ratio(tmp_path):
+    """On ``steps`` (synthetic measurements) each w1 step is gated once and re-locked on the next frame:
+    the per-frame outcome in steps.csv, the count in the summary, and the filtered / raw ratio over the
+    frames taken recomputed here from the rows. Measured (seed of the scenario): 3 gated frames, theta
+    ratio 0.92 over every frame and lower over the frames taken."""
+    s = run_track(load_scenario("steps"), tmp_path / "s", ("dukf",), plots=False)
+    rows = list(csv.DictReader((tmp_path / "s" / "steps.csv").open()))
+    late = [r for r in rows if float(r["t"]) > s["skip_s"]]
+    gated = [r for r in late if r["dukf_update"] == "gated"]
+    f = s["filters"]["dukf"]
+    assert len(gated) == f["frames_not_taken"] == f["gated"] == 3
+    taken = [r for r in late if r["dukf_update"] in ("accepted", "relocked") and r["meas_theta"] != ""]
+
+    def wrap(a):
+        return (a + np.pi) % (2 * np.pi) - np.pi
+
+    est = wrap(np.array([float(r["dukf_theta"]) - float(r["true_theta"]) for r in taken]))
+    raw = wrap(np.array([float(r["meas_theta"]) - float(r["true_theta"]) for r in taken]))
+    assert f["rmse_over_raw_taken"]["theta"] == pytest.approx(np.sqrt(np.mean(est**2) / np.mean(raw**2)), rel=1e-9)
+    assert f["rmse_over_raw_taken"]["theta"] < f["rmse_over_raw"]["theta"]

@@ -136,10 +136,11 @@ def simulate(sc: Scenario, filters=("dukf", "ukf", "ekf"), source=None, closed_l
                 if z is None:
                     continue
                 fs[name] = make_filter(name, z, cfg)
+                row[f"{name}_update"] = "initialised"
             else:
                 t0 = time.perf_counter()  # the step only (predict + update), not the filter's construction
                 fs[name].predict(u_f, dt)
-                fs[name].update(z, R)
+                row[f"{name}_update"] = fs[name].update(z, R).value
                 ms[name] += time.perf_counter() - t0
                 steps[name] += 1
             f = fs[name]
@@ -178,9 +179,22 @@ def _summary(sc, rows, filters, fs, ms, raw, outliers_sent, skip, closed_loop):
             errs[v] = d
         rm = {v: float(np.sqrt(np.nanmean(errs[v][late] ** 2))) for v in VARS}
         nees = np.array([r.get(f"{name}_nees", np.nan) for r in rows], float)
+        # the same ratio over the frames whose measurement the filter took (not gated): on a gated frame the
+        # estimate is the prediction, which a step in the leader's velocity leaves far from the measurement
+        taken = late & np.array([r.get(f"{name}_update") in ("accepted", "relocked") for r in rows])
+        taken_ratio = {}
+        for i, v in enumerate(VARS[:3]):
+            m = np.array([r[f"meas_{v}"] for r in rows], dtype=object)
+            ok = taken & (m != "")
+            if ok.any():
+                dm = m[ok].astype(float) - np.array([r[f"true_{v}"] for r in rows], float)[ok]
+                dm = wrap_angle(dm) if v in ("alpha", "theta") else dm
+                taken_ratio[v] = float(np.sqrt(np.mean(errs[v][ok] ** 2) / np.mean(dm**2)))
         s["filters"][name] = {
             "rmse": rm,
             "rmse_over_raw": {v: rm[v] / s["raw_rmse"][v] for v in VARS[:3]} if s["raw_rmse"] else {},
+            "rmse_over_raw_taken": taken_ratio,
+            "frames_not_taken": int((late & ~taken).sum()),
             "nees_mean": float(np.nanmean(nees[late])),
             "converge_s": {"v1": _converge_time(ts, errs["v1"], 0.03), "w1": _converge_time(ts, errs["w1"], 0.05)},
             "recovery_s_w1": [_converge_time(ts, errs["w1"], 0.05, t0=tc) for tc in sc.change_times()],
