@@ -56,6 +56,7 @@ not found even then is dropped from the tracking (lost).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -64,9 +65,12 @@ import numpy as np
 from vision.camera.imageio import to_gray8
 from vision.camera.model import CameraModel
 from vision.detect.backends import merge_boxes
-from vision.detect.detector import Detections, Detector
+from vision.detect.detector import Detections, Detector, FaceDetection
 from vision.detect.grouping import RobotObservation, group_faces
+from vision.detect.refine import refine_quads
+from vision.detect.verify import verify_quads
 from vision.errors import FidtrackError, UsageError
+from vision.geometry.so3 import exp_so3, log_so3
 from vision.geometry.transforms import T_from_planar, inv_T
 from vision.pose.result import RobotPose
 from vision.pose.robot import STRUCTURE_SOLVERS, solve_robot
@@ -91,6 +95,17 @@ class RoiConfig:
         ... and by at least this many pixels.
     max_area : float
         Boxes covering more than this fraction of the frame: the full frame is searched instead.
+    verify : bool
+        Verify each tracked face at its prediction (refine the predicted corners, read the code cells) and
+        run the decoder only where that fails; False: every tracked robot's box is decoded.
+    min_verify_px_per_cell : float
+        A predicted face whose shortest side has fewer pixels per code cell than this is not verified but
+        decoded (in its robot's box) ...
+    min_decode_px_per_cell : float
+        ... unless it has fewer than this, too few for any decoder: then it is not looked for.
+    face_margin : float
+        A face too small to verify is decoded in a box of its own, grown by this fraction of its larger side
+        on every side (at least ``min_margin_px``).
     """
 
     scan_every: int = 15
@@ -98,12 +113,17 @@ class RoiConfig:
     margin: float = 0.25
     min_margin_px: float = 12.0
     max_area: float = 0.5
+    verify: bool = True
+    min_verify_px_per_cell: float = 2.0
+    min_decode_px_per_cell: float = 0.75
+    face_margin: float = 0.5
 
     def __post_init__(self):
         if self.scan_every < 1 or self.scan_scale < 1 or not self.margin >= 0 or not self.min_margin_px >= 0 \
-                or not 0 < self.max_area <= 1:
+                or not self.face_margin >= 0 or not 0 < self.max_area <= 1 \
+                or not 0 <= self.min_decode_px_per_cell <= self.min_verify_px_per_cell:
             raise UsageError(f"bad ROI settings {self}: scan_every and scan_scale >= 1, margins >= 0, "
-                             "0 < max_area <= 1")
+                             "0 < max_area <= 1, 0 <= min_decode_px_per_cell <= min_verify_px_per_cell")
 
 
 _FACES: dict = {}
@@ -131,12 +151,15 @@ def _gray_inside(image: np.ndarray, boxes) -> np.ndarray | None:
 
 @dataclass
 class _Track:
-    """What the ROI search keeps of one robot: its faces' corners (by marker id) in its last two frames."""
+    """What the ROI search keeps of one robot: its faces' corners (by marker id) and its solved pose
+    ``T_cam_robot`` (None where not solved) in its last two frames."""
 
     t: float
     corners: dict
     t_prev: float | None = None
     corners_prev: dict | None = None
+    T: np.ndarray | None = None
+    T_prev: np.ndarray | None = None
 
 
 @dataclass(eq=False)
@@ -241,8 +264,12 @@ class Pipeline:
         self._scan_next = False
         #: ROI mode: frames searched in ROIs, searched whole, with a reduced-resolution scan, and fall-backs
         #: to the whole frame by reason
-        self.roi_counts = {"roi_frames": 0, "full_frames": 0, "scan_frames": 0, "fallbacks": 0}
+        self.roi_counts = {"roi_frames": 0, "full_frames": 0, "scan_frames": 0, "fallbacks": 0,
+                           "verified_frames": 0, "box_decodes": 0, "face_decodes": 0}
         self.roi_fallbacks: dict[str, int] = {}
+        #: verification mode: robots whose box was decoded because verification could not stand for them,
+        #: by reason
+        self.roi_box_decodes: dict[str, int] = {}
 
     # ---- stages ---------------------------------------------------------
     def detect(self, image: np.ndarray) -> tuple[Detections, list[RobotObservation]]:
@@ -258,8 +285,21 @@ class Pipeline:
     def _tracked(self, rid: int) -> bool:
         return self.robots is None or rid in self.robots
 
-    def _predicted_corners(self, rid: int, tr: _Track, t: float, u) -> list[np.ndarray]:
-        """Where robot ``rid``'s faces will be at ``t``: (4, 2) pixel quads (see the module text)."""
+    def _project_faces(self, rid: int, T_C_B: np.ndarray) -> dict[int, np.ndarray]:
+        """The (4, 2) pixel quads, by marker id, of robot ``rid``'s faces turned towards the camera at the
+        pose ``T_C_B`` (camera <- robot)."""
+        spec = self.registry.spec_of(rid)
+        corners, normals = _faces_of(spec)
+        P = corners @ T_C_B[:3, :3].T + T_C_B[:3, 3]  # (F, 4, 3) in the camera frame
+        n = normals @ T_C_B[:3, :3].T
+        seen = np.all(P[:, :, 2] > 0, axis=1) & (np.einsum("fk,fk->f", n, P.mean(1)) < 0)  # facing the camera
+        if not seen.any():
+            return {}
+        quads = self.camera.project(P[seen].reshape(-1, 3)).reshape(-1, 4, 2)
+        return {spec.marker_id(rid, int(k)): q for k, q in zip(np.flatnonzero(seen), quads)}
+
+    def _predicted_corners(self, rid: int, tr: _Track, t: float, u) -> dict[int, np.ndarray]:
+        """Where robot ``rid``'s faces will be at ``t``: (4, 2) pixel quads by marker id (see the module text)."""
         f = self.filters.get(rid)
         T_prev = self.T_prev.get(rid)
         if f is not None and T_prev is not None and self.camera is not None and rid in self.last_t:
@@ -269,37 +309,36 @@ class Pipeline:
             x_t = propagate(x, u, f.w, dt)
             T_B_C = self.camera.T_B_C
             T_B2_B1 = T_from_planar(*x_t) @ inv_T(T_from_planar(*x)) @ T_B_C @ T_prev
-            T_C_B1 = inv_T(T_B_C) @ T_B2_B1
-            corners, normals = _faces_of(self.registry.spec_of(rid))
-            P = corners @ T_C_B1[:3, :3].T + T_C_B1[:3, 3]  # (F, 4, 3) in the camera frame
-            n = normals @ T_C_B1[:3, :3].T
-            seen = np.all(P[:, :, 2] > 0, axis=1) & (np.einsum("fk,fk->f", n, P.mean(1)) < 0)  # facing the camera
-            if not seen.any():
-                return []
-            return list(self.camera.project(P[seen].reshape(-1, 3)).reshape(-1, 4, 2))
-        if tr.corners_prev and tr.t_prev is not None and tr.t > tr.t_prev:
-            # constant image velocity from the last two frames
-            k = (t - tr.t) / (tr.t - tr.t_prev)
-            return [c + k * (c - tr.corners_prev[m]) for m, c in tr.corners.items() if m in tr.corners_prev]
-        return []
+            return self._project_faces(rid, inv_T(T_B_C) @ T_B2_B1)
+        if tr.t_prev is None or not tr.t > tr.t_prev:  # one frame seen: where it was
+            return self._project_faces(rid, tr.T) if self.camera is not None and tr.T is not None else dict(tr.corners)
+        k = (t - tr.t) / (tr.t - tr.t_prev)
+        if self.camera is not None and tr.T is not None and tr.T_prev is not None:
+            # no filter: the pose's constant velocity in the camera frame over the last two frames (the
+            # rotation's axis-angle and the origin's displacement scaled by k)
+            T = np.eye(4)
+            T[:3, :3] = exp_so3(k * log_so3(tr.T[:3, :3] @ tr.T_prev[:3, :3].T)) @ tr.T[:3, :3]
+            T[:3, 3] = tr.T[:3, 3] + k * (tr.T[:3, 3] - tr.T_prev[:3, 3])
+            return self._project_faces(rid, T)
+        if tr.corners_prev:  # constant image velocity from the last two frames
+            return {m: c + k * (c - tr.corners_prev[m]) for m, c in tr.corners.items() if m in tr.corners_prev}
+        return {}
 
-    def _roi_boxes(self, t: float, u, W: int, H: int) -> tuple[list | None, str | None]:
-        """Merged search boxes around every tracked robot's last and predicted faces, or (None, reason)."""
-        boxes = []
+    def _roi_boxes(self, preds: dict, W: int, H: int) -> tuple[dict | None, str | None]:
+        """The search box of every tracked robot (by robot id) around its last and predicted faces
+        (``preds``: :meth:`_predicted_corners` by robot id), or (None, reason)."""
+        boxes = {}
         cfg = self.roi
         for rid, tr in self._tracks.items():
-            pts = np.concatenate([*tr.corners.values(), *self._predicted_corners(rid, tr, t, u)])
+            pts = np.concatenate([*tr.corners.values(), *preds[rid].values()])
             if not np.all(np.isfinite(pts)):
                 return None, f"robot {rid}: its predicted corners are not finite"
-            lo, hi = pts.min(0), pts.max(0)
-            m = max(cfg.margin * float((hi - lo).max()), cfg.min_margin_px)
-            x0, y0 = max(0, int(lo[0] - m)), max(0, int(lo[1] - m))
-            x1, y1 = min(W, int(hi[0] + m) + 2), min(H, int(hi[1] + m) + 2)
+            x0, y0, x1, y1 = self._box_around(pts, W, H)
             if x1 - x0 < 8 or y1 - y0 < 8:
                 return None, f"robot {rid}: predicted outside the frame"
-            boxes.append((x0, y0, x1, y1))
-        boxes = merge_boxes(boxes)
-        area = sum((b[2] - b[0]) * (b[3] - b[1]) for b in boxes)
+            boxes[rid] = (x0, y0, x1, y1)
+        merged = merge_boxes(boxes.values())
+        area = sum((b[2] - b[0]) * (b[3] - b[1]) for b in merged)
         if area > cfg.max_area * W * H:
             return None, f"the regions cover {area / (W * H):.0%} of the frame (limit {cfg.max_area:.0%})"
         return boxes, None
@@ -309,14 +348,76 @@ class Pipeline:
         key = why.split(": ", 1)[-1] if why.startswith("robot ") else why
         self.roi_fallbacks[key] = self.roi_fallbacks.get(key, 0) + 1
 
+    def _verify_tracked(self, gray: np.ndarray, preds: dict, W: int, H: int) -> tuple[dict, dict, float, float]:
+        """Verification at the prediction (see the module text): ``(verified, decode, t_refine, t_verify)``,
+        ``verified`` the robots whose faces all passed, as {robot id: [FaceDetection]}, ``decode`` the
+        others, {robot id: why its box must be decoded}; the two stages' times (s)."""
+        cfg, fam = self.roi, self.detector.family
+        cells = fam.cells
+        decode, tries, small = {}, [], []
+        for rid, tr in self._tracks.items():
+            p = preds[rid]
+            if any(m not in p for m in tr.corners):
+                decode[rid] = "a face seen in the last frame is predicted turned away"
+                continue
+            Q = np.stack(list(p.values())) if p else np.zeros((0, 4, 2))
+            shortest = np.linalg.norm(Q - Q[:, [1, 2, 3, 0]], axis=2).min(1, initial=np.inf).tolist()
+            inside = np.all((Q >= 1.0) & (Q <= (W - 2.0, H - 2.0)), axis=(1, 2)).tolist()
+            for m, q, short, ins in zip(p, Q, shortest, inside):
+                if not short >= cfg.min_decode_px_per_cell * cells:
+                    continue  # too small for any decoder (or not finite): not looked for
+                if not ins:
+                    decode[rid] = "a face predicted at the frame's edge"
+                    break
+                if short < cfg.min_verify_px_per_cell * cells:
+                    small.append((rid, q))  # decoded in a box of its own
+                    continue
+                tries.append((rid, m, q, m in tr.corners))
+            else:
+                if not any(x[0] == rid for x in tries):
+                    decode[rid] = "no face predicted large enough to verify"
+        tries = [x for x in tries if x[0] not in decode]  # a robot decoded anyway: its faces are not verified
+        t0 = time.perf_counter()
+        Q = np.stack([x[2] for x in tries]) if tries else np.zeros((0, 4, 2))
+        refined = refine_quads(gray, Q, cells=cells)
+        t1 = time.perf_counter()
+        passed, disagree, _ = verify_quads(gray, refined, [x[1] for x in tries], fam.name)
+        faces: dict[int, list] = {}
+        for (rid, m, q, seen), c, ok, bad in zip(tries, refined, passed, disagree):
+            if rid in decode:
+                continue
+            if np.array_equal(c, q):  # refine_quads keeps the input corners where it fails
+                decode[rid] = "the refinement failed on a predicted face"
+                continue
+            if not ok:
+                decode[rid] = ("a face seen in the last frame failed verification" if seen
+                               else "a new face failed verification")
+                continue
+            ref = self.registry.lookup(m)
+            faces.setdefault(rid, []).append(FaceDetection(m, c, 1.0 - int(bad) / cells ** 2, "confidence", int(bad), "verify",
+                                                           ref.robot_id, ref.face_index))
+        verified = {rid: fs for rid, fs in faces.items() if rid not in decode}
+        small_boxes = [self._box_around(q, W, H, cfg.face_margin) for rid, q in small if rid in verified]
+        return verified, decode, small_boxes, t1 - t0, time.perf_counter() - t1
+
+    def _box_around(self, pts: np.ndarray, W: int, H: int, margin: float | None = None) -> tuple[int, int, int, int]:
+        """The box around ``pts`` (N, 2) grown by ``margin`` (default: the config's) of its larger side (at
+        least ``min_margin_px``), clipped to the frame."""
+        lo, hi = pts.min(0), pts.max(0)
+        m = max((self.roi.margin if margin is None else margin) * float((hi - lo).max()), self.roi.min_margin_px)
+        return (max(0, int(lo[0] - m)), max(0, int(lo[1] - m)), min(W, int(hi[0] + m) + 2),
+                min(H, int(hi[1] + m) + 2))
+
     def detect_roi(self, image: np.ndarray, t: float, u) -> tuple[Detections, list[RobotObservation], dict]:
         """The ROI search of one frame (see the module text): detections, grouping and how it was searched."""
         H, W = image.shape[:2]
         self._frames += 1
         cfg = self.roi
-        info = {"mode": "full", "scan": False, "boxes": [], "fallback": None}
+        info = {"mode": "full", "scan": False, "boxes": [], "fallback": None, "verified": [], "box_decode": {}}
         t0 = time.perf_counter()
-        boxes, why = self._roi_boxes(t, u, W, H) if self._tracks else (None, None)
+        preds = {rid: self._predicted_corners(rid, tr, t, u) for rid, tr in self._tracks.items()}
+        robot_boxes, why = self._roi_boxes(preds, W, H) if self._tracks else (None, None)
+        boxes = None if robot_boxes is None else merge_boxes(robot_boxes.values())
         t_roi = time.perf_counter() - t0
         scan = boxes is not None and (self._scan_next or (self._frames - 1) % cfg.scan_every == 0)
         t0 = time.perf_counter()
@@ -326,10 +427,28 @@ class Pipeline:
         if why:
             self._fallback(why)
             info["fallback"] = why
+        t_refine = t_verify = 0.0
+        verified = {}
         if boxes is not None:
             info.update(mode="roi", boxes=[list(b) for b in boxes])
-            det = self.detector.detect(gray, regions=boxes)
-            missing = [rid for rid in self._tracks if not any(f.robot_id == rid for f in det.faces)]
+            verified, decode, small = {}, {rid: None for rid in self._tracks}, []
+            if cfg.verify:
+                verified, decode, small, t_refine, t_verify = self._verify_tracked(gray, preds, W, H)
+                info.update(verified=sorted(verified), box_decode=dict(decode))
+                for reason in decode.values():
+                    self.roi_counts["box_decodes"] += 1
+                    self.roi_box_decodes[reason] = self.roi_box_decodes.get(reason, 0) + 1
+                self.roi_counts["verified_frames"] += not decode
+                self.roi_counts["face_decodes"] += len(small)
+            mine = [f for fs in verified.values() for f in fs]
+            if decode or small:  # the decoder in the boxes of the robots not verified, and of the small faces
+                det = self.detector.detect(gray, regions=merge_boxes([robot_boxes[rid] for rid in decode] + small))
+                have = {f.marker_id for f in mine}
+                det.faces = [f for f in det.faces if f.marker_id not in have] + mine
+            else:
+                det = Detections(mine, W, H, {"convert": 0.0, "decode": 0.0, "refine": 0.0, "reconcile": 0.0})
+            det.faces.sort(key=lambda f: (f.marker_id, float(f.corners[0, 0])))
+            missing = [rid for rid in decode if not any(f.robot_id == rid for f in det.faces)]
             if missing:  # the prediction failed: the whole frame, at full resolution, this frame
                 why = f"robot {missing[0]}: not found in its region of interest"
                 self._fallback(why)
@@ -356,25 +475,42 @@ class Pipeline:
         self.roi_counts["roi_frames" if info["mode"] == "roi" else "full_frames"] += 1
         det.timings["convert"] += t_convert
         det.timings["roi"] = t_roi
+        det.timings["refine"] += t_refine
+        det.timings["verify"] = t_verify
         t0 = time.perf_counter()
-        groups = group_faces(det.faces, self.registry, self.camera)
+        groups = self._group_verified(det.faces, verified if info["mode"] == "roi" else {})
         det.timings["group"] = time.perf_counter() - t0
         return det, groups, info
 
-    def _update_tracks(self, t: float, groups: list[RobotObservation]) -> None:
-        """Keep each found robot's face corners for the next frame's prediction; a tracked robot not found
-        is dropped from the ROI search (lost), and the next frame gets the reduced-resolution scan."""
+    def _group_verified(self, faces: list, verified: dict) -> list[RobotObservation]:
+        """:func:`~vision.detect.grouping.group_faces`, except for a robot whose faces in the frame are all
+        verified ones: its observation is its faces as they are (see the module text)."""
+        pure = {}
+        for rid in verified:
+            mine = [f for f in faces if f.robot_id == rid]
+            spec = self.registry.spec_of(rid)
+            if all(f.backend == "verify" for f in mine) and len(mine) <= math.ceil(spec.sides / 2):
+                pure[rid] = RobotObservation(rid, spec, sorted(mine, key=lambda f: f.face_index))
+        groups = group_faces([f for f in faces if f.robot_id not in pure], self.registry, self.camera)
+        return sorted(groups + list(pure.values()), key=lambda o: o.robot_id)
+
+    def _update_tracks(self, t: float, groups: list[RobotObservation], robots: list[RobotResult]) -> None:
+        """Keep each found robot's face corners and solved pose for the next frame's prediction; a tracked
+        robot not found is dropped from the ROI search (lost), and the next frame gets the reduced-resolution
+        scan."""
         found = {}
         for obs in groups:
             if obs.faces and self._tracked(obs.robot_id):
                 found[obs.robot_id] = {f.marker_id: f.corners for f in obs.faces}
+        poses = {r.robot_id: r.pose.pose.T_cam_obj for r in robots if r.pose is not None}
         for rid in list(self._tracks):
             if rid not in found:
                 del self._tracks[rid]
                 self._scan_next = True
         for rid, corners in found.items():
             old = self._tracks.get(rid)
-            self._tracks[rid] = _Track(t, corners, old.t if old else None, old.corners if old else None)
+            self._tracks[rid] = _Track(t, corners, old.t if old else None, old.corners if old else None,
+                                       poses.get(rid), old.T if old else None)
 
     def solve(self, obs: RobotObservation, solver: str | None = None, T_prev=None) -> RobotResult:
         """Solve one grouped robot; a failure is a result with ``error`` set, never an exception."""
@@ -479,5 +615,5 @@ class Pipeline:
                 self.filter_step(res, t, u)
             timings["filter"] = time.perf_counter() - t0
         if self.roi is not None:
-            self._update_tracks(t, groups)
+            self._update_tracks(t, groups, robots)
         return FrameResult(t, det, robots, timings, roi)

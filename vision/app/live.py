@@ -58,7 +58,7 @@ def _u_at(odo, t: float) -> tuple[float, float]:
 
 
 #: the per-stage timings of a ``live`` line (ms), from the pipeline's finer ones (s)
-STAGES = {"detect": ("convert", "roi", "decode", "reconcile"), "refine": ("refine",), "group": ("group",),
+STAGES = {"detect": ("convert", "roi", "decode", "verify", "reconcile"), "refine": ("refine",), "group": ("group",),
           "pose": ("pose",), "filter": ("filter",)}
 
 
