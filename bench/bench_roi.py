@@ -7,8 +7,11 @@ scheduler's pause on a loaded machine falls on one repeat, not on one detector. 
 * **rendered envelope** (noise sigma 2, blur 0.5 px; ``bench/bench_detect.py``'s frames): full frame only
   (independent frames);
 * **standard tracking run** (``fidtrack track --measurements render``'s scenario and camera look, 20 s at
-  30 Hz) at 640x480 and 1280x960: the full-frame and the ROI pipeline with the DUKF and the follower's
-  inputs, as ``fidtrack live`` runs them, against the peers on the same frames;
+  30 Hz) at 640x480 and 1280x960: the full-frame pipeline and the ROI pipeline in both its modes (``box
+  decode``: every tracked robot's box decoded, ``RoiConfig(verify=False)``; ``verify``: tracked faces
+  verified at their prediction, the default) with the DUKF and the follower's inputs, as ``fidtrack live``
+  runs them, against the peers on the same frames; each ROI mode's faces also against the full frame's
+  (ids missed and extra, corner differences); the acceptance targets of the ROI are computed on ``verify``;
 * **the demo's sequence** (its 5 s ``standard`` run: the first 151 frames of the run above, through the
   demo's pipeline: no filter, the leader only);
 * **real Duckietown photos** (../shared/data/real; AprilTag 3's reference corners): full frame only.
@@ -136,7 +139,7 @@ class Peer:
 class Ours:
     """fidtrack's pipeline (stateful: one per repeat); ms = detection + refinement + grouping."""
 
-    DETECT = ("convert", "roi", "decode", "refine", "reconcile", "group")
+    DETECT = ("convert", "roi", "decode", "verify", "refine", "reconcile", "group")
 
     def __init__(self, name, make):
         self.name, self.make = name, make
@@ -255,6 +258,19 @@ class OursWithFilter(Ours):
         return got, dt, res
 
 
+def against_full(full, got) -> dict:
+    """Faces of one ROI mode against the full-frame pipeline's, frame by frame: ids missed and extra, and the
+    largest corner difference per face common to both (median, p99, max; px)."""
+    missed = sum(len(set(a) - set(b)) for a, b in zip(full, got))
+    extra = sum(len(set(b) - set(a)) for a, b in zip(full, got))
+    d = [float(np.abs(a[m] - b[m]).max()) for a, b in zip(full, got) for m in a if m in b]
+    return {"missed": missed, "extra": extra, "median": float(np.median(d)), "p99": float(np.percentile(d, 99)),
+            "max": float(np.max(d))}
+
+
+BOX, VER = "fidtrack ROI (box decode)", "fidtrack ROI (verify)"
+
+
 def verdict(ok: bool) -> str:
     return "met" if ok else "NOT MET"
 
@@ -268,7 +284,7 @@ def main() -> None:
     from vision.detect import refine as R
     from vision.detect.backends import HybridBackend
     from vision.detect.detector import Detector
-    from vision.pipeline import Pipeline
+    from vision.pipeline import Pipeline, RoiConfig
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", type=Path, default=None, help="keep / reuse the rendered runs here (pickles)")
@@ -320,33 +336,41 @@ def main() -> None:
             fr["all_ids"] = set(spec.marker_ids(0))  # the leader's faces seen at grazing angles are no wrong id
         cam = CameraModel.default().resized(W, H)
         ours = [OursWithFilter("fidtrack full frame", lambda cam=cam: Pipeline(reg, cam, filter_name="dukf")),
-                OursWithFilter("fidtrack ROI", lambda cam=cam: Pipeline(reg, cam, filter_name="dukf", roi=True))]
+                OursWithFilter(BOX, lambda cam=cam: Pipeline(reg, cam, filter_name="dukf", roi=RoiConfig(verify=False))),
+                OursWithFilter(VER, lambda cam=cam: Pipeline(reg, cam, filter_name="dukf", roi=True))]
         out = run_set(frames, ours + peers(), a.repeats)
         rows = table(f"standard tracking run {W}x{H}", frames, out, [m.name for m in ours + peers()])
-        f, r = rows["fidtrack full frame"], rows["fidtrack ROI"]
+        f, r = rows["fidtrack full frame"], rows[VER]
         cvb, at = rows["OpenCV ArucoDetector (bare)"], rows["AprilTag 3 default (quad_decimate 2)"]
-        rm = {k: filter_rmse(frames, out["results"][f"fidtrack {k}"]) for k in ("full frame", "ROI")}
-        ratio = rm["ROI"] / rm["full frame"]
-        pipe = out["results"]["fidtrack ROI"]
-        roi_modes = [x.roi["mode"] for x in pipe]
-        print(f"DUKF RMSE after {SKIP_S:g} s (e mm, alpha deg, theta deg): full frame "
-              f"{1000 * rm['full frame'][0]:.3f}, {np.degrees(rm['full frame'][1]):.4f}, "
-              f"{np.degrees(rm['full frame'][2]):.3f}; ROI {1000 * rm['ROI'][0]:.3f}, {np.degrees(rm['ROI'][1]):.4f}, "
-              f"{np.degrees(rm['ROI'][2]):.3f}; ROI / full {np.round(ratio, 4).tolist()}")
-        print(f"ROI: {roi_modes.count('roi')} frames in ROIs, {roi_modes.count('full')} whole, "
-              f"{sum(x.roi['scan'] for x in pipe)} scans, {sum(bool(x.roi['fallback']) for x in pipe)} fall-backs")
+        rm = {k: filter_rmse(frames, out["results"][k]) for k in ("fidtrack full frame", BOX, VER)}
+        ratio = rm[VER] / rm["fidtrack full frame"]
+        print(f"DUKF RMSE after {SKIP_S:g} s (e mm, alpha deg, theta deg) and its ratio to the full frame's:")
+        for k, v in rm.items():
+            print(f"  {k:40s} {1000 * v[0]:.3f}, {np.degrees(v[1]):.4f}, {np.degrees(v[2]):.3f}; "
+                  f"{np.round(v / rm['fidtrack full frame'], 4).tolist()}")
+        for k in (BOX, VER):
+            res = out["results"][k]
+            modes = [x.roi["mode"] for x in res]
+            vs = against_full(out["got"]["fidtrack full frame"], out["got"][k])
+            print(f"{k}: {modes.count('roi')} frames in ROIs, {modes.count('full')} whole, "
+                  f"{sum(x.roi['scan'] for x in res)} scans, {sum(bool(x.roi['fallback']) for x in res)} whole-frame "
+                  f"fall-backs; recall / full frame's {rows[k]['recall'] / f['recall']:.4f}; against the full "
+                  f"frame's faces: {vs['missed']} missed, {vs['extra']} extra, corners median {vs['median']:.1e} px, "
+                  f"p99 {vs['p99']:.3f} px, largest {vs['max']:.3f} px")
+        p = ours[2].pipe  # the last repeat's
+        print(f"{VER}: counts {p.roi_counts}; box decodes by reason {p.roi_box_decodes}")
         if W == 640:
-            targets += [("ROI 640x480: detection + refine + grouping / bare OpenCV", r["ms"] / cvb["ms"], "<= 1.0",
-                         r["ms"] / cvb["ms"] <= 1.0),
-                        ("ROI 640x480: recall / full frame's", r["recall"] / f["recall"], ">= 0.999",
+            targets += [("ROI (verify) 640x480: detection + refine + grouping / bare OpenCV", r["ms"] / cvb["ms"],
+                         "<= 1.0", r["ms"] / cvb["ms"] <= 1.0),
+                        ("ROI (verify) 640x480: recall / full frame's", r["recall"] / f["recall"], ">= 0.999",
                          r["recall"] / f["recall"] >= 0.999),
-                        ("ROI 640x480: wrong ids", r["wrong"], "= 0", r["wrong"] == 0),
-                        ("ROI 640x480: DUKF RMSE / full frame's (worst of e, alpha, theta)", float(np.max(ratio)),
-                         "<= 1.05", float(np.max(ratio)) <= 1.05)]
-            # the whole per-frame loop in ROI mode (best of the repeats per frame), the image decode apart
+                        ("ROI (verify) 640x480: wrong ids", r["wrong"], "= 0", r["wrong"] == 0),
+                        ("ROI (verify) 640x480: DUKF RMSE / full frame's (worst of e, alpha, theta)",
+                         float(np.max(ratio)), "<= 1.05", float(np.max(ratio)) <= 1.05)]
+            # the whole per-frame loop in ROI (verify) mode (best of the repeats per frame), the image decode apart
             best_loop = np.full(len(frames), np.inf)
             for _ in range(a.repeats):
-                m = ours[1]
+                m = ours[2]
                 m.reset()
                 for i, fr in enumerate(frames):
                     best_loop[i] = min(best_loop[i], m.step(fr)[2].loop_s)
@@ -357,23 +381,24 @@ def main() -> None:
             dec = 1000 * (time.perf_counter() - t0) / len(pngs)
             fps = 1000 / (1000 * float(np.mean(best_loop)))
             loop = {"fps": fps, "ms": 1000 * float(np.mean(best_loop)), "decode_ms": dec}
-            print(f"whole per-frame loop in ROI mode (detect, refine, group, pose, filter): {loop['ms']:.3f} ms, "
-                  f"{fps:.0f} frames/s; image decode (PNG, apart): {dec:.3f} ms/frame")
-            targets.append(("ROI 640x480: whole per-frame loop (frames/s, decode excluded)", fps, ">= 300",
+            print(f"whole per-frame loop in ROI (verify) mode (detect, refine, group, pose, filter): {loop['ms']:.3f} "
+                  f"ms, {fps:.0f} frames/s; image decode (PNG, apart): {dec:.3f} ms/frame")
+            targets.append(("ROI (verify) 640x480: whole per-frame loop (frames/s, decode excluded)", fps, ">= 300",
                             fps >= 300))
             demo = frames[:151]
         else:
-            label = f"ROI 1280x960 ({len(frames)} frames): detection + refine + grouping / AprilTag 3 default"
+            label = f"ROI (verify) 1280x960 ({len(frames)} frames): detection + refine + grouping / AprilTag 3 default"
             targets.append((label, r["ms"] / at["ms"], "<= 0.15", r["ms"] / at["ms"] <= 0.15))
 
     # ---- the demo's sequence: the demo's pipeline (no filter, the leader only), both modes ----
     cam = CameraModel.default()
     ours = [Ours("fidtrack full frame", lambda: Pipeline(reg, cam, robots={0})),
-            Ours("fidtrack ROI", lambda: Pipeline(reg, cam, robots={0}, roi=True))]
+            Ours(BOX, lambda: Pipeline(reg, cam, robots={0}, roi=RoiConfig(verify=False))),
+            Ours(VER, lambda: Pipeline(reg, cam, robots={0}, roi=True))]
     out = run_set(demo, ours, a.repeats)
     rows = table("the demo's sequence (standard, 5 s)", demo, out, [m.name for m in ours])
-    targets.append(("demo's sequence: ROI ms/frame / full frame's", rows["fidtrack ROI"]["ms"] /
-                    rows["fidtrack full frame"]["ms"], "< 1", rows["fidtrack ROI"]["ms"] < rows["fidtrack full frame"]["ms"]))
+    targets.append(("demo's sequence: ROI (verify) ms/frame / full frame's", rows[VER]["ms"] /
+                    rows["fidtrack full frame"]["ms"], "< 1", rows[VER]["ms"] < rows["fidtrack full frame"]["ms"]))
 
     # ---- real photos: full frame ----
     if REAL.is_dir():

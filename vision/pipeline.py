@@ -32,20 +32,62 @@ Each reset is written on the robot's result (``events``) with its reason and cou
 rendered source and the demo, off with ``--no-roi``; off by default here, so ``eval`` and ``detect`` search
 every frame whole). A robot found in the previous frame is *tracked*: its faces are predicted at the new
 frame's time, from its filter's motion where it has a filter and a pose (the relative state propagated over
-dt with the follower's ``u`` and the filter's (v1, w1), applied to the last ``T_cam_robot``; every face
-turned towards the camera projected, so a face coming into view is inside the box too), else from the
-faces' image velocity over the last two frames. The box around the last and the predicted corners, grown by
-``margin`` of its size (at least ``min_margin_px``), overlapping boxes merged, is decoded at full
-resolution; the corners are refined on the full image, so a face found in a box has the corners the
-whole-frame search gives it (``tests/test_roi.py``: the same ids, corners within 0.005 px). Every
-``scan_every`` frames, and on the frame after a tracked robot was lost, the whole frame is also decoded at
-``1 / scan_scale`` resolution (refined at full resolution) for robots not tracked yet. With no robot
-tracked (the first frame, an empty view) the whole frame is searched at full resolution.
+dt with the follower's ``u`` and the filter's (v1, w1), applied to the last ``T_cam_robot``); without a
+filter, from its pose's constant velocity in the camera frame over its last two frames (rotation vector and
+origin displacement scaled by the time ratio; one frame seen: the last pose); without a camera, from the
+faces' image velocity. Every face turned towards the camera is projected, so a face coming into view is
+predicted too. The *box* of a robot is the box around its last and predicted corners, grown by ``margin``
+of its size (at least ``min_margin_px``), overlapping boxes merged.
+
+*Verification at the prediction* (``RoiConfig.verify``, the default). Each predicted face is, by its
+shortest side in pixels per code cell (``cells`` = bits + 2 across):
+
+* under ``min_decode_px_per_cell`` (0.75): too small for any decoder; not looked for;
+* under ``min_verify_px_per_cell`` (2): too small to read reliably; decoded in a box of its own (the
+  face's box grown by ``face_margin`` of its larger side), which is not a failure of the prediction;
+* otherwise its predicted corners are refined directly on the full image (the edge-line fit,
+  :func:`vision.detect.refine.refine_quads`, every face of every robot in one call) and its id *verified*:
+  the code cells read through the homography of the refined quad and compared with the code the marker
+  carries, border included (:mod:`vision.detect.verify`: contrast between the expected white and black
+  cells >= 30 grey levels and at most 1 of the 64 cells on the wrong side of their midpoint; any other
+  code of the family differs in >= 11 cells). A verified face is a :class:`FaceDetection` like the
+  decoder's (``backend = "verify"``, ``quality`` the fraction of agreeing cells as a confidence in [0, 1],
+  ``hamming`` the disagreeing cells, robot and face from the registry); no decoder runs for it.
+
+*Policy, per tracked robot*: if every face it showed in the previous frame is verified (and every face newly
+predicted into view large enough is verified too), the decoder is not run in its box, and its verified
+faces are its observation as they are: grouping's single-face pose check is not run for them (each sits
+where the robot's one predicted pose puts it, refined from there by less than a quarter of its shortest
+side, and carries its code: a stronger agreement than the check's 25 degrees). Its box is decoded as
+without verification (and from there the whole-frame fall-back below applies) when
+
+* a face it showed in the previous frame is predicted turned away: ``a face seen in the last frame is
+  predicted turned away``;
+* a face large enough to be decoded is predicted within a pixel of the frame's edge: ``a face predicted at
+  the frame's edge``;
+* no face of it is predicted large enough to verify: ``no face predicted large enough to verify``;
+* the refinement fails on a predicted face (too few edge points: nothing there): ``the refinement failed
+  on a predicted face``;
+* a face it showed fails verification: ``a face seen in the last frame failed verification``; a new face
+  predicted into view large enough to verify fails: ``a new face failed verification``.
+
+Each is counted (:attr:`Pipeline.roi_counts` ``["box_decodes"]``) with its reason
+(:attr:`Pipeline.roi_box_decodes`) and written on the frame (``FrameResult.roi["box_decode"]``, robot id ->
+reason; ``FrameResult.roi["verified"]``: the robots verified); ``roi_counts["verified_frames"]`` counts the
+frames in which every tracked robot was verified, ``roi_counts["face_decodes"]`` the faces decoded in
+their own box. With ``verify=False`` every tracked robot's box is decoded at full resolution and the
+corners refined on the full image, so a face found in a box has the corners the whole-frame search gives
+it (``tests/test_roi.py``: the same ids, corners within 0.005 px; verified faces: the same ids, corners
+within 0.2 px, median 1e-4 px).
+
+Every ``scan_every`` frames, and on the frame after a tracked robot was lost, the whole frame is also
+decoded at ``1 / scan_scale`` resolution (refined at full resolution) for robots not tracked yet. With no
+robot tracked (the first frame, an empty view) the whole frame is searched at full resolution.
 
 *Fall-back*: the whole frame is searched at full resolution, the same frame, when the prediction fails:
 
-* a tracked robot has no face in its box (it jumped, or the prediction was wrong): reason ``not found in
-  its region of interest``;
+* a tracked robot whose box was decoded has no face in it (it jumped, or the prediction was wrong):
+  reason ``not found in its region of interest``;
 * the boxes cover more than ``max_area`` of the frame, a prediction is not finite or falls outside the
   frame: reason as written.
 
@@ -195,7 +237,7 @@ class FrameResult:
     """What :meth:`Pipeline.process` returns for one frame: the detections, each robot's result (the robots
     seen, then the robots only predicted by their filters, with ``observation=None``), timings (s) and, in
     ROI mode, how the frame was searched: ``roi = {"mode": "roi" | "full", "scan": bool, "boxes": [...],
-    "fallback": reason or None}``."""
+    "fallback": reason or None, "verified": [robot ids], "box_decode": {robot id: reason}}``."""
 
     t: float
     detections: Detections

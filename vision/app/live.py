@@ -152,7 +152,8 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
             rec = {"frame": fr.index, "t": fr.t, "name": fr.name, "ok": True,
                    "timings_ms": stage_timings_ms(res.timings, t_read), "robots": []}
             if res.roi is not None:
-                rec["roi"] = {k: res.roi[k] for k in ("mode", "scan", "fallback")}
+                rec["roi"] = {k: res.roi[k] for k in ("mode", "scan", "fallback", "verified")}
+                rec["roi"]["box_decode"] = {str(k): v for k, v in res.roi["box_decode"].items()}
             for r in res.robots:
                 f = pipe.filters.get(r.robot_id)
                 R = r.R
@@ -195,7 +196,8 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
         source.close()
     dt = time.perf_counter() - t_start
     resets = {k[len("reset_"):]: v for k, v in pipe.counts.items() if k.startswith("reset_")}
-    roi_summary = None if pipe.roi is None else {**pipe.roi_counts, "fallback_reasons": dict(pipe.roi_fallbacks)}
+    roi_summary = None if pipe.roi is None else {**pipe.roi_counts, "fallback_reasons": dict(pipe.roi_fallbacks),
+                                                 "box_decode_reasons": dict(pipe.roi_box_decodes)}
     return {"frames": n, "frames_with_robot": seen, "unreadable_frames": unreadable, "fps": n / dt if dt > 0 else 0.0,
             "failed_solves": pipe.counts["failed_solves"], "gated": pipe.counts["gated"],
             "relocked": pipe.counts["relocked"], "refused_measurements": pipe.counts["refused_measurements"],

@@ -68,7 +68,9 @@ class RenderedMeasurements:
         p = self.pipeline
         roi = ("" if p.roi is None else
                f"; regions of interest: {p.roi_counts['roi_frames']} frames in ROIs, {p.roi_counts['full_frames']} "
-               f"whole, {p.roi_counts['fallbacks']} fall-backs"
+               f"whole, {p.roi_counts['verified_frames']} verified, {p.roi_counts['box_decodes']} box decodes"
+               + "".join(f" ({n} x {k})" for k, n in sorted(p.roi_box_decodes.items()))
+               + f", {p.roi_counts['fallbacks']} fall-backs"
                + "".join(f", {n} x {k}" for k, n in sorted(p.roi_fallbacks.items())))
         return (f"leader found in {self.found} of {self.frames} frames" + (f" (no measurement: {why})" if why else "")
                 + roi)
