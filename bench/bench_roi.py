@@ -271,6 +271,30 @@ def against_full(full, got) -> dict:
 BOX, VER = "fidtrack ROI (box decode)", "fidtrack ROI (verify)"
 
 
+def stage_breakdown(name: str, results) -> None:
+    """Mean ms per detection stage (the pipeline's own timings, first repeat) by kind of frame: every tracked
+    robot verified and no decoder run; verified, with faces too small to verify decoded in their own box;
+    a robot's box decoded; the half-resolution scan; searched whole."""
+    kinds: dict = {}
+    for r in results:
+        if r.roi["mode"] == "full":
+            k = "searched whole"
+        elif r.roi["scan"]:
+            k = "scan"
+        elif r.roi["box_decode"]:
+            k = "a robot's box decoded"
+        elif r.timings.get("decode", 0.0) > 0:
+            k = "verified + small faces decoded"
+        else:
+            k = "verified, no decoder"
+        kinds.setdefault(k, []).append(r.timings)
+    print(f"{name}: mean ms per stage by kind of frame (first repeat)")
+    for k, ts in kinds.items():
+        parts = {s: 1000 * float(np.mean([t.get(s, 0.0) for t in ts])) for s in Ours.DETECT}
+        print(f"  {k:32s} {len(ts):4d} frames: " + ", ".join(f"{s} {v:.3f}" for s, v in parts.items())
+              + f"; sum {sum(parts.values()):.3f}")
+
+
 def verdict(ok: bool) -> str:
     return "met" if ok else "NOT MET"
 
@@ -359,6 +383,7 @@ def main() -> None:
                   f"p99 {vs['p99']:.3f} px, largest {vs['max']:.3f} px")
         p = ours[2].pipe  # the last repeat's
         print(f"{VER}: counts {p.roi_counts}; box decodes by reason {p.roi_box_decodes}")
+        stage_breakdown(VER, out["results"][VER])
         if W == 640:
             targets += [("ROI (verify) 640x480: detection + refine + grouping / bare OpenCV", r["ms"] / cvb["ms"],
                          "<= 1.0", r["ms"] / cvb["ms"] <= 1.0),

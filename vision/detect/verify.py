@@ -7,8 +7,8 @@ id carries? No quad search, no decoding against the whole dictionary: one known 
 
 **Reading.** The quad's corners (TL, TR, BR, BL, the outer corners of the black border) are the images of
 the code square's corners ``(0, 0), (c, 0), (c, c), (0, c)`` in cell units (``c = bits + 2`` cells across,
-border included); the homography through them (Hartley & Zisserman, *Multiple View Geometry*, 2nd ed.,
-sec. 4.1, the 4-point DLT, here ``cv2.getPerspectiveTransform``) maps each cell's 2 x 2 sample points at
+border included); the homography through them (in closed form, :func:`square_to_quads`) maps each cell's
+2 x 2 sample points at
 ``(j + 0.5 +- 0.25, i + 0.5 +- 0.25)`` into the image, where they are read bilinearly (OpenCV pixel
 centres); a cell's value is the mean of its four samples (the middle half of the cell, clear of the blur
 across its edges).
@@ -150,8 +150,9 @@ def verify_cells(values: np.ndarray, expected: np.ndarray, min_contrast: float =
 
 def verify_quads(gray: np.ndarray, quads, marker_ids, family: str, min_contrast: float = MIN_CONTRAST,
                  max_disagree: int = MAX_DISAGREE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`read_cells` and :func:`verify_cells` in one compiled pass (numba; the same arithmetic, ~2 us a
-    quad against ~60 us of numpy call overhead): is the code of ``marker_ids[k]`` inside ``quads[k]``?
+    """:func:`read_cells` and :func:`verify_cells` in one compiled pass (numba; the same arithmetic without
+    their per-call numpy overhead, which is most of their cost on a few quads): is the code of
+    ``marker_ids[k]`` inside ``quads[k]``?
 
     Parameters
     ----------
