@@ -242,6 +242,10 @@ def test_bad_roi_settings_are_refused():
 
     with pytest.raises(UsageError, match="bad ROI settings"):
         RoiConfig(scan_every=0)
+    with pytest.raises(UsageError, match="min_decode_px_per_cell <= min_verify_px_per_cell"):
+        RoiConfig(min_verify_px_per_cell=0.5, min_decode_px_per_cell=1.0)
+    with pytest.raises(UsageError, match="margins >= 0"):
+        RoiConfig(face_margin=-1)
 
 
 @pytest.mark.parametrize("no_roi", [False, True])

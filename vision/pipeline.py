@@ -181,14 +181,19 @@ def _faces_of(spec) -> tuple[np.ndarray, np.ndarray]:
 def _gray_inside(image: np.ndarray, boxes) -> np.ndarray | None:
     """The grey image converted only inside ``boxes`` (zero elsewhere), for a BGR uint8 frame; None for any
     other kind of image (converted whole). The ROI search and the refinement read only inside the boxes."""
-    import cv2
-
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         return None
     gray = np.zeros(image.shape[:2], np.uint8)
+    _convert_more(gray, image, boxes)
+    return gray
+
+
+def _convert_more(gray: np.ndarray, image: np.ndarray, boxes) -> None:
+    """Convert ``image`` into ``gray`` (from :func:`_gray_inside`) inside more ``boxes`` too, in place."""
+    import cv2
+
     for x0, y0, x1, y1 in boxes:
         gray[y0:y1, x0:x1] = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
-    return gray
 
 
 @dataclass
@@ -483,6 +488,10 @@ class Pipeline:
                 self.roi_counts["verified_frames"] += not decode
                 self.roi_counts["face_decodes"] += len(small)
             mine = [f for fs in verified.values() for f in fs]
+            if small and part is not None:  # a face's box may reach past its robot's
+                t0 = time.perf_counter()
+                _convert_more(gray, image, small)
+                t_convert += time.perf_counter() - t0
             if decode or small:  # the decoder in the boxes of the robots not verified, and of the small faces
                 det = self.detector.detect(gray, regions=merge_boxes([robot_boxes[rid] for rid in decode] + small))
                 have = {f.marker_id for f in mine}
