@@ -395,10 +395,11 @@ class Pipeline:
         key = why.split(": ", 1)[-1] if why.startswith("robot ") else why
         self.roi_fallbacks[key] = self.roi_fallbacks.get(key, 0) + 1
 
-    def _verify_tracked(self, gray: np.ndarray, preds: dict, W: int, H: int) -> tuple[dict, dict, float, float]:
-        """Verification at the prediction (see the module text): ``(verified, decode, t_refine, t_verify)``,
-        ``verified`` the robots whose faces all passed, as {robot id: [FaceDetection]}, ``decode`` the
-        others, {robot id: why its box must be decoded}; the two stages' times (s)."""
+    def _verify_tracked(self, gray: np.ndarray, preds: dict, W: int, H: int) -> tuple[dict, dict, list, float, float]:
+        """Verification at the prediction (see the module text): ``(verified, decode, small, t_refine,
+        t_verify)``: ``verified`` the robots whose faces all passed, as {robot id: [FaceDetection]};
+        ``decode`` the others, {robot id: why its box must be decoded}; ``small`` the boxes (x0, y0, x1, y1)
+        of the verified robots' faces too small to verify, to decode; the two stages' times (s)."""
         cfg, fam = self.roi, self.detector.family
         cells = fam.cells
         decode, tries, small = {}, [], []
