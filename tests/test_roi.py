@@ -17,7 +17,7 @@ from vision.track.kinematics import relative_state
 from vision.track.scenarios import load_scenario
 from vision.track.simulate import formation_step
 
-VERIFY_TOL = 0.2  # px, the verified faces' corners against the whole-frame search's (measured 0.073 at most)
+VERIFY_TOL = 0.3  # px, the verified faces' corners against the whole-frame search's (measured 0.133 at most)
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +71,8 @@ def test_roi_finds_the_same_faces_as_the_whole_frame(sequence, spec, filter_name
 @pytest.mark.parametrize("filter_name", [None, "dukf"])
 def test_verified_faces_are_the_whole_frames_faces(sequence, spec, filter_name):
     """Verification at the prediction (the default): the same ids as the whole-frame search in every frame,
-    the verified faces' corners within VERIFY_TOL px of its (measured: median 1.4e-4 px, largest 0.073 px
-    with and without a filter, on a 17 px wide foreshortened face: refined from the prediction instead of
+    the verified faces' corners within VERIFY_TOL px of its (measured: median 8e-4 px, largest 0.133 px
+    with and without a filter (first-moment edges; 1.4e-4 / 0.073 px with half-level crossings), on a 17 px wide foreshortened face: refined from the prediction instead of
     the decoder's quad, the refinement stops within its 0.02 px settling step of its fixed point, and on a
     narrow face the fixed point depends on the start), and the decoder run in no tracked robot's box on
     this sequence: every frame after the first verified (faces under 2 px a cell decoded in their own box)."""
@@ -90,7 +90,7 @@ def test_verified_faces_are_the_whole_frames_faces(sequence, spec, filter_name):
           f"{max(verified):.4f} px, median {np.median(verified):.1e}")
     assert len(verified) >= 0.8 * sum(len(a) for a in full[1:])  # most faces are verified (measured 0.89)
     assert max(verified) <= VERIFY_TOL, max(verified)
-    assert np.median(verified) <= 5e-4  # measured 1.4e-4 px
+    assert np.median(verified) <= 2e-3  # measured 8e-4 px
     c = pipe.roi_counts
     assert c["verified_frames"] == len(frames) - 1 and c["box_decodes"] == 0 and c["fallbacks"] == 0
     assert c["roi_frames"] == len(frames) - 1 and c["scan_frames"] == (len(frames) - 1) // 15
