@@ -82,9 +82,14 @@ def tracking_frames(width: int, height: int, cache: Path | None, duration: float
     return out
 
 
-def envelope_frames(n: int = 144) -> list[dict]:
+def envelope_frames(n: int = 144, cache: Path | None = None) -> list[dict]:
+    """``bench/bench_detect.py``'s envelope frames (noise sigma 2, blur 0.5 px): grey image, the scene's ids and
+    the visible faces' true corners; kept in / reused from ``cache`` when given."""
     import cv2
 
+    name = f"envelope_{n}.pkl"
+    if cache is not None and (cache / name).exists():
+        return pickle.loads((cache / name).read_bytes())
     from markers.structure import load_structure
     from render.effects import Effects, apply_effects
     from render.renderer import SceneRenderer
@@ -101,6 +106,9 @@ def envelope_frames(n: int = 144) -> list[dict]:
                                                                                   fr.truth["markers"]},
                         "markers": {m["marker_id"]: np.asarray(m["corners"]) for m in fr.truth["markers"]
                                     if m["visible"]}})
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / name).write_bytes(pickle.dumps(out))
     return out
 
 
@@ -286,11 +294,14 @@ def main() -> None:
         return Ours("fidtrack full frame", lambda: Pipeline(reg, cam, **kw))
 
     # ---- rendered envelope: full frame ----
-    env = envelope_frames(a.envelope)
+    env = envelope_frames(a.envelope, a.cache)
     cam = CameraModel.default()
     ms_env = [full(cam, warm_start=False)] + peers()
     out = run_set(env, ms_env, a.repeats)
     rows = table("rendered envelope", env, out, [m.name for m in ms_env])
+    st = {k: 1000 * float(np.mean([r.timings.get(k, 0.0) for r in out["results"]["fidtrack full frame"]]))
+          for k in ("convert", "decode", "refine", "reconcile", "group")}
+    print("fidtrack full frame by stage (ms/frame, first repeat): " + ", ".join(f"{k} {v:.3f}" for k, v in st.items()))
     f, at = rows["fidtrack full frame"], rows["AprilTag 3 default (quad_decimate 2)"]
     targets += [("full frame, envelope: detection + refine + grouping / AprilTag 3 default", f["ms"] / at["ms"],
                  "<= 0.35", f["ms"] / at["ms"] <= 0.35),
@@ -382,20 +393,26 @@ def main() -> None:
                                                                  detector=Detector(family="tag36h11")))] + peers()
         out = run_set(real, ms_real, a.repeats)
         table("real Duckietown photos (corner error against AprilTag 3's)", real, out, [m.name for m in ms_real])
-        sets = {"envelope": [x["gray"] for x in env], "real": [x["gray"] for x in real]}
     else:
-        sets = {"envelope": [x["gray"] for x in env]}
-    # the hybrid's retry rule: the markers found with and without it
+        real = []
+    sets = {"envelope": [x["gray"] for x in env], "standard 640x480 (the demo's 151)": [x["gray"] for x in demo],
+            f"standard 1280x960 ({len(frames)})": [x["gray"] for x in frames], "real": [x["gray"] for x in real]}
+    # the hybrid's two rules: the markers found with and without each (retry rule; OpenCV's 23 px window)
     from markers.families import get_family
 
     fam = get_family("tag36h11")
     h_rule, h_all = HybridBackend(fam), HybridBackend(fam)
     h_all.RETRY_BELOW_PX_PER_CELL = np.inf
+    h_win3 = HybridBackend(fam, opencv={"adaptiveThreshWinSizeMax": 23})
     for name, imgs in sets.items():
+        if not imgs:
+            continue
         a1 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_rule.detect(g)}
         a2 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_all.detect(g)}
-        print(f"hybrid retry rule on the {name} frames: {len(a1)} markers with it, {len(a2)} retrying every "
-              f"candidate, {len(a2 - a1)} lost")
+        a3 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_win3.detect(g)}
+        print(f"hybrid on the {name} frames: {len(a1)} markers; retrying every candidate {len(a2)}, "
+              f"{len(a2 - a1)} lost by the retry rule; OpenCV's three threshold windows (3, 13, 23 px) {len(a3)}, "
+              f"{len(a3 - a1)} lost by the two (3, 13)")
 
     print("\nAcceptance (issue 17):")
     for label, value, target, ok in targets:

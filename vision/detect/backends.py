@@ -19,6 +19,7 @@ and nowhere else.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
@@ -172,20 +173,23 @@ def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker], min_si
     """Crop boxes around rejected candidates (40 % margin), merged, skipping decoded markers' insides,
     candidates with a side under ``min_side`` px (too small to hold a decodable code) and big, near-frontal
     candidates (shortest side ``max_short_side`` px or more and longest side at most ``max_aspect`` times
-    the shortest), where OpenCV would have read a code."""
+    the shortest), where OpenCV would have read a code. ``rejected``: (4, 2) corner arrays, pixels."""
+    if not rejected:
+        return []
     H, W = shape[:2]
-    centres = [m.corners.mean(0) for m in found]
-    spans = [np.ptp(m.corners, axis=0).max() for m in found]
+    q = np.asarray(rejected, np.float64).reshape(-1, 4, 2)
+    sides = np.linalg.norm(q - np.roll(q, -1, axis=1), axis=2)
+    short, long_ = sides.min(1), sides.max(1)
+    keep = (short >= min_side) & ~((short >= max_short_side) & (long_ <= max_aspect * short))
+    c = q.mean(1)
+    if found and keep.any():
+        fc = np.stack([m.corners for m in found])
+        span = np.ptp(fc, axis=1).max(1)
+        d = np.linalg.norm(c[:, None, :] - fc.mean(1)[None], axis=2)
+        keep &= ~(d < 0.5 * span[None]).any(1)  # the inner square of a marker already decoded
     boxes = []
-    for q in rejected:
-        sides = np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)
-        short = sides.min()
-        if short < min_side or (short >= max_short_side and sides.max() <= max_aspect * short):
-            continue
-        c = q.mean(0)
-        if any(np.linalg.norm(c - mc) < 0.5 * sp for mc, sp in zip(centres, spans)):
-            continue  # the inner square of a marker already decoded
-        lo, hi = q.min(0), q.max(0)
+    for k in np.flatnonzero(keep):
+        lo, hi = q[k].min(0), q[k].max(0)
         m = 0.4 * float((hi - lo).max()) + 4
         boxes.append([max(0, int(lo[0] - m)), max(0, int(lo[1] - m)), min(W, int(hi[0] + m) + 1),
                       min(H, int(hi[1] + m) + 1)])
@@ -223,9 +227,17 @@ class HybridBackend:
     #: found only so). ``bench/bench_roi.py`` prints the markers found with and without this rule.
     RETRY_BELOW_PX_PER_CELL = 3.0
 
+    #: OpenCV's adaptive-threshold windows in the hybrid: 3 and 13 px (``adaptiveThreshWinSizeMin`` 3,
+    #: ``...Max`` 13, ``...Step`` 10), OpenCV's default three (3, 13, 23) without the 23 px one. Each window is a
+    #: thresholding and contour pass (about a third of OpenCV's time); the 23 px pass found no marker the
+    #: other two and the AprilTag 3 retries missed on the rendered envelope, the standard tracking run
+    #: (640x480, 1280x960) or the real photos, while the 3 px window alone loses real tags and the 13 px
+    #: one alone small ones. ``bench/bench_roi.py`` prints the markers found with two windows and three.
+    OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 13, "adaptiveThreshWinSizeStep": 10}
+
     def __init__(self, family: MarkerFamily, opencv: dict | None = None, apriltag3: dict | None = None):
         self.family = family
-        self._cv = OpenCVBackend(family, **(opencv or {}))
+        self._cv = OpenCVBackend(family, **{**self.OPENCV_WINDOWS, **(opencv or {})})
         self._at = AprilTag3Backend(family, **(apriltag3 or {}))
 
     def detect(self, gray: np.ndarray) -> list[RawMarker]:
