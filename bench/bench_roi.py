@@ -395,24 +395,25 @@ def main() -> None:
         table("real Duckietown photos (corner error against AprilTag 3's)", real, out, [m.name for m in ms_real])
     else:
         real = []
-    sets = {"envelope": [x["gray"] for x in env], "standard 640x480 (the demo's 151)": [x["gray"] for x in demo],
-            f"standard 1280x960 ({len(frames)})": [x["gray"] for x in frames], "real": [x["gray"] for x in real]}
-    # the hybrid's two rules: the markers found with and without each (retry rule; OpenCV's 23 px window)
+    sets = {"envelope": env, "standard 640x480 (the demo's 151)": demo, f"standard 1280x960 ({len(frames)})": frames,
+            "real": real}
+    # the hybrid's two rules: the markers found with and without each (the retry rule; OpenCV's 13 px window).
+    # "visible": the truth's visible faces (the reference tags for the photos)
     from markers.families import get_family
 
     fam = get_family("tag36h11")
     h_rule, h_all = HybridBackend(fam), HybridBackend(fam)
     h_all.RETRY_BELOW_PX_PER_CELL = np.inf
-    h_win3 = HybridBackend(fam, opencv={"adaptiveThreshWinSizeMax": 23})
-    for name, imgs in sets.items():
-        if not imgs:
+    h_win3 = HybridBackend(fam, opencv={"adaptiveThreshWinSizeStep": 10})  # OpenCV's windows 3, 13, 23
+    for name, fr in sets.items():
+        if not fr:
             continue
-        a1 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_rule.detect(g)}
-        a2 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_all.detect(g)}
-        a3 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_win3.detect(g)}
+        vis = {(i, mid) for i, x in enumerate(fr) for mid in x["markers"]}
+        a1, a2, a3 = ({(i, m.marker_id) for i, x in enumerate(fr) for m in h.detect(x["gray"])}
+                      for h in (h_rule, h_all, h_win3))
         print(f"hybrid on the {name} frames: {len(a1)} markers; retrying every candidate {len(a2)}, "
               f"{len(a2 - a1)} lost by the retry rule; OpenCV's three threshold windows (3, 13, 23 px) {len(a3)}, "
-              f"{len(a3 - a1)} lost by the two (3, 13)")
+              f"{len(a3 - a1)} lost by the two (3, 23), {len((a3 - a1) & vis)} of them visible")
 
     print("\nAcceptance (issue 17):")
     for label, value, target, ok in targets:

@@ -1,4 +1,4 @@
-"""The hybrid backend's rules: which rejected candidates are retried, and OpenCV's two threshold windows."""
+"""The hybrid backend's rules: which rejected candidates are retried, and OpenCV's two threshold windows (3, 23 px)."""
 
 from __future__ import annotations
 
@@ -103,16 +103,17 @@ def _tags_scene(px_per_cell, seed=0):
     return np.clip(np.rint(img), 0, 255).astype(np.uint8), ids
 
 
-@pytest.mark.parametrize("px_per_cell, one_window, lost", [
-    ((2, 3, 4), {"adaptiveThreshWinSizeMin": 13, "adaptiveThreshWinSizeMax": 13}, {10}),  # a 16 px tag: the 3 px window
-    ((30, 40), {"adaptiveThreshWinSizeMax": 3}, {11}),  # a 320 px tag: the 13 px window
+@pytest.mark.parametrize("px_per_cell, one_window, lost, lost_by_hybrid", [
+    ((2, 3, 4), {"adaptiveThreshWinSizeMin": 23, "adaptiveThreshWinSizeMax": 23}, {10}, set()),  # 16 px: the 3 px one
+    ((30, 40), {"adaptiveThreshWinSizeMax": 3}, {11}, {11}),  # a 320 px tag: the 23 px window
 ])
-def test_each_of_the_hybrids_two_threshold_windows_is_needed(px_per_cell, one_window, lost):
-    """The hybrid (windows 3 and 13 px) reads every drawn tag, as OpenCV's three default windows do; with only
-    one of the two windows OpenCV and the hybrid lose a tag (measured: exactly the one named)."""
+def test_each_of_the_hybrids_two_threshold_windows_is_needed(px_per_cell, one_window, lost, lost_by_hybrid):
+    """The hybrid (windows 3 and 23 px) reads every drawn tag, as OpenCV's three default windows do, and OpenCV
+    with only one of the two loses a tag (measured: exactly the one named; the hybrid's AprilTag 3 retry
+    reads the small one again, not the big one)."""
     gray, ids = _tags_scene(px_per_cell)
     assert sorted({m.marker_id for m in HybridBackend(FAM).detect(gray)}) == ids
     three = OpenCVBackend(FAM, adaptiveThreshWinSizeMin=3, adaptiveThreshWinSizeMax=23, adaptiveThreshWinSizeStep=10)
     assert sorted(m.marker_id for m in three.detect(gray)) == ids
-    for det in (OpenCVBackend(FAM, **one_window), HybridBackend(FAM, opencv=one_window)):
-        assert set(ids) - {m.marker_id for m in det.detect(gray)} == lost
+    assert set(ids) - {m.marker_id for m in OpenCVBackend(FAM, **one_window).detect(gray)} == lost
+    assert set(ids) - {m.marker_id for m in HybridBackend(FAM, opencv=one_window).detect(gray)} == lost_by_hybrid

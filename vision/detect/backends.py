@@ -227,13 +227,16 @@ class HybridBackend:
     #: found only so). ``bench/bench_roi.py`` prints the markers found with and without this rule.
     RETRY_BELOW_PX_PER_CELL = 3.0
 
-    #: OpenCV's adaptive-threshold windows in the hybrid: 3 and 13 px (``adaptiveThreshWinSizeMin`` 3,
-    #: ``...Max`` 13, ``...Step`` 10), OpenCV's default three (3, 13, 23) without the 23 px one. Each window is a
-    #: thresholding and contour pass (about a third of OpenCV's time); the 23 px pass found no marker the
-    #: other two and the AprilTag 3 retries missed on the rendered envelope, the standard tracking run
-    #: (640x480, 1280x960) or the real photos, while the 3 px window alone loses real tags and the 13 px
-    #: one alone small ones. ``bench/bench_roi.py`` prints the markers found with two windows and three.
-    OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 13, "adaptiveThreshWinSizeStep": 10}
+    #: OpenCV's adaptive-threshold windows in the hybrid: 3 and 23 px (``adaptiveThreshWinSizeMin`` 3,
+    #: ``...Max`` 23, ``...Step`` 20), OpenCV's default three (3, 13, 23) without the 13 px one. Each window is
+    #: a thresholding and contour pass, about a third of OpenCV's time; with the AprilTag 3 retries the two
+    #: windows find every face the three find that the renderer counts as visible (rendered envelope, the
+    #: standard tracking run at 640x480 and 1280x960) and every real tag; the three find, in addition, a few
+    #: faces seen beyond 65 degrees (1 of 402 on the envelope, 2 of 1864 on the standard run). Either window
+    #: alone loses visible faces and real tags. ``bench/bench_roi.py`` prints the markers found with two
+    #: windows and with three.
+    OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 23,
+                                      "adaptiveThreshWinSizeStep": 20}
 
     def __init__(self, family: MarkerFamily, opencv: dict | None = None, apriltag3: dict | None = None):
         self.family = family
