@@ -299,9 +299,10 @@ def main() -> None:
     ms_env = [full(cam, warm_start=False)] + peers()
     out = run_set(env, ms_env, a.repeats)
     rows = table("rendered envelope", env, out, [m.name for m in ms_env])
-    st = {k: 1000 * float(np.mean([r.timings.get(k, 0.0) for r in out["results"]["fidtrack full frame"]]))
+    st = {k: 1000 * float(np.median([r.timings.get(k, 0.0) for r in out["results"]["fidtrack full frame"]]))
           for k in ("convert", "decode", "refine", "reconcile", "group")}
-    print("fidtrack full frame by stage (ms/frame, first repeat): " + ", ".join(f"{k} {v:.3f}" for k, v in st.items()))
+    print("fidtrack full frame by stage (ms, median frame of the first repeat): "
+          + ", ".join(f"{k} {v:.3f}" for k, v in st.items()))
     f, at = rows["fidtrack full frame"], rows["AprilTag 3 default (quad_decimate 2)"]
     targets += [("full frame, envelope: detection + refine + grouping / AprilTag 3 default", f["ms"] / at["ms"],
                  "<= 0.35", f["ms"] / at["ms"] <= 0.35),
