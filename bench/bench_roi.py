@@ -398,14 +398,15 @@ def main() -> None:
         real = []
     sets = {"envelope": env, "standard 640x480 (the demo's 151)": demo, f"standard 1280x960 ({len(frames)})": frames,
             "real": real}
-    # the hybrid's two rules: the markers found with and without each (the retry rule; OpenCV's 13 px window).
+    # the hybrid's two rules: the markers found with and without each (the retry rule; two OpenCV threshold windows, not three).
     # "visible": the truth's visible faces (the reference tags for the photos)
     from markers.families import get_family
 
     fam = get_family("tag36h11")
     h_rule, h_all = HybridBackend(fam), HybridBackend(fam)
     h_all.RETRY_BELOW_PX_PER_CELL = np.inf
-    h_win3 = HybridBackend(fam, opencv={"adaptiveThreshWinSizeStep": 10})  # OpenCV's windows 3, 13, 23
+    h_win3 = HybridBackend(fam, opencv={"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 23,
+                                        "adaptiveThreshWinSizeStep": 10})  # OpenCV's windows 3, 13, 23
     for name, fr in sets.items():
         if not fr:
             continue
@@ -414,7 +415,7 @@ def main() -> None:
                       for h in (h_rule, h_all, h_win3))
         print(f"hybrid on the {name} frames: {len(a1)} markers; retrying every candidate {len(a2)}, "
               f"{len(a2 - a1)} lost by the retry rule; OpenCV's three threshold windows (3, 13, 23 px) {len(a3)}, "
-              f"{len(a3 - a1)} lost by the two (3, 23), {len((a3 - a1) & vis)} of them visible")
+              f"{len(a3 - a1)} lost by the two (5, 19), {len((a3 - a1) & vis)} of them visible")
 
     print("\nAcceptance (issue 17):")
     for label, value, target, ok in targets:
