@@ -415,7 +415,7 @@ def main() -> None:
                       for h in (h_rule, h_all, h_win3))
         print(f"hybrid on the {name} frames: {len(a1)} markers; retrying every candidate {len(a2)}, "
               f"{len(a2 - a1)} lost by the retry rule; OpenCV's three threshold windows (3, 13, 23 px) {len(a3)}, "
-              f"{len(a3 - a1)} lost by the two (5, 19), {len((a3 - a1) & vis)} of them visible")
+              f"{len(a3 - a1)} lost by the two (3, 13), {len((a3 - a1) & vis)} of them visible")
 
     print("\nAcceptance (issue 17):")
     for label, value, target, ok in targets:

@@ -1,4 +1,4 @@
-"""The hybrid backend's rules: which rejected candidates are retried, and OpenCV's two threshold windows (5, 19 px)."""
+"""The hybrid backend's rules: which rejected candidates are retried, and OpenCV's two threshold windows (3, 13 px)."""
 
 from __future__ import annotations
 
@@ -104,18 +104,16 @@ def _tags_scene(px_per_cell, blur=0.8, seed=0):
     return np.clip(np.rint(img), 0, 255).astype(np.uint8), ids
 
 
-@pytest.mark.parametrize("px_per_cell, blur, readable, one_window, lost", [
-    # an 8 px tag (1 px per cell) no window reads; the 16 px one needs the 5 px window
-    ((1, 2, 3), 0.8, [11, 12], {"adaptiveThreshWinSizeMin": 19, "adaptiveThreshWinSizeMax": 19}, {11}),
-    # big blurred tags (240 and 320 px, blur sigma 2 px) need the 19 px window
-    ((30, 40), 2.0, [10, 11], {"adaptiveThreshWinSizeMin": 5, "adaptiveThreshWinSizeMax": 5}, {10, 11}),
+@pytest.mark.parametrize("px_per_cell, one_window, lost, lost_by_hybrid", [
+    ((2, 3, 4), {"adaptiveThreshWinSizeMin": 13, "adaptiveThreshWinSizeMax": 13}, {10}, {10}),  # 16 px: the 3 px one
+    ((30, 40), {"adaptiveThreshWinSizeMax": 3}, {11}, {11}),  # a 320 px tag: the 13 px window
 ])
-def test_each_of_the_hybrids_two_threshold_windows_is_needed(px_per_cell, blur, readable, one_window, lost):
-    """The hybrid (windows 5 and 19 px) reads every tag OpenCV's three default windows (3, 13, 23) read;
-    with only one of its two windows OpenCV and the hybrid lose the tags named (measured: exactly these)."""
-    gray, _ = _tags_scene(px_per_cell, blur)
-    assert sorted({m.marker_id for m in HybridBackend(FAM).detect(gray)}) == readable
+def test_each_of_the_hybrids_two_threshold_windows_is_needed(px_per_cell, one_window, lost, lost_by_hybrid):
+    """The hybrid (windows 3 and 13 px) reads every drawn tag, as OpenCV's three default windows (3, 13, 23)
+    do; with only one of its two windows OpenCV and the hybrid lose the tag named (measured: exactly it)."""
+    gray, ids = _tags_scene(px_per_cell)
+    assert sorted({m.marker_id for m in HybridBackend(FAM).detect(gray)}) == ids
     three = OpenCVBackend(FAM, adaptiveThreshWinSizeMin=3, adaptiveThreshWinSizeMax=23, adaptiveThreshWinSizeStep=10)
-    assert sorted(m.marker_id for m in three.detect(gray)) == readable
-    for det in (OpenCVBackend(FAM, **one_window), HybridBackend(FAM, opencv=one_window)):
-        assert set(readable) - {m.marker_id for m in det.detect(gray)} == lost
+    assert sorted(m.marker_id for m in three.detect(gray)) == ids
+    assert set(ids) - {m.marker_id for m in OpenCVBackend(FAM, **one_window).detect(gray)} == lost
+    assert set(ids) - {m.marker_id for m in HybridBackend(FAM, opencv=one_window).detect(gray)} == lost_by_hybrid

@@ -227,17 +227,18 @@ class HybridBackend:
     #: found only so). ``bench/bench_roi.py`` prints the markers found with and without this rule.
     RETRY_BELOW_PX_PER_CELL = 3.0
 
-    #: OpenCV's adaptive-threshold windows in the hybrid: 5 and 19 px (``adaptiveThreshWinSizeMin`` 5,
-    #: ``...Max`` 19, ``...Step`` 14), two passes instead of OpenCV's default three (3, 13, 23). Each window is
+    #: OpenCV's adaptive-threshold windows in the hybrid: 3 and 13 px (``adaptiveThreshWinSizeMin`` 3,
+    #: ``...Max`` 13, ``...Step`` 10), OpenCV's default three (3, 13, 23) without the 23 px one. Each window is
     #: a thresholding and contour pass, about a third of OpenCV's time. With the AprilTag 3 retries the two
     #: find every face the three find that the renderer counts as visible (rendered envelope, the standard
-    #: tracking run at 640x480 and 1280x960), every real tag (Duckietown photos, dt-rotation), and as many
-    #: faces in all (402 on the envelope; 1864 on the 640x480 run and 384 on 120 frames at 1280x960, 4 and 1
-    #: of them, seen too obliquely to count as visible, differing). Windows 3 and 23 lose the 70 degree dt-rotation tag, 3 and 13 eleven oblique
-    #: faces of the standard run; 5 alone loses big blurred tags, 19 alone small ones and a real tag.
-    #: ``bench/bench_roi.py`` prints the markers found with two windows and with three.
-    OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 5, "adaptiveThreshWinSizeMax": 19,
-                                      "adaptiveThreshWinSizeStep": 14}
+    #: tracking run at 640x480 and 1280x960) and every real tag (Duckietown photos, dt-rotation); the three
+    #: find in addition a few faces seen too obliquely to count as visible (1 of 402 on the envelope, 11 of
+    #: 1864 on the 640x480 run). Windows 3 and 23 lose the 70 degree dt-rotation tag; 5 and 19 move the ROI
+    #: search's corners from the whole frame's by more (tests/test_roi.py); 3 alone loses envelope faces and
+    #: real tags, 13 alone a real tag and small ones. ``bench/bench_roi.py`` prints the markers found with two
+    #: and with three.
+    OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 13,
+                                      "adaptiveThreshWinSizeStep": 10}
 
     def __init__(self, family: MarkerFamily, opencv: dict | None = None, apriltag3: dict | None = None):
         self.family = family
