@@ -85,9 +85,14 @@ def tracking_frames(width: int, height: int, cache: Path | None, duration: float
     return out
 
 
-def envelope_frames(n: int = 144) -> list[dict]:
+def envelope_frames(n: int = 144, cache: Path | None = None) -> list[dict]:
+    """``bench/bench_detect.py``'s envelope frames (noise sigma 2, blur 0.5 px): grey image, the scene's ids and
+    the visible faces' true corners; kept in / reused from ``cache`` when given."""
     import cv2
 
+    name = f"envelope_{n}.pkl"
+    if cache is not None and (cache / name).exists():
+        return pickle.loads((cache / name).read_bytes())
     from markers.structure import load_structure
     from render.effects import Effects, apply_effects
     from render.renderer import SceneRenderer
@@ -104,6 +109,9 @@ def envelope_frames(n: int = 144) -> list[dict]:
                                                                                   fr.truth["markers"]},
                         "markers": {m["marker_id"]: np.asarray(m["corners"]) for m in fr.truth["markers"]
                                     if m["visible"]}})
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / name).write_bytes(pickle.dumps(out))
     return out
 
 
@@ -326,11 +334,15 @@ def main() -> None:
         return Ours("fidtrack full frame", lambda: Pipeline(reg, cam, **kw))
 
     # ---- rendered envelope: full frame ----
-    env = envelope_frames(a.envelope)
+    env = envelope_frames(a.envelope, a.cache)
     cam = CameraModel.default()
     ms_env = [full(cam, warm_start=False)] + peers()
     out = run_set(env, ms_env, a.repeats)
     rows = table("rendered envelope", env, out, [m.name for m in ms_env])
+    st = {k: 1000 * float(np.median([r.timings.get(k, 0.0) for r in out["results"]["fidtrack full frame"]]))
+          for k in ("convert", "decode", "refine", "reconcile", "group")}
+    print("fidtrack full frame by stage (ms, median frame of the first repeat): "
+          + ", ".join(f"{k} {v:.3f}" for k, v in st.items()))
     f, at = rows["fidtrack full frame"], rows["AprilTag 3 default (quad_decimate 2)"]
     targets += [("full frame, envelope: detection + refine + grouping / AprilTag 3 default", f["ms"] / at["ms"],
                  "<= 0.35", f["ms"] / at["ms"] <= 0.35),
@@ -432,20 +444,28 @@ def main() -> None:
                                                                  detector=Detector(family="tag36h11")))] + peers()
         out = run_set(real, ms_real, a.repeats)
         table("real Duckietown photos (corner error against AprilTag 3's)", real, out, [m.name for m in ms_real])
-        sets = {"envelope": [x["gray"] for x in env], "real": [x["gray"] for x in real]}
     else:
-        sets = {"envelope": [x["gray"] for x in env]}
-    # the hybrid's retry rule: the markers found with and without it
+        real = []
+    sets = {"envelope": env, "standard 640x480 (the demo's 151)": demo, f"standard 1280x960 ({len(frames)})": frames,
+            "real": real}
+    # the hybrid's two rules: the markers found with and without each (the retry rule; two OpenCV threshold windows, not three).
+    # "visible": the truth's visible faces (the reference tags for the photos)
     from markers.families import get_family
 
     fam = get_family("tag36h11")
     h_rule, h_all = HybridBackend(fam), HybridBackend(fam)
     h_all.RETRY_BELOW_PX_PER_CELL = np.inf
-    for name, imgs in sets.items():
-        a1 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_rule.detect(g)}
-        a2 = {(i, m.marker_id) for i, g in enumerate(imgs) for m in h_all.detect(g)}
-        print(f"hybrid retry rule on the {name} frames: {len(a1)} markers with it, {len(a2)} retrying every "
-              f"candidate, {len(a2 - a1)} lost")
+    h_win3 = HybridBackend(fam, opencv={"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 23,
+                                        "adaptiveThreshWinSizeStep": 10})  # OpenCV's windows 3, 13, 23
+    for name, fr in sets.items():
+        if not fr:
+            continue
+        vis = {(i, mid) for i, x in enumerate(fr) for mid in x["markers"]}
+        a1, a2, a3 = ({(i, m.marker_id) for i, x in enumerate(fr) for m in h.detect(x["gray"])}
+                      for h in (h_rule, h_all, h_win3))
+        print(f"hybrid on the {name} frames: {len(a1)} markers; retrying every candidate {len(a2)}, "
+              f"{len(a2 - a1)} lost by the retry rule; OpenCV's three threshold windows (3, 13, 23 px) {len(a3)}, "
+              f"{len(a3 - a1)} lost by the two (3, 13), {len((a3 - a1) & vis)} of them visible")
 
     print("\nAcceptance (issue 17):")
     for label, value, target, ok in targets:

@@ -19,6 +19,7 @@ and nowhere else.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
@@ -172,20 +173,23 @@ def _boxes_for(rejected: list[np.ndarray], shape, found: list[RawMarker], min_si
     """Crop boxes around rejected candidates (40 % margin), merged, skipping decoded markers' insides,
     candidates with a side under ``min_side`` px (too small to hold a decodable code) and big, near-frontal
     candidates (shortest side ``max_short_side`` px or more and longest side at most ``max_aspect`` times
-    the shortest), where OpenCV would have read a code."""
+    the shortest), where OpenCV would have read a code. ``rejected``: (4, 2) corner arrays, pixels."""
+    if not rejected:
+        return []
     H, W = shape[:2]
-    centres = [m.corners.mean(0) for m in found]
-    spans = [np.ptp(m.corners, axis=0).max() for m in found]
+    q = np.asarray(rejected, np.float64).reshape(-1, 4, 2)
+    sides = np.linalg.norm(q - np.roll(q, -1, axis=1), axis=2)
+    short, long_ = sides.min(1), sides.max(1)
+    keep = (short >= min_side) & ~((short >= max_short_side) & (long_ <= max_aspect * short))
+    c = q.mean(1)
+    if found and keep.any():
+        fc = np.stack([m.corners for m in found])
+        span = np.ptp(fc, axis=1).max(1)
+        d = np.linalg.norm(c[:, None, :] - fc.mean(1)[None], axis=2)
+        keep &= ~(d < 0.5 * span[None]).any(1)  # the inner square of a marker already decoded
     boxes = []
-    for q in rejected:
-        sides = np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)
-        short = sides.min()
-        if short < min_side or (short >= max_short_side and sides.max() <= max_aspect * short):
-            continue
-        c = q.mean(0)
-        if any(np.linalg.norm(c - mc) < 0.5 * sp for mc, sp in zip(centres, spans)):
-            continue  # the inner square of a marker already decoded
-        lo, hi = q.min(0), q.max(0)
+    for k in np.flatnonzero(keep):
+        lo, hi = q[k].min(0), q[k].max(0)
         m = 0.4 * float((hi - lo).max()) + 4
         boxes.append([max(0, int(lo[0] - m)), max(0, int(lo[1] - m)), min(W, int(hi[0] + m) + 1),
                       min(H, int(hi[1] + m) + 1)])
@@ -223,9 +227,22 @@ class HybridBackend:
     #: found only so). ``bench/bench_roi.py`` prints the markers found with and without this rule.
     RETRY_BELOW_PX_PER_CELL = 3.0
 
+    #: OpenCV's adaptive-threshold windows in the hybrid: 3 and 13 px (``adaptiveThreshWinSizeMin`` 3,
+    #: ``...Max`` 13, ``...Step`` 10), OpenCV's default three (3, 13, 23) without the 23 px one. Each window is
+    #: a thresholding and contour pass, about a third of OpenCV's time. With the AprilTag 3 retries the two
+    #: find every face the three find that the renderer counts as visible (rendered envelope, the standard
+    #: tracking run at 640x480 and 1280x960) and every real tag (Duckietown photos, dt-rotation); the three
+    #: find in addition a few faces seen too obliquely to count as visible (1 of 402 on the envelope, 11 of
+    #: 1864 on the 640x480 run). Windows 3 and 23 lose the 70 degree dt-rotation tag; 5 and 19 move the ROI
+    #: search's corners from the whole frame's by more (tests/test_roi.py); 3 alone loses envelope faces and
+    #: real tags, 13 alone a real tag and small ones. ``bench/bench_roi.py`` prints the markers found with two
+    #: and with three.
+    OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 13,
+                                      "adaptiveThreshWinSizeStep": 10}
+
     def __init__(self, family: MarkerFamily, opencv: dict | None = None, apriltag3: dict | None = None):
         self.family = family
-        self._cv = OpenCVBackend(family, **(opencv or {}))
+        self._cv = OpenCVBackend(family, **{**self.OPENCV_WINDOWS, **(opencv or {})})
         self._at = AprilTag3Backend(family, **(apriltag3 or {}))
 
     def detect(self, gray: np.ndarray) -> list[RawMarker]:
