@@ -224,3 +224,29 @@ def test_covariance_matches_the_spread(spec, per_face_sigma):
     if plain:
         gain = np.sqrt(np.mean(np.square(errs), axis=0) / np.mean(np.square(plain), axis=0))
         assert np.all(gain < 0.95), gain
+
+
+def test_crlb_with_a_corner_covariance(spec):
+    """``cov_px = s^2 I`` is the bound of independent corners of sigma s; with each face's correlated 8x8
+    covariance the bound matches the spread of Lowe's estimates from corners drawn with that covariance
+    (Monte Carlo, 400 trials, Lowe started at SQPnP; measured sd / bound 0.91-1.07 on the six parameters)."""
+    from vision.detect.corner_noise import face_covariance
+    from scipy.linalg import block_diag
+
+    cam, T, P, x = setup(spec)
+    np.testing.assert_allclose(crlb(T, P, cam, cov_px=np.eye(2 * len(P)) * 0.3**2), crlb(T, P, cam, 0.3),
+                               rtol=1e-9, atol=1e-15)
+    uv = cam.project(P @ T[:3, :3].T + T[:3, 3]).reshape(-1, 4, 2)
+    S = block_diag(*[face_covariance(c) for c in uv])
+    bound = np.sqrt(np.diag(crlb(T, P, cam, cov_px=S)))
+    rng = np.random.default_rng(5)
+    L = np.linalg.cholesky(S)
+    errs = []
+    for _ in range(400):
+        noisy = uv.reshape(-1) + L @ rng.standard_normal(len(S))
+        xy = cam.pixels_to_normalised(noisy.reshape(-1, 2))
+        r = lowe(P, xy, lowe_start(P, xy, cam.K[:2, :2]), A=cam.K[:2, :2],
+                 corner_cov=np.stack([face_covariance(c) for c in uv]))
+        errs.append(pose_error(r.T_cam_obj, T))
+    ratio = np.std(errs, axis=0) / bound
+    assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio  # 400 trials: the sd of an sd is ~3.5 %

@@ -58,11 +58,11 @@ def test_a_settled_quad_gets_one_pass(frames):
     g, q, _ = frames[0]
     done = refine_quads(g, q)
     out, used = np.empty_like(done), np.empty(len(done), np.int64)
-    refine_kernel(g, done, 8, 3, R._SETTLED_PX, R._FRAC, R._U, R._R_CELLS, R._END, out, used)
+    refine_kernel(g, done, 8, 3, R._SETTLED_PX, R._FRAC, R._U, R._R_CELLS, R._END, R._FLAT, out, used)
     assert np.all(used == 1)
     assert np.max(np.linalg.norm(out - done, axis=2)) < R._SETTLED_PX
     out2, used2 = np.empty_like(q), np.empty(len(q), np.int64)
-    refine_kernel(g, np.ascontiguousarray(q + 1.5), 8, 3, R._SETTLED_PX, R._FRAC, R._U, R._R_CELLS, R._END, out2, used2)
+    refine_kernel(g, np.ascontiguousarray(q + 1.5), 8, 3, R._SETTLED_PX, R._FRAC, R._U, R._R_CELLS, R._END, R._FLAT, out2, used2)
     assert np.all(used2 >= 2)  # 1.5 px off: more than one pass
 
 
@@ -77,3 +77,40 @@ def test_input_checks_and_degenerate_quads():
     tiny = np.array([[[5.0, 5], [7, 5], [7, 7], [5, 7]]])
     assert np.array_equal(refine_quads(g, tiny), tiny)  # sides under 4 px
     assert refine_quads(g, np.zeros((0, 4, 2))).shape == (0, 4, 2)
+
+
+@pytest.mark.parametrize("polarity", [1.0, -1.0])
+def test_edge_offset_of_a_pixel_integrated_step_is_exact(polarity):
+    """A step at a known sub-pixel position, integrated over each sample's unit width (a camera pixel) and
+    blurred by a symmetric ramp: the first moment puts it where it is (analytic truth), on both polarities,
+    where the half-level crossing of the sampled profile is off by up to ~0.08 px; a profile without a
+    plateau at an end takes the crossing; under 10 grey levels of contrast, NaN."""
+    from vision.detect import refine as R
+
+    s = np.linspace(-3.0, 3.0, 25)[None, :].repeat(7, 0)
+    edges = np.linspace(-1.2, 1.2, 7)
+
+    def profile(e, width):
+        """Pixels (centres at integers) holding the light share of their unit area for a ramp of ``width``
+        centred on the step at e, read linearly between pixel centres at the offsets s, as the fit reads
+        an image."""
+        k = np.arange(-6, 7, dtype=float)
+        fine = np.linspace(-0.5, 0.5, 201)
+        x = k[None, :, None] + fine[None, None, :] - e[:, None, None]
+        light = np.clip(0.5 + x / width, 0, 1).mean(-1)  # (E, K): the ramp averaged over each pixel
+        light = light if polarity > 0 else 1 - light
+        return np.stack([np.interp(s[i], k, light[i]) for i in range(len(e))])
+
+    prof = 20 + 200 * profile(edges, 1.0)
+    np.testing.assert_allclose(R._edge_offsets(prof, s), edges, atol=0.02)  # measured 0.009 px at most
+    cross = R._crossings(prof, s)
+    assert np.max(np.abs(cross - edges)) > 0.03  # the bias the first moment removes (measured 0.072 px)
+    # no plateau at an end (a ramp wider than the profile): the crossing, not the first moment
+    wide = 20 + 200 * profile(edges, 24.0)
+    np.testing.assert_allclose(R._edge_offsets(wide, s), R._crossings(wide, s), atol=1e-12)
+    assert np.all(np.isnan(R._edge_offsets(20 + 5 * profile(edges, 1.0), s)))
+
+
+def test_an_empty_image_is_refused():
+    with pytest.raises(GeometryError, match="grey"):
+        refine_quads(np.zeros((0, 0), np.uint8), np.zeros((1, 4, 2)) + 1)

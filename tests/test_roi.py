@@ -271,3 +271,31 @@ def test_live_lines_carry_stage_timings_and_no_roi_is_honoured(tmp_path, sequenc
     if not no_roi:
         assert sum(r["roi"]["mode"] == "roi" for r in lines) == 19
         assert [k for k, r in enumerate(lines) if r["roi"]["scan"]] == [15]
+
+
+def test_verification_allows_disagreements_by_the_familys_code_distance():
+    """The families' design distances are in their names (tag36h11: 11, tag16h5: 5): min_distance, computed
+    from the codes and their rotations, finds them; a family whose codes come closer than 4 cells is not
+    verified (allowed < 0)."""
+    from vision.detect.verify import allowed_disagreements, min_distance
+
+    assert min_distance("tag36h11") == 11 and min_distance("tag16h5") == 5
+    assert allowed_disagreements("tag36h11") == 1 and allowed_disagreements("tag16h5") == 1
+    assert allowed_disagreements("DICT_4X4_1000") < 0
+
+
+def test_verify_quads_refuses_bad_input_and_twisted_quads():
+    from vision.detect.verify import verify_quads
+    from vision.errors import GeometryError
+
+    g = np.full((60, 80), 128, np.uint8)
+    q = np.array([[[10, 10], [40, 10], [40, 40], [10, 40.0]]] * 2)
+    with pytest.raises(GeometryError, match="2 quads but 1 marker ids"):
+        verify_quads(g, q, [1], "tag36h11")
+    with pytest.raises(GeometryError, match="grey"):
+        verify_quads(np.zeros((0, 0), np.uint8), q, [1, 2], "tag36h11")
+    with pytest.raises(GeometryError, match="grey"):
+        verify_quads(np.zeros((60, 80, 3), np.uint8), q, [1, 2], "tag36h11")
+    bow = np.array([[[10, 10], [40, 40], [40, 10], [10, 40.0]]])  # a bow tie: the homography's w crosses 0
+    ok, bad, contrast = verify_quads(g, bow, [1], "tag36h11")
+    assert not ok.any()

@@ -49,8 +49,10 @@ shortest side in pixels per code cell (``cells`` = bits + 2 across):
   :func:`vision.detect.refine.refine_quads`, every face of every robot in one call) and its id *verified*:
   the code cells read through the homography of the refined quad and compared with the code the marker
   carries, border included (:mod:`vision.detect.verify`: contrast between the expected white and black
-  cells >= 30 grey levels and at most 1 of the 64 cells on the wrong side of their midpoint; any other
-  code of the family differs in >= 11 cells). A verified face is a :class:`FaceDetection` like the
+  cells >= 30 grey levels and at most 1 of the 64 cells on the wrong side of their midpoint for tag36h11,
+  whose other codes differ in >= 11 cells; fewer for families whose codes are closer, and a family whose
+  codes differ in under 4 cells is not verified: its robots' boxes are decoded, reason "the family's codes
+  are too close to verify"). A verified face is a :class:`FaceDetection` like the
   decoder's (``backend = "verify"``, ``quality`` the fraction of agreeing cells as a confidence in [0, 1],
   ``hamming`` the disagreeing cells, robot and face from the registry); no decoder runs for it.
 
@@ -110,7 +112,7 @@ from vision.detect.backends import merge_boxes
 from vision.detect.detector import Detections, Detector, FaceDetection
 from vision.detect.grouping import RobotObservation, group_faces
 from vision.detect.refine import refine_quads
-from vision.detect.verify import verify_quads
+from vision.detect.verify import allowed_disagreements, verify_quads
 from vision.errors import FidtrackError, UsageError
 from vision.geometry.so3 import exp_so3, log_so3
 from vision.geometry.transforms import T_from_planar, inv_T
@@ -480,7 +482,13 @@ class Pipeline:
         if boxes is not None:
             info.update(mode="roi", boxes=[list(b) for b in boxes])
             verified, decode, small = {}, {rid: None for rid in self._tracks}, []
-            if cfg.verify:
+            if cfg.verify and allowed_disagreements(self.detector.family.name) < 0:
+                # the family's codes are too close to tell apart by a few cells (vision/detect/verify.py)
+                decode = {rid: "the family's codes are too close to verify" for rid in self._tracks}
+                for reason in decode.values():
+                    self.roi_counts["box_decodes"] += 1
+                    self.roi_box_decodes[reason] = self.roi_box_decodes.get(reason, 0) + 1
+            elif cfg.verify:
                 verified, decode, small, t_refine, t_verify = self._verify_tracked(gray, preds, W, H)
                 info.update(verified=sorted(verified), box_decode=dict(decode))
                 for reason in decode.values():

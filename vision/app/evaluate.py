@@ -413,8 +413,8 @@ _BOUND = {"e12_rel_err_p95": ("e12_rel_err_crlb", 1), "theta12_err_deg_p95": ("t
 
 def targets(summary: dict) -> list[dict]:
     """Each target of :data:`TARGETS` and the mean-NEES bands of lowe, wls and ci, computed: the measured value,
-    met or not, and, for an error statistic, what an estimator at the CRLB would reach on the same frames (a
-    target below that bound cannot be met with these corners)."""
+    met or not, and, for an error statistic, what an efficient unbiased estimator at the CRLB is expected to
+    reach on the same frames (a target below it asks for more than these corners are expected to give)."""
     out = []
     for s, key, limit, what in TARGETS:
         v = summary["solvers"].get(s)

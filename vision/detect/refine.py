@@ -206,11 +206,11 @@ def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np
     if not np.all(np.isfinite(q0)):
         raise GeometryError("quad corners must be finite")
     img = np.asarray(gray)
-    if img.ndim != 2:
+    if img.ndim != 2 or img.size == 0:
         raise GeometryError(f"refinement needs a grey (H, W) image, got shape {img.shape}")
     if img.dtype not in (np.uint8, np.uint16, np.float32, np.float64) or not img.flags.c_contiguous:
         img = np.ascontiguousarray(img, np.float32)  # the kernel reads uint8 / uint16 / float directly
     out = np.empty_like(q0)
-    refine_kernel(img, q0, int(cells), int(passes), _SETTLED_PX, _FRAC, _U, _R_CELLS, _END, out,
+    refine_kernel(img, q0, int(cells), int(passes), _SETTLED_PX, _FRAC, _U, _R_CELLS, _END, _FLAT, out,
                   np.empty(len(q0), np.int64))
     return out

@@ -17,8 +17,6 @@ import numpy as np
 from numba import njit
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
-#: a profile end is a plateau when its first and last averaged samples differ by at most this share of the contrast
-_FLAT = 0.2
 
 
 @njit(**_JIT)
@@ -67,7 +65,7 @@ def _fit_line(ex, ey, w, n):
 
 
 @njit(**_JIT)
-def _side(img, x0, y0, x1, y1, r, frac, u, nend, ex, ey, w, res, prof):
+def _side(img, x0, y0, x1, y1, r, frac, u, nend, flat_share, ex, ey, w, res, prof):
     """Edge points of one side (p0 -> p1) and its line fitted with one round of outlier rejection.
 
     Each profile's edge point is its first moment (``e = r - integral(p)``, see
@@ -92,7 +90,8 @@ def _side(img, x0, y0, x1, y1, r, frac, u, nend, ex, ey, w, res, prof):
         lo /= nend
         c = hi / nend - lo
         e = math.nan
-        flat = abs(prof[0] - prof[nend - 1]) <= _FLAT * abs(c) and abs(prof[P - 1] - prof[P - nend]) <= _FLAT * abs(c)
+        flat = abs(prof[0] - prof[nend - 1]) <= flat_share * abs(c) and \
+            abs(prof[P - 1] - prof[P - nend]) <= flat_share * abs(c)
         if abs(c) >= 10.0 and flat:  # the first moment, both plateaus reached
             integral = 0.0
             for k in range(P - 1):  # trapezoids over the normalised profile
@@ -144,12 +143,13 @@ def _side(img, x0, y0, x1, y1, r, frac, u, nend, ex, ey, w, res, prof):
 
 
 @njit(**_JIT)
-def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, out, used):
+def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, flat_share, out, used):
     """Refine (M, 4, 2) quads ``q0`` on float image ``img`` into ``out``; ``used[m]``: passes spent on quad m.
 
     Per pass and side: ``frac.size`` profiles across the side at fractions ``frac`` of its length, each of
     ``u.size`` samples at offsets ``u * r`` along the normal, ``r = max(r_cells * (mean length of the two
-    sides meeting it) / cells, 0.75)``, the end levels each the mean of ``nend`` samples; corner
+    sides meeting it) / cells, 0.75)``, the end levels each the mean of ``nend`` samples (plateaus when their
+    first and last samples differ by at most ``flat_share`` of the contrast, else the half-level crossing); corner
     k is the intersection of the lines of sides k-1 and k. A pass that fails (a side under 4 px or with
     under 4 edge points, parallel lines, a non-finite corner) leaves the quad as it was; a quad stops once
     its largest corner step is under ``settle`` px. A quad whose result moved more than a quarter of its
@@ -185,7 +185,7 @@ def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, out, u
                 lb = math.hypot(q[(k + 2) % 4, 0] - q[(k + 1) % 4, 0], q[(k + 2) % 4, 1] - q[(k + 1) % 4, 1])
                 r = max(r_cells * 0.5 * (la + lb) / cells, 0.75)  # half a cell of the sides meeting side k
                 cx, cy, dx, dy, cnt = _side(img, q[k, 0], q[k, 1], q[(k + 1) % 4, 0], q[(k + 1) % 4, 1], r, frac,
-                                            u, nend, ex, ey, w, res, prof)
+                                            u, nend, flat_share, ex, ey, w, res, prof)
                 lines[k, 0] = cx
                 lines[k, 1] = cy
                 lines[k, 2] = dx

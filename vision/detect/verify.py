@@ -20,11 +20,15 @@ code has black (the border's 4 (c - 1) cells included) and white,
   a quad off the marker, is refused however its cells fall), and
 * at most :data:`MAX_DISAGREE` cells may lie on the wrong side of the midpoint ``(dark + light) / 2``.
 
-Why it cannot accept a wrong id: the AprilTag and ArUco families keep any two codes, and any code and the
-rotations of any code, a minimum distance apart (tag36h11: 11 bits), so a different marker under a correctly
-placed quad (or this one turned by 90 degrees) disagrees in at least 11 cells, against :data:`MAX_DISAGREE`
-= 1 allowed; a quad shifted by half a cell reads the border half on the white quiet zone and the code
-cells mixed with their neighbours. ``tests/test_roi.py`` checks it on rendered frames, every face of 2 px a
+Why it does not accept a wrong id: a family keeps any two codes, and any code and its own rotations, a
+minimum number of cells apart, ``d`` (:func:`min_distance`, computed from the family's codes: tag36h11 11,
+tag16h5 5, DICT_4X4_50 4, DICT_4X4_1000 2, DICT_ARUCO_ORIGINAL 0: some of its codes equal another's
+turned), so a different marker under a correctly
+placed quad (or this one turned by 90 degrees) disagrees in at least ``d`` cells. At most
+:func:`allowed_disagreements` cells may disagree, ``min(MAX_DISAGREE, d - 4)``: a wrong code is then taken
+only if at least 4 of its cells are misread towards the expected code. A family with ``d < 4`` is not
+verified at all (every quad refused: its robots' boxes are decoded). A quad shifted by half a cell reads the
+border half on the white quiet zone and the code cells mixed with their neighbours. ``tests/test_roi.py`` checks it on rendered frames, every face of 2 px a
 cell or more against the whole-frame decoder's ids: measured 0 disagreeing cells under the face's own id,
 >= 11 under each of the 586 other ids, >= 16 turned, >= 11 shifted by half a cell along either side.
 """
@@ -36,13 +40,17 @@ import functools
 import numpy as np
 
 from markers.families import get_family
+from vision.errors import GeometryError
 
 #: minimum contrast (grey levels, 8-bit) between the expected white and black cells' means: a flat or dark
 #: patch is refused however its cells fall. The rendered faces of the ``standard`` run show 145-214
 #: (``CAMERA_LIKE``; 94 for the smallest, foreshortened ones).
 MIN_CONTRAST = 30.0
-#: at most this many cells (of ``c^2``, border included) on the wrong side of the midpoint
+#: at most this many cells (of ``c^2``, border included) on the wrong side of the midpoint (fewer for a family
+#: whose codes are close: :func:`allowed_disagreements`)
 MAX_DISAGREE = 1
+#: a wrong code is accepted only if at least this many of its cells are misread towards the expected one
+MARGIN_CELLS = 4
 #: sample offsets inside a cell (cell units, from its centre), 2 x 2
 _SUB = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
 
@@ -54,6 +62,30 @@ def expected_cells(family: str, marker_id: int) -> np.ndarray:
     out = np.asarray(get_family(family).code_image(int(marker_id), 1)) > 127
     out.setflags(write=False)
     return out
+
+
+@functools.lru_cache(maxsize=32)
+def min_distance(family: str) -> int:
+    """The least number of cells in which two codes of ``family`` differ, a code's own rotations by 90, 180 and
+    270 degrees counted as other codes (what a quad read with its corners turned would show)."""
+    fam = get_family(family)
+    codes = np.stack([expected_cells(family, m) for m in range(fam.size)])  # (N, c, c)
+    rots = np.stack([np.rot90(codes, k, axes=(1, 2)) for k in range(4)], 1)  # (N, 4, c, c)
+    flat = codes.reshape(len(codes), -1)
+    allr = rots.reshape(len(codes) * 4, -1)
+    best = flat.shape[1]
+    for lo in range(0, len(flat), 64):  # chunks keep the (64, 4N, c^2) comparison small
+        d = np.count_nonzero(flat[lo:lo + 64, None, :] != allr[None, :, :], axis=2)  # (n, 4N)
+        own = np.arange(lo, min(lo + 64, len(flat)))
+        d[np.arange(len(own)), own * 4] = flat.shape[1]  # a code against itself, unturned
+        best = min(best, int(d.min()))
+    return best
+
+
+def allowed_disagreements(family: str) -> int:
+    """Cells that may disagree for ``family`` (module text): ``min(MAX_DISAGREE, d - MARGIN_CELLS)``; negative:
+    the family is not verified."""
+    return min(MAX_DISAGREE, min_distance(family) - MARGIN_CELLS)
 
 
 @functools.lru_cache(maxsize=16)
@@ -149,7 +181,7 @@ def verify_cells(values: np.ndarray, expected: np.ndarray, min_contrast: float =
 
 
 def verify_quads(gray: np.ndarray, quads, marker_ids, family: str, min_contrast: float = MIN_CONTRAST,
-                 max_disagree: int = MAX_DISAGREE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 max_disagree: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`read_cells` and :func:`verify_cells` in one compiled pass (numba; the same arithmetic without
     their per-call numpy overhead, which is most of their cost on a few quads): is the code of
     ``marker_ids[k]`` inside ``quads[k]``?
@@ -162,6 +194,8 @@ def verify_quads(gray: np.ndarray, quads, marker_ids, family: str, min_contrast:
         Refined corners TL, TR, BR, BL (OpenCV pixels).
     marker_ids : sequence of M ints
     family : str
+    max_disagree : int, optional
+        Cells that may disagree; default :func:`allowed_disagreements` of the family.
 
     Returns
     -------
@@ -170,14 +204,22 @@ def verify_quads(gray: np.ndarray, quads, marker_ids, family: str, min_contrast:
     q = np.ascontiguousarray(np.asarray(quads, np.float64).reshape(-1, 4, 2))
     cells = get_family(family).cells
     M = len(q)
+    ids = list(marker_ids)
+    if len(ids) != M:
+        raise GeometryError(f"verify_quads: {M} quads but {len(ids)} marker ids")
+    if not np.all(np.isfinite(q)):
+        raise GeometryError("verify_quads: quad corners must be finite")
+    img = np.asarray(gray)
+    if img.ndim != 2 or img.size == 0:
+        raise GeometryError(f"verification needs a grey (H, W) image, got shape {img.shape}")
+    k = allowed_disagreements(family) if max_disagree is None else int(max_disagree)
     bad, contrast = np.zeros(M, np.int64), np.full(M, np.nan)
-    if M:
-        img = np.asarray(gray)
+    if M and k >= 0:
         if img.dtype not in (np.uint8, np.uint16, np.float32, np.float64) or not img.flags.c_contiguous:
             img = np.ascontiguousarray(img, np.float32)
-        E = np.ascontiguousarray(np.stack([expected_cells(family, int(m)) for m in marker_ids]))
+        E = np.ascontiguousarray(np.stack([expected_cells(family, int(m)) for m in ids]))
         from vision.detect.verify_kernel import verify_kernel
 
         verify_kernel(img, q, E, _SUB, np.empty((cells, cells)), bad, contrast)
-    return (contrast >= min_contrast) & (bad <= max_disagree), bad, contrast
+    return (contrast >= min_contrast) & (bad <= k), bad, contrast
 

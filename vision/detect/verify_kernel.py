@@ -8,6 +8,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -41,6 +43,7 @@ def verify_kernel(img, quads, expected, sub, val, bad, contrast):
         light = 0.0
         dark = 0.0
         n_light = 0
+        finite = True
         for i in range(c):
             for j in range(c):
                 s = 0.0
@@ -48,7 +51,12 @@ def verify_kernel(img, quads, expected, sub, val, bad, contrast):
                     u = (j + 0.5 + sub[k, 0]) / c
                     v = (i + 0.5 + sub[k, 1]) / c
                     w = g * u + h * v + 1.0
-                    s += _bilinear(img, (a * u + b * v + x0) / w, (d * u + e * v + y0) / w)
+                    px = (a * u + b * v + x0) / w
+                    py = (d * u + e * v + y0) / w
+                    if not (math.isfinite(px) and math.isfinite(py) and abs(px) < 1e7 and abs(py) < 1e7):
+                        finite = False  # a twisted quad (w near 0): no sample; the quad is refused below
+                        px, py = 0.0, 0.0
+                    s += _bilinear(img, px, py)
                 val[i, j] = s / S
                 if expected[m, i, j]:
                     light += val[i, j]
@@ -63,5 +71,5 @@ def verify_kernel(img, quads, expected, sub, val, bad, contrast):
             for j in range(c):
                 if (val[i, j] > mid) != expected[m, i, j]:
                     n += 1
-        bad[m] = n
-        contrast[m] = light - dark
+        bad[m] = n if finite else c * c
+        contrast[m] = light - dark if finite else np.nan

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vision.geometry.transforms import wrap_angle
-from vision.track.filters import FilterConfig, make_filter
+from vision.track.filters import FilterConfig, Update, make_filter
 from vision.track.kinematics import formation_control, relative_state, unicycle_step
 from vision.track.scenarios import Scenario
 
@@ -158,6 +158,10 @@ def simulate(sc: Scenario, filters=("dukf", "ukf", "ekf"), source=None, closed_l
     return TrackRun(rows, summary, tuple(filters))
 
 
+#: the outcomes of an update that took the measurement (``bool(Update)``), as written in ``steps.csv``
+_TAKEN = {u.value for u in Update if u}
+
+
 def _summary(sc, rows, filters, fs, ms, raw, outliers_sent, skip, closed_loop):
     ts = np.array([r["t"] for r in rows])
     late = ts > skip
@@ -181,7 +185,7 @@ def _summary(sc, rows, filters, fs, ms, raw, outliers_sent, skip, closed_loop):
         nees = np.array([r.get(f"{name}_nees", np.nan) for r in rows], float)
         # the same ratio over the frames whose measurement the filter took (not gated): on a gated frame the
         # estimate is the prediction, which a step in the leader's velocity leaves far from the measurement
-        taken = late & np.array([r.get(f"{name}_update") in ("accepted", "relocked") for r in rows])
+        taken = late & np.array([r.get(f"{name}_update") in _TAKEN for r in rows])
         taken_ratio = {}
         for i, v in enumerate(VARS[:3]):
             m = np.array([r[f"meas_{v}"] for r in rows], dtype=object)
