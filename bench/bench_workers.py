@@ -59,6 +59,11 @@ def main() -> None:
           f"(target <= {TARGET}: {'met' if ratio <= TARGET else 'not met'})")
     print(f"CPU time (all processes): --workers 1 {cpu1:.1f} s ({cpu1 / one:.2f} cores busy), --workers {a.workers} "
           f"{cpun:.1f} s ({cpun / many:.2f} cores busy): a loaded machine gives the runs fewer cores than it has")
+    cores = min(a.workers, os.cpu_count() or 1)
+    floor = cpu1 / cores  # the one-process run's CPU work spread over every core: no schedule does better
+    print(f"floor: the --workers 1 run's {cpu1:.1f} s of CPU on {cores} cores takes at least {floor:.1f} s, a ratio "
+          f"of {floor / one:.3f} at best (target {TARGET}: {'reachable' if floor / one <= TARGET else 'not reachable'}"
+          f" on this machine)")
     print(f"frames.csv identical but for the timing column: {'yes' if same else 'NO'}")
 
 
