@@ -7,6 +7,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 from assets import DEFAULT_CAMERA, DEFAULT_STRUCTURE
 from vision.app.cli import main
@@ -53,6 +54,19 @@ def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path):
         assert (out / f).stat().st_size > 100
     assert "| lowe |" in (out / "table.md").read_text()
     assert "| lowe | fidtrack | side |" in (out / "table.md").read_text()
+    # the computed targets: each verdict is its measured value against its limit, as frames.csv gives it
+    rows = [r for r in csv.DictReader((out / "frames.csv").open()) if r["solver"] == "lowe"
+            and r["sweep"] == "envelope" and r.get("e12_err")]
+    t = {x["target"]: x for x in s["targets"]}
+    p95 = np.percentile(np.abs([float(r["theta12_err_deg"]) for r in rows]), 95)
+    th = t["theta12 error p95 <= 0.15 deg"]
+    assert th["measured"] == pytest.approx(p95) and th["met"] == (p95 <= 0.15)
+    assert th["below_crlb"] == (0.15 < th["crlb"])
+    assert "## Targets (computed)" in (out / "table.md").read_text()
+    # the bound at the truth against Lowe's own covariance at its estimate (two computations of the same
+    # information, at different poses): measured median ratio 1.0002 on 144 frames (5-95 %: 0.999-1.08)
+    ratio = np.median([float(r["sd_theta12_deg"]) / float(r["crlb_sd_theta12_deg"]) for r in rows])
+    assert 0.97 <= ratio <= 1.03, ratio
 
 
 def test_detect_with_calib_and_structure_adds_robot_poses(renderer, spec, tmp_path):

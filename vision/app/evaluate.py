@@ -159,7 +159,7 @@ def score_frame(rec: dict, img: np.ndarray | None, sweep: str, spec, pipe: Pipel
     P = np.concatenate([spec.code_corners(f.face_index) for f in o.faces])
     bound = np.diag(crlb(T_true, P, pipe.camera, 1.0))  # per unit pixel variance
     # the bound on the planar measurement at the truth with the corner-noise model's covariance of these faces
-    # (the covariance the NEES columns check): what no unbiased solver can beat on this frame
+    # (the covariance the NEES columns check): where an efficient unbiased solver is expected on this frame
     S = block_diag(*[face_covariance(f.corners) for f in o.faces])
     _, Pc = planar_measurement(T_true, pipe.camera.T_B_C, crlb(T_true, P, pipe.camera, cov_px=S))
     sd_bound = np.sqrt(np.diag(Pc))
