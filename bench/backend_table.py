@@ -22,23 +22,13 @@ REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "ducki
 
 
 def rendered(n):
-    import cv2
+    """(grey image, visible faces' true corners) of the first ``n`` envelope frames: bench_roi's frames."""
+    import sys
 
-    from markers.structure import load_structure
-    from render.effects import Effects, apply_effects
-    from render.renderer import SceneRenderer
-    from render.scenarios import envelope_world
-    from vision.camera.model import CameraModel
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_roi import envelope_frames
 
-    cam, spec = CameraModel.default(), load_structure()
-    out = []
-    with SceneRenderer(cam) as r:
-        for i in range(n):
-            fr = r.render(envelope_world(i, 0, cam, spec))
-            img = apply_effects(fr.image, Effects(noise_sigma=2.0, blur_sigma=0.5), np.random.default_rng([0, i, 1]))
-            out.append((cv2.cvtColor(img, cv2.COLOR_RGB2GRAY),
-                        {m["marker_id"]: np.asarray(m["corners"]) for m in fr.truth["markers"] if m["visible"]}))
-    return out
+    return [(f["gray"], f["markers"]) for f in envelope_frames(n)]
 
 
 def real():
