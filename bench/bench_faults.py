@@ -3,10 +3,13 @@
 1. Synthetic: N independent envelope-like measurements (e 0.3-2 m, bearing +-0.5 rad, heading +-1.5 rad,
    the pose stage's R) fed to each filter at camera-like time steps; prints the numerical failures (each
    one a reset in the pipeline).
-2. Rendered (``--rendered N``): N independent envelope frames rendered, shuffled, with 10 % corrupt files
+2. Hostile: sequences of 16 steps far outside what a camera delivers (:func:`hostile_steps`); prints how many
+   of them break each filter numerically. A measurement, not a check: which sequences break a filter depends
+   on the processor's and the BLAS build's floating-point path (the tests construct their failure instead).
+3. Rendered (``--rendered N``): N independent envelope frames rendered, shuffled, with 10 % corrupt files
    among them, run through ``fidtrack live``; prints the exit code, lines, unreadable lines and resets.
 
-    python bench/bench_faults.py                  # synthetic, 1,000 poses
+    python bench/bench_faults.py                  # synthetic, 1,000 poses; hostile, 1,000 sequences
     python bench/bench_faults.py --rendered 1000  # and the rendered folder (about 4 min here)
 """
 
@@ -45,6 +48,45 @@ def synthetic(n: int, seed: int = 1) -> dict:
     return out
 
 
+def hostile_steps(rng, n: int = 8):
+    """``n`` random steps ``(u, dt, z, R)`` far outside what a camera delivers (ranges of 0.01-1000 m, R from
+    1e-15 to 100, correlated); dt on a 1/1024 s grid, so times add up exactly. Steps whose R is not positive
+    definite are left out."""
+    for _ in range(n):
+        u = (rng.uniform(-1, 1), rng.uniform(-2, 2))
+        dt = max(round(10 ** rng.uniform(-3, 0.5) * 1024), 1) / 1024
+        z = np.array([10 ** rng.uniform(-2, 3), rng.uniform(-3, 3), rng.uniform(-3, 3)])
+        c, s = rng.uniform(-1, 1), 10 ** rng.uniform(-15, 2, 3)
+        R = np.diag(np.sqrt(s)) @ np.array([[1, c, 0], [c, 1, 0], [0, 0, 1.0]]) @ np.diag(np.sqrt(s))
+        R += 1e-30 * np.eye(3)
+        try:
+            np.linalg.cholesky(R)
+        except np.linalg.LinAlgError:
+            continue
+        yield u, dt, z, R
+
+
+def hostile(sequences: int = 1000, steps: int = 16, seed: int = 0) -> dict:
+    """Per filter: how many of ``sequences`` hostile sequences break it (a FilterError) and the first that does."""
+    from vision.track.filters import FILTERS, FilterError, make_filter
+
+    out = {}
+    for name in FILTERS:
+        rng, broken, first = np.random.default_rng(seed), 0, None
+        for i in range(sequences):
+            f = make_filter(name, [1.0, 0.0, 0.0])
+            for u, dt, z, R in hostile_steps(rng, steps):
+                try:
+                    f.predict(u, dt)
+                    f.update(z, R)
+                except FilterError:
+                    broken += 1
+                    first = i if first is None else first
+                    break
+        out[name] = {"broken": broken, "first": first}
+    return out
+
+
 def _live(folder: Path, out: Path) -> dict:
     p = subprocess.run([sys.executable, "-m", "vision.app.cli", "live", "--source", str(folder), "--out", str(out)],
                        capture_output=True, text=True)
@@ -80,11 +122,17 @@ def rendered(n: int, seed: int = 5) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=1000)
+    ap.add_argument("--hostile", type=int, default=1000, metavar="N", help="hostile sequences of 16 steps")
     ap.add_argument("--rendered", type=int, default=0, metavar="N")
     a = ap.parse_args()
     s = synthetic(a.poses)
     print(f"synthetic: {a.poses} independent envelope poses, numerical failures (each a reset): "
           + ", ".join(f"{k} {v}" for k, v in s.items()))
+    if a.hostile:
+        h = hostile(a.hostile)
+        print(f"hostile: {a.hostile} sequences of 16 steps, how many break each filter (this processor and BLAS; "
+              f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', 'unset')}): "
+              + ", ".join(f"{k} {v['broken']}" for k, v in h.items()))
     if a.rendered:
         for name, r in rendered(a.rendered).items():
             ok = r["exit"] == 0 and r["lines"] == r["files"]

@@ -1,11 +1,13 @@
 """Runs that never die on one bad frame: per-robot filter resets with their reasons, unreadable frames as
 lines, the warnings that say what costs accuracy, and wrong input refused with the fix named (exit 2)."""
 
+import importlib.util
 import json
 import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,64 +31,70 @@ class _Given(RobotResult):
 
 
 def _hostile_steps(rng, n: int = 8):
-    """``n`` random steps ``(u, dt, z, R)`` far outside what a camera delivers (ranges of 0.01-1000 m, R from
-    1e-15 to 100, correlated); dt on a 1/1024 s grid, so times add up exactly."""
-    for _ in range(n):
-        u = (rng.uniform(-1, 1), rng.uniform(-2, 2))
-        dt = max(round(10 ** rng.uniform(-3, 0.5) * 1024), 1) / 1024
-        z = np.array([10 ** rng.uniform(-2, 3), rng.uniform(-3, 3), rng.uniform(-3, 3)])
-        c, s = rng.uniform(-1, 1), 10 ** rng.uniform(-15, 2, 3)
-        R = np.diag(np.sqrt(s)) @ np.array([[1, c, 0], [c, 1, 0], [0, 0, 1.0]]) @ np.diag(np.sqrt(s))
-        R += 1e-30 * np.eye(3)
-        try:
-            np.linalg.cholesky(R)
-        except np.linalg.LinAlgError:
-            continue
-        yield u, dt, z, R
-
-
-def _hostile_sequence():
-    """Hostile steps until a sequence breaks a DUKF numerically: sequences of 16 steps, the 198th breaks it
-    (with 8 steps none of the first 1000 did once a re-lock opens the state covariance too)."""
-    rng = np.random.default_rng(0)
-    for _ in range(1000):
-        f, seq = make_filter("dukf", [1.0, 0.0, 0.0]), []
-        for u, dt, z, R in _hostile_steps(rng, 16):
-            seq.append((u, dt, z, R))
-            try:
-                f.predict(u, dt)
-                f.update(z, R)
-            except FilterError:
-                return seq
-    raise AssertionError("no hostile sequence found")
+    """The hostile steps of ``bench/bench_faults.py`` (one generator for the bench and the tests)."""
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_faults.py"
+    spec = importlib.util.spec_from_file_location("bench_faults", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.hostile_steps(rng, n)
 
 
 def test_a_filter_that_fails_numerically_is_reset_and_the_other_robot_goes_on():
-    seq = _hostile_sequence()
+    """A failure constructed, not searched for: after a few clean frames robot 0's leader-velocity covariance
+    is made indefinite (eigenvalues of -100, far beyond rounding on any processor); its next prediction
+    carries it into the state covariance (J_w P_w J_w^T joins Q), which the filter's own check refuses with a
+    FilterError. Robot 1, stepped through the same pipeline,
+    must not notice (bit-identical to a standalone filter), and robot 0 restarts from its next measurement."""
     pipe = Pipeline(None, CameraModel.default(), filter_name="dukf", max_gap_s=10.0,
                     detector=object())
     clean = make_filter("dukf", [1.0, 0.0, 0.0])
-    R_clean = np.diag([1e-4, 1e-4, 1e-4])
-    t, events = 0.0, []
-    pipe.filter_step(_Given(0, [1.0, 0.0, 0.0], np.eye(3)), t, (0.0, 0.0))
-    pipe.filter_step(_Given(1, [1.0, 0.0, 0.0], R_clean), t, (0.0, 0.0))
-    for u, dt, z, R in seq:
+    R0, R1 = np.diag([1e-4, 1e-4, 1e-3]), np.diag([1e-4, 1e-4, 1e-4])
+    t, dt, u, events = 0.0, 1 / 32, (0.1, 0.05), []
+    pipe.filter_step(_Given(0, [1.0, 0.0, 0.0], R0), t, (0.0, 0.0))
+    pipe.filter_step(_Given(1, [1.0, 0.0, 0.0], R1), t, (0.0, 0.0))
+    robot0 = []
+    for k in range(8):
+        if k == 4:
+            pipe.filters[0].ukf_w.P = np.diag([-100.0, -100.0])  # the constructed fault
         t += dt
-        hostile = _Given(0, z, R)
-        pipe.filter_step(hostile, t, u)
-        events += hostile.events
-        pipe.filter_step(_Given(1, [1.0, 0.0, 0.0], R_clean), t, u)
+        r0 = _Given(0, [1.0 + 0.01 * k, 0.0, 0.0], R0)
+        pipe.filter_step(r0, t, u)
+        events += r0.events
+        robot0.append(r0)
+        if k == 5:  # the measurement after the fault started a new filter from itself
+            assert r0.started and np.array_equal(pipe.filters[0].x, [1.05, 0.0, 0.0])
+        pipe.filter_step(_Given(1, [1.0, 0.0, 0.0], R1), t, u)
         clean.predict(u, dt)
-        clean.update([1.0, 0.0, 0.0], R_clean)
-    assert pipe.counts["reset_filter_failed"] == 1 and 0 not in pipe.filters
+        clean.update([1.0, 0.0, 0.0], R1)
+    assert pipe.counts["reset_filter_failed"] == 1
     fails = [e for e in events if "filter failed" in e]
-    assert len(fails) == 1 and "positive definite" in fails[0], events
-    # before failing, the filter may have redone an update in Joseph form (each one an event of its own)
-    assert all("Joseph form" in e for e in events if e not in fails), events
-    np.testing.assert_allclose(pipe.filters[1].x, clean.x, atol=1e-12)  # robot 1 never noticed
-    restart = _Given(0, [1.2, 0.1, 0.2], R_clean)
-    pipe.filter_step(restart, t + 0.03, (0.0, 0.0))
-    assert restart.started and np.allclose(pipe.filters[0].x, [1.2, 0.1, 0.2])
+    assert len(fails) == 1 and "positive definite" in fails[0] and "restarts from the next measurement" \
+        in fails[0], events
+    assert events.index(fails[0]) == 0, events  # the fault is the first event: nothing went wrong before it
+    np.testing.assert_array_equal(pipe.filters[1].x, clean.x)  # robot 1 never noticed: bit-identical
+    np.testing.assert_array_equal(pipe.filters[1].P, clean.P)
+    np.testing.assert_array_equal(pipe.filters[1].w, clean.w)
+    outcome = [r.update for r in robot0]
+    assert outcome[:4] == [Update.ACCEPTED] * 4 and outcome[4] is None and outcome[5] is None, outcome
+    assert outcome[6:] == [Update.ACCEPTED] * 2 and [r.started for r in robot0] == [False] * 5 + [True] + [False] * 2
+
+
+def test_a_failed_filter_restarts_from_the_very_next_measurement():
+    """The frame that fails starts nothing; the next frame with a measurement starts the filter from it."""
+    pipe = Pipeline(None, CameraModel.default(), filter_name="dukf", max_gap_s=10.0, detector=object())
+    R = np.diag([1e-4, 1e-4, 1e-3])
+    pipe.filter_step(_Given(0, [1.0, 0.0, 0.0], R), 0.0, (0.0, 0.0))
+    pipe.filters[0].ukf_w.P = np.diag([-100.0, -100.0])
+    failing = _Given(0, [1.0, 0.0, 0.0], R)
+    pipe.filter_step(failing, 0.03, (0.0, 0.0))
+    assert failing.update is None and not failing.started and 0 not in pipe.filters
+    assert pipe.counts["reset_filter_failed"] == 1
+    unmeasured = _Given(0, None, None)  # no measurement: nothing to start from
+    pipe.filter_step(unmeasured, 0.06, (0.0, 0.0))
+    assert 0 not in pipe.filters and not unmeasured.started
+    restart = _Given(0, [1.2, 0.1, 0.2], R)
+    pipe.filter_step(restart, 0.09, (0.0, 0.0))
+    assert restart.started and np.array_equal(pipe.filters[0].x, [1.2, 0.1, 0.2])
 
 
 def test_a_time_gap_and_a_run_of_rejections_restart_the_filter():

@@ -7,6 +7,7 @@ toward the suite's total (over 1,000 per run; see ``EXAMPLES``)."""
 
 from __future__ import annotations
 
+import os
 import zlib
 
 import numpy as np
@@ -20,10 +21,18 @@ from vision.camera.model import CameraModel
 from vision.errors import GeometryError
 
 EXAMPLES = 300
-SETTINGS = settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
+# derandomised, so every run draws the same cases; FIDTRACK_HYPOTHESIS_RANDOM=1 with ``--hypothesis-seed=N``
+# draws others (a one-off check that no test passes by the accident of its draws)
+SETTINGS = settings(max_examples=EXAMPLES, deadline=None,
+                    derandomize=not os.environ.get("FIDTRACK_HYPOTHESIS_RANDOM"),
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 CAM = CameraModel.default()
-FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
+FLOATS = st.floats(allow_nan=True, allow_infinity=True)  # float64 elements: for float64 arrays only
+
+
+def _floats_of(dtype) -> st.SearchStrategy:
+    """Any value, NaN and infinities included, that an array of the float ``dtype`` can hold exactly."""
+    return st.floats(allow_nan=True, allow_infinity=True, width=8 * np.dtype(dtype).itemsize)
 SANE = st.floats(-5, 5, allow_nan=False, allow_infinity=False)
 
 
@@ -96,8 +105,18 @@ def _images(draw):
     dtype = draw(_DTYPES)
     shape = draw(st.sampled_from([(0, 0), (1, 1), (0, 5), (1, 64), (8, 8), (32, 48), (48, 32, 3), (20, 20, 4),
                                   (10, 10, 1), (6, 6, 2), (5, 5, 5), (4, 4, 3, 1), (7,)]))
-    elements = FLOATS if np.dtype(dtype).kind == "f" else None
+    elements = _floats_of(dtype) if np.dtype(dtype).kind == "f" else None
     return draw(arrays(dtype, shape, elements=elements))
+
+
+@settings(max_examples=2000, deadline=None, derandomize=False, database=None)
+@given(_images())
+def test_the_image_strategy_draws_only_what_its_dtype_holds(img):
+    """Not derandomised: fresh draws each run. A strategy whose elements the array's dtype cannot hold
+    (64-bit floats into float32) fails here as hypothesis's InvalidArgument, whichever values come up."""
+    if img.dtype.kind == "f" and img.size:
+        finite = img[np.isfinite(img)]
+        assert np.array_equal(finite.astype(np.float64).astype(img.dtype), finite)
 
 
 @SETTINGS
