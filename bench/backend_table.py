@@ -60,7 +60,7 @@ def measure(det, frames):
 def main():
     import cv2
 
-    from vision.detect.detector import Detector
+    from fidtrack.vision.detect.detector import Detector
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=144)

@@ -8,7 +8,7 @@ detects the board, and compares:
 * the rendered corner noise, measured independently of any calibration: the
   detected corners against the true board corners projected with the true
   camera (RMS of the 2-D distance, px);
-* the calibration (``vision.camera.calibration.calibrate``, pinhole model)
+* the calibration (``fidtrack.vision.camera.calibration.calibrate``, pinhole model)
   against the true K and k1, and its RMS against that noise.
 
 Run::
@@ -30,14 +30,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vision.camera.calibration import (
+from fidtrack.vision.camera.calibration import (
     BoardSpec,
     calibrate,
     detect_board,
     make_detector,
     select_views,
 )
-from vision.camera.model import CameraModel
+from fidtrack.vision.camera.model import CameraModel
 
 TRUE_K = [[1000.0, 0.0, 641.3], [0.0, 1003.0, 477.8], [0.0, 0.0, 1.0]]
 TRUE_DIST = [-0.2, 0.05, 0.0, 0.0, 0.0]
@@ -85,8 +85,8 @@ def main(argv=None) -> int:
     ap.add_argument("--supersample", type=int, default=2)
     ap.add_argument("--out", default=None, help="render here (kept; a rerun reuses the frames)")
     args = ap.parse_args(argv)
-    from markers.structure import load_structure
-    from vision.app.render_run import render_to_dir
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.app.render_run import render_to_dir
 
     board, cam = BoardSpec(), true_camera()
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_calib_"))

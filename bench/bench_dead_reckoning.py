@@ -19,7 +19,7 @@ import numpy as np
 
 
 def drift(rng, seconds=60.0, rate=50.0):
-    from vision.estimation2d.dead_reckoning import A_CEMENT, DeadReckoning, WheelGyroSim, body_velocity
+    from fidtrack.vision.estimation2d.dead_reckoning import A_CEMENT, DeadReckoning, WheelGyroSim, body_velocity
 
     sim = WheelGyroSim(A_CEMENT * np.array([[1.0], [0.97], [0.85]]))
     dr = DeadReckoning()
@@ -35,7 +35,7 @@ def drift(rng, seconds=60.0, rate=50.0):
 
 
 def main():
-    from vision.estimation2d.dead_reckoning import A_CEMENT, fit_terrain_matrix
+    from fidtrack.vision.estimation2d.dead_reckoning import A_CEMENT, fit_terrain_matrix
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)

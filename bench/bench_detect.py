@@ -23,11 +23,11 @@ REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "ducki
 def rendered(n: int):
     import cv2
 
-    from markers.structure import load_structure
-    from render.effects import Effects, apply_effects
-    from render.renderer import SceneRenderer
-    from render.scenarios import envelope_world
-    from vision.camera.model import CameraModel
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.effects import Effects, apply_effects
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.render.scenarios import envelope_world
+    from fidtrack.vision.camera.model import CameraModel
 
     cam, spec = CameraModel.default(), load_structure()
     imgs, truth = [], []
@@ -65,11 +65,11 @@ def main() -> None:
     import cv2
     import pupil_apriltags
 
-    from markers.registry import Registry
-    from markers.structure import load_structure
-    from vision.camera.model import CameraModel
-    from vision.detect.detector import Detector
-    from vision.detect.grouping import group_faces
+    from fidtrack.markers.registry import Registry
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.detect.detector import Detector
+    from fidtrack.vision.detect.grouping import group_faces
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=144)

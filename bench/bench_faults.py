@@ -28,7 +28,7 @@ import numpy as np
 
 
 def synthetic(n: int, seed: int = 1) -> dict:
-    from vision.track.filters import FILTERS, FilterError, make_filter
+    from fidtrack.vision.track.filters import FILTERS, FilterError, make_filter
 
     out = {}
     for name in FILTERS:
@@ -68,7 +68,7 @@ def hostile_steps(rng, n: int = 8):
 
 def hostile(sequences: int = 1000, steps: int = 16, seed: int = 0) -> dict:
     """Per filter: how many of ``sequences`` hostile sequences break it (a FilterError) and the first that does."""
-    from vision.track.filters import FILTERS, FilterError, make_filter
+    from fidtrack.vision.track.filters import FILTERS, FilterError, make_filter
 
     out = {}
     for name in FILTERS:
@@ -88,7 +88,7 @@ def hostile(sequences: int = 1000, steps: int = 16, seed: int = 0) -> dict:
 
 
 def _live(folder: Path, out: Path) -> dict:
-    p = subprocess.run([sys.executable, "-m", "vision.app.cli", "live", "--source", str(folder), "--out", str(out)],
+    p = subprocess.run([sys.executable, "-m", "fidtrack.vision.app.cli", "live", "--source", str(folder), "--out", str(out)],
                        capture_output=True, text=True)
     lines = [json.loads(x) for x in out.read_text().splitlines()] if out.exists() else []
     resets = sum(e.startswith("filter reset") for r in lines if r.get("ok") for rb in r["robots"]
@@ -100,10 +100,10 @@ def _live(folder: Path, out: Path) -> dict:
 
 def rendered(n: int, seed: int = 5) -> dict:
     """``fidtrack live`` over N rendered envelope frames as rendered, and shuffled with 10 % corrupt files."""
-    from markers.structure import load_structure
-    from render.effects import CAMERA_LIKE
-    from vision.app.render_run import render_to_dir
-    from vision.camera.model import CameraModel
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.vision.app.render_run import render_to_dir
+    from fidtrack.vision.camera.model import CameraModel
 
     tmp = Path(tempfile.mkdtemp(prefix="fidtrack-faults-"))
     try:

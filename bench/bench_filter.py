@@ -19,8 +19,8 @@ import numpy as np
 
 
 def _measurements(sc, rng):
-    from vision.track.kinematics import relative_state, unicycle_step
-    from vision.track.simulate import synthetic_source
+    from fidtrack.vision.track.kinematics import relative_state, unicycle_step
+    from fidtrack.vision.track.simulate import synthetic_source
 
     src = synthetic_source(sc)
     dt = 1.0 / sc.camera_rate
@@ -40,9 +40,9 @@ def _measurements(sc, rng):
 def _plain_filterpy(x0, dt):
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-    from vision.track.filters import FilterConfig
-    from vision.track.filters.joint_ukf import augmented_fx
-    from vision.track.kinematics import propagate
+    from fidtrack.vision.track.filters import FilterConfig
+    from fidtrack.vision.track.filters.joint_ukf import augmented_fx
+    from fidtrack.vision.track.kinematics import propagate
 
     c = FilterConfig()
     f = UnscentedKalmanFilter(5, 3, dt, hx=lambda s: s[:3], fx=augmented_fx(propagate),
@@ -54,8 +54,8 @@ def _plain_filterpy(x0, dt):
 
 
 def main():
-    from vision.track.filters import FILTERS, make_filter
-    from vision.track.scenarios import load_scenario
+    from fidtrack.vision.track.filters import FILTERS, make_filter
+    from fidtrack.vision.track.scenarios import load_scenario
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)

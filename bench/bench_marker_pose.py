@@ -30,10 +30,10 @@ def run(folder: Path = DATA) -> dict:
     import cv2
     import pupil_apriltags
 
-    from vision.camera.calib_io import load_camera
-    from vision.detect.backends import APRILTAG_TO_FIDTRACK
-    from vision.detect.detector import Detector
-    from vision.pose.marker import marker_pose
+    from fidtrack.vision.camera.calib_io import load_camera
+    from fidtrack.vision.detect.backends import APRILTAG_TO_FIDTRACK
+    from fidtrack.vision.detect.detector import Detector
+    from fidtrack.vision.pose.marker import marker_pose
 
     cam = load_camera(folder / "camera.yaml")
     K = cam.K

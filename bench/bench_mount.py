@@ -3,7 +3,7 @@
 For each camera mount (height, pitch, yaw, roll) and board placement, renders the default ChArUco board
 (7 x 5 squares of 35 mm) lying on the ground (3 mm thick) before a 640x480 camera with distortion
 (k1 = -0.12, k2 = 0.03) and the CAMERA_LIKE look (noise, blur), with ``--seeds`` noise draws each; solves
-the mount with ``vision.camera.calibration.solve_mount`` (what the command runs) and prints the translation
+the mount with ``fidtrack.vision.camera.calibration.solve_mount`` (what the command runs) and prints the translation
 error (mm) and rotation error (deg) against the true mount, and the corner RMS.
 
 Run::
@@ -27,11 +27,11 @@ PLACES = [(0.55, 0.12, -90.0), (0.40, -0.09, 0.0)]
 def main(argv=None) -> int:
     import cv2
 
-    from render.calibration import floor_world
-    from render.effects import CAMERA_LIKE
-    from render.renderer import SceneRenderer
-    from vision.camera.calibration import BoardSpec, board_on_floor, detect_board, solve_mount
-    from vision.camera.model import CameraModel, default_mount
+    from fidtrack.render.calibration import floor_world
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.vision.camera.calibration import BoardSpec, board_on_floor, detect_board, solve_mount
+    from fidtrack.vision.camera.model import CameraModel, default_mount
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])

@@ -2,7 +2,7 @@
 
 Same 12-point structure problems (3 faces of the default structure across the
 envelope, sigma 0.5 px), one process. Lowe is timed whole, with its default
-start (``vision.pose.solvers.lowe_start``: SQPnP) and with the planar IPPE start of
+start (``fidtrack.vision.pose.solvers.lowe_start``: SQPnP) and with the planar IPPE start of
 one face; ITERATIVE is timed as OpenCV runs it by default (no extra refinement).
 
     python bench/bench_pose.py [--problems 300]
@@ -19,12 +19,12 @@ import numpy as np
 def main():
     import cv2
 
-    from markers.structure import load_structure
-    from vision.camera.model import CameraModel
-    from vision.geometry.transforms import apply_T, inv_T, planar_T
-    from vision.pose.lowe import lowe
-    from vision.pose.pra import pra
-    from vision.pose.solvers import lowe_start
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T
+    from fidtrack.vision.pose.lowe import lowe
+    from fidtrack.vision.pose.pra import pra
+    from fidtrack.vision.pose.solvers import lowe_start
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", type=int, default=300)

@@ -15,12 +15,12 @@ import argparse
 import tempfile
 import time
 
-from markers.structure import load_structure
-from render.effects import Effects
-from render.renderer import SceneRenderer
-from render.scenarios import envelope_world
-from vision.app.render_run import render_to_dir
-from vision.camera.model import CameraModel
+from fidtrack.markers.structure import load_structure
+from fidtrack.render.effects import Effects
+from fidtrack.render.renderer import SceneRenderer
+from fidtrack.render.scenarios import envelope_world
+from fidtrack.vision.app.render_run import render_to_dir
+from fidtrack.vision.camera.model import CameraModel
 
 
 def main() -> None:

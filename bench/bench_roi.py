@@ -47,15 +47,15 @@ def tracking_frames(width: int, height: int, cache: Path | None, duration: float
     name = f"standard_{width}x{height}.pkl"
     if cache is not None and (cache / name).exists():
         return pickle.loads((cache / name).read_bytes())
-    from markers.structure import load_structure
-    from render.effects import CAMERA_LIKE
-    from render.renderer import SceneRenderer
-    from render.world import Robot, World
-    from vision.camera.model import CameraModel
-    from vision.geometry.transforms import planar_T
-    from vision.track.kinematics import relative_state
-    from vision.track.scenarios import load_scenario
-    from vision.track.simulate import formation_step
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.render.world import Robot, World
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.geometry.transforms import planar_T
+    from fidtrack.vision.track.kinematics import relative_state
+    from fidtrack.vision.track.scenarios import load_scenario
+    from fidtrack.vision.track.simulate import formation_step
 
     cam, spec = CameraModel.default().resized(width, height), load_structure()
     sc = load_scenario("standard")
@@ -93,11 +93,11 @@ def envelope_frames(n: int = 144, cache: Path | None = None) -> list[dict]:
     name = f"envelope_{n}.pkl"
     if cache is not None and (cache / name).exists():
         return pickle.loads((cache / name).read_bytes())
-    from markers.structure import load_structure
-    from render.effects import Effects, apply_effects
-    from render.renderer import SceneRenderer
-    from render.scenarios import envelope_world
-    from vision.camera.model import CameraModel
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.effects import Effects, apply_effects
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.render.scenarios import envelope_world
+    from fidtrack.vision.camera.model import CameraModel
 
     cam, spec = CameraModel.default(), load_structure()
     out = []
@@ -165,7 +165,7 @@ class Ours:
 def peers(family: str = "tag36h11"):
     import cv2
 
-    from vision.detect.backends import APRILTAG_TO_FIDTRACK, _safe_apriltag_detector
+    from fidtrack.vision.detect.backends import APRILTAG_TO_FIDTRACK, _safe_apriltag_detector
 
     def at(decimate):
         d = _safe_apriltag_detector()(families=family, nthreads=1, quad_decimate=decimate)
@@ -236,7 +236,7 @@ def table(title, frames, out, names) -> dict:
 
 def filter_rmse(frames, results) -> np.ndarray:
     """RMSE (e m, alpha rad, theta rad) of the DUKF's state after SKIP_S against the truth."""
-    from vision.geometry.transforms import wrap_angle
+    from fidtrack.vision.geometry.transforms import wrap_angle
 
     d = []
     for f, res in zip(frames, results):
@@ -310,13 +310,13 @@ def verdict(ok: bool) -> str:
 def main() -> None:
     import cv2
 
-    from markers.registry import Registry
-    from markers.structure import load_structure
-    from vision.camera.model import CameraModel
-    from vision.detect import refine as R
-    from vision.detect.backends import HybridBackend
-    from vision.detect.detector import Detector
-    from vision.pipeline import Pipeline, RoiConfig
+    from fidtrack.markers.registry import Registry
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.detect import refine as R
+    from fidtrack.vision.detect.backends import HybridBackend
+    from fidtrack.vision.detect.detector import Detector
+    from fidtrack.vision.pipeline import Pipeline, RoiConfig
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", type=Path, default=None, help="keep / reuse the rendered runs here (pickles)")
@@ -450,7 +450,7 @@ def main() -> None:
             "real": real}
     # the hybrid's two rules: the markers found with and without each (the retry rule; two OpenCV threshold windows, not three).
     # "visible": the truth's visible faces (the reference tags for the photos)
-    from markers.families import get_family
+    from fidtrack.markers.families import get_family
 
     fam = get_family("tag36h11")
     h_rule, h_all = HybridBackend(fam), HybridBackend(fam)

@@ -35,8 +35,8 @@ def line_nees(run, params) -> tuple[float, float, int]:
     """Mean NEES of extracted lines against the true walls seen from the true pose, and its 99 % band."""
     from scipy.stats import chi2
 
-    from vision.slam.linemap import to_local
-    from vision.slam.lines import extract_lines
+    from fidtrack.vision.slam.linemap import to_local
+    from fidtrack.vision.slam.lines import extract_lines
 
     S = run.world.segments
     d = S[:, 1] - S[:, 0]
@@ -66,10 +66,10 @@ class _Scan:
 
 def synthetic(length, seed, fusion, refine):
     """One synthetic run: the front-end's and the graph back-end's results."""
-    from render.laser import simulate_office
-    from vision.slam.graph import close_loops, rebuild_map
-    from vision.slam.metrics import ate_rmse, map_line_errors
-    from vision.slam.slam import LineSlam, SlamParams
+    from fidtrack.render.laser import simulate_office
+    from fidtrack.vision.slam.graph import close_loops, rebuild_map
+    from fidtrack.vision.slam.metrics import ate_rmse, map_line_errors
+    from fidtrack.vision.slam.slam import LineSlam, SlamParams
 
     run = simulate_office(length, seed)
     s = LineSlam(SlamParams(fusion=fusion, refine=refine))
@@ -96,9 +96,9 @@ def synthetic(length, seed, fusion, refine):
 
 
 def intel(folder, fusion, refine, backend, graph_options=None):
-    from vision.app.slam_run import run_log
-    from vision.slam.logs import read_carmen
-    from vision.slam.slam import SlamParams
+    from fidtrack.vision.app.slam_run import run_log
+    from fidtrack.vision.slam.logs import read_carmen
+    from fidtrack.vision.slam.slam import SlamParams
 
     L = read_carmen(folder / "intel.log")
     with tempfile.TemporaryDirectory() as tmp:
@@ -113,9 +113,9 @@ def intel(folder, fusion, refine, backend, graph_options=None):
 def intel_odometry_stats(folder):
     """Per-step odometry errors against the corrected reference, and lines per scan (the numbers behind the
     synthetic odometry model and the prediction noise of docs/slam.md)."""
-    from vision.slam import se2
-    from vision.slam.lines import extract_lines
-    from vision.slam.logs import read_carmen, read_tum
+    from fidtrack.vision.slam import se2
+    from fidtrack.vision.slam.lines import extract_lines
+    from fidtrack.vision.slam.logs import read_carmen, read_tum
 
     L = read_carmen(folder / "intel.log")
     ref = read_tum(folder / "intel-corrected.tum")[:, 1:]

@@ -27,7 +27,7 @@ def _noop(chunk):
 
 
 def sweep_time(cells: int, frames: int, workers: int, tmp: Path) -> float:
-    from vision.app.sweep import AXES, DEFAULTS, SweepConfig, run_sweep
+    from fidtrack.vision.app.sweep import AXES, DEFAULTS, SweepConfig, run_sweep
 
     axes = {a: [DEFAULTS[a]] for a in AXES}
     axes["family"] = FAMILIES[:cells]
@@ -40,7 +40,7 @@ def sweep_time(cells: int, frames: int, workers: int, tmp: Path) -> float:
 
 def task_overhead(workers: int, n: int = 300) -> float:
     """Seconds per empty task on ``workers`` processes (the cluster already up)."""
-    from vision.app.cluster import Engine
+    from fidtrack.vision.app.cluster import Engine
 
     with Engine(workers) as eng:
         list(eng.map(_noop, list(range(20))))  # warm
@@ -51,8 +51,8 @@ def task_overhead(workers: int, n: int = 300) -> float:
 
 def sizes() -> tuple[int, int, int]:
     """Bytes: a cell's pickled settings, one frame's scores (pickled), one eval frame's PNG."""
-    from vision.app.render_run import encode_png, render_frames
-    from vision.app.sweep import AXES, DEFAULTS, SweepConfig, cells, sweep_chunk
+    from fidtrack.vision.app.render_run import encode_png, render_frames
+    from fidtrack.vision.app.sweep import AXES, DEFAULTS, SweepConfig, cells, sweep_chunk
 
     cfg = SweepConfig(axes={a: [DEFAULTS[a]] for a in AXES}, frames=1)
     cell = cells(cfg)[0]

@@ -1,6 +1,6 @@
 """WLS planar pose cost against N, beside EKF updates on the same data; covariance intersection consistency.
 
-1. Time of one WLS solve (``vision.estimation2d.wls.wls_pose``, with its covariance) for
+1. Time of one WLS solve (``fidtrack.vision.estimation2d.wls.wls_pose``, with its covariance) for
    N = 10 ... 10,000 correspondences (half points, half lines, noisy): per
    Python call, and per solve inside one compiled loop (the method's own
    cost, without the interpreter's ~6 us per call); beside a batch EKF update
@@ -23,7 +23,7 @@ import numpy as np
 
 
 def _problem(rng, n):
-    from vision.estimation2d.wls import features
+    from fidtrack.vision.estimation2d.wls import features
 
     t, phi = np.array([1.5, -0.7]), 0.4
     R = np.array([[math.cos(phi), math.sin(phi)], [-math.sin(phi), math.cos(phi)]])
@@ -42,7 +42,7 @@ def _problem(rng, n):
 
 def _ekf_rows(F, z0):
     """Measurement rows of the EKF: h(z) = R(phi) (f - E t), its Jacobian (2N, 3) at z0."""
-    from vision.estimation2d.wls import _E
+    from fidtrack.vision.estimation2d.wls import _E
 
     E = _E(F)
     t, phi = z0[:2], z0[2]
@@ -77,7 +77,7 @@ def _compiled_loop():
     """K solves in one compiled loop: the method's own cost, without the interpreter's per-call overhead."""
     from numba import njit
 
-    from vision import wls_kernel as k
+    from fidtrack.vision.estimation2d import wls_kernel as k
 
     @njit
     def loop(K, fg, fl, is_line, w, opts, out, w_out):
@@ -106,8 +106,8 @@ def _flat_from(per_n):
 
 
 def main():
-    from vision.estimation2d.covariance_intersection import covariance_intersection, independent_fusion
-    from vision.estimation2d.wls import wls_pose
+    from fidtrack.vision.estimation2d.covariance_intersection import covariance_intersection, independent_fusion
+    from fidtrack.vision.estimation2d.wls import wls_pose
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=5)

@@ -26,7 +26,7 @@ def run(out: Path, count: int, workers: int) -> tuple[float, float]:
     """Wall time (s) and CPU time (s, user + system of the command and its worker processes)."""
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "vision.app.cli", "eval", "--out", str(out), "--count", str(count),
+    subprocess.run([sys.executable, "-m", "fidtrack.vision.app.cli", "eval", "--out", str(out), "--count", str(count),
                     "--workers", str(workers)], check=True, stdout=subprocess.DEVNULL,
                    env=dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]),
                                                                     os.environ.get("PYTHONPATH", "")])))

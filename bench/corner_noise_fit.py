@@ -22,13 +22,13 @@ import numpy as np
 def collect(out: Path, count: int, seed: int, noise: float = 2.0, blur: float = 0.5):
     import cv2
 
-    from markers.registry import Registry
-    from markers.structure import load_structure
-    from render.effects import Effects
-    from vision.app.render_run import render_to_dir
-    from vision.camera.model import CameraModel
-    from vision.detect.corner_noise import face_geometry, local_errors, predicted_sigma
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.effects import Effects
+    from fidtrack.vision.app.render_run import render_to_dir
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.detect.corner_noise import face_geometry, local_errors, predicted_sigma
+    from fidtrack.vision.pipeline import Pipeline
 
     cam, spec = CameraModel.default(), load_structure()
     render_to_dir(out / "frames", "envelope", count, seed, cam, spec, Effects(noise_sigma=noise, blur_sigma=blur))
@@ -52,7 +52,7 @@ def collect(out: Path, count: int, seed: int, noise: float = 2.0, blur: float = 
 
 def templates(cos_v, loc) -> np.ndarray:
     """(bins, 8, 8): per view-angle bin (by the corners' cos v), the symmetrised mean outer product of ``loc``."""
-    from vision.detect.corner_noise import symmetrised, template_bin
+    from fidtrack.vision.detect.corner_noise import symmetrised, template_bin
 
     b = np.array([template_bin(c) for c in cos_v])
     out = []
@@ -68,7 +68,7 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default="/tmp/corner_noise")
     a = ap.parse_args()
-    from vision.detect.corner_noise import fit, predicted_sigma
+    from fidtrack.vision.detect.corner_noise import fit, predicted_sigma
 
     R = collect(Path(a.out), a.count, a.seed)
     np.save(Path(a.out) / "faces.npy", R)
@@ -81,7 +81,7 @@ def main():
         if m.any():
             print(f"| {lo}-{hi} | {m.sum()} | {np.sqrt(msq[m].mean()):.3f} | {np.sqrt(np.mean(pred[m]**2)):.3f} |")
     T = templates(cos_v, R[:, 5:13])
-    from vision.detect.corner_noise import template_bin
+    from fidtrack.vision.detect.corner_noise import template_bin
 
     counts = np.bincount([template_bin(c) for c in cos_v], minlength=len(T))
     print(f"\ncorrelation templates (faces per bin: {', '.join(map(str, counts))}):")

@@ -36,8 +36,8 @@ def _match(c, ref):
 def duckietown():
     import cv2
 
-    from vision.detect.corner_noise import face_geometry, predicted_sigma
-    from vision.detect.detector import Detector
+    from fidtrack.vision.detect.corner_noise import face_geometry, predicted_sigma
+    from fidtrack.vision.detect.detector import Detector
 
     det = Detector(family="tag36h11")
     rows = []

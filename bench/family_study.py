@@ -16,7 +16,7 @@ CONFIG = Path(__file__).resolve().parents[1] / "assets" / "sweeps" / "family_stu
 
 
 def main() -> None:
-    from vision.app.sweep import load_sweep, run_sweep
+    from fidtrack.vision.app.sweep import load_sweep, run_sweep
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="family_study")

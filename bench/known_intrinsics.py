@@ -17,10 +17,10 @@ def main():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from test_render import INTRINSICS, detect_ids, gray
 
-    from markers.structure import load_structure
-    from render import Robot, SceneRenderer, World
-    from vision.camera.model import CameraModel
-    from vision.detect.refine import refine_quad_edges
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render import Robot, SceneRenderer, World
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.detect.refine import refine_quad_edges
 
     spec = load_structure()
     print("| camera | corners | mean 2-D distance (px) | max (px) | per-axis RMS (px) |\n|---|---|---|---|---|")

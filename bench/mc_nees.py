@@ -19,13 +19,13 @@ import numpy as np
 
 
 def trials(n, sigma, seed, solvers=("lowe", "wls", "ci")):
-    from markers.structure import load_structure
-    from vision.camera.model import CameraModel
-    from vision.detect.detector import FaceDetection
-    from vision.detect.grouping import RobotObservation
-    from vision.geometry.transforms import apply_T, inv_T, planar_T, wrap_angle
-    from vision.pose.crlb import crlb, pose_error
-    from vision.pose.robot import solve_robot
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.detect.detector import FaceDetection
+    from fidtrack.vision.detect.grouping import RobotObservation
+    from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T, wrap_angle
+    from fidtrack.vision.pose.crlb import crlb, pose_error
+    from fidtrack.vision.pose.robot import solve_robot
 
     spec, cam = load_structure(), CameraModel.default()
     rng = np.random.default_rng(seed)

@@ -13,14 +13,14 @@ import numpy as np
 
 
 def main():
-    from markers import load_structure
-    from render import Robot, SceneRenderer, World
-    from vision import CameraModel
-    from vision.detect.corner_noise import face_sigma
-    from vision.detect.detector import Detector
-    from vision.detect.grouping import group_faces
-    from vision.geometry.transforms import wrap_angle
-    from vision.pose.robot import solve_robot
+    from fidtrack.markers import load_structure
+    from fidtrack.render import Robot, SceneRenderer, World
+    from fidtrack.vision import CameraModel
+    from fidtrack.vision.detect.corner_noise import face_sigma
+    from fidtrack.vision.detect.detector import Detector
+    from fidtrack.vision.detect.grouping import group_faces
+    from fidtrack.vision.geometry.transforms import wrap_angle
+    from fidtrack.vision.pose.robot import solve_robot
 
     spec, cam = load_structure(), CameraModel.default()
     world = World(robots=(Robot.at(0, 1.2, 0.1, np.radians(30), spec),))

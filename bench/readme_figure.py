@@ -3,8 +3,8 @@
     python bench/readme_figure.py [--out docs/images/overlay.png]
 
 Two robots in front of the default camera (rendered at 960x720, the same field of view), clutter behind,
-camera-like noise and blur; the frame goes through :class:`vision.pipeline.Pipeline` (detect, group, Lowe)
-and :func:`vision.app.annotate.annotate` draws each face and, per robot, its axes and its e12, alpha12,
+camera-like noise and blur; the frame goes through :class:`fidtrack.vision.pipeline.Pipeline` (detect, group, Lowe)
+and :func:`fidtrack.vision.app.annotate.annotate` draws each face and, per robot, its axes and its e12, alpha12,
 theta12. Prints what was solved against the renderer's truth.
 """
 
@@ -23,15 +23,15 @@ def main() -> int:
     args = ap.parse_args()
     import cv2
 
-    from markers.registry import Registry
-    from markers.structure import load_structure
-    from render import Robot, SceneRenderer, World
-    from render.effects import CAMERA_LIKE
-    from render.world import Box
-    from vision.app.annotate import annotate, frame_robots
-    from vision.camera.model import CameraModel
-    from vision.geometry.transforms import planar_T
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render import Robot, SceneRenderer, World
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.render.world import Box
+    from fidtrack.vision.app.annotate import annotate, frame_robots
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.geometry.transforms import planar_T
+    from fidtrack.vision.pipeline import Pipeline
 
     spec = load_structure()
     cam = CameraModel.default().resized(960, 720)

@@ -16,7 +16,7 @@ import numpy as np
 
 
 def trial(rng):
-    from vision.estimation2d.wls import Features, features
+    from fidtrack.vision.estimation2d.wls import Features, features
 
     t, phi = rng.uniform(-5, 5, 2), rng.uniform(-math.pi, math.pi)
     pts = rng.uniform(-10, 10, (20, 2))
@@ -29,7 +29,7 @@ def trial(rng):
 
 
 def main():
-    from vision.estimation2d.wls import wls_pose
+    from fidtrack.vision.estimation2d.wls import wls_pose
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=1000)

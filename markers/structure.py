@@ -280,7 +280,7 @@ def load_structure(spec: str | Path | StructureSpec | None = None) -> StructureS
     if isinstance(spec, StructureSpec):
         return spec
     if spec is None:
-        from assets import DEFAULT_STRUCTURE
+        from fidtrack.assets import DEFAULT_STRUCTURE
 
         spec = DEFAULT_STRUCTURE
     return StructureSpec.load(spec)

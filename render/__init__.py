@@ -1,7 +1,7 @@
 """The synthetic sensors: pyrender scenes of robots with structures (and calibration boards), ground truth.
 
-Imports markers, vision.geometry and vision.camera only. The only package that imports pyrender / OpenGL,
-and only when a renderer is made (:func:`render.platform.choose_platform` runs first).
+Imports markers, fidtrack.vision.geometry and fidtrack.vision.camera only. The only package that imports pyrender / OpenGL,
+and only when a renderer is made (:func:`fidtrack.render.platform.choose_platform` runs first).
 """
 
 from .effects import Effects, apply_effects

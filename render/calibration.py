@@ -32,9 +32,9 @@ import math
 
 import numpy as np
 
-from vision.camera.calibration import BoardSpec
-from vision.camera.model import CameraModel
-from vision.geometry.transforms import apply_T, inv_T
+from fidtrack.vision.camera.calibration import BoardSpec
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.geometry.transforms import apply_T, inv_T
 
 from .meshes import _CLAMP, _material
 
@@ -162,5 +162,5 @@ def board_truth(world: World, camera: CameraModel) -> list[dict]:
 def floor_world(board: BoardSpec, T_B_board: np.ndarray, name: str = "board_on_floor") -> World:
     """The board lying on the ground before the follower (at the world origin, so W = B), with the ground:
     the scene of ``fidtrack calibrate mount``. ``T_B_board`` as from
-    :func:`vision.camera.calibration.board_on_floor` (lift it a few mm above the ground: the board's thickness)."""
+    :func:`fidtrack.vision.camera.calibration.board_on_floor` (lift it a few mm above the ground: the board's thickness)."""
     return World(boards=(Board(T_W_board=np.asarray(T_B_board, float), spec=board),), name=name)

@@ -1,6 +1,6 @@
 """Errors of the synthetic camera."""
 
-from markers.errors import FidtrackError
+from fidtrack.markers.errors import FidtrackError
 
 
 class RenderError(FidtrackError):

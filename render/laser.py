@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vision.geometry.transforms import wrap_angle
+from fidtrack.vision.geometry.transforms import wrap_angle
 
 
 def box(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:

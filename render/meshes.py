@@ -6,7 +6,7 @@ Each face panel is a white frame around the code square, sharing its corner
 vertices, so nothing overlaps and nothing z-fights.
 
 Meshes and textures bind to the OpenGL context that first draws them, so these
-builders are not cached here: each :class:`~render.renderer.SceneRenderer`
+builders are not cached here: each :class:`~fidtrack.render.renderer.SceneRenderer`
 caches its own.
 """
 
@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from markers.families import get_family
-from markers.structure import StructureSpec
+from fidtrack.markers.families import get_family
+from fidtrack.markers.structure import StructureSpec
 
 from .platform import import_pyrender
 

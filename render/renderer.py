@@ -1,7 +1,7 @@
 """The synthetic camera: one pyrender OffscreenRenderer per process, a K-exact projection.
 
 pyrender's IntrinsicsCamera has no skew, so the projection matrix is built
-from the camera model (:meth:`vision.camera.model.CameraModel.projection_matrix`),
+from the camera model (:meth:`fidtrack.vision.camera.model.CameraModel.projection_matrix`),
 which also places OpenGL's pixel centres where OpenCV's are. Edges are
 antialiased by supersampling (render ``supersample`` times larger, average
 each block down: :meth:`CameraModel.scaled` keeps K exact); codes use nearest
@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.geometry.transforms import T_GL_CV
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.geometry.transforms import T_GL_CV
 
 from . import meshes
 from .effects import Effects, apply_effects
@@ -32,7 +32,7 @@ from .world import World
 @dataclass
 class Frame:
     """One rendered frame: ``image`` (H, W, 3) uint8 RGB, ``depth`` (pinhole render, metres or 0),
-    ``truth`` (see :mod:`render.truth`), and per-stage timings in seconds."""
+    ``truth`` (see :mod:`fidtrack.render.truth`), and per-stage timings in seconds."""
 
     image: np.ndarray
     depth: np.ndarray
@@ -117,7 +117,7 @@ atexit.register(_GLContext._shutdown)
 
 
 class SceneRenderer:
-    """Renders :class:`~render.world.World` frames through a :class:`~vision.camera.model.CameraModel`.
+    """Renders :class:`~fidtrack.render.world.World` frames through a :class:`~fidtrack.vision.camera.model.CameraModel`.
 
     All SceneRenderers of a process share one OpenGL context (creating
     OffscreenRenderers repeatedly is slow and has failed for others); call

@@ -15,7 +15,7 @@
 * ``random``: 2-4 robots at random poses (any heading), clutter boxes,
   distractor markers whose ids belong to no registered robot, occlusions.
 * ``clutter``: no robot at all: boxes and a ground plane (marker-free frames).
-* ``calibration``: a ChArUco board in random poses (:mod:`render.calibration`).
+* ``calibration``: a ChArUco board in random poses (:mod:`fidtrack.render.calibration`).
 
 Every frame is drawn from ``numpy.random.default_rng([seed, i])``: the same
 seed gives the same frames, and frame i does not depend on the frames before
@@ -28,9 +28,9 @@ import math
 
 import numpy as np
 
-from markers.structure import StructureSpec
-from vision.camera.model import CameraModel
-from vision.geometry.transforms import make_T, planar_T
+from fidtrack.markers.structure import StructureSpec
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.geometry.transforms import make_T, planar_T
 
 from .errors import RenderError
 from .world import Box, LooseMarker, Robot, World
@@ -169,7 +169,7 @@ DEFAULT_COUNT = {"envelope": 144, "side": 144, "far": 96, "random": 50, "clutter
 def scenario_world(name: str, i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
     """Frame ``i`` of scenario ``name``."""
     if name == "calibration":
-        raise RenderError("the calibration scenario renders a board: use render.calibration.calibration_world")
+        raise RenderError("the calibration scenario renders a board: use fidtrack.render.calibration.calibration_world")
     try:
         build = _BUILDERS[name]
     except KeyError:

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.geometry.transforms import apply_T, inv_T, planar_from_T
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_from_T
 
 from .world import World
 

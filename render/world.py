@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from markers.structure import StructureSpec
-from vision.geometry.transforms import planar_T
+from fidtrack.markers.structure import StructureSpec
+from fidtrack.vision.geometry.transforms import planar_T
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,7 +54,7 @@ class LooseMarker:
 
 @dataclass(frozen=True, eq=False)
 class Board:
-    """A calibration board (a :class:`vision.camera.calibration.BoardSpec`) with its frame at ``T_W_board``
+    """A calibration board (a :class:`fidtrack.vision.camera.calibration.BoardSpec`) with its frame at ``T_W_board``
     (board frame: x right, y down, z into the board; the printed side faces -z)."""
 
     T_W_board: np.ndarray

@@ -13,7 +13,7 @@ SHARED = REPO.parent / "shared"
 
 @pytest.fixture(scope="session")
 def spec():
-    from markers.structure import load_structure
+    from fidtrack.markers.structure import load_structure
 
     return load_structure()
 
@@ -21,9 +21,9 @@ def spec():
 @pytest.fixture(scope="session")
 def renderer():
     """A session-wide SceneRenderer on the default camera; tests switch cameras with set_camera."""
-    from render.errors import GLUnavailableError
-    from render.renderer import SceneRenderer
-    from vision.camera.model import CameraModel
+    from fidtrack.render.errors import GLUnavailableError
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.vision.camera.model import CameraModel
 
     try:
         r = SceneRenderer(CameraModel.default())

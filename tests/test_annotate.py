@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from vision.app.annotate import AXIS_COLOURS, annotate, frame_robots, label_box, robot_lines
-from vision.camera.model import CameraModel
-from vision.geometry.transforms import apply_T, inv_T, planar_T
+from fidtrack.vision.app.annotate import AXIS_COLOURS, annotate, frame_robots, label_box, robot_lines
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T
 
 
 def _text_rows(img, box):
@@ -52,10 +52,10 @@ def test_label_is_readable_and_inside_the_image():
 def test_axes_at_the_structure_centre_on_a_rendered_frame(renderer, spec):
     """The solved pose's axes start where the truth puts the structure centre (prism axis at the
     face-centre height), and the label box lies inside the image above the faces."""
-    from markers.registry import Registry
-    from render.effects import CAMERA_LIKE
-    from render.world import render_leader
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.render.world import render_leader
+    from fidtrack.vision.pipeline import Pipeline
 
     cam = CameraModel.default()
     renderer.set_camera(cam)
@@ -100,10 +100,10 @@ def test_live_record_draws_the_overlay(renderer, spec, tmp_path):
     """`live --record`: the video has every frame, each with the robot's label box (MJPG-compressed)."""
     import cv2
 
-    from render.effects import CAMERA_LIKE
-    from render.world import render_leader
-    from vision.app.live import run_live
-    from vision.app.sources import FolderSource
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.render.world import render_leader
+    from fidtrack.vision.app.live import run_live
+    from fidtrack.vision.app.sources import FolderSource
 
     cam = CameraModel.default()
     renderer.set_camera(cam)
@@ -133,10 +133,10 @@ def test_detect_annotate_draws_the_robot(renderer, spec, tmp_path):
     """`detect --annotate` with a calibration: the same overlay (label box above the robot, its e12)."""
     import cv2
 
-    from markers.registry import Registry
-    from render.effects import CAMERA_LIKE
-    from render.world import render_leader
-    from vision.app.detect_run import DetectOptions, process_frame
+    from fidtrack.markers.registry import Registry
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.render.world import render_leader
+    from fidtrack.vision.app.detect_run import DetectOptions, process_frame
 
     cam = CameraModel.default()
     renderer.set_camera(cam)

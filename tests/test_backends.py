@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from markers.families import get_family
-from vision.detect.backends import HybridBackend, OpenCVBackend, RawMarker, _boxes_for
+from fidtrack.markers.families import get_family
+from fidtrack.vision.detect.backends import HybridBackend, OpenCVBackend, RawMarker, _boxes_for
 
 FAM = get_family("tag36h11")
 

@@ -16,8 +16,8 @@ rosbags = pytest.importorskip("rosbags", reason="the ROS bag source needs the op
 
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from vision.app.cli import main  # noqa: E402
-from vision.camera.model import CameraModel  # noqa: E402
+from fidtrack.vision.app.cli import main  # noqa: E402
+from fidtrack.vision.camera.model import CameraModel  # noqa: E402
 
 N = 61  # 2 s at 30 Hz
 
@@ -25,10 +25,10 @@ N = 61  # 2 s at 30 Hz
 @pytest.fixture(scope="module")
 def run(tmp_path_factory, renderer, spec):
     """61 rendered frames of the standard scenario, as a folder (named by their times) and as the messages."""
-    from render.effects import CAMERA_LIKE
-    from render.world import render_leader
-    from vision.track.scenarios import load_scenario
-    from vision.track.simulate import scenario_poses
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.render.world import render_leader
+    from fidtrack.vision.track.scenarios import load_scenario
+    from fidtrack.vision.track.simulate import scenario_poses
 
     cam = CameraModel.default()
     renderer.set_camera(cam)
@@ -131,7 +131,7 @@ def test_a_bag_gives_the_measurements_of_the_same_frames_in_a_folder(run, tmp_pa
 
 
 def test_the_bags_camera_info_is_used_and_a_different_calib_reported(run, tmp_path, capsys):
-    from vision.camera.calib_io import save_camera
+    from fidtrack.vision.camera.calib_io import save_camera
 
     d, frames, cam = run
     bag = write_bag(tmp_path / "run.bag", frames[:5], cam.with_(K=cam.K * [[1.02], [1.02], [1]]), True)
@@ -166,7 +166,7 @@ def test_odometry_from_a_bag_topic_equals_the_same_csv(run, tmp_path):
 def test_image_messages_of_every_encoding_decode(enc, dtype, ch):
     from types import SimpleNamespace
 
-    from vision.app.bags import image_of
+    from fidtrack.vision.app.bags import image_of
 
     img = np.arange(6 * 5 * ch, dtype=dtype).reshape((6, 5, ch) if ch > 1 else (6, 5)) * 7
     step = 5 * ch * np.dtype(dtype).itemsize + 4  # padded rows

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from assets import DEFAULT_CAMERA, DEFAULT_CAMERA_INFO
-from vision.camera.calib_io import load_camera, save_camera
-from vision.camera.model import CameraModel, default_mount
-from vision.errors import CalibrationError
+from fidtrack.assets import DEFAULT_CAMERA, DEFAULT_CAMERA_INFO
+from fidtrack.vision.camera.calib_io import load_camera, save_camera
+from fidtrack.vision.camera.model import CameraModel, default_mount
+from fidtrack.vision.errors import CalibrationError
 
 
 def make_cam():

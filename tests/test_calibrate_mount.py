@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from vision.app.cli import main
-from vision.camera.calib_io import load_camera, save_camera_info, save_opencv_yaml, write_mount
-from vision.camera.calibration import BoardSpec, board_on_floor
-from vision.camera.model import CameraModel, default_mount
+from fidtrack.vision.app.cli import main
+from fidtrack.vision.camera.calib_io import load_camera, save_camera_info, save_opencv_yaml, write_mount
+from fidtrack.vision.camera.calibration import BoardSpec, board_on_floor
+from fidtrack.vision.camera.model import CameraModel, default_mount
 
 
 def _rot(axis, deg):
@@ -40,8 +40,8 @@ def test_board_on_floor_is_the_described_placement():
 
 @pytest.mark.gl
 def test_mount_recovered_from_one_rendered_photo(renderer, tmp_path, capsys):
-    from render.calibration import floor_world
-    from render.effects import CAMERA_LIKE
+    from fidtrack.render.calibration import floor_world
+    from fidtrack.render.effects import CAMERA_LIKE
 
     truth = _true_mount()
     cam = CameraModel(K=np.array([[520.0, 0, 322.0], [0, 518.0, 236.0], [0, 0, 1]]), width=640, height=480,
@@ -104,8 +104,8 @@ def test_printed_origin_mark_is_the_board_frame_origin(tmp_path):
     """On the printed board (rasterised at 200 dpi), the detector's corner 0, at (s, s) in the board frame,
     lies one square from the marked origin along the marked x and y arrows."""
     pdfium = pytest.importorskip("pypdfium2", reason="rasterising the PDF needs pypdfium2 (the test extra)")
-    from vision.app.board_pdf import layout, write_board_pdf
-    from vision.camera.calibration import detect_board
+    from fidtrack.vision.app.board_pdf import layout, write_board_pdf
+    from fidtrack.vision.camera.calibration import detect_board
 
     board = BoardSpec()
     write_board_pdf(board, tmp_path / "b.pdf")

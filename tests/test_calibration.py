@@ -11,14 +11,14 @@ import cv2
 import numpy as np
 import pytest
 
-from vision.app.cli import main as cli
-from vision.camera.calib_io import (
+from fidtrack.vision.app.cli import main as cli
+from fidtrack.vision.camera.calib_io import (
     load_camera,
     save_camera_info,
     save_opencv_yaml,
     write_opencv_calibration,
 )
-from vision.camera.calibration import (
+from fidtrack.vision.camera.calibration import (
     REGION_NAMES,
     BoardSpec,
     BoardView,
@@ -30,8 +30,8 @@ from vision.camera.calibration import (
     region_of,
     select_views,
 )
-from vision.camera.model import CameraModel, default_mount
-from vision.errors import CalibrationError, CalibrationViewsError
+from fidtrack.vision.camera.model import CameraModel, default_mount
+from fidtrack.vision.errors import CalibrationError, CalibrationViewsError
 
 TRUE_K = [[1000.0, 0.0, 641.3], [0.0, 1003.0, 477.8], [0.0, 0.0, 1.0]]
 TRUE_DIST = [-0.2, 0.05, 0.0, 0.0, 0.0]
@@ -133,8 +133,8 @@ def test_board_yaml_round_trip_and_unknown_key(tmp_path):
                                    BoardSpec(5, 4, 0.03, 0.021, "DICT_4X4_50")], ids=["default", "legacy", "4x4"])
 def test_printed_board_equals_opencvs_board_image(board):
     """The PDF's vector rectangles, rasterised, are OpenCV's generateImage pixel for pixel (independent drawing)."""
-    from render.calibration import texels_per_square
-    from vision.app.board_pdf import board_rects
+    from fidtrack.render.calibration import texels_per_square
+    from fidtrack.vision.app.board_pdf import board_rects
 
     pps = texels_per_square(board)
     ref = board.cv_board().generateImage((board.squares_x * pps, board.squares_y * pps), marginSize=0, borderBits=1)
@@ -269,13 +269,13 @@ def test_fisheye_model_recovers_an_equidistant_camera(rng):
 def test_calibration_of_rendered_views_recovers_the_rendered_camera(tmp_path):
     """36 rendered 1280x960 views (skew 0, k1 = -0.2, k2 = 0.05) through `fidtrack render` and `fidtrack
     calibrate`, against the intrinsics they were rendered with; the corner noise measured on its own."""
-    from markers.structure import load_structure
-    from render.errors import GLUnavailableError
-    from vision.app.render_run import render_to_dir
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.errors import GLUnavailableError
+    from fidtrack.vision.app.render_run import render_to_dir
 
     cam, board = true_camera(), BoardSpec()
     try:
-        from render.renderer import SceneRenderer
+        from fidtrack.render.renderer import SceneRenderer
 
         renderer = SceneRenderer(cam, supersample=2)
     except GLUnavailableError as e:

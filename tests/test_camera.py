@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from vision.camera.model import CameraModel, Frustum, Intrinsics, default_mount
-from vision.errors import CameraError, GeometryError
+from fidtrack.vision.camera.model import CameraModel, Frustum, Intrinsics, default_mount
+from fidtrack.vision.errors import CameraError, GeometryError
 
 CAMS = {
     "square_centred": dict(K=[[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]], width=640, height=480),

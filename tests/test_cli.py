@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from vision.app.cli import main
+from fidtrack.vision.app.cli import main
 
 GL_MODULES = ("pyrender", "OpenGL", "pyglet")
 
@@ -21,12 +21,12 @@ def _imports_gl(code: str) -> list[str]:
 
 
 def test_import_vision_never_imports_gl():
-    assert _imports_gl("import vision, vision.app.cli, vision.camera.model, vision.camera.calib_io, vision.detect.refine, markers") == []
+    assert _imports_gl("import vision, fidtrack.vision.app.cli, fidtrack.vision.camera.model, fidtrack.vision.camera.calib_io, fidtrack.vision.detect.refine, markers") == []
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["render", "--help"], ["markers", "--help"], ["detect", "--help"]])
 def test_help_never_imports_gl(argv):
-    code = ("from vision.app.cli import main\n"
+    code = ("from fidtrack.vision.app.cli import main\n"
             f"try:\n    main({argv!r})\nexcept SystemExit:\n    pass\n")
     assert _imports_gl(code) == []
 
@@ -89,7 +89,7 @@ def test_markers_command_writes_sheet(tmp_path, capsys):
 
 
 def test_console_script_runs():
-    out = subprocess.run([sys.executable, "-m", "vision.app.cli", "--help"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "fidtrack.vision.app.cli", "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "render" in out.stdout and "demo" in out.stdout
 
 

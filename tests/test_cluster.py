@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision.app.cli import main
+from fidtrack.vision.app.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -53,7 +53,7 @@ def serial_eval(tmp_path_factory):
     """``eval`` in one process, in a fresh interpreter (the WLS kernel's first call there, loading its numba
     cache, takes ~1 s against ~5 ms a solve after), noting which modules it imported."""
     out = tmp_path_factory.mktemp("serial") / "ev"
-    code = ("import json, sys; from vision.app.cli import main; rc = main(['eval', '--out', sys.argv[1] + '/', "
+    code = ("import json, sys; from fidtrack.vision.app.cli import main; rc = main(['eval', '--out', sys.argv[1] + '/', "
             f"*{EVAL!r}]); print('MODULES', json.dumps(sorted(m for m in sys.modules "
             "if m.split('.')[0] in ('dask', 'distributed')))); sys.exit(rc)")
     p = subprocess.run([PY, "-c", code, str(out)], capture_output=True, text=True, timeout=600, env=_env(),
@@ -69,7 +69,7 @@ def test_serial_eval_imports_no_dask(serial_eval):
 
 
 def test_eval_warns_about_empty_bins_and_joins_paths(serial_eval):
-    from render.scenarios import DIST_EDGES, HEAD_EDGES
+    from fidtrack.render.scenarios import DIST_EDGES, HEAD_EDGES
 
     out, p = serial_eval
     # the bins the envelope's frames fall in, counted from frames.csv (distance and true heading of each row)
@@ -204,7 +204,7 @@ def test_sweep_killed_halfway_and_rerun_lists_every_cell_once(tmp_path):
     cfg.write_text(SMALL)
     out = tmp_path / "sw"
     store = out / "frames.jsonl"
-    p = subprocess.Popen([PY, "-m", "vision.app.cli", "sweep", str(cfg), "--out", str(out)], env=_env(),
+    p = subprocess.Popen([PY, "-m", "fidtrack.vision.app.cli", "sweep", str(cfg), "--out", str(out)], env=_env(),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         t0 = time.time()
@@ -220,7 +220,7 @@ def test_sweep_killed_halfway_and_rerun_lists_every_cell_once(tmp_path):
     n_before = sum(len(r["frames"]) for r in before)
     assert 10 <= n_before < 24
     # the rerun on a LocalCluster of 2: the engine changes, the cells and their ids do not
-    r = subprocess.run([PY, "-m", "vision.app.cli", "sweep", str(cfg), "--out", str(out), "--workers", "2"], env=_env(),
+    r = subprocess.run([PY, "-m", "fidtrack.vision.app.cli", "sweep", str(cfg), "--out", str(out), "--workers", "2"], env=_env(),
                        capture_output=True, text=True, timeout=600, check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     assert f"{24 - n_before} frames computed" in r.stdout, r.stdout
@@ -258,12 +258,12 @@ def test_sweep_config_refuses_unknown_keys(tmp_path, capsys):
 
 
 def test_family_study_config_has_twelve_cells():
-    from vision.app.sweep import cells, load_sweep
+    from fidtrack.vision.app.sweep import cells, load_sweep
 
     cfg = load_sweep(REPO / "assets" / "sweeps" / "family_study.yaml")
     cs = cells(cfg)
     assert len(cs) == 12 and len({c["id"] for c in cs}) == 12
-    from markers.families import get_family
+    from fidtrack.markers.families import get_family
 
     for c in cs:  # the quiet-zone rule: the margin around the code is one code cell wide (to the micrometre)
         sp = c["spec"]
@@ -273,8 +273,8 @@ def test_family_study_config_has_twelve_cells():
 
 
 def test_pra_curves_plot_has_f_and_e_on_their_own_axes_and_the_legend_outside():
-    from vision.app.reports.convergence import curves_figure
-    from vision.pose.convergence import DIST_BINS
+    from fidtrack.vision.app.reports.convergence import curves_figure
+    from fidtrack.vision.pose.convergence import DIST_BINS
 
     n = 20
     med = {"objective": np.geomspace(1, 1e-6, n), "rms_px": np.geomspace(5, 0.5, n),

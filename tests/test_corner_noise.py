@@ -11,13 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from vision.camera.model import CameraModel
-from vision.detect import corner_noise
-from vision.detect.corner_noise import face_covariance, symmetrised
-from vision.detect.detector import FaceDetection
-from vision.detect.grouping import RobotObservation
-from vision.geometry.transforms import apply_T, inv_T, planar_T, wrap_angle
-from vision.pose.robot import gate_faces, solve_robot
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect import corner_noise
+from fidtrack.vision.detect.corner_noise import face_covariance, symmetrised
+from fidtrack.vision.detect.detector import FaceDetection
+from fidtrack.vision.detect.grouping import RobotObservation
+from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T, wrap_angle
+from fidtrack.vision.pose.robot import gate_faces, solve_robot
 
 
 def _truth(spec, cam, faces, x=1.2, y=0.1, yaw=0.2):

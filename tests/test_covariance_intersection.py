@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from vision.errors import GeometryError
-from vision.estimation2d.covariance_intersection import ci_pair, covariance_intersection, independent_fusion
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.estimation2d.covariance_intersection import ci_pair, covariance_intersection, independent_fusion
 
 
 def _nees(rng, rho, fuse, trials=2000):

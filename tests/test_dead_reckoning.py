@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from vision.errors import GeometryError
-from vision.estimation2d.dead_reckoning import A_CEMENT, DeadReckoning, WheelGyroSim, body_velocity, fit_terrain_matrix
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.estimation2d.dead_reckoning import A_CEMENT, DeadReckoning, WheelGyroSim, body_velocity, fit_terrain_matrix
 
 
 def test_cement_model_reads_as_printed():

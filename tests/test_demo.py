@@ -12,8 +12,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from vision.app.cli import main
-from vision.app.reports.document import Figure, Para, Report, Section, Table, Terms
+from fidtrack.vision.app.cli import main
+from fidtrack.vision.app.reports.document import Figure, Para, Report, Section, Table, Terms
 
 UNIT = re.compile(r"\([^)]+\)")
 

@@ -5,18 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from markers.errors import FamilyError, SpecError
-from render.world import LooseMarker, Robot, World
-from vision.camera.model import CameraModel
-from vision.detect.backends import APRILTAG3_FAMILIES
-from vision.detect.detector import Detector
+from fidtrack.markers.errors import FamilyError, SpecError
+from fidtrack.render.world import LooseMarker, Robot, World
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.backends import APRILTAG3_FAMILIES
+from fidtrack.vision.detect.detector import Detector
 
 
 @pytest.fixture(scope="module")
 def frame(renderer, spec):
     renderer.set_camera(CameraModel.default())
     T = np.eye(4)
-    from render.scenarios import card_rotation
+    from fidtrack.render.scenarios import card_rotation
 
     T[:3, :3] = card_rotation(np.pi)
     T[:3, 3] = (1.4, -0.35, 0.3)
@@ -105,7 +105,7 @@ def test_apriltag3_refuses_families_it_cannot_decode():
 def test_apriltag3_detector_is_destroyed_in_a_safe_order():
     """pupil-apriltags destroys the tag families, then the detector, which walks them again (a use after
     free that segfaulted about one demo run in two). Ours detaches the families first."""
-    from vision.detect.backends import _safe_apriltag_detector
+    from fidtrack.vision.detect.backends import _safe_apriltag_detector
 
     det = _safe_apriltag_detector()(families="tag36h11")
     calls = []

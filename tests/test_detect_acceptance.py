@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from render.effects import Effects, apply_effects
-from render.scenarios import clutter_world, envelope_world
-from vision.camera.model import CameraModel
-from vision.detect.detector import Detector
+from fidtrack.render.effects import Effects, apply_effects
+from fidtrack.render.scenarios import clutter_world, envelope_world
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.detector import Detector
 
 #: ../shared beside the checkout (CI lays a copy there)
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "duckietown"

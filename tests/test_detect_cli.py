@@ -13,17 +13,17 @@ import time
 import numpy as np
 import pytest
 
-from assets import DEFAULT_CAMERA, DEFAULT_STRUCTURE
-from vision.app.cli import main
+from fidtrack.assets import DEFAULT_CAMERA, DEFAULT_STRUCTURE
+from fidtrack.vision.app.cli import main
 
 VOLATILE = ("ms", "timings_ms")
 
 
 @pytest.fixture(scope="module")
 def frames(renderer, spec, tmp_path_factory):
-    from render.effects import Effects
-    from vision.app.render_run import render_to_dir
-    from vision.camera.model import CameraModel
+    from fidtrack.render.effects import Effects
+    from fidtrack.vision.app.render_run import render_to_dir
+    from fidtrack.vision.camera.model import CameraModel
 
     d = tmp_path_factory.mktemp("frames")
     renderer.set_camera(CameraModel.default())
@@ -65,7 +65,7 @@ def test_detect_folder_writes_one_line_per_image(frames, tmp_path, capsys):
 def test_killed_run_resumes_to_the_same_output(frames, tmp_path):
     full, part = tmp_path / "full.jsonl", tmp_path / "part.jsonl"
     assert main(["detect", str(frames), "--out", str(full)]) == 0
-    proc = subprocess.Popen([sys.executable, "-m", "vision.app.cli", "detect", str(frames), "--out", str(part)],
+    proc = subprocess.Popen([sys.executable, "-m", "fidtrack.vision.app.cli", "detect", str(frames), "--out", str(part)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.time()
     while time.time() - t0 < 60:
@@ -175,7 +175,7 @@ def test_jobs_give_the_same_records(frames, tmp_path):
 
 
 def test_calib_and_marker_size_add_marker_poses(frames, tmp_path, spec):
-    from vision.geometry.transforms import apply_T
+    from fidtrack.vision.geometry.transforms import apply_T
 
     out = tmp_path / "p.jsonl"
     ann = tmp_path / "ann"
@@ -196,8 +196,8 @@ def test_calib_and_marker_size_add_marker_poses(frames, tmp_path, spec):
 
 
 def test_calibration_size_mismatch_is_a_per_image_error(frames, tmp_path):
-    from vision.camera.calib_io import save_camera
-    from vision.camera.model import CameraModel
+    from fidtrack.vision.camera.calib_io import save_camera
+    from fidtrack.vision.camera.model import CameraModel
 
     big = tmp_path / "big.yaml"
     save_camera(CameraModel(K=[[1000, 0, 639.5], [0, 1000, 479.5], [0, 0, 1]], width=1280, height=960), big)

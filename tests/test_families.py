@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from markers.errors import FamilyError
-from markers.families import APRILTAG_FAMILIES, available_families, canonical_name, get_family
+from fidtrack.markers.errors import FamilyError
+from fidtrack.markers.families import APRILTAG_FAMILIES, available_families, canonical_name, get_family
 
 
 @pytest.mark.parametrize("name, canon", [

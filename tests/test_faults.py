@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vision.app.cli import main
-from vision.camera.model import CameraModel
-from vision.pipeline import Pipeline, RobotResult
-from vision.track.filters import FilterError, Update, make_filter
+from fidtrack.vision.app.cli import main
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.pipeline import Pipeline, RobotResult
+from fidtrack.vision.track.filters import FilterError, Update, make_filter
 
 
 class _Given(RobotResult):
@@ -120,8 +120,8 @@ def test_a_time_gap_and_a_run_of_rejections_restart_the_filter():
 @pytest.fixture(scope="module")
 def jumpy(tmp_path_factory, renderer, spec):
     """40 independent envelope frames, shuffled, with 4 corrupt files among them."""
-    from render.effects import CAMERA_LIKE
-    from vision.app.render_run import render_to_dir
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.vision.app.render_run import render_to_dir
 
     base = tmp_path_factory.mktemp("jumpy")
     render_to_dir(base / "env", "envelope", 40, 5, CameraModel.default(), spec, CAMERA_LIKE, renderer=renderer)
@@ -154,8 +154,8 @@ def test_live_over_jumpy_frames_with_corrupt_files_runs_through(jumpy, tmp_path,
 
 
 def test_live_warns_once_without_odometry_and_not_with_it(tmp_path, spec, capsys):
-    from vision.app.live import NO_ODOMETRY_WARNING, run_live
-    from vision.app.sources import Frame, SourceEnded
+    from fidtrack.vision.app.live import NO_ODOMETRY_WARNING, run_live
+    from fidtrack.vision.app.sources import Frame, SourceEnded
 
     class Blank:
         def __init__(self):
@@ -218,7 +218,7 @@ def test_opencv_warnings_do_not_reach_the_terminal(tmp_path):
     bad = tmp_path / "x.avi"
     bad.write_bytes(b"not a video at all")
     env = {k: v for k, v in os.environ.items() if k != "OPENCV_LOG_LEVEL"}
-    p = subprocess.run([sys.executable, "-m", "vision.app.cli", "live", "--source", str(bad)], capture_output=True,
+    p = subprocess.run([sys.executable, "-m", "fidtrack.vision.app.cli", "live", "--source", str(bad)], capture_output=True,
                        text=True, env=env, timeout=120)
     assert p.returncode == 2 and "[ WARN" not in p.stderr and "[ERROR" not in p.stderr
     assert p.stderr.strip().splitlines() == [f"fidtrack live: error: cannot open {str(bad)!r} with OpenCV's "

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from vision.track.filters import FILTERS, FilterConfig, FilterError, Update, make_filter
-from vision.track.kinematics import formation_control, relative_state, unicycle_step
+from fidtrack.vision.track.filters import FILTERS, FilterConfig, FilterError, Update, make_filter
+from fidtrack.vision.track.kinematics import formation_control, relative_state, unicycle_step
 
 R = np.diag([0.003, 0.001, 0.003]) ** 2
 
@@ -76,7 +76,7 @@ def test_bad_measurements_raise_the_package_error(name):
 
 
 def test_unknown_filter():
-    from markers.errors import FidtrackError
+    from fidtrack.markers.errors import FidtrackError
 
     with pytest.raises(FidtrackError, match="unknown filter"):
         make_filter("kalman9", [1, 0, 0])
@@ -102,8 +102,8 @@ def test_filters_agree_on_repeated_updates_without_predict():
 
 def test_angle_means_wrap_across_pi():
     """Sigma points straddling +-pi average to pi, not to 0 (filterpy#197)."""
-    from vision.track.filters import ANGLES
-    from vision.track.filters.unscented import angle_mean
+    from fidtrack.vision.track.filters import ANGLES
+    from fidtrack.vision.track.filters.unscented import angle_mean
 
     sig = np.array([[1.0, np.pi - 0.01, -np.pi + 0.02], [1.0, -np.pi + 0.01, np.pi - 0.02]])
     m = angle_mean(sig, np.array([0.5, 0.5]), ANGLES)

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from vision.geometry.jacobian import central_difference
-from vision.geometry.se3 import apply_update
-from vision.geometry.so3 import exp_so3, rotation_angle
-from vision.geometry.transforms import make_T, planar_residual
+from fidtrack.vision.geometry.jacobian import central_difference
+from fidtrack.vision.geometry.se3 import apply_update
+from fidtrack.vision.geometry.so3 import exp_so3, rotation_angle
+from fidtrack.vision.geometry.transforms import make_T, planar_residual
 
 
 def test_central_difference_matches_an_analytic_jacobian(rng):

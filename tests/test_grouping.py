@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from markers.registry import Registry
-from vision.camera.model import CameraModel
-from vision.detect.detector import FaceDetection
-from vision.detect.grouping import group_faces
-from vision.geometry.transforms import apply_T, inv_T, planar_T
+from fidtrack.markers.registry import Registry
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.detector import FaceDetection
+from fidtrack.vision.detect.grouping import group_faces
+from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T
 
 
 def faces_of(spec, robot_id, T_C_B, cam, face_indices, quality=1.0):
@@ -80,7 +80,7 @@ def test_faces_of_two_backends_are_ranked_on_one_scale(spec, scene, margin, conf
     """An AprilTag 3 decision margin (grey levels, tens) against an OpenCV confidence (in [0, 1]): the
     duplicate kept is the better on the common score (margin / 127.5 against confidence), not always
     AprilTag's because its raw number is larger."""
-    from vision.detect.backends import quality_score
+    from fidtrack.vision.detect.backends import quality_score
 
     cam, T = scene
     a = faces_of(spec, 0, T, cam, [2])[0]
@@ -93,7 +93,7 @@ def test_faces_of_two_backends_are_ranked_on_one_scale(spec, scene, margin, conf
 
 
 def test_scores_are_clipped_and_unknown_figures_rank_last():
-    from vision.detect.backends import quality_score
+    from fidtrack.vision.detect.backends import quality_score
 
     assert quality_score(300.0, "decision_margin") == 1.0 and quality_score(-5.0, "decision_margin") == 0.0
     assert quality_score(float("nan"), "confidence") == 0.0 and quality_score(0.7, "confidence") == 0.7

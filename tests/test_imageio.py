@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vision.camera.imageio import ImageError, decode_image, load_image, to_gray8
+from fidtrack.vision.camera.imageio import ImageError, decode_image, load_image, to_gray8
 
 
 @pytest.fixture

@@ -2,7 +2,7 @@ import math
 
 import numpy as np
 
-from vision.track.kinematics import formation_control, propagate, relative_rates, relative_state, unicycle_step
+from fidtrack.vision.track.kinematics import formation_control, propagate, relative_rates, relative_state, unicycle_step
 
 
 def test_relative_model_matches_two_simulated_unicycles():

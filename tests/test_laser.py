@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from render.laser import Laser, OdometryNoise, World, box, loop_path, odometry_from_path, office_world, ray_cast
+from fidtrack.render.laser import Laser, OdometryNoise, World, box, loop_path, odometry_from_path, office_world, ray_cast
 
 
 def _box_world(w=10.0, h=6.0):
@@ -83,7 +83,7 @@ def test_odometry_drift_matches_its_model():
 
 
 def test_the_laser_does_not_import_pyrender():
-    code = ("import sys, json, render.laser\n"
+    code = ("import sys, json, fidtrack.render.laser\n"
             "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('pyrender', 'OpenGL'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(out.stdout) == []

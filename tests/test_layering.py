@@ -45,8 +45,19 @@ def module_name(root: Path, path: Path) -> str:
     return ".".join(parts)
 
 
+def _repo_name(name: str) -> str:
+    """An installed module name (``fidtrack.vision.pose``) as the repository's folder path (``vision.pose``)."""
+    return name[len("fidtrack."):] if name.startswith("fidtrack.") else name
+
+
 def imports(root: Path, path: Path):
-    """``(line, imported module)`` for every import in the file; relative imports resolved."""
+    """``(line, imported module)`` for every import in the file, named by the repository's folders
+    (``fidtrack.vision.pose`` -> ``vision.pose``); relative imports resolved."""
+    for line, name in _imports_as_written(root, path):
+        yield line, _repo_name(name)
+
+
+def _imports_as_written(root: Path, path: Path):
     mod = module_name(root, path)
     pkg = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
@@ -209,9 +220,9 @@ def _imports(path: Path) -> set[str]:
     mods = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
-            mods |= {a.name for a in node.names}
+            mods |= {_repo_name(a.name) for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0:
-            mods.add(node.module)
+            mods.add(_repo_name(node.module))
     return mods
 
 

@@ -8,8 +8,8 @@ import os
 import numpy as np
 import pytest
 
-from vision.app.live import FrameSizeError, load_odometry, run_live
-from vision.app.sources import (
+from fidtrack.vision.app.live import FrameSizeError, load_odometry, run_live
+from fidtrack.vision.app.sources import (
     CaptureSource,
     FolderSource,
     Frame,
@@ -21,7 +21,7 @@ from vision.app.sources import (
     open_source,
     timestamp_from_name,
 )
-from vision.camera.model import CameraModel
+from fidtrack.vision.camera.model import CameraModel
 
 
 def _png(path, img):
@@ -105,9 +105,9 @@ class _Flaky:
 
 @pytest.fixture(scope="module")
 def leader_frame(renderer, spec):
-    from render.effects import Effects
-    from render.world import Robot, World
-    from vision.geometry.transforms import planar_T
+    from fidtrack.render.effects import Effects
+    from fidtrack.render.world import Robot, World
+    from fidtrack.vision.geometry.transforms import planar_T
 
     cam = CameraModel.default()
     world = World(robots=(Robot(0, planar_T(1.1, 0.05, 0.1), spec),))
@@ -148,7 +148,7 @@ def test_odometry_file(tmp_path):
     t, u = load_odometry(p)
     assert t.tolist() == [0.0, 0.1] and u[0].tolist() == [0.2, 0.1]
     p.write_text("time,v\n1,2\n")
-    from markers.errors import UsageError
+    from fidtrack.markers.errors import UsageError
 
     with pytest.raises(UsageError, match="columns"):
         load_odometry(p)
@@ -163,9 +163,9 @@ def test_live_on_a_video_of_a_rendered_run_matches_track(tmp_path, renderer, spe
 
     import cv2
 
-    from vision.app.rendered import RenderedMeasurements
-    from vision.app.track import run_track
-    from vision.track.scenarios import load_scenario
+    from fidtrack.vision.app.rendered import RenderedMeasurements
+    from fidtrack.vision.app.track import run_track
+    from fidtrack.vision.track.scenarios import load_scenario
 
     cam = CameraModel.default()
     sc = load_scenario("standard").with_(duration=4.0)
@@ -204,7 +204,7 @@ def test_ctrl_c_flushes_the_output_and_exits_0(tmp_path):
     import time
 
     out = tmp_path / "r.jsonl"
-    p = subprocess.Popen([sys.executable, "-m", "vision.app.cli", "live", "--source", "render:standard", "--out",
+    p = subprocess.Popen([sys.executable, "-m", "fidtrack.vision.app.cli", "live", "--source", "render:standard", "--out",
                           str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     t0 = time.time()
     while time.time() - t0 < 120 and (not out.exists() or len(out.read_text().splitlines()) < 5):

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from tests.conftest import REPO, SHARED
-from vision.camera.model import CameraModel
-from vision.detect.marker_pose import marker_object_points
-from vision.geometry.so3 import exp_so3
-from vision.geometry.transforms import apply_T, make_T
-from vision.pose.marker import marker_pose
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.marker_pose import marker_object_points
+from fidtrack.vision.geometry.so3 import exp_so3
+from fidtrack.vision.geometry.transforms import apply_T, make_T
+from fidtrack.vision.pose.marker import marker_pose
 
 
 def test_refined_candidates_sit_at_the_reprojection_minimum(rng):

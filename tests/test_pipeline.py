@@ -4,16 +4,16 @@ failure and filter outcome reported on the robot's result."""
 import numpy as np
 import pytest
 
-from markers.registry import Registry
-from render.effects import CAMERA_LIKE
-from render.world import render_leader
-from vision.camera.model import CameraModel
-from vision.detect.detector import Detector
-from vision.detect.grouping import group_faces
-from vision.pipeline import Pipeline
-from vision.pose.robot import solve_robot
-from vision.track.filters import Update, make_filter
-from vision.track.kinematics import relative_state
+from fidtrack.markers.registry import Registry
+from fidtrack.render.effects import CAMERA_LIKE
+from fidtrack.render.world import render_leader
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.detector import Detector
+from fidtrack.vision.detect.grouping import group_faces
+from fidtrack.vision.pipeline import Pipeline
+from fidtrack.vision.pose.robot import solve_robot
+from fidtrack.vision.track.filters import Update, make_filter
+from fidtrack.vision.track.kinematics import relative_state
 
 
 @pytest.fixture
@@ -66,7 +66,7 @@ def test_the_filter_runs_per_robot_and_says_what_it_did(spec, frames):
 
 
 def test_a_failed_solve_is_a_result_with_its_reason(spec, frames):
-    from vision.detect.grouping import RobotObservation
+    from fidtrack.vision.detect.grouping import RobotObservation
 
     cam, imgs, _ = frames
     pipe = Pipeline(Registry(spec), cam)
@@ -77,7 +77,7 @@ def test_a_failed_solve_is_a_result_with_its_reason(spec, frames):
 
 
 def test_an_unknown_solver_is_refused_up_front(spec):
-    from vision.errors import UsageError
+    from fidtrack.vision.errors import UsageError
 
     with pytest.raises(UsageError, match="unknown solver 'no-such-solver'"):
         Pipeline(Registry(spec), CameraModel.default(), solver="no-such-solver")

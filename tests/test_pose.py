@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vision.camera.model import CameraModel
-from vision.errors import GeometryError
-from vision.geometry.so3 import exp_so3, rotation_angle
-from vision.geometry.transforms import inv_T, planar_T
-from vision.pose.crlb import crlb, pose_error
-from vision.pose.lowe import lowe
-from vision.pose.opencv import opencv_pnp
-from vision.pose.pra import pra
-from vision.pose.reprojection import residuals_and_jacobian
-from vision.pose.solvers import SOLVERS, lowe_start, solve_normalised, solve_pose
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.so3 import exp_so3, rotation_angle
+from fidtrack.vision.geometry.transforms import inv_T, planar_T
+from fidtrack.vision.pose.crlb import crlb, pose_error
+from fidtrack.vision.pose.lowe import lowe
+from fidtrack.vision.pose.opencv import opencv_pnp
+from fidtrack.vision.pose.pra import pra
+from fidtrack.vision.pose.reprojection import residuals_and_jacobian
+from fidtrack.vision.pose.solvers import SOLVERS, lowe_start, solve_normalised, solve_pose
 
 
 def setup(spec, faces=(1, 2, 3), x=1.2, y=0.1, yaw=0.3):
@@ -26,7 +26,7 @@ def setup(spec, faces=(1, 2, 3), x=1.2, y=0.1, yaw=0.3):
 
 
 def test_jacobian_matches_finite_differences(spec):
-    from vision.geometry.se3 import apply_update
+    from fidtrack.vision.geometry.se3 import apply_update
 
     cam, T, P, x = setup(spec)
     A = cam.K[:2, :2]
@@ -42,7 +42,7 @@ def test_jacobian_matches_finite_differences(spec):
 @pytest.mark.parametrize("skew", [0.0, 3.0])
 def test_normal_equations_equal_the_reference_jacobian(spec, skew):
     """The solver's fast 7x7 [J r]^T [J r] equals J^T J, J^T r, r^T r of the readable reference."""
-    from vision.pose.reprojection import NormalEquations
+    from fidtrack.vision.pose.reprojection import NormalEquations
 
     cam, T, P, x = setup(spec)
     A = cam.K[:2, :2].copy()
@@ -60,7 +60,7 @@ def test_normal_equations_equal_the_reference_jacobian(spec, skew):
 
 @pytest.mark.parametrize("start", ["sqpnp", "ippe", "pra"])
 def test_lowe_reaches_the_same_optimum_from_every_start(spec, rng, start):
-    from vision.pose.solvers import lowe_start
+    from fidtrack.vision.pose.solvers import lowe_start
 
     cam, T, P, x = setup(spec)
     A = cam.K[:2, :2]
@@ -72,7 +72,7 @@ def test_lowe_reaches_the_same_optimum_from_every_start(spec, rng, start):
 
 
 def test_unknown_lowe_start_is_refused(spec):
-    from vision.pose.solvers import lowe_start
+    from fidtrack.vision.pose.solvers import lowe_start
 
     cam, T, P, x = setup(spec)
     with pytest.raises(GeometryError, match="unknown Lowe start"):
@@ -230,7 +230,7 @@ def test_crlb_with_a_corner_covariance(spec):
     """``cov_px = s^2 I`` is the bound of independent corners of sigma s; with each face's correlated 8x8
     covariance the bound matches the spread of Lowe's estimates from corners drawn with that covariance
     (Monte Carlo, 400 trials, Lowe started at SQPnP; measured sd / bound 0.91-1.07 on the six parameters)."""
-    from vision.detect.corner_noise import face_covariance
+    from fidtrack.vision.detect.corner_noise import face_covariance
     from scipy.linalg import block_diag
 
     cam, T, P, x = setup(spec)

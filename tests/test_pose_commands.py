@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from assets import DEFAULT_CAMERA, DEFAULT_STRUCTURE
-from vision.app.cli import main
+from fidtrack.assets import DEFAULT_CAMERA, DEFAULT_STRUCTURE
+from fidtrack.vision.app.cli import main
 
 
 def test_pra_curves_writes_curves_and_summary(tmp_path, capsys):
@@ -70,9 +70,9 @@ def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path):
 
 
 def test_detect_with_calib_and_structure_adds_robot_poses(renderer, spec, tmp_path):
-    from vision.app.render_run import render_to_dir
-    from vision.camera.model import CameraModel
-    from vision.geometry.transforms import wrap_angle
+    from fidtrack.vision.app.render_run import render_to_dir
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.geometry.transforms import wrap_angle
 
     frames = tmp_path / "f"
     renderer.set_camera(CameraModel.default())

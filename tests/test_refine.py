@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from render.effects import Effects
-from render.scenarios import envelope_world
-from vision.camera.model import CameraModel
-from vision.detect.backends import OpenCVBackend
-from vision.detect.refine import refine_quads, refine_quads_numpy
-from vision.errors import GeometryError
+from fidtrack.render.effects import Effects
+from fidtrack.render.scenarios import envelope_world
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.backends import OpenCVBackend
+from fidtrack.vision.detect.refine import refine_quads, refine_quads_numpy
+from fidtrack.vision.errors import GeometryError
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +52,8 @@ def test_compiled_fit_matches_the_numpy_version_and_the_truth(frames):
 
 def test_a_settled_quad_gets_one_pass(frames):
     """From corners already refined the first pass moves them under 0.02 px: the result is that pass's."""
-    from vision.detect import refine as R
-    from vision.detect.refine_kernel import refine_kernel
+    from fidtrack.vision.detect import refine as R
+    from fidtrack.vision.detect.refine_kernel import refine_kernel
 
     g, q, _ = frames[0]
     done = refine_quads(g, q)
@@ -85,7 +85,7 @@ def test_edge_offset_of_a_pixel_integrated_step_is_exact(polarity):
     blurred by a symmetric ramp: the first moment puts it where it is (analytic truth), on both polarities,
     where the half-level crossing of the sampled profile is off by up to ~0.08 px; a profile without a
     plateau at an end takes the crossing; under 10 grey levels of contrast, NaN."""
-    from vision.detect import refine as R
+    from fidtrack.vision.detect import refine as R
 
     s = np.linspace(-3.0, 3.0, 25)[None, :].repeat(7, 0)
     edges = np.linspace(-1.2, 1.2, 7)

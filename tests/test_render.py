@@ -9,12 +9,12 @@ import sys
 import numpy as np
 import pytest
 
-from render.effects import Effects, apply_effects
-from render.scenarios import envelope_world, random_world
-from render.world import Robot, World
-from vision.camera.model import CameraModel
-from vision.detect.refine import refine_quad_edges
-from vision.geometry.transforms import apply_T
+from fidtrack.render.effects import Effects, apply_effects
+from fidtrack.render.scenarios import envelope_world, random_world
+from fidtrack.render.world import Robot, World
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.refine import refine_quad_edges
+from fidtrack.vision.geometry.transforms import apply_T
 
 pytestmark = pytest.mark.gl
 
@@ -186,7 +186,7 @@ def test_scene_bounds_under_numpy2(renderer, spec):
     """pyrender 0.1.45 used np.infty in Mesh.bounds (gone in numpy 2); the dependency we ship must not."""
     if int(np.__version__.split(".")[0]) < 2:
         pytest.skip("numpy < 2 installed: np.infty still exists, nothing to exercise")
-    from render import meshes
+    from fidtrack.render import meshes
 
     mesh = meshes.robot_mesh(spec, 0)
     b = mesh.bounds
@@ -198,9 +198,9 @@ def test_scene_bounds_under_numpy2(renderer, spec):
 
 def test_no_gl_gives_one_line_with_the_fix():
     code = ("import os; os.environ.pop('PYOPENGL_PLATFORM', None)\n"
-            "import render.platform as p\n"
+            "import fidtrack.render.platform as p\n"
             "p._egl_works = lambda: False; p._osmesa_works = lambda: False\n"
-            "from render.errors import GLUnavailableError\n"
+            "from fidtrack.render.errors import GLUnavailableError\n"
             "try:\n    p.choose_platform()\nexcept GLUnavailableError as e:\n    print(e)\n")
     env = {k: v for k, v in __import__("os").environ.items() if k != "PYOPENGL_PLATFORM"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)

@@ -16,9 +16,9 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from markers.errors import FidtrackError
-from vision.camera.model import CameraModel
-from vision.errors import GeometryError
+from fidtrack.markers.errors import FidtrackError
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.errors import GeometryError
 
 EXAMPLES = 300
 # derandomised, so every run draws the same cases; FIDTRACK_HYPOTHESIS_RANDOM=1 with ``--hypothesis-seed=N``
@@ -57,7 +57,7 @@ def _png_header(w, h):
 @SETTINGS
 @given(st.binary(max_size=2048))
 def test_random_bytes_decode_or_raise_image_error(data):
-    from vision.camera.imageio import ImageError, decode_image
+    from fidtrack.vision.camera.imageio import ImageError, decode_image
 
     try:
         img = decode_image(data)
@@ -72,7 +72,7 @@ def test_random_bytes_decode_or_raise_image_error(data):
 def test_truncated_files_raise_image_error(ext, frac, w, h):
     import cv2
 
-    from vision.camera.imageio import ImageError, decode_image
+    from fidtrack.vision.camera.imageio import ImageError, decode_image
 
     data = cv2.imencode(ext, np.random.default_rng(w * h).integers(0, 255, (h, w), dtype=np.uint8))[1].tobytes()
     cut = data[:int(len(data) * frac)]
@@ -85,7 +85,7 @@ def test_truncated_files_raise_image_error(ext, frac, w, h):
 
 @pytest.mark.parametrize("w,h", [(0, 0), (1, 1), (60000, 60000), (1, 2**31 - 1), (100000, 1)])
 def test_extreme_dimensions(w, h):
-    from vision.camera.imageio import ImageError, decode_image
+    from fidtrack.vision.camera.imageio import ImageError, decode_image
 
     data = _png_bytes(w, h) if w * h <= 1 and w > 0 else _png_header(w, h)
     try:
@@ -122,9 +122,9 @@ def test_the_image_strategy_draws_only_what_its_dtype_holds(img):
 @SETTINGS
 @given(_images())
 def test_detector_on_arbitrary_arrays(img):
-    from markers.registry import Registry
-    from markers.structure import load_structure
-    from vision.detect.detector import Detector
+    from fidtrack.markers.registry import Registry
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.detect.detector import Detector
 
     det = _DET.get("d")
     if det is None:
@@ -150,7 +150,7 @@ def _correspondences(draw):
     n = draw(st.integers(0, 9))
     kind = draw(st.sampled_from(["random", "hostile", "duplicate", "collinear", "face"]))
     if kind == "face":
-        from markers.structure import load_structure
+        from fidtrack.markers.structure import load_structure
 
         spec = load_structure()
         P = spec.code_corners(draw(st.integers(0, 4)))
@@ -170,7 +170,7 @@ def _correspondences(draw):
 @SETTINGS
 @given(_correspondences(), st.sampled_from(["lowe", "pra", "sqpnp", "ippe", "ippe_square", "iterative"]))
 def test_solvers_on_hostile_correspondences(pu, solver):
-    from vision.pose.solvers import solve_pose
+    from fidtrack.vision.pose.solvers import solve_pose
 
     P, uv = pu
     try:
@@ -187,10 +187,10 @@ def test_solvers_on_hostile_correspondences(pu, solver):
 @SETTINGS
 @given(arrays(np.float64, 6, elements=st.floats(-4, 4)), st.floats(-3, 3))
 def test_lowe_from_any_start(step, z):
-    from markers.structure import load_structure
-    from vision.geometry.se3 import apply_update
-    from vision.geometry.transforms import make_T
-    from vision.pose.lowe import lowe
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.geometry.se3 import apply_update
+    from fidtrack.vision.geometry.transforms import make_T
+    from fidtrack.vision.pose.lowe import lowe
 
     spec = load_structure()
     P = np.concatenate([spec.code_corners(f) for f in (1, 2, 3)])
@@ -214,10 +214,10 @@ def test_lowe_from_any_start(step, z):
 @given(st.lists(st.tuples(st.integers(-2, 30), arrays(np.float64, (4, 2), elements=st.floats(-1e4, 1e4))),
                 max_size=6))
 def test_grouping_of_arbitrary_detections(items):
-    from markers.registry import Registry
-    from markers.structure import load_structure
-    from vision.detect.detector import FaceDetection
-    from vision.detect.grouping import group_faces
+    from fidtrack.markers.registry import Registry
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.detect.detector import FaceDetection
+    from fidtrack.vision.detect.grouping import group_faces
 
     spec = load_structure()
     reg = Registry(spec)
@@ -244,7 +244,7 @@ def test_grouping_of_arbitrary_detections(items):
                           st.one_of(st.none(), arrays(np.float64, 3, elements=FLOATS)),
                           st.floats(-1.0, 1.0) | FLOATS), min_size=1, max_size=8))
 def test_filters_on_hostile_sequences(name, steps):
-    from vision.track.filters import FilterError, make_filter
+    from fidtrack.vision.track.filters import FilterError, make_filter
 
     f = make_filter(name, [1.0, 0.0, 0.0])
     for u3, dt, z, rscale in steps:
@@ -266,7 +266,7 @@ def test_filters_on_hostile_sequences(name, steps):
        arrays(np.float64, (4, 2), elements=FLOATS | SANE), arrays(bool, 4), arrays(np.float64, 4,
                                                                                   elements=st.floats(-1, 3)))
 def test_wls_on_arbitrary_features(fg, fl, is_line, w):
-    from vision.estimation2d.wls import Features, wls_pose
+    from fidtrack.vision.estimation2d.wls import Features, wls_pose
 
     try:
         r = wls_pose(Features(fg, fl, is_line, w))
@@ -281,7 +281,7 @@ def test_wls_on_arbitrary_features(fg, fl, is_line, w):
 @given(st.lists(st.tuples(arrays(np.float64, 2, elements=FLOATS | SANE),
                           arrays(np.float64, (2, 2), elements=FLOATS | SANE)), min_size=1, max_size=4))
 def test_covariance_intersection_on_arbitrary_estimates(items):
-    from vision.estimation2d.covariance_intersection import covariance_intersection
+    from fidtrack.vision.estimation2d.covariance_intersection import covariance_intersection
 
     try:
         x, P = covariance_intersection([a for a, _ in items], [b for _, b in items])
@@ -295,7 +295,7 @@ def test_covariance_intersection_on_arbitrary_estimates(items):
 @SETTINGS
 @given(st.lists(st.tuples(FLOATS | SANE, FLOATS | SANE, st.none() | FLOATS | SANE), min_size=1, max_size=10))
 def test_dead_reckoning_on_arbitrary_samples(samples):
-    from vision.estimation2d.dead_reckoning import DeadReckoning
+    from fidtrack.vision.estimation2d.dead_reckoning import DeadReckoning
 
     dr = DeadReckoning(window=4)
     for ur, ul, g in samples:
@@ -332,7 +332,7 @@ def test_wls_on_valid_features_recovers_the_transform():
 
     from hypothesis import event
 
-    from vision.estimation2d.wls import features, wls_pose
+    from fidtrack.vision.estimation2d.wls import features, wls_pose
 
     counts = Counter()
 
@@ -381,7 +381,7 @@ def test_covariance_intersection_on_valid_estimates_is_the_optimum():
 
     from hypothesis import event
 
-    from vision.estimation2d.covariance_intersection import ci_pair
+    from fidtrack.vision.estimation2d.covariance_intersection import ci_pair
 
     counts = Counter()
 
@@ -421,8 +421,8 @@ def test_filter_update_with_a_real_measurement_is_the_kalman_update(name):
 
     from hypothesis import event
 
-    from vision.geometry.transforms import wrap_angle
-    from vision.track.filters import make_filter
+    from fidtrack.vision.geometry.transforms import wrap_angle
+    from fidtrack.vision.track.filters import make_filter
 
     counts = Counter()
 
@@ -466,10 +466,10 @@ def test_solvers_on_valid_correspondences_recover_the_pose():
 
     from hypothesis import event
 
-    from markers.structure import load_structure
-    from vision.geometry.so3 import rotation_angle
-    from vision.geometry.transforms import apply_T, inv_T, planar_T
-    from vision.pose.solvers import solve_pose
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.geometry.so3 import rotation_angle
+    from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T
+    from fidtrack.vision.pose.solvers import solve_pose
 
     spec = load_structure()
     counts = Counter()

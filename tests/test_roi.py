@@ -8,14 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from markers.registry import Registry
-from render.effects import CAMERA_LIKE
-from render.world import render_leader
-from vision.camera.model import CameraModel
-from vision.pipeline import Pipeline, RoiConfig
-from vision.track.kinematics import relative_state
-from vision.track.scenarios import load_scenario
-from vision.track.simulate import formation_step
+from fidtrack.markers.registry import Registry
+from fidtrack.render.effects import CAMERA_LIKE
+from fidtrack.render.world import render_leader
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.pipeline import Pipeline, RoiConfig
+from fidtrack.vision.track.kinematics import relative_state
+from fidtrack.vision.track.scenarios import load_scenario
+from fidtrack.vision.track.simulate import formation_step
 
 VERIFY_TOL = 0.3  # px, the verified faces' corners against the whole-frame search's (measured 0.133 at most)
 
@@ -101,7 +101,7 @@ def _paint_code(img: np.ndarray, quad: np.ndarray, marker_id: int, px: int = 16)
     corners of the black border, OpenCV pixels)."""
     import cv2
 
-    from markers.families import get_family
+    from fidtrack.markers.families import get_family
 
     code = np.asarray(get_family("tag36h11").code_image(marker_id, px))
     n = code.shape[0]
@@ -124,7 +124,7 @@ def test_verification_accepts_the_right_code_only(sequence, spec):
     (contrast within 0.5 grey levels: the reference's ``cv2.remap`` quantises positions to 1/32 px)."""
     import cv2
 
-    from vision.detect.verify import MAX_DISAGREE, expected_cells, read_cells, verify_cells, verify_quads
+    from fidtrack.vision.detect.verify import MAX_DISAGREE, expected_cells, read_cells, verify_cells, verify_quads
 
     cam, frames = sequence
     ref = Pipeline(Registry(spec), cam, warm_start=False)
@@ -238,7 +238,7 @@ def test_a_robot_that_leaves_is_dropped_and_the_frame_searched_whole(sequence, s
 
 
 def test_bad_roi_settings_are_refused():
-    from vision.errors import UsageError
+    from fidtrack.vision.errors import UsageError
 
     with pytest.raises(UsageError, match="bad ROI settings"):
         RoiConfig(scan_every=0)
@@ -252,7 +252,7 @@ def test_bad_roi_settings_are_refused():
 def test_live_lines_carry_stage_timings_and_no_roi_is_honoured(tmp_path, sequence, spec, no_roi):
     import cv2
 
-    from vision.app.cli import main
+    from fidtrack.vision.app.cli import main
 
     _, frames = sequence
     folder = tmp_path / "frames"
@@ -277,7 +277,7 @@ def test_verification_allows_disagreements_by_the_familys_code_distance():
     """The families' design distances are in their names (tag36h11: 11, tag16h5: 5): min_distance, computed
     from the codes and their rotations, finds them; a family whose codes come closer than 4 cells is not
     verified (allowed < 0)."""
-    from vision.detect.verify import allowed_disagreements, min_distance
+    from fidtrack.vision.detect.verify import allowed_disagreements, min_distance
 
     assert min_distance("tag36h11") == 11 and min_distance("tag16h5") == 5
     assert allowed_disagreements("tag36h11") == 1 and allowed_disagreements("tag16h5") == 1
@@ -285,8 +285,8 @@ def test_verification_allows_disagreements_by_the_familys_code_distance():
 
 
 def test_verify_quads_refuses_bad_input_and_twisted_quads():
-    from vision.detect.verify import verify_quads
-    from vision.errors import GeometryError
+    from fidtrack.vision.detect.verify import verify_quads
+    from fidtrack.vision.errors import GeometryError
 
     g = np.full((60, 80), 128, np.uint8)
     q = np.array([[[10, 10], [40, 10], [40, 40], [10, 40.0]]] * 2)

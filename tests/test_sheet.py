@@ -7,8 +7,8 @@ import re
 import numpy as np
 import pytest
 
-from markers.errors import SpecError
-from markers.sheet import MARGIN, layout, merged_rects, prism_dimensions, write_sheet
+from fidtrack.markers.errors import SpecError
+from fidtrack.markers.sheet import MARGIN, layout, merged_rects, prism_dimensions, write_sheet
 
 DPI = 300
 PX_PER_MM = DPI / 25.4
@@ -60,7 +60,7 @@ def sheet(tmp_path_factory, spec):
     import contextlib
     import io
 
-    from vision.app.cli import main
+    from fidtrack.vision.app.cli import main
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
@@ -76,7 +76,7 @@ def test_reported_pages_are_the_pdf_pages(sheet, spec):
 
 
 def test_every_face_decodes_at_its_id_place_and_true_size(sheet, spec):
-    from vision.detect.detector import Detector
+    from fidtrack.vision.detect.detector import Detector
 
     _, _, pages = sheet
     lay = layout(spec)

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from vision.geometry.transforms import planar_T, wrap_angle
-from vision.slam import se2
-from vision.slam.linemap import info_merge, to_global, to_local
-from vision.slam.lines import LineParams, extract_lines, fit_line
-from vision.slam.logs import LogError, read_carmen
-from vision.slam.metrics import ate_rmse, relation_errors
-from vision.slam.slam import LineSlam, SlamParams, pose_two_lines, pose_two_lines_cov
+from fidtrack.vision.geometry.transforms import planar_T, wrap_angle
+from fidtrack.vision.slam import se2
+from fidtrack.vision.slam.linemap import info_merge, to_global, to_local
+from fidtrack.vision.slam.lines import LineParams, extract_lines, fit_line
+from fidtrack.vision.slam.logs import LogError, read_carmen
+from fidtrack.vision.slam.metrics import ate_rmse, relation_errors
+from fidtrack.vision.slam.slam import LineSlam, SlamParams, pose_two_lines, pose_two_lines_cov
 
 REPO = Path(__file__).resolve().parents[1]
 INTEL = REPO.parent / "shared" / "data" / "real" / "intel-lab"
@@ -77,7 +77,7 @@ def test_rosbag_laserscan_and_odometry(tmp_path):
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from vision.slam.logs import read_log
+    from fidtrack.vision.slam.logs import read_log
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
     T = ts.types
@@ -167,7 +167,7 @@ def test_line_covariance_matches_monte_carlo_nees():
 def test_extraction_of_a_noise_free_room_gives_its_walls():
     """A robot in a 6 m x 4 m room, noise-free scan over 360 degrees: every line within 1e-6 of a wall (in
     the observer-side convention), every wall found (the one across the scan's seam comes in two pieces)."""
-    from render.laser import Laser, World, box
+    from fidtrack.render.laser import Laser, World, box
 
     S = box(0, 0, 6, 4)
     las = Laser(n_beams=360, fov=2 * math.pi * 359 / 360, max_range=30, sigma_r=0, sigma_b=0, p_dropout=0)
@@ -257,7 +257,7 @@ def test_information_merge_is_the_best_linear_unbiased_estimate():
 # -- the loop on a synthetic office with truth -------------------------------------------------------------
 @pytest.fixture(scope="module")
 def office():
-    from render.laser import simulate_office
+    from fidtrack.render.laser import simulate_office
 
     return simulate_office(200.0, seed=0)
 
@@ -307,7 +307,7 @@ def test_synthetic_office_200m(office, fusion, ate_max):
 def test_synthetic_graph_back_end_meets_the_targets_where_the_front_end_failed(office):
     """Seed 0, EKF, line features only: a front-end failure (ATE 1.73 m) that the loop closures repair; the
     rebuilt map meets the map targets (truth: the simulated walls)."""
-    from vision.slam.graph import close_loops, rebuild_map
+    from fidtrack.vision.slam.graph import close_loops, rebuild_map
 
     run = office
 
@@ -335,8 +335,8 @@ def _write_carmen(path, ranges, angles_deg_span, odom, times):
 
 
 def test_cli_on_a_short_synthetic_log_with_a_truncated_line(tmp_path, capsys):
-    from render.laser import Laser, simulate_office
-    from vision.app.cli import main
+    from fidtrack.render.laser import Laser, simulate_office
+    from fidtrack.vision.app.cli import main
 
     run = simulate_office(30.0, seed=1, laser=Laser(n_beams=181))
     log = tmp_path / "syn.log"
@@ -345,7 +345,7 @@ def test_cli_on_a_short_synthetic_log_with_a_truncated_line(tmp_path, capsys):
     text.insert(5, text[5][: len(text[5]) // 2] + "\n")   # a truncated line at line 6
     log.write_text("".join(text))
     ref = tmp_path / "ref.tum"
-    from vision.app.slam_run import write_tum
+    from fidtrack.vision.app.slam_run import write_tum
 
     write_tum(ref, run.times + 1000.0, run.truth)
     out = tmp_path / "out"
@@ -362,7 +362,7 @@ def test_cli_on_a_short_synthetic_log_with_a_truncated_line(tmp_path, capsys):
 
 
 def test_cli_empty_log_exits_2(tmp_path, capsys):
-    from vision.app.cli import main
+    from fidtrack.vision.app.cli import main
 
     p = tmp_path / "empty.log"
     p.write_text("")
@@ -376,7 +376,7 @@ def test_intel_metrics_reproduce_the_readme_baselines():
     """Raw odometry on the Intel log: ATE 24.0 m and relation error 3.3 m / 17 deg, as the data's README
     states (an independent computation of the same metrics; the README counts 92 relations with a looser
     time match, this exact match finds 90)."""
-    from vision.slam.logs import read_relations, read_tum
+    from fidtrack.vision.slam.logs import read_relations, read_tum
 
     L = read_carmen(INTEL / "intel.log")
     ref = read_tum(INTEL / "intel-corrected.tum")
@@ -396,7 +396,7 @@ def test_intel_metrics_reproduce_the_readme_baselines():
 def intel_ekf():
     import time
 
-    from vision.slam.slam import run_slam
+    from fidtrack.vision.slam.slam import run_slam
 
     L = read_carmen(INTEL / "intel.log")
     t0 = time.process_time()
@@ -407,7 +407,7 @@ def intel_ekf():
 @needs_intel
 def test_intel_ekf_regression_and_speed(intel_ekf):
     """What the method reaches on the Intel log (EKF fusion): far better than odometry, at >= 50 scans/s."""
-    from vision.slam.logs import read_relations, read_tum
+    from fidtrack.vision.slam.logs import read_relations, read_tum
 
     L, s, res, rate = intel_ekf
     est = np.array([r.pose for r in res])
@@ -426,7 +426,7 @@ def test_pose_graph_recovers_the_truth_from_drifted_odometry():
     """A square loop driven twice: exact relative-pose edges between consecutive poses corrupted by a heading
     drift, exact loop edges; the optimum with exact loops and consistent weights recovers the truth far better
     than the drifted chain (reference: the noise-free truth)."""
-    from vision.slam.graph import optimise
+    from fidtrack.vision.slam.graph import optimise
 
     rng = np.random.default_rng(6)
     truth = [np.zeros(3)]
@@ -451,8 +451,8 @@ def test_pose_graph_recovers_the_truth_from_drifted_odometry():
 @pytest.fixture(scope="module")
 def intel_graph():
     """EKF fusion, line features only (no point refinement), then the graph back-end."""
-    from vision.slam.graph import close_loops
-    from vision.slam.slam import run_slam
+    from fidtrack.vision.slam.graph import close_loops
+    from fidtrack.vision.slam.slam import run_slam
 
     L = read_carmen(INTEL / "intel.log")
     s, res = run_slam(L.scans, SlamParams(fusion="ekf", refine=False))
@@ -465,7 +465,7 @@ def intel_graph():
 def test_intel_relation_targets_with_the_graph_back_end(intel_graph):
     """Acceptance: relation error <= 0.10 m and <= 1.5 deg (EKF, no refinement, graph back-end); the
     back-end's loop closures are what get there (the front-end alone: 0.226 m)."""
-    from vision.slam.logs import read_relations
+    from fidtrack.vision.slam.logs import read_relations
 
     L, front, x, info = intel_graph
     t = np.array([s.time for s in L.scans])
@@ -483,7 +483,7 @@ def test_intel_ate_target(intel_graph):
     """Acceptance: ATE <= 0.5 m against the corrected reference (EKF, no refinement, graph back-end). What gets
     there: the sequential ICP edges replace the front-end's wrong steps (a wrong line match turns a scan by
     10-30 deg while the odometry is right); without them (``sequential=False``) the ATE was 0.561 m."""
-    from vision.slam.logs import read_tum
+    from fidtrack.vision.slam.logs import read_tum
 
     L, front, x, info = intel_graph
     ref = read_tum(INTEL / "intel-corrected.tum")[:, 1:]
@@ -503,9 +503,9 @@ def test_icp_against_the_true_relative_poses():
     """Scan-to-scan point-to-line ICP on the synthetic office (30 m, 78 scans) from the odometry increment:
     every step within 3 cm / 0.6 deg of the true relative pose (reference: the simulation's truth), far
     better than the odometry; along a single straight wall the covariance shows the weak direction."""
-    from render.laser import simulate_office
-    from vision.errors import GeometryError
-    from vision.slam.icp import icp
+    from fidtrack.render.laser import simulate_office
+    from fidtrack.vision.errors import GeometryError
+    from fidtrack.vision.slam.icp import icp
 
     run = simulate_office(30.0, seed=2)
     a = run.laser.angles

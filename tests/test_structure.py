@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from markers.errors import SpecError
-from markers.structure import FaceId, StructureSpec, load_structure
+from fidtrack.markers.errors import SpecError
+from fidtrack.markers.structure import FaceId, StructureSpec, load_structure
 
 
 def test_default_spec_from_assets(spec):
@@ -92,7 +92,7 @@ def test_save_load_round_trip(tmp_path, spec, suffix):
 
 
 def test_face_texture(spec):
-    from markers.textures import face_texture
+    from fidtrack.markers.textures import face_texture
 
     img = face_texture(spec, 1, 2, px_per_m=1000)
     assert img.shape == (100, 100)

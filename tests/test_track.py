@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from vision.app.cli import main
-from vision.app.track import run_track
-from vision.track.scenarios import NAMED, load_scenario
+from fidtrack.vision.app.cli import main
+from fidtrack.vision.app.track import run_track
+from fidtrack.vision.track.scenarios import NAMED, load_scenario
 
 
 def test_named_scenarios_and_scenario_file(tmp_path):
@@ -22,7 +22,7 @@ def test_named_scenarios_and_scenario_file(tmp_path):
     sc = load_scenario(str(f))
     assert sc.leader_vw(2.0) == (0.2, 0.3) and sc.separation == 0.8 and sc.dropout == 0.1
     f.write_text("duration: -1\n")
-    from markers.errors import UsageError
+    from fidtrack.markers.errors import UsageError
 
     with pytest.raises(UsageError):
         load_scenario(str(f))
@@ -64,8 +64,8 @@ def test_closed_loop_formation_from_estimates(tmp_path):
 
 def test_rendered_measurements_path(renderer, spec, tmp_path):
     """A short run on rendered frames: the same code path as real frames, every frame measured."""
-    from vision.app.rendered import RenderedMeasurements
-    from vision.camera.model import CameraModel
+    from fidtrack.vision.app.rendered import RenderedMeasurements
+    from fidtrack.vision.camera.model import CameraModel
 
     renderer.set_camera(CameraModel.default())
     src = RenderedMeasurements(renderer, CameraModel.default(), spec)
@@ -99,7 +99,7 @@ def test_dead_reckoning_odometry_feeds_the_filters(tmp_path):
     assert np.abs(used - cmd).max() > 1e-3  # the inputs are estimates, not the commands
     assert s["filters"]["dukf"]["rmse"]["e"] < 0.03 and s["filters"]["dukf"]["rmse"]["alpha"] < 0.01
     f.write_text("odometry: wheels\n")
-    from markers.errors import UsageError
+    from fidtrack.markers.errors import UsageError
 
     with pytest.raises(UsageError, match="odometry"):
         load_scenario(str(f))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from vision.errors import GeometryError
-from vision.estimation2d.wls import cost, features, wls_pose
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.estimation2d.wls import cost, features, wls_pose
 
 S3 = math.sqrt(3)
 
@@ -160,7 +160,7 @@ def test_noisy_wls_equals_brute_force_global_minimum_in_1000_trials(rng):
 def test_robust_wls_with_30_percent_gross_outliers(rng, window_refit, want):
     """14 good correspondences, then 6 gross outliers (2-6 m off) added to them: 30 % of 20. The robust
     estimate's translation error against the outlier-free estimate's on the same good features."""
-    from vision.estimation2d.wls import Features
+    from fidtrack.vision.estimation2d.wls import Features
 
     good, ratios = 0, []
     for k in range(200):
@@ -273,7 +273,7 @@ def test_compiled_covariance_matches_the_numpy_reference(rng, which):
 
 def test_stationary_angles_match_the_companion_matrix_roots(rng):
     """The compiled root finder against numpy's eigenvalue roots of the same quartic, polished alike."""
-    from vision.estimation2d.wls import stationary_angles
+    from fidtrack.vision.estimation2d.wls import stationary_angles
 
     def dJ(phi, Q, p):
         c, s = math.cos(phi), math.sin(phi)
@@ -327,9 +327,9 @@ def test_cost_matches_the_definition():
 # ---- the structure's third planar solver ------------------------------------------------------------------
 
 def _observation(spec, cam, faces, x=1.2, y=0.1, yaw=0.3, noise=0.0, rng=None):
-    from vision.detect.detector import FaceDetection
-    from vision.detect.grouping import RobotObservation
-    from vision.geometry.transforms import apply_T, inv_T, planar_T
+    from fidtrack.vision.detect.detector import FaceDetection
+    from fidtrack.vision.detect.grouping import RobotObservation
+    from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T
 
     T_C_B1 = inv_T(cam.T_B_C) @ planar_T(x, y, yaw)
     dets = []
@@ -343,8 +343,8 @@ def _observation(spec, cam, faces, x=1.2, y=0.1, yaw=0.3, noise=0.0, rng=None):
 
 @pytest.mark.parametrize("faces,yaw", [((2,), 0.0), ((1, 2), 0.4), ((1, 2, 3), 0.2), ((2, 3), -0.5)])
 def test_structure_wls_solver_is_exact_on_noise_free_corners(spec, faces, yaw):
-    from vision.camera.model import CameraModel
-    from vision.pose.robot import solve_robot
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.pose.robot import solve_robot
 
     cam = CameraModel.default()
     rp = solve_robot(_observation(spec, cam, faces, yaw=yaw), cam, "wls")
@@ -355,8 +355,8 @@ def test_structure_wls_solver_is_exact_on_noise_free_corners(spec, faces, yaw):
 
 def test_structure_wls_agrees_with_lowe_on_noisy_corners(spec, rng):
     """Three faces, 0.3 px noise: the WLS planar answer lies within a few sigma of Lowe's."""
-    from vision.camera.model import CameraModel
-    from vision.pose.robot import solve_robot
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.pose.robot import solve_robot
 
     cam = CameraModel.default()
     d = []
@@ -370,8 +370,8 @@ def test_structure_wls_agrees_with_lowe_on_noisy_corners(spec, rng):
 
 
 def test_ci_solver_fuses_lowe_and_wls(spec, rng):
-    from vision.camera.model import CameraModel
-    from vision.pose.robot import solve_robot
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.pose.robot import solve_robot
 
     cam = CameraModel.default()
     obs = _observation(spec, cam, (1, 2, 3), noise=0.3, rng=rng)

@@ -1,14 +1,14 @@
 """The one ROS bag reader helper (through the optional ``rosbags`` package, pure Python; ROS 1 ``.bag``
 files and ROS 2 bag folders, sqlite3 or mcap), shared by the camera-side bag source
-(:mod:`vision.app.bags`) and the laser-log reader (:func:`vision.slam.logs.read_rosbag`).
+(:mod:`fidtrack.vision.app.bags`) and the laser-log reader (:func:`fidtrack.vision.slam.logs.read_rosbag`).
 
 It lives at the package's top level because both the application and the library read bags, and a
-library module may not import :mod:`vision.app` (``tests/test_layering.py``). It imports only
-``rosbags`` and :mod:`vision.errors`.
+library module may not import :mod:`fidtrack.vision.app` (``tests/test_layering.py``). It imports only
+``rosbags`` and :mod:`fidtrack.vision.errors`.
 
 * :func:`is_bag`: a ``.bag`` file or a ROS 2 bag folder;
 * :func:`open_bag`: an open ``AnyReader`` with the ROS 2 Humble typestore for bags without message
-  definitions (:class:`~vision.errors.PackageError`, exit 3, when ``rosbags`` is missing; :class:`BagError`
+  definitions (:class:`~fidtrack.vision.errors.PackageError`, exit 3, when ``rosbags`` is missing; :class:`BagError`
   when the file is not a bag);
 * :func:`connections`: the connections of the one topic of a message type (the one asked for, else the
   bag's only one), :class:`BagError` naming the topics otherwise;
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from vision.errors import PackageError, UsageError
+from fidtrack.vision.errors import PackageError, UsageError
 
 
 class BagError(UsageError):

@@ -1,11 +1,11 @@
 """Reading fidtrack's YAML files: one mapping per file, unknown keys refused by name.
 
-Sweep configs (:mod:`vision.app.sweep`), scenario files (:mod:`vision.track.scenarios`), ROS camera_info
-calibrations (:mod:`vision.camera.calib_io`) and board files (:mod:`vision.camera.calibration`) are all a
+Sweep configs (:mod:`fidtrack.vision.app.sweep`), scenario files (:mod:`fidtrack.vision.track.scenarios`), ROS camera_info
+calibrations (:mod:`fidtrack.vision.camera.calib_io`) and board files (:mod:`fidtrack.vision.camera.calibration`) are all a
 YAML mapping of known keys. :func:`read_mapping` reads one and :func:`check_keys` refuses a key it does
 not know, with the nearest known key as a hint; each failure is one line of the caller's own error class
-(so that the command maps it to its exit code). Like :mod:`vision.errors`, every part of the package may
-import this module; it imports only ``yaml`` (when called) and :mod:`vision.errors`.
+(so that the command maps it to its exit code). Like :mod:`fidtrack.vision.errors`, every part of the package may
+import this module; it imports only ``yaml`` (when called) and :mod:`fidtrack.vision.errors`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 from pathlib import Path
 
-from vision.errors import FidtrackError, UsageError
+from fidtrack.vision.errors import FidtrackError, UsageError
 
 
 def read_mapping(path: str | Path, what: str, error: type[FidtrackError] = UsageError, hint: str = "",
@@ -24,7 +24,7 @@ def read_mapping(path: str | Path, what: str, error: type[FidtrackError] = Usage
     ----------
     path : the file.
     what : what the file is, for the messages ("sweep config", "board file", ...).
-    error : the exception class raised (a :class:`~vision.errors.FidtrackError`).
+    error : the exception class raised (a :class:`~fidtrack.vision.errors.FidtrackError`).
     hint : appended to the message when the file cannot be read (how to make one, say).
     empty_ok : an empty file is an empty mapping (else it is refused as not a mapping).
 

@@ -1,6 +1,6 @@
-"""fidtrack's exception hierarchy (defined in :mod:`markers.errors`, extended here)."""
+"""fidtrack's exception hierarchy (defined in :mod:`fidtrack.markers.errors`, extended here)."""
 
-from markers.errors import FamilyError, FidtrackError, SpecError, UsageError
+from fidtrack.markers.errors import FamilyError, FidtrackError, SpecError, UsageError
 
 
 class CameraError(UsageError, ValueError):

@@ -4,10 +4,10 @@ Every command that turns frames into poses runs this: ``fidtrack live``, the tra
 measurements, ``eval``, the demo and ``detect --structure --calib``. Follow one frame::
 
     Pipeline.process(image, t, u)
-      detect     vision.detect.detector.Detector.detect     decode, refine, reconcile (timed)
-      group      vision.detect.grouping.group_faces         faces per robot, inconsistent ones flagged
-      pose       vision.pose.robot.solve_robot              T_cam_robot, covariance, planar z and R
-      filter     vision.track.filters (predict, update)     per robot, when a filter is named
+      detect     fidtrack.vision.detect.detector.Detector.detect     decode, refine, reconcile (timed)
+      group      fidtrack.vision.detect.grouping.group_faces         faces per robot, inconsistent ones flagged
+      pose       fidtrack.vision.pose.robot.solve_robot              T_cam_robot, covariance, planar z and R
+      filter     fidtrack.vision.track.filters (predict, update)     per robot, when a filter is named
 
 State kept between frames, per robot: the previous pose (it breaks single-face ambiguities and starts
 Lowe; ``warm_start=False`` for independent frames), the filter and the time of its last frame. Nothing is
@@ -16,7 +16,7 @@ dropped in silence: a failed solve is a :class:`RobotResult` with ``error`` set;
 
 **Faults stay with their robot.** One robot's filter is reset, never the run ended, when
 
-* it fails numerically (:class:`~vision.track.filters.FilterError`: a covariance no longer positive
+* it fails numerically (:class:`~fidtrack.vision.track.filters.FilterError`: a covariance no longer positive
   definite, say): it restarts from the robot's next measurement;
 * its measurements were rejected (gated, or taken only by a re-lock) ``reset_after_rejections`` times in a
   row, more than a manoeuvre explains: it restarts from the current measurement;
@@ -46,9 +46,9 @@ shortest side in pixels per code cell (``cells`` = bits + 2 across):
 * under ``min_verify_px_per_cell`` (2): too small to read reliably; decoded in a box of its own (the
   face's box grown by ``face_margin`` of its larger side), which is not a failure of the prediction;
 * otherwise its predicted corners are refined directly on the full image (the edge-line fit,
-  :func:`vision.detect.refine.refine_quads`, every face of every robot in one call) and its id *verified*:
+  :func:`fidtrack.vision.detect.refine.refine_quads`, every face of every robot in one call) and its id *verified*:
   the code cells read through the homography of the refined quad and compared with the code the marker
-  carries, border included (:mod:`vision.detect.verify`: contrast between the expected white and black
+  carries, border included (:mod:`fidtrack.vision.detect.verify`: contrast between the expected white and black
   cells >= 30 grey levels and at most 1 of the 64 cells on the wrong side of their midpoint for tag36h11,
   whose other codes differ in >= 11 cells; fewer for families whose codes are closer, and a family whose
   codes differ in under 4 cells is not verified: its robots' boxes are decoded, reason "the family's codes
@@ -106,21 +106,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vision.camera.imageio import to_gray8
-from vision.camera.model import CameraModel
-from vision.detect.backends import merge_boxes
-from vision.detect.detector import Detections, Detector, FaceDetection
-from vision.detect.grouping import RobotObservation, group_faces
-from vision.detect.refine import refine_quads
-from vision.detect.verify import allowed_disagreements, verify_quads
-from vision.errors import FidtrackError, UsageError
-from vision.geometry.so3 import exp_so3, log_so3
-from vision.geometry.transforms import T_from_planar, inv_T
-from vision.pose.result import RobotPose
-from vision.pose.robot import STRUCTURE_SOLVERS, solve_robot
-from vision.track.filters import FilterConfig, FilterError, RelativeFilter, Update, make_filter
-from vision.track.filters.base import measurement_problem
-from vision.track.kinematics import propagate
+from fidtrack.vision.camera.imageio import to_gray8
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.backends import merge_boxes
+from fidtrack.vision.detect.detector import Detections, Detector, FaceDetection
+from fidtrack.vision.detect.grouping import RobotObservation, group_faces
+from fidtrack.vision.detect.refine import refine_quads
+from fidtrack.vision.detect.verify import allowed_disagreements, verify_quads
+from fidtrack.vision.errors import FidtrackError, UsageError
+from fidtrack.vision.geometry.so3 import exp_so3, log_so3
+from fidtrack.vision.geometry.transforms import T_from_planar, inv_T
+from fidtrack.vision.pose.result import RobotPose
+from fidtrack.vision.pose.robot import STRUCTURE_SOLVERS, solve_robot
+from fidtrack.vision.track.filters import FilterConfig, FilterError, RelativeFilter, Update, make_filter
+from fidtrack.vision.track.filters.base import measurement_problem
+from fidtrack.vision.track.kinematics import propagate
 
 
 @dataclass(frozen=True)
@@ -261,12 +261,12 @@ class Pipeline:
 
     Parameters
     ----------
-    registry : markers.registry.Registry
+    registry : fidtrack.markers.registry.Registry
         The robots (structures) to look for.
     camera : CameraModel, optional
         Without one, faces are grouped by adjacency and no pose is solved.
     solver : str
-        Any of :data:`vision.pose.robot.STRUCTURE_SOLVERS`.
+        Any of :data:`fidtrack.vision.pose.robot.STRUCTURE_SOLVERS`.
     sigma_px : float, optional
         Corner noise (px per axis) behind the pose covariance; None: each solve's residual estimate.
     robots : set of int, optional
@@ -543,7 +543,7 @@ class Pipeline:
         return det, groups, info
 
     def _group_verified(self, faces: list, verified: dict) -> list[RobotObservation]:
-        """:func:`~vision.detect.grouping.group_faces`, except for a robot whose faces in the frame are all
+        """:func:`~fidtrack.vision.detect.grouping.group_faces`, except for a robot whose faces in the frame are all
         verified ones: its observation is its faces as they are (see the module text)."""
         pure = {}
         for rid in verified:

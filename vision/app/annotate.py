@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.geometry.transforms import apply_T
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.geometry.transforms import apply_T
 
 #: BGR colours of the axes: x red, y green, z blue
 AXIS_COLOURS = ((0, 0, 255), (0, 255, 0), (255, 0, 0))
@@ -107,7 +107,7 @@ def draw_axes(out: np.ndarray, camera: CameraModel, T_cam_robot, centre_height: 
 
 
 def frame_robots(result, filters=None) -> list[dict]:
-    """Robot records for :func:`annotate` from a :class:`vision.pipeline.FrameResult`: each solved robot's
+    """Robot records for :func:`annotate` from a :class:`fidtrack.vision.pipeline.FrameResult`: each solved robot's
     ``T_cam_robot`` and planar measurement, and, from its filter (``filters``: robot id -> filter), the
     estimated leader velocities ``w = (v1, w1)``."""
     out = []
@@ -128,7 +128,7 @@ def frame_robots(result, filters=None) -> list[dict]:
 def _bgr(image: np.ndarray) -> np.ndarray:
     import cv2
 
-    from vision.camera.imageio import to_gray8
+    from fidtrack.vision.camera.imageio import to_gray8
 
     img = image
     if img.dtype != np.uint8 or img.ndim == 2 or img.shape[2] == 1:

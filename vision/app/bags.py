@@ -2,16 +2,16 @@
 or mcap): what ``fidtrack live --source run.bag --topic /camera/image_raw`` and ``detect run.bag`` read.
 
 * :func:`open_bag` / :func:`image_connections` / :func:`image_of`, behind
-  :class:`vision.app.sources.BagSource`: ``sensor_msgs/Image`` (mono8, bgr8, rgb8, bgra8, rgba8, mono16 / 16UC1) or
+  :class:`fidtrack.vision.app.sources.BagSource`: ``sensor_msgs/Image`` (mono8, bgr8, rgb8, bgra8, rgba8, mono16 / 16UC1) or
   ``sensor_msgs/CompressedImage`` frames in bag order, timed by their header stamps (the bag's receive time
   where a stamp is zero);
 * :func:`camera_from_bag`: the camera model of the first ``sensor_msgs/CameraInfo`` message (used when no
   ``--calib`` is given; a ``--calib`` that disagrees with it is reported);
 * :func:`odometry_from_bag`: ``(t, u)`` with ``u = (v2, w2)`` from a ``nav_msgs/Odometry`` topic (its twist),
-  in the form :func:`vision.app.live.load_odometry` returns.
+  in the form :func:`fidtrack.vision.app.live.load_odometry` returns.
 
-Opening a bag, choosing a topic and reading stamps are :mod:`vision.bagio`'s (shared with the laser-log
-reader :func:`vision.slam.logs.read_rosbag`; re-exported here). ``rosbags`` is an optional extra: ``pip install -e '.[ros]'``; without it a bag is refused with that line.
+Opening a bag, choosing a topic and reading stamps are :mod:`fidtrack.vision.bagio`'s (shared with the laser-log
+reader :func:`fidtrack.vision.slam.logs.read_rosbag`; re-exported here). ``rosbags`` is an optional extra: ``pip install -e '.[ros]'``; without it a bag is refused with that line.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.bagio import BagError, connections, is_bag, open_bag, stamp
-from vision.camera.imageio import ImageError, decode_image
+from fidtrack.vision.bagio import BagError, connections, is_bag, open_bag, stamp
+from fidtrack.vision.camera.imageio import ImageError, decode_image
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 INFO_TYPE = "sensor_msgs/msg/CameraInfo"
@@ -58,7 +58,7 @@ def image_of(msg, msgtype: str) -> np.ndarray:
 
 def camera_from_bag(path, topic: str | None = None, T_B_C=None):
     """The camera of the bag's first CameraInfo message (None when the bag has no CameraInfo topic)."""
-    from vision.camera.model import CameraModel, default_mount
+    from fidtrack.vision.camera.model import CameraModel, default_mount
 
     r = open_bag(path)
     try:

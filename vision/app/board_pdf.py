@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from markers.errors import UsageError
-from markers.sheet import add_black_path, black_runs
-from vision.camera.calibration import BoardSpec
+from fidtrack.markers.errors import UsageError
+from fidtrack.markers.sheet import add_black_path, black_runs
+from fidtrack.vision.camera.calibration import BoardSpec
 
 PAPER = {"a4": (210.0, 297.0), "letter": (215.9, 279.4)}  # mm, portrait
 MARGIN = 8.0  # mm, at least, around the board

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.camera.calibration import (
+from fidtrack.vision.camera.calibration import (
     REGION_NAMES,
     CalibrationResult,
     region_view_counts,

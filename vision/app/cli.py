@@ -1,4 +1,4 @@
-"""``fidtrack`` command line. Each command is a thin ``run(args)`` in :mod:`vision.app.commands`,
+"""``fidtrack`` command line. Each command is a thin ``run(args)`` in :mod:`fidtrack.vision.app.commands`,
 imported only when it runs; every :class:`FidtrackError` becomes one line on stderr
 and the error's exit code (2 for bad arguments or input files)."""
 
@@ -9,9 +9,9 @@ import importlib
 import os
 import sys
 
-from markers.errors import FidtrackError
+from fidtrack.markers.errors import FidtrackError
 
-#: command -> (module in vision.app.commands, one-line help)
+#: command -> (module in fidtrack.vision.app.commands, one-line help)
 COMMANDS = {
     "detect": ("detect_cmd", "decode faces in image files and folders (one JSON line per image)"),
     "render": ("render_cmd", "render synthetic scenes with ground truth (truth.jsonl)"),
@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, (mod, help_) in COMMANDS.items():
         sp = sub.add_parser(name, help=help_, description=help_)
-        importlib.import_module(f"vision.app.commands.{mod}").add_arguments(sp)
+        importlib.import_module(f"fidtrack.vision.app.commands.{mod}").add_arguments(sp)
         sp.set_defaults(_module=mod)
     return p
 
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(importlib.import_module(f"vision.app.commands.{args._module}").run(args) or 0)
+        return int(importlib.import_module(f"fidtrack.vision.app.commands.{args._module}").run(args) or 0)
     except FidtrackError as e:
         print(f"fidtrack {args.command}: error: {e}", file=sys.stderr)
         return e.exit_code

@@ -21,7 +21,7 @@ import math
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
-from vision.errors import PackageError, UsageError
+from fidtrack.vision.errors import PackageError, UsageError
 
 INSTALL = "pip install -e '.[cluster]' (or: pip install 'dask[distributed]')"
 

@@ -2,17 +2,17 @@
 
 1. **Tracking**: a 5 s leader-follower run of the ``standard`` scenario rendered by the synthetic camera;
    every frame detected, solved (Lowe) and fed to the DUKF, the joint UKF and the EKF
-   (:func:`vision.app.track.run_track`, the frames kept); RMSE table, plots of the trajectory, the
+   (:func:`fidtrack.vision.app.track.run_track`, the frames kept); RMSE table, plots of the trajectory, the
    estimates and the errors.
 2. **Pose solvers** on the same frames: Lowe, PRA (warm from the previous frame), WLS and ci against the
    ground truth, with time per solve.
-3. **PRA convergence curves** (:func:`vision.app.pra_curves.run_curves`, a small Monte Carlo): PRA beside
+3. **PRA convergence curves** (:func:`fidtrack.vision.app.pra_curves.run_curves`, a small Monte Carlo): PRA beside
    Lowe, cold and warm starts.
 4. **Render-and-detect scenes**: envelope and random multi-robot scenes with distractor markers: recall,
    unknown ids, corner error, time per frame.
 5. **Frames**: annotated tiles cropped around the robots.
 
-The report is a :class:`vision.app.reports.document.Report`, written as ``report.md`` and as the
+The report is a :class:`fidtrack.vision.app.reports.document.Report`, written as ``report.md`` and as the
 self-contained ``report.html``. Progress goes to the terminal (stderr): the stage, then a bar per stage.
 """
 
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.app.reports.document import Figure, Para, Report, Section, Table, Terms
+from fidtrack.vision.app.reports.document import Figure, Para, Report, Section, Table, Terms
 
 STAGES = ("tracking", "pose solvers", "PRA curves", "scenes", "frames")
 
@@ -77,8 +77,8 @@ def _roi_speed(out: Path, cam, spec) -> dict:
     and how many frames gave the same face ids."""
     import cv2
 
-    from markers.registry import Registry
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.vision.pipeline import Pipeline
 
     frames = [(float(p.stem), cv2.imread(str(p))) for p in sorted((out / "frames").iterdir())]
     ms, ids = {}, {}
@@ -103,9 +103,9 @@ def _speed_text(sp: dict, roi: bool) -> str:
 
 def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progress: bool,
               roi: bool = True) -> Section:
-    from vision.app.rendered import RenderedMeasurements
-    from vision.app.track import run_track
-    from vision.track.scenarios import load_scenario
+    from fidtrack.vision.app.rendered import RenderedMeasurements
+    from fidtrack.vision.app.track import run_track
+    from fidtrack.vision.track.scenarios import load_scenario
 
     sc = load_scenario("standard").with_(duration=duration, seed=seed)
     src = RenderedMeasurements(renderer, cam, spec, save_dir=out / "frames", roi=roi)
@@ -144,9 +144,9 @@ def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progre
 def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Section:
     import cv2
 
-    from markers.registry import Registry
-    from vision.geometry.transforms import wrap_angle
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.vision.geometry.transforms import wrap_angle
+    from fidtrack.vision.pipeline import Pipeline
 
     truth = {round(float(r["t"]), 6): r for r in csv.DictReader((out / "tracking" / "steps.csv").open())}
     pipe = Pipeline(Registry(spec), cam, warm_start=False)
@@ -218,7 +218,7 @@ def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Se
 
 
 def _curves(out: Path, trials: int, progress: bool) -> Section:
-    from vision.app.pra_curves import run_curves
+    from fidtrack.vision.app.pra_curves import run_curves
 
     s = run_curves(out / "pra_curves", trials=trials, pra_iter=2000, progress=progress)
     med = s["overall_median_iterations"]
@@ -244,11 +244,11 @@ def _curves(out: Path, trials: int, progress: bool) -> Section:
 def _scenes(out: Path, renderer, cam, spec, seed: int, progress: bool):
     import cv2
 
-    from markers.registry import Registry
-    from render.effects import CAMERA_LIKE
-    from vision.app.render_run import render_to_dir
-    from vision.geometry.transforms import wrap_angle
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.render.effects import CAMERA_LIKE
+    from fidtrack.vision.app.render_run import render_to_dir
+    from fidtrack.vision.geometry.transforms import wrap_angle
+    from fidtrack.vision.pipeline import Pipeline
 
     sets = {"envelope": 12, "random": 6}
     for name, n in sets.items():
@@ -311,14 +311,14 @@ def _scenes(out: Path, renderer, cam, spec, seed: int, progress: bool):
 
 
 def _crop_tile(img, result, camera, registry, whole: bool = False, size=(480, 360)):
-    """The part of ``img`` around the faces of ``result`` (a :class:`vision.pipeline.FrameResult`; the whole
+    """The part of ``img`` around the faces of ``result`` (a :class:`fidtrack.vision.pipeline.FrameResult`; the whole
     frame when ``whole``), resized to ``size`` first and annotated after (faces, and per solved robot its
     axes and label through the camera of the crop), so the labels are drawn at a readable size."""
     import dataclasses
 
     import cv2
 
-    from vision.app.annotate import annotate, frame_robots
+    from fidtrack.vision.app.annotate import annotate, frame_robots
 
     markers = [f.to_dict() for f in result.detections.faces]
     h, w = img.shape[:2]
@@ -367,12 +367,12 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
     modes' speed."""
     import cv2
 
-    from markers.registry import Registry
-    from markers.structure import load_structure
-    from render.renderer import SceneRenderer
-    from vision.camera.model import CameraModel
-    from vision.detect.detector import Detector
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.detect.detector import Detector
+    from fidtrack.vision.pipeline import Pipeline
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

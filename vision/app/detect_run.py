@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from markers.errors import FidtrackError, UsageError
-from markers.registry import Registry
-from vision.app.jsonl import JsonlWriter, load_done
-from vision.app.sources import BagSource, SourceEnded
-from vision.camera.imageio import IMAGE_EXTENSIONS, load_image
-from vision.camera.model import CameraModel
-from vision.pipeline import Pipeline
+from fidtrack.markers.errors import FidtrackError, UsageError
+from fidtrack.markers.registry import Registry
+from fidtrack.vision.app.jsonl import JsonlWriter, load_done
+from fidtrack.vision.app.sources import BagSource, SourceEnded
+from fidtrack.vision.camera.imageio import IMAGE_EXTENSIONS, load_image
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.pipeline import Pipeline
 
 
 @dataclass
@@ -37,12 +37,12 @@ class Discovered:
 
 def discover(paths, recursive: bool = False) -> Discovered:
     """Image files under ``paths``: files given are taken as they are; folders are scanned for image
-    extensions (:data:`vision.camera.imageio.IMAGE_EXTENSIONS`), other files skipped and counted.
+    extensions (:data:`fidtrack.vision.camera.imageio.IMAGE_EXTENSIONS`), other files skipped and counted.
 
     Raises :class:`UsageError` (exit 2) for a path that does not exist, and when no image is found at all,
     saying ``--recursive`` where the images are in subfolders.
     """
-    from vision.app.bags import is_bag
+    from fidtrack.vision.app.bags import is_bag
 
     files, bags, skipped, nested = [], [], 0, 0
     for p in map(Path, paths):
@@ -93,7 +93,7 @@ _worker_state: dict = {}
 
 
 def _make_detector(opts: DetectOptions):
-    from vision.detect.detector import Detector
+    from fidtrack.vision.detect.detector import Detector
 
     return Detector(family=opts.family, registry=opts.registry, backend=opts.backend)
 
@@ -143,7 +143,7 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
                     else:
                         rd.update(res.pose.to_dict())
         if cam is not None and opts.marker_size:
-            from vision.pose.marker import marker_pose
+            from fidtrack.vision.pose.marker import marker_pose
 
             for m, f in zip(markers, det.faces):
                 try:
@@ -162,7 +162,7 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
         if opts.annotate_dir is not None:
             import cv2
 
-            from vision.app.annotate import annotate
+            from fidtrack.vision.app.annotate import annotate
 
             flat = name.replace(os.sep, "__").lstrip("._") or "image"
             target = Path(opts.annotate_dir) / (Path(flat).stem + ".png")

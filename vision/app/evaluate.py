@@ -1,6 +1,6 @@
 """Render-and-detect evaluation over the envelope (``fidtrack eval``).
 
-Renders the envelope sweep (resumable, :mod:`vision.app.render_run`), detects and groups
+Renders the envelope sweep (resumable, :mod:`fidtrack.vision.app.render_run`), detects and groups
 the faces of every frame, solves each robot with every solver, joins with the
 ground truth, and writes per distance / heading bin the detection rate, the
 errors of e12, alpha12, theta12 and of the 6-DoF pose, and the time per solve:
@@ -19,16 +19,16 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import block_diag
 
-from markers.registry import Registry
-from markers.structure import StructureSpec
-from render.scenarios import DIST_EDGES, HEAD_EDGES
-from vision.app.reports.evaluation import write_eval
-from vision.camera.model import CameraModel
-from vision.detect.corner_noise import face_covariance
-from vision.geometry.transforms import wrap_angle
-from vision.pipeline import Pipeline
-from vision.pose.crlb import crlb, pose_error
-from vision.pose.measurement import planar_measurement
+from fidtrack.markers.registry import Registry
+from fidtrack.markers.structure import StructureSpec
+from fidtrack.render.scenarios import DIST_EDGES, HEAD_EDGES
+from fidtrack.vision.app.reports.evaluation import write_eval
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.corner_noise import face_covariance
+from fidtrack.vision.geometry.transforms import wrap_angle
+from fidtrack.vision.pipeline import Pipeline
+from fidtrack.vision.pose.crlb import crlb, pose_error
+from fidtrack.vision.pose.measurement import planar_measurement
 
 EVAL_SOLVERS = ("lowe", "pra", "wls", "ci", "sqpnp", "iterative")
 
@@ -45,10 +45,10 @@ def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur:
     (:func:`eval_chunk`, each worker with its own renderer and pipeline); the frames are written here from
     the PNG bytes they return. The rows equal a serial run's, but for the timing column ``ms``.
     """
-    from markers.structure import load_structure
-    from render.effects import Effects
-    from vision.app.cluster import uses_cluster
-    from vision.app.render_run import render_to_dir
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.effects import Effects
+    from fidtrack.vision.app.cluster import uses_cluster
+    from fidtrack.vision.app.render_run import render_to_dir
 
     cam = camera or CameraModel.default()
     spec = spec or load_structure()
@@ -193,7 +193,7 @@ def score_frame(rec: dict, img: np.ndarray | None, sweep: str, spec, pipe: Pipel
 
 def worker_pipeline(ctx: dict) -> Pipeline:
     """This process's pipeline for the settings in ``ctx`` (built once, kept for the worker's life)."""
-    from vision.app.cluster import worker_cached
+    from fidtrack.vision.app.cluster import worker_cached
 
     key = ("eval-pipeline", json.dumps([ctx["camera"].to_dict(), ctx["spec"].to_dict(), ctx["corner_sigma_px"]]))
     return worker_cached(key, lambda: eval_pipeline(ctx["camera"], ctx["spec"], ctx["corner_sigma_px"]))
@@ -204,7 +204,7 @@ def eval_chunk(ctx: dict, indices) -> list[dict]:
     each with its pipeline; per frame ``{frame, name, png, truth, rows, corners}``."""
     import cv2
 
-    from vision.app.render_run import encode_png, render_frames
+    from fidtrack.vision.app.render_run import encode_png, render_frames
 
     pipe = worker_pipeline(ctx)
     out = []
@@ -220,8 +220,8 @@ def _eval_on_cluster(out: Path, sweeps, seed, cam, spec, effects, solvers, corne
                      workers, scheduler, progress) -> None:
     """Every sweep's frames in chunks on the cluster; the frames written under ``out`` (those not there yet),
     the rows collected in frame order (as a serial run has them)."""
-    from vision.app.cluster import Engine, chunk_size, chunked
-    from vision.app.render_run import prepare_dir, write_frame
+    from fidtrack.vision.app.cluster import Engine, chunk_size, chunked
+    from fidtrack.vision.app.render_run import prepare_dir, write_frame
 
     with Engine(workers, scheduler) as eng:
         for sweep, n, sub in sweeps:

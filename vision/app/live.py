@@ -1,4 +1,4 @@
-"""The on-board loop (``fidtrack live``): frames -> :class:`vision.pipeline.Pipeline` -> one JSON line per frame.
+"""The on-board loop (``fidtrack live``): frames -> :class:`fidtrack.vision.pipeline.Pipeline` -> one JSON line per frame.
 
 Per frame the pipeline decodes and groups the faces per robot, solves each robot (its previous pose breaks
 single-face ambiguities), and each robot's filter predicts over the time since its last frame, with the
@@ -6,7 +6,7 @@ follower's ``(v2, w2)`` from an odometry log (sample and hold) or zero, then upd
 measurement (``update(None)``: predict only, when the robot was not seen). A failed solve is written with
 its reason (``pose_error``), a gated measurement as ``filter.update == "gated"``.
 Lines are written and flushed as they go, so an interrupted run keeps every
-frame done. Faults: see :mod:`vision.app.sources`.
+frame done. Faults: see :mod:`fidtrack.vision.app.sources`.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from markers.errors import FidtrackError, UsageError
-from vision.app.sources import SourceEnded
+from fidtrack.markers.errors import FidtrackError, UsageError
+from fidtrack.vision.app.sources import SourceEnded
 
 
 class FrameSizeError(UsageError):
@@ -83,10 +83,10 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     ``out``: path of the JSON-lines file (None: no file). ``odometry``: ``(t, u)`` from :func:`load_odometry`.
     ``record``: path of an annotated video (MJPG in .avi, mp4v otherwise). ``stop``: checked before each
     frame (the CLI sets it on Ctrl-C, so a frame is never cut in half). ``max_gap_s``: a robot's filter
-    restarts after a longer gap (:class:`vision.pipeline.Pipeline`). ``tum``: a folder for the leader's relative
+    restarts after a longer gap (:class:`fidtrack.vision.pipeline.Pipeline`). ``tum``: a folder for the leader's relative
     pose track in TUM format, per robot the measurements and the filter (``robot<id>_measured.tum``,
     ``robot<id>_<filter>.tum``), for evo. ``roi``: search tracked robots in regions of interest
-    (:class:`vision.pipeline.RoiConfig`; False: every frame whole, at full resolution).
+    (:class:`fidtrack.vision.pipeline.RoiConfig`; False: every frame whole, at full resolution).
 
     Every line carries ``timings_ms``: ``image_decode`` (reading the frame from its source: the image
     file's decode for a folder), ``detect`` (grey conversion, region prediction, marker decoding,
@@ -100,12 +100,12 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     """
     import cv2
 
-    from markers.registry import Registry
-    from vision.app.annotate import annotate, frame_robots
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.vision.app.annotate import annotate, frame_robots
+    from fidtrack.vision.pipeline import Pipeline
 
     say = (lambda msg: print(msg, file=log, flush=True)) if log is not None else (lambda msg: None)
-    from vision.app.commands.common import mount_text
+    from fidtrack.vision.app.commands.common import mount_text
 
     say("live: " + mount_text(camera))
     if odometry is None:
@@ -114,7 +114,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     fh = open(out, "w", buffering=1) if out else None  # line-buffered: every frame reaches the disk
     tw = None
     if tum is not None:
-        from vision.app.reports.tum import TumWriter
+        from fidtrack.vision.app.reports.tum import TumWriter
 
         tw = TumWriter(tum)
     writer = None

@@ -1,22 +1,22 @@
-"""``fidtrack pra-curves``' run: :func:`vision.pose.convergence.convergence_curves` with a progress bar,
-written to a folder by :mod:`vision.app.reports.convergence`."""
+"""``fidtrack pra-curves``' run: :func:`fidtrack.vision.pose.convergence.convergence_curves` with a progress bar,
+written to a folder by :mod:`fidtrack.vision.app.reports.convergence`."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from vision.app.reports.convergence import write_curves
-from vision.pose.convergence import assemble, cases, convergence_curves, run_trials
+from fidtrack.vision.app.reports.convergence import write_curves
+from fidtrack.vision.pose.convergence import assemble, cases, convergence_curves, run_trials
 
 
 def run_curves(out_dir: str | Path, trials: int = 30, seed: int = 0, pra_iter: int = 5000, tol: float = 1e-12,
                camera=None, spec=None, progress: bool = False, workers: int = 1, scheduler: str | None = None) -> dict:
     """Run the Monte Carlo and write ``curves.csv``, ``trials.csv``, ``summary.json`` and PNG plots.
 
-    ``workers`` > 1 or ``scheduler``: chunks of trials on Dask workers (:mod:`vision.app.cluster`); trial k of
+    ``workers`` > 1 or ``scheduler``: chunks of trials on Dask workers (:mod:`fidtrack.vision.app.cluster`); trial k of
     case c depends on (seed, c, k) alone, so the files equal a serial run's.
     """
-    from vision.app.cluster import uses_cluster
+    from fidtrack.vision.app.cluster import uses_cluster
 
     n = len(cases()) * trials
     bar = None
@@ -28,7 +28,7 @@ def run_curves(out_dir: str | Path, trials: int = 30, seed: int = 0, pra_iter: i
         if not uses_cluster(workers, scheduler):
             c = convergence_curves(trials, seed, pra_iter, tol, camera, spec, on_trial=bar.update if bar else None)
         else:
-            from vision.app.cluster import Engine, chunk_size, chunked
+            from fidtrack.vision.app.cluster import Engine, chunk_size, chunked
 
             which = [(case, k) for case in range(len(cases())) for k in range(trials)]
             ctx = {"seed": seed, "pra_iter": pra_iter, "tol": tol, "camera": camera, "spec": spec}
@@ -46,5 +46,5 @@ def run_curves(out_dir: str | Path, trials: int = 30, seed: int = 0, pra_iter: i
 
 
 def curves_chunk(ctx: dict, which) -> list:
-    """A worker's task: the trials ``which`` (``(case, k)`` pairs) of :func:`vision.pose.convergence.run_trials`."""
+    """A worker's task: the trials ``which`` (``(case, k)`` pairs) of :func:`fidtrack.vision.pose.convergence.run_trials`."""
     return run_trials(which, ctx["seed"], ctx["pra_iter"], ctx["tol"], ctx["camera"], ctx["spec"])

@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from markers.errors import UsageError
-from markers.structure import StructureSpec
-from render.calibration import calibration_world
-from render.effects import Effects, apply_effects
-from render.scenarios import DEFAULT_COUNT, scenario_world
-from vision.app.jsonl import load_done
-from vision.camera.model import CameraModel
+from fidtrack.markers.errors import UsageError
+from fidtrack.markers.structure import StructureSpec
+from fidtrack.render.calibration import calibration_world
+from fidtrack.render.effects import Effects, apply_effects
+from fidtrack.render.scenarios import DEFAULT_COUNT, scenario_world
+from fidtrack.vision.app.jsonl import load_done
+from fidtrack.vision.camera.model import CameraModel
 
 
 def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, camera: CameraModel,
@@ -32,15 +32,15 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
     """Render ``count`` frames of ``scenario`` into ``out``; returns a summary dict.
 
     The ``calibration`` scenario renders ``board`` (a
-    :class:`vision.camera.calibration.BoardSpec`) instead of robots; its truth
+    :class:`fidtrack.vision.camera.calibration.BoardSpec`) instead of robots; its truth
     lines add ``dist`` and ``boards`` (``T_cam_board`` and the projected
     charuco corners), and ``render.json`` records the board.
 
-    ``workers`` > 1 or ``scheduler`` render chunks of frames on Dask workers (:mod:`vision.app.cluster`):
+    ``workers`` > 1 or ``scheduler`` render chunks of frames on Dask workers (:mod:`fidtrack.vision.app.cluster`):
     each returns its frames' PNG bytes and truth lines, written here as the chunks finish (``truth.jsonl``
     is then in the order the chunks finished; every line names its ``frame``).
     """
-    from vision.app.cluster import uses_cluster
+    from fidtrack.vision.app.cluster import uses_cluster
 
     out = Path(out)
     count = DEFAULT_COUNT.get(scenario, 50) if count is None else int(count)
@@ -61,7 +61,7 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
                 "truth": str(truth_path)}
     own = renderer is None
     if own and todo:
-        from render.renderer import SceneRenderer
+        from fidtrack.render.renderer import SceneRenderer
 
         renderer = SceneRenderer(camera, supersample=supersample)
     bar = _bar(progress and todo, len(todo), f"render {scenario}")
@@ -161,8 +161,8 @@ def write_frame(out: Path, name: str, png: bytes, rec: dict, fh) -> None:
 
 def worker_renderer(camera: CameraModel, supersample: int):
     """This process's one renderer (one GL context for its life), switched to ``camera`` when it differs."""
-    from render.renderer import SceneRenderer
-    from vision.app.cluster import worker_cached
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.vision.app.cluster import worker_cached
 
     r = worker_cached("renderer", lambda: SceneRenderer(camera, supersample=supersample))
     if r.camera.to_dict() != camera.to_dict() or r.supersample != supersample:
@@ -188,7 +188,7 @@ def render_chunk(ctx: dict, indices) -> list[tuple[int, str, bytes, dict]]:
 
 
 def _render_on_cluster(out: Path, ctx: dict, todo: list, workers, scheduler, progress: bool) -> None:
-    from vision.app.cluster import Engine, chunk_size, chunked
+    from fidtrack.vision.app.cluster import Engine, chunk_size, chunked
 
     with Engine(workers, scheduler) as eng:
         bar = _bar(progress, len(todo), f"render {ctx['scenario']} ({eng.n_workers} workers)")

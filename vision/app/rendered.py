@@ -1,7 +1,7 @@
 """Rendered measurements for the tracker: the synthetic camera's frame of the leader through the pipeline.
 
 ``RenderedMeasurements(t, leader, follower, x_true, rng) -> (z, R)`` renders the follower camera's view
-(:func:`render.world.render_leader`) and runs it through :class:`vision.pipeline.Pipeline`, the code path
+(:func:`fidtrack.render.world.render_leader`) and runs it through :class:`fidtrack.vision.pipeline.Pipeline`, the code path
 of real frames.
 """
 
@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from markers.registry import Registry
-from markers.structure import StructureSpec
-from render.effects import CAMERA_LIKE, Effects
-from render.world import render_leader
-from vision.camera.model import CameraModel
-from vision.pipeline import Pipeline
+from fidtrack.markers.registry import Registry
+from fidtrack.markers.structure import StructureSpec
+from fidtrack.render.effects import CAMERA_LIKE, Effects
+from fidtrack.render.world import render_leader
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.pipeline import Pipeline
 
 
 class RenderedMeasurements:
@@ -23,12 +23,12 @@ class RenderedMeasurements:
     ``R`` is the pose stage's planar covariance (sized per frame), with a small floor; ``(None, None)``
     when no face of the leader is found or its solve fails (counted in ``frames - found``). The corner
     noise behind it is ``corner_sigma_px`` when given, else (default) each face's predicted sigma
-    (:mod:`vision.detect.corner_noise`); with each solve's residual estimate instead (the earlier default)
+    (:mod:`fidtrack.vision.detect.corner_noise`); with each solve's residual estimate instead (the earlier default)
     the standard scenario's filtered / raw alpha12 was 0.49-0.56, with the model it is 0.65 (README,
     "Tracking"), while the model's covariance is the consistent one on the envelope (NEES 3.05 against 3.8
     for a residual-updated scale). ``save_dir``: every rendered frame as ``<t seconds>.png``, a folder
     ``fidtrack live`` can run on. ``roi``: the pipeline searches the leader in a region of interest
-    around its predicted faces (:class:`vision.pipeline.RoiConfig`), as ``fidtrack live`` does; False:
+    around its predicted faces (:class:`fidtrack.vision.pipeline.RoiConfig`), as ``fidtrack live`` does; False:
     every frame whole, at full resolution.
     """
 

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.slam import se2
-from vision.slam.logs import LaserLog, LogError, read_log, read_relations, read_tum
-from vision.slam.metrics import align_se2, ate_rmse, match_times, relation_errors
-from vision.slam.slam import LineSlam, SlamParams
+from fidtrack.vision.slam import se2
+from fidtrack.vision.slam.logs import LaserLog, LogError, read_log, read_relations, read_tum
+from fidtrack.vision.slam.metrics import align_se2, ate_rmse, match_times, relation_errors
+from fidtrack.vision.slam.slam import LineSlam, SlamParams
 
 
 def write_tum(path, times, poses) -> None:
@@ -97,10 +97,10 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
             progress: bool = False, plots: bool = True, backend: str = "graph", graph_options: dict | None = None) -> dict:
     """Run SLAM on a log (path or :class:`LaserLog`) and write everything to ``out_dir``; returns the
     summary (also ``summary.json``). ``backend="graph"`` adds loop closures and a pose-graph optimisation
-    after the incremental loop and rebuilds the map at the optimised poses (:mod:`vision.slam.graph`);
+    after the incremental loop and rebuilds the map at the optimised poses (:mod:`fidtrack.vision.slam.graph`);
     the front-end's trajectory is then kept as ``trajectory_frontend.tum`` and scored beside it;
-    ``graph_options`` are passed to :func:`vision.slam.graph.close_loops` (the bench's sensitivity runs)."""
-    from vision.errors import UsageError
+    ``graph_options`` are passed to :func:`fidtrack.vision.slam.graph.close_loops` (the bench's sensitivity runs)."""
+    from fidtrack.vision.errors import UsageError
 
     if backend not in ("none", "graph"):
         raise UsageError(f"unknown backend {backend!r}; use none or graph")
@@ -136,7 +136,7 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
     M = slam.map
     graph_info, front = None, None
     if backend == "graph":
-        from vision.slam.graph import close_loops, rebuild_map
+        from fidtrack.vision.slam.graph import close_loops, rebuild_map
 
         t0 = time.perf_counter()
         front = est

@@ -16,9 +16,9 @@ back-off, and after ``max_retries`` failures in a row it gives up with a
 * :class:`CaptureSource`: OpenCV ``VideoCapture`` over a video file, a camera
   index or a URL; files are timed by their frame position, live sources by the
   clock.
-* :class:`BagSource`: the image topic of a ROS bag (:mod:`vision.app.bags`), timed by the message stamps.
+* :class:`BagSource`: the image topic of a ROS bag (:mod:`fidtrack.vision.app.bags`), timed by the message stamps.
 * :class:`RenderSource`: the renderer's view of a leader-follower scenario
-  (:func:`render.world.render_leader`), timed by the camera rate.
+  (:func:`fidtrack.render.world.render_leader`), timed by the camera rate.
 
 :func:`open_source` picks one from a ``--source`` string.
 """
@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from markers.errors import FidtrackError
-from vision.app import bags
-from vision.camera.imageio import IMAGE_EXTENSIONS, ImageError, load_image
+from fidtrack.markers.errors import FidtrackError
+from fidtrack.vision.app import bags
+from fidtrack.vision.camera.imageio import IMAGE_EXTENSIONS, ImageError, load_image
 
 
 class SourceError(FidtrackError):
@@ -147,11 +147,11 @@ class RenderSource:
     """Rendered frames of a leader-follower scenario (the follower on its given path)."""
 
     def __init__(self, scenario: str = "standard", camera=None, spec=None, seed: int | None = None):
-        from markers.structure import load_structure
-        from render.renderer import SceneRenderer
-        from vision.camera.model import CameraModel
-        from vision.track.scenarios import load_scenario
-        from vision.track.simulate import scenario_poses
+        from fidtrack.markers.structure import load_structure
+        from fidtrack.render.renderer import SceneRenderer
+        from fidtrack.vision.camera.model import CameraModel
+        from fidtrack.vision.track.scenarios import load_scenario
+        from fidtrack.vision.track.simulate import scenario_poses
 
         self.sc = load_scenario(scenario)
         self.cam = camera or CameraModel.default()
@@ -162,8 +162,8 @@ class RenderSource:
         self.i = 0
 
     def read(self) -> Frame:
-        from render.effects import CAMERA_LIKE
-        from render.world import render_leader
+        from fidtrack.render.effects import CAMERA_LIKE
+        from fidtrack.render.world import render_leader
 
         if self.i >= len(self.poses):
             raise SourceEnded
@@ -177,7 +177,7 @@ class RenderSource:
 
 
 class BagSource:
-    """Image frames of one topic of a ROS bag (:mod:`vision.app.bags`), in bag order, timed by their header stamps."""
+    """Image frames of one topic of a ROS bag (:mod:`fidtrack.vision.app.bags`), in bag order, timed by their header stamps."""
 
     def __init__(self, path, topic: str | None = None):
         self.path = Path(path)

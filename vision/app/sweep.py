@@ -22,7 +22,7 @@ A config (YAML) names the axes; each is one value or a list, and the cells are e
 Unknown keys are refused with the known ones named. Every finished chunk is appended to ``DIR/frames.jsonl``
 (one flushed line: the cell's id, its frames' scores); a rerun into the same folder computes only the frames
 not there yet (a cell's id is a hash of its settings, so an edited config reuses the cells it kept). The
-tables and plots are written by :mod:`vision.app.reports.sweep` from every stored frame of the config's cells.
+tables and plots are written by :mod:`fidtrack.vision.app.reports.sweep` from every stored frame of the config's cells.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.errors import UsageError
+from fidtrack.vision.errors import UsageError
 
 AXES = ("scenario", "family", "code_size", "structure", "camera", "resolution", "noise", "blur")
 SETTINGS = ("name", "frames", "seed", "solvers", "distance_bins", "heading_bins_deg", "chunk", "supersample")
@@ -69,8 +69,8 @@ class SweepConfig:
 
 def load_sweep(path: str | Path) -> SweepConfig:
     """Read and check a sweep config (see the module text); bad input raises :class:`UsageError`."""
-    from vision.config import check_keys, read_mapping
-    from vision.pose.robot import STRUCTURE_SOLVERS
+    from fidtrack.vision.config import check_keys, read_mapping
+    from fidtrack.vision.pose.robot import STRUCTURE_SOLVERS
 
     p = Path(path)
     d = read_mapping(p, "sweep config")
@@ -117,13 +117,13 @@ def quiet_zone_code(face_width: float, cells: int) -> float:
 
 
 def build_cell(cfg: SweepConfig, values: dict) -> dict:
-    """One cell's settings (the render context of :func:`vision.app.render_run.render_frames` and the
+    """One cell's settings (the render context of :func:`fidtrack.vision.app.render_run.render_frames` and the
     solvers) from its axis ``values``; its ``id`` is a hash of the values, the seed and the supersampling."""
-    from markers.families import get_family
-    from markers.structure import load_structure
-    from render.effects import Effects
-    from vision.camera.calib_io import load_camera
-    from vision.camera.model import CameraModel
+    from fidtrack.markers.families import get_family
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.effects import Effects
+    from fidtrack.vision.camera.calib_io import load_camera
+    from fidtrack.vision.camera.model import CameraModel
 
     where = ", ".join(f"{a}={values[a]}" for a in AXES)
     try:
@@ -162,10 +162,10 @@ def sweep_chunk(task) -> dict:
     """A worker's task: ``task = (cell, frame indices)``; renders them with the worker's renderer, detects and
     solves with the worker's pipeline for the cell's camera and structure; returns the cell id and per frame
     its scores (:func:`score`)."""
-    from markers.registry import Registry
-    from vision.app.cluster import worker_cached
-    from vision.app.render_run import render_frames
-    from vision.pipeline import Pipeline
+    from fidtrack.markers.registry import Registry
+    from fidtrack.vision.app.cluster import worker_cached
+    from fidtrack.vision.app.render_run import render_frames
+    from fidtrack.vision.pipeline import Pipeline
 
     cell, indices = task
     key = ("sweep-pipeline", json.dumps([cell["camera"].to_dict(), cell["spec"].to_dict()]))
@@ -183,7 +183,7 @@ def score(cell: dict, pipe, i: int, img_rgb: np.ndarray, rec: dict) -> dict:
 
     import cv2
 
-    from vision.app.evaluate import score_frame
+    from fidtrack.vision.app.evaluate import score_frame
 
     t0 = time.perf_counter()
     det, groups = pipe.detect(cv2.cvtColor(img_rgb, cv2.COLOR_RGB2BGR))
@@ -215,9 +215,9 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, workers: int = 1, scheduler
               progress: bool = False) -> dict:
     """Run every cell's missing frames (in chunks of ``cfg.chunk``), append them to ``frames.jsonl`` as each
     chunk finishes, then write the tables and plots; returns what was done and where."""
-    from vision.app.cluster import Engine, chunked
-    from vision.app.jsonl import JsonlWriter, load_done
-    from vision.app.reports.sweep import write_sweep
+    from fidtrack.vision.app.cluster import Engine, chunked
+    from fidtrack.vision.app.jsonl import JsonlWriter, load_done
+    from fidtrack.vision.app.reports.sweep import write_sweep
 
     out = Path(out_dir)
     all_cells = cells(cfg)  # a config refused here leaves no output folder behind

@@ -1,11 +1,11 @@
-"""``fidtrack track``'s run: :func:`vision.track.simulate.simulate` with a progress bar, written to a folder."""
+"""``fidtrack track``'s run: :func:`fidtrack.vision.track.simulate.simulate` with a progress bar, written to a folder."""
 
 from __future__ import annotations
 
-from vision.app.reports.tracking import write_track
-from vision.track.filters import FilterConfig
-from vision.track.scenarios import Scenario
-from vision.track.simulate import simulate
+from fidtrack.vision.app.reports.tracking import write_track
+from fidtrack.vision.track.filters import FilterConfig
+from fidtrack.vision.track.scenarios import Scenario
+from fidtrack.vision.track.simulate import simulate
 
 
 def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None, closed_loop: bool = False,
@@ -24,7 +24,7 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
         if bar:
             bar.close()
     if tum is not None:
-        from vision.app.reports.tum import write_track_tum
+        from fidtrack.vision.app.reports.tum import write_track_tum
 
         write_track_tum(tum, run.rows, run.filters)
     return write_track(out_dir, run, plots)

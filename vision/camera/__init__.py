@@ -1,8 +1,8 @@
 """The camera: pinhole + distortion model (K <-> OpenGL frustum), calibration files, image loading.
 
-Imports: :mod:`vision.geometry`, :mod:`vision.errors`, numpy, OpenCV.
+Imports: :mod:`fidtrack.vision.geometry`, :mod:`fidtrack.vision.errors`, numpy, OpenCV.
 """
 
-from vision.camera.model import CameraModel, Frustum, Intrinsics, default_mount
+from fidtrack.vision.camera.model import CameraModel, Frustum, Intrinsics, default_mount
 
 __all__ = ["CameraModel", "Frustum", "Intrinsics", "default_mount"]

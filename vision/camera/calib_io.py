@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.camera.model import CameraModel, default_mount
-from vision.errors import CalibrationError, CameraError
+from fidtrack.vision.camera.model import CameraModel, default_mount
+from fidtrack.vision.errors import CalibrationError, CameraError
 
 #: keys an OpenCV FileStorage calibration may hold: fidtrack's, and those OpenCV's calibration samples write
 OPENCV_KEYS = ("camera_name", "image_width", "image_height", "camera_matrix", "distortion_coefficients",
@@ -44,7 +44,7 @@ SUPPORTED_MODELS = ("plumb_bob", "rational_polynomial")
 
 
 def _check_keys(keys, known, path, kind: str) -> None:
-    from vision.config import check_keys
+    from fidtrack.vision.config import check_keys
 
     check_keys(keys, known, f"{path} ({kind} calibration)", CalibrationError)
 
@@ -198,7 +198,7 @@ def _matrix(node, key: str, shape, path) -> np.ndarray:
 
 def load_camera_info(path: str | Path, T_B_C=None) -> CameraModel:
     """Read a ROS ``camera_info`` YAML calibration."""
-    from vision.config import read_mapping
+    from fidtrack.vision.config import read_mapping
 
     path = Path(path)
     d = read_mapping(path, "calibration", CalibrationError)

@@ -15,7 +15,7 @@ named :data:`REGION_NAMES`; a region is covered when at least
 ``min_views_per_region`` kept views put at least ``min_corners_in_region``
 detected corners in it. Distortion is worst at the image edges, so a
 calibration whose views leave a region empty extrapolates there and is
-refused (:class:`~vision.errors.CalibrationViewsError`, exit 2) with the
+refused (:class:`~fidtrack.vision.errors.CalibrationViewsError`, exit 2) with the
 regions named.
 """
 
@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.camera.model import CameraModel, default_mount
-from vision.errors import CalibrationError, CalibrationViewsError
+from fidtrack.vision.camera.model import CameraModel, default_mount
+from fidtrack.vision.errors import CalibrationError, CalibrationViewsError
 
 #: the 3 x 3 image regions, row-major from the top-left
 REGION_NAMES = ("top-left", "top", "top-right", "left", "centre", "right", "bottom-left", "bottom", "bottom-right")
@@ -153,7 +153,7 @@ def board_from_dict(d, where: str = "board") -> BoardSpec:
     """A :class:`BoardSpec` from the board file's mapping; unknown keys are an error naming them."""
     if not isinstance(d, dict):
         raise CalibrationError(f"{where}: a board file must be a mapping of {', '.join(BOARD_KEYS)}")
-    from vision.config import check_keys
+    from fidtrack.vision.config import check_keys
 
     check_keys(d, BOARD_KEYS, where, CalibrationError)
     if d.get("type", "charuco") != "charuco":
@@ -167,7 +167,7 @@ def board_from_dict(d, where: str = "board") -> BoardSpec:
 
 def load_board(path: str | Path) -> BoardSpec:
     """Read a board YAML (written by ``fidtrack calibrate board``)."""
-    from vision.config import read_mapping
+    from fidtrack.vision.config import read_mapping
 
     path = Path(path)
     d = read_mapping(path, "board file", CalibrationError,
@@ -556,7 +556,7 @@ def solve_mount(view: BoardView, camera: CameraModel, T_B_board: np.ndarray) -> 
     """
     import cv2
 
-    from vision.geometry.transforms import apply_T, inv_T
+    from fidtrack.vision.geometry.transforms import apply_T, inv_T
 
     if len(view.ids) < 6:
         raise CalibrationError(f"{view.name or 'the photo'}: only {len(view.ids)} board corners found; "

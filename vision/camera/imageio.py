@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.errors import FidtrackError
+from fidtrack.vision.errors import FidtrackError
 
 #: file extensions every command treats as images (the folder scans of ``detect`` and ``live``)
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")

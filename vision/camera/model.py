@@ -28,8 +28,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from vision.errors import CameraError, GeometryError
-from vision.geometry.transforms import inv_T
+from fidtrack.vision.errors import CameraError, GeometryError
+from fidtrack.vision.geometry.transforms import inv_T
 
 
 def default_mount(height: float = 0.20, forward: float = 0.10) -> np.ndarray:

@@ -23,8 +23,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from markers.errors import FamilyError
-from markers.families import MarkerFamily
+from fidtrack.markers.errors import FamilyError
+from fidtrack.markers.families import MarkerFamily
 
 #: AprilTag 3 corner k -> fidtrack corner order (TL, TR, BR, BL)
 APRILTAG_TO_FIDTRACK = (1, 0, 3, 2)

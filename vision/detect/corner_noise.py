@@ -10,7 +10,7 @@ corner error grows as the face shrinks and as it turns away, and saturates at gr
 
 ``s0``, ``k``, ``c``, ``p`` are the maximum-likelihood fit (each face's 8 per-axis errors Gaussian with variance
 sigma^2) on rendered envelope frames, noise 2, blur 0.5 (``bench/corner_noise_fit.py --count 432``, seed 1, 432
-frames, 1203 decoded faces). With the first-moment edge fit (:mod:`vision.detect.refine`) the error is nearly
+frames, 1203 decoded faces). With the first-moment edge fit (:mod:`fidtrack.vision.detect.refine`) the error is nearly
 flat (0.033 px per axis) up to 55 deg and rises steeply past 65 deg, hence the free power ``p`` (4.6; with p
 fixed at 3 the 55-65 deg bin was over-predicted 1.6x). Measured / predicted RMS by view-angle bin on those
 faces: 1.03 (0-30 deg), 1.00 (30-45), 1.09 (45-55), 0.98 (55-65), 1.16 (65-75), 0.91 (75-90).
@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.detect.grouping import RobotObservation
+from fidtrack.vision.detect.grouping import RobotObservation
 
 #: fitted by bench/corner_noise_fit.py (seed 1, 432 envelope frames): s0 (px), k (px^2), c (px), the power p
 S0_PX, K_PX2, CAP_PX, COS_POWER = 0.0322, 0.0812, 0.451, 4.64

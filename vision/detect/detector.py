@@ -3,9 +3,9 @@
 Stages (each timed, AprilTag-style):
 
 1. ``decode``: the backend finds quads and decodes their codes
-   (:mod:`vision.detect.backends`).
+   (:mod:`fidtrack.vision.detect.backends`).
 2. ``refine``: corners are refined to sub-pixel by edge-line fitting
-   (:func:`vision.detect.refine.refine_quad_edges`), the same for every backend.
+   (:func:`fidtrack.vision.detect.refine.refine_quad_edges`), the same for every backend.
 3. ``reconcile``: one marker decoded twice at the same place (hybrid) is kept
    once, with the better quality; ids are looked up in the registry. Ids that
    belong to no registered robot are kept, flagged ``unknown``; nothing is
@@ -23,12 +23,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from markers.errors import SpecError
-from markers.families import MarkerFamily, get_family
-from markers.registry import Registry
-from vision.camera.imageio import to_gray8
-from vision.detect.backends import RawMarker, default_backend, make_backend
-from vision.detect.refine import refine_quads
+from fidtrack.markers.errors import SpecError
+from fidtrack.markers.families import MarkerFamily, get_family
+from fidtrack.markers.registry import Registry
+from fidtrack.vision.camera.imageio import to_gray8
+from fidtrack.vision.detect.backends import RawMarker, default_backend, make_backend
+from fidtrack.vision.detect.refine import refine_quads
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,7 +45,7 @@ class FaceDetection(RawMarker):
     quality_kind : str
         ``"confidence"`` or ``"decision_margin"``.
     score : float (property)
-        Both on one scale in [0, 1] (:func:`vision.detect.backends.quality_score`): what faces are ranked by.
+        Both on one scale in [0, 1] (:func:`fidtrack.vision.detect.backends.quality_score`): what faces are ranked by.
     hamming : int or None
         Corrected bit errors, where the backend reports them.
     backend : str
@@ -152,7 +152,7 @@ class Detector:
         """Decode the whole image (default), only inside ``regions`` or over the whole image at reduced resolution.
 
         ``regions``: boxes ``(x0, y0, x1, y1)`` (pixels, x1 and y1 exclusive, not overlapping: see
-        :func:`vision.detect.backends.merge_boxes`), each decoded as a crop, its corners shifted back.
+        :func:`fidtrack.vision.detect.backends.merge_boxes`), each decoded as a crop, its corners shifted back.
         ``scale``: an integer factor > 1 decodes the image averaged down by ``scale`` (``INTER_AREA``) and
         maps the corners back to full resolution: pixel centre ``x`` of the small image is at
         ``scale * x + (scale - 1) / 2`` of the full one. Corners are refined at full resolution afterwards.

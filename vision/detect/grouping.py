@@ -25,13 +25,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from markers.registry import Registry
-from markers.structure import StructureSpec
-from vision.camera.model import CameraModel
-from vision.detect.detector import FaceDetection
-from vision.detect.marker_pose import planar_pose_candidates
-from vision.errors import GeometryError
-from vision.geometry.so3 import rotation_angle
+from fidtrack.markers.registry import Registry
+from fidtrack.markers.structure import StructureSpec
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.detector import FaceDetection
+from fidtrack.vision.detect.marker_pose import planar_pose_candidates
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.so3 import rotation_angle
 
 
 @dataclass

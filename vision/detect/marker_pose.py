@@ -5,7 +5,7 @@ away from the camera); both are returned, best first, as AprilTag 3 does.
 Corners are undistorted through the camera model (skew included) and solved
 on normalised coordinates, so skew and distortion are handled once.
 
-Marker frame of :func:`marker_object_points` (and of :func:`vision.pose.marker.marker_pose`,
+Marker frame of :func:`marker_object_points` (and of :func:`fidtrack.vision.pose.marker.marker_pose`,
 ``T_cam_marker``): OpenCV's ArUco
 convention, origin at the code's centre, x to the right, y up, z out of the
 code towards the viewer; corners TL, TR, BR, BL at (-s/2, s/2), (s/2, s/2),
@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.errors import GeometryError
-from vision.geometry.transforms import apply_T
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.transforms import apply_T
 
 
 @dataclass(frozen=True, eq=False)

@@ -28,7 +28,7 @@ black border cell on one side and of the white quiet zone (one cell, the
 structure's ``min_margin_cells``) on the other; on a foreshortened face the
 long sides get long profiles and the short ones short, never under 0.75 px.
 
-The arithmetic runs compiled (:mod:`vision.detect.refine_kernel`, numba):
+The arithmetic runs compiled (:mod:`fidtrack.vision.detect.refine_kernel`, numba):
 ~0.02 ms per quad and pass against ~0.2 ms of numpy call overhead per pass
 in the vectorised version, which is kept here (:func:`refine_quads_numpy`)
 as the second implementation the compiled one is tested against and
@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.errors import GeometryError
+from fidtrack.vision.errors import GeometryError
 
 _SAMPLES = 24  # profiles per side
 _POINTS = 25  # samples per profile
@@ -198,7 +198,7 @@ def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np
     (M, 4, 2) float64. A quad keeps its input corners where a side has too
     few edge points or the result moved more than a quarter of its shortest side.
     """
-    from vision.detect.refine_kernel import refine_kernel
+    from fidtrack.vision.detect.refine_kernel import refine_kernel
 
     q0 = np.ascontiguousarray(np.asarray(quads, np.float64).reshape(-1, 4, 2))
     if q0.size == 0:

@@ -1,6 +1,6 @@
 """The compiled core of the edge-line corner fit (numba): one loop per quad, no temporary arrays.
 
-:func:`vision.detect.refine.refine_quads` is the documented entry point; this module holds the
+:func:`fidtrack.vision.detect.refine.refine_quads` is the documented entry point; this module holds the
 arithmetic of the module text there, compiled, so that a quad costs ~10-20 us per pass instead of the
 ~0.2 ms of fixed cost that ~60 small numpy calls per pass had (``bench/bench_roi.py`` prints both). The
 sampling is exact bilinear interpolation with the border replicated (``cv2.remap``'s ``INTER_LINEAR``
@@ -69,7 +69,7 @@ def _side(img, x0, y0, x1, y1, r, frac, u, nend, flat_share, ex, ey, w, res, pro
     """Edge points of one side (p0 -> p1) and its line fitted with one round of outlier rejection.
 
     Each profile's edge point is its first moment (``e = r - integral(p)``, see
-    :mod:`vision.detect.refine`). Returns (cx, cy, dx, dy, number of points used)."""
+    :mod:`fidtrack.vision.detect.refine`). Returns (cx, cy, dx, dy, number of points used)."""
     S = frac.shape[0]
     P = u.shape[0]
     L = math.hypot(x1 - x0, y1 - y0)

@@ -1,8 +1,8 @@
 """Verifying a marker where it is predicted: its code cells read through the homography of a refined quad
 and compared with the code that marker carries.
 
-The ROI search of :mod:`vision.pipeline` refines a tracked face's predicted corners directly on the image
-(:func:`vision.detect.refine.refine_quads`) and then asks: is the code inside that quad the one this marker
+The ROI search of :mod:`fidtrack.vision.pipeline` refines a tracked face's predicted corners directly on the image
+(:func:`fidtrack.vision.detect.refine.refine_quads`) and then asks: is the code inside that quad the one this marker
 id carries? No quad search, no decoding against the whole dictionary: one known code, compared cell by cell.
 
 **Reading.** The quad's corners (TL, TR, BR, BL, the outer corners of the black border) are the images of
@@ -39,8 +39,8 @@ import functools
 
 import numpy as np
 
-from markers.families import get_family
-from vision.errors import GeometryError
+from fidtrack.markers.families import get_family
+from fidtrack.vision.errors import GeometryError
 
 #: minimum contrast (grey levels, 8-bit) between the expected white and black cells' means: a flat or dark
 #: patch is refused however its cells fall. The rendered faces of the ``standard`` run show 145-214
@@ -58,7 +58,7 @@ _SUB = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
 @functools.lru_cache(maxsize=4096)
 def expected_cells(family: str, marker_id: int) -> np.ndarray:
     """(c, c) bool: True where the code of ``marker_id`` is white, black border included, row 0 the top
-    (corner TL to TR), from the family's own code image (:meth:`markers.families.MarkerFamily.code_image`)."""
+    (corner TL to TR), from the family's own code image (:meth:`fidtrack.markers.families.MarkerFamily.code_image`)."""
     out = np.asarray(get_family(family).code_image(int(marker_id), 1)) > 127
     out.setflags(write=False)
     return out
@@ -218,7 +218,7 @@ def verify_quads(gray: np.ndarray, quads, marker_ids, family: str, min_contrast:
         if img.dtype not in (np.uint8, np.uint16, np.float32, np.float64) or not img.flags.c_contiguous:
             img = np.ascontiguousarray(img, np.float32)
         E = np.ascontiguousarray(np.stack([expected_cells(family, int(m)) for m in ids]))
-        from vision.detect.verify_kernel import verify_kernel
+        from fidtrack.vision.detect.verify_kernel import verify_kernel
 
         verify_kernel(img, q, E, _SUB, np.empty((cells, cells)), bad, contrast)
     return (contrast >= min_contrast) & (bad <= k), bad, contrast

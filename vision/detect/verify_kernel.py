@@ -1,8 +1,8 @@
 """The compiled core of the verification at the prediction (numba): one loop per quad, no temporary arrays.
 
-:func:`vision.detect.verify.verify_quads` is the documented entry point; the numpy functions there
-(:func:`~vision.detect.verify.square_to_quads`, :func:`~vision.detect.verify.read_cells`,
-:func:`~vision.detect.verify.verify_cells`) are the reference this is tested against
+:func:`fidtrack.vision.detect.verify.verify_quads` is the documented entry point; the numpy functions there
+(:func:`~fidtrack.vision.detect.verify.square_to_quads`, :func:`~fidtrack.vision.detect.verify.read_cells`,
+:func:`~fidtrack.vision.detect.verify.verify_cells`) are the reference this is tested against
 (``tests/test_roi.py``). The sampling is the refinement's exact bilinear interpolation.
 """
 
@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from vision.detect.refine_kernel import _JIT, _bilinear
+from fidtrack.vision.detect.refine_kernel import _JIT, _bilinear
 
 
 @njit(**_JIT)

@@ -1,3 +1,3 @@
 """Planar estimation: the WLS pose from points and lines (compiled core), covariance intersection,
-skid-steer dead reckoning. Imports: :mod:`vision.geometry`, :mod:`vision.errors`, numpy, numba.
+skid-steer dead reckoning. Imports: :mod:`fidtrack.vision.geometry`, :mod:`fidtrack.vision.errors`, numpy, numba.
 """

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.errors import GeometryError
-from vision.geometry.transforms import wrap_angle
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.transforms import wrap_angle
 
 
 def _check(x, P, n=None):

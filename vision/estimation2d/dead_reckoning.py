@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision.errors import GeometryError
+from fidtrack.vision.errors import GeometryError
 
 #: Cement (the outdoor SLAM paper's eq. 3) in SI units:
 #: (u_lateral, u_forward [m/s], w [rad/s]) = A_CEMENT @ (u_right, u_left) [m/s]

@@ -33,7 +33,7 @@ is minimised in closed form:
   the result says ``ambiguous``.
 
 Everything is a sum over correspondences: the cost is O(N). The arithmetic is compiled
-(:mod:`vision.estimation2d.wls_kernel`, numba): a solve with its covariance costs a few
+(:mod:`fidtrack.vision.estimation2d.wls_kernel`, numba): a solve with its covariance costs a few
 microseconds plus about 0.1 us per correspondence (``bench/bench_wls.py``). The pose
 covariance follows eq. 34-38 (``E_n`` held fixed); the robust variant
 reweights by ``exp(-||r_n|| / s)``, ``s = -2.6 median ||r|| / ln 0.1``, at most
@@ -48,8 +48,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vision.errors import GeometryError
-from vision.estimation2d import wls_kernel as kernel
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.estimation2d import wls_kernel as kernel
 
 
 @dataclass
@@ -160,7 +160,7 @@ def stationary_angles(Q: np.ndarray, p: np.ndarray) -> list[float]:
     ``A cos 2phi + B sin 2phi + C cos phi + D sin phi = 0`` with ``A = Q12``, ``B = (Q22 - Q11)/2``,
     ``C = -p2``, ``D = p1``; times ``2 z^2``:
     ``(A - iB) z^4 + (C - iD) z^3 + (C + iD) z + (A + iB) = 0``. Its roots by Aberth-Ehrlich iteration,
-    each polished by Newton steps on ``dJ/dphi`` (:func:`vision.estimation2d.wls_kernel.stationary`).
+    each polished by Newton steps on ``dJ/dphi`` (:func:`fidtrack.vision.estimation2d.wls_kernel.stationary`).
     """
     Q, p = np.asarray(Q, float), np.asarray(p, float)
     out = np.empty(4)

@@ -1,6 +1,6 @@
 """The compiled core of the WLS planar pose (numba): every sum in one loop, 2x2 and 3x3 algebra in scalars.
 
-:func:`vision.estimation2d.wls.wls_pose` is the documented entry point; this module holds
+:func:`fidtrack.vision.estimation2d.wls.wls_pose` is the documented entry point; this module holds
 the arithmetic of the module text there, compiled so that a solve costs a few
 microseconds plus about 0.1 us per correspondence (numpy calls cost 1-2 us
 each here, which made the fixed part of a solve ~0.45 ms: see
@@ -17,7 +17,7 @@ IEEE Trans. Robotics and Automation 18(1), 2002). Conventions, written once:
   ``ab = 00, 11`` (6 each) and ``01`` (9), the feature-covariance terms of
   eq. 36-37 (6), ``sum w`` (1).
 
-Status codes (``OK`` ... ) are mapped to messages by :mod:`vision.estimation2d.wls`.
+Status codes (``OK`` ... ) are mapped to messages by :mod:`fidtrack.vision.estimation2d.wls`.
 """
 
 from __future__ import annotations
@@ -126,7 +126,7 @@ def _dJ_d2J(phi, q00, q01, q11, p0, p1):
 
 @njit(**_JIT)
 def stationary(q00, q01, q11, p0, p1, out):
-    """Every solution of ``dJ/dphi = 0`` into ``out`` (4,); returns how many (see :func:`vision.estimation2d.wls.stationary_angles`)."""
+    """Every solution of ``dJ/dphi = 0`` into ``out`` (4,); returns how many (see :func:`fidtrack.vision.estimation2d.wls.stationary_angles`)."""
     A, B, C, D = q01, (q11 - q00) / 2.0, -p1, p0
     coef = np.array([complex(A, -B), complex(C, -D), 0j, complex(C, D), complex(A, B)])
     scale = 0.0
@@ -455,7 +455,7 @@ def solve_once(fg, fl, E, w, phi_pred, use_pred, tie_rtol, covg, covl, res, acc)
 
 @njit(**_JIT)
 def solve(fg, fl, is_line, w0, covg, covl, opts, out, w_out):
-    """Everything :func:`vision.estimation2d.wls.wls_pose` computes: ``out`` (OUT_LEN) and the final weights ``w_out``;
+    """Everything :func:`fidtrack.vision.estimation2d.wls.wls_pose` computes: ``out`` (OUT_LEN) and the final weights ``w_out``;
     returns a status code. ``opts`` = (phi_pred or NaN, robust, max_iter, window_refit, tie_rtol)."""
     phi_pred, use_pred = opts[0], math.isfinite(opts[0])
     robust, max_iter, window_refit, tie_rtol = opts[1] != 0.0, int(opts[2]), opts[3] != 0.0, opts[4]

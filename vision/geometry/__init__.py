@@ -1,4 +1,4 @@
 """Geometry: rigid transforms (``T_a_b``), rotations, the SE(3) update and one numerical Jacobian.
 
-Imports: numpy and :mod:`vision.errors` only.
+Imports: numpy and :mod:`fidtrack.vision.errors` only.
 """

@@ -1,7 +1,7 @@
 """One central-difference Jacobian for every place that linearises numerically.
 
-Used by the planar measurement's covariance (:mod:`vision.pose.measurement`), the structure WLS
-solver's feature covariances (:mod:`vision.pose.structure_wls`) and the EKF (:mod:`vision.track.filters.ekf`).
+Used by the planar measurement's covariance (:mod:`fidtrack.vision.pose.measurement`), the structure WLS
+solver's feature covariances (:mod:`fidtrack.vision.pose.structure_wls`) and the EKF (:mod:`fidtrack.vision.track.filters.ekf`).
 """
 
 from __future__ import annotations

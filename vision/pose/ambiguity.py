@@ -16,11 +16,11 @@ import math
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.detect.marker_pose import planar_pose_candidates
-from vision.geometry.so3 import rotation_angle
-from vision.geometry.transforms import apply_T
-from vision.pose.measurement import tilt_of
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.marker_pose import planar_pose_candidates
+from fidtrack.vision.geometry.so3 import rotation_angle
+from fidtrack.vision.geometry.transforms import apply_T
+from fidtrack.vision.pose.measurement import tilt_of
 
 
 def unseen_faces(T_C_B1: np.ndarray, spec, camera: CameraModel, seen: set, max_angle_deg: float = 50.0) -> int:

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from markers.structure import StructureSpec
-from vision.camera.model import CameraModel
-from vision.geometry.transforms import apply_T, inv_T, planar_T
-from vision.pose.lowe import lowe
-from vision.pose.pra import pra
-from vision.pose.solvers import lowe_start
+from fidtrack.markers.structure import StructureSpec
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T
+from fidtrack.vision.pose.lowe import lowe
+from fidtrack.vision.pose.pra import pra
+from fidtrack.vision.pose.solvers import lowe_start
 
 DIST_BINS = ((0.3, 0.7), (0.7, 1.2), (1.2, 1.6), (1.6, 2.0))
 NOISE_PX = (0.0, 0.5, 1.0)
@@ -82,7 +82,7 @@ class Curves:
     """What :func:`convergence_curves` returns.
 
     ``trials``: one dict per trial, solver and start (iterations, final errors); ``per_case``: the
-    :class:`~vision.pose.result.PoseResult` lists per ``(dist_bin, noise_px, start, solver)``; ``median``:
+    :class:`~fidtrack.vision.pose.result.PoseResult` lists per ``(dist_bin, noise_px, start, solver)``; ``median``:
     per case the median curve of ``objective``, ``rms_px``, ``rot_err`` (rad) and ``trans_err`` (m) over
     iterations (each trial held at its last value after it stopped); ``summary``: medians per case and overall.
     """
@@ -107,8 +107,8 @@ def cases() -> list[tuple[tuple[float, float], float]]:
 def run_trials(which, seed: int = 0, pra_iter: int = 5000, tol: float = 1e-12, camera: CameraModel | None = None,
                spec: StructureSpec | None = None, on_trial=None) -> list[tuple[int, int, dict, float, int]]:
     """Trials ``which`` (a list of ``(case, k)``): per trial ``(case, k, results, distance (m), faces)`` with
-    ``results[(solver, start)]`` a :class:`~vision.pose.result.PoseResult`; ``on_trial()`` after each."""
-    from markers.structure import load_structure
+    ``results[(solver, start)]`` a :class:`~fidtrack.vision.pose.result.PoseResult`; ``on_trial()`` after each."""
+    from fidtrack.markers.structure import load_structure
 
     cam = camera or CameraModel.default()
     spec = spec or load_structure()

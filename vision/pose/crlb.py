@@ -5,7 +5,7 @@ pose is ``J^T J / sigma^2`` (J: Jacobian of all projected corners w.r.t. the
 six pose parameters, left rotation perturbation then translation); its
 inverse bounds the covariance of any unbiased estimator. With correlated corner
 noise of covariance ``S`` (px^2, e.g. each face's 8x8 block of
-:func:`vision.detect.corner_noise.face_covariance`) the information is
+:func:`fidtrack.vision.detect.corner_noise.face_covariance`) the information is
 ``J^T S^-1 J``.
 """
 
@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.pose.reprojection import residuals_and_jacobian
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.pose.reprojection import residuals_and_jacobian
 
 
 def crlb(T_cam_obj: np.ndarray, object_pts, camera: CameraModel, sigma_px: float = 1.0,
@@ -37,6 +37,6 @@ def crlb(T_cam_obj: np.ndarray, object_pts, camera: CameraModel, sigma_px: float
 
 def pose_error(T_est: np.ndarray, T_true: np.ndarray) -> np.ndarray:
     """6-vector error in the same parameters: ``log(R_est R_true^T)`` and ``t_est - t_true``."""
-    from vision.geometry.so3 import log_so3
+    from fidtrack.vision.geometry.so3 import log_so3
 
     return np.concatenate([log_so3(T_est[:3, :3] @ T_true[:3, :3].T), T_est[:3, 3] - T_true[:3, 3]])

@@ -10,7 +10,7 @@ models to images", IEEE TPAMI 13(5), 1991). The update is ``R <- exp([delta]x) R
 pose; ``sigma^2 (J^T J)^-1`` at the optimum is its covariance.
 
 The loop is written for small N (a robot's 4-16 corners), where numpy's
-per-call cost dominates: :class:`~vision.pose.reprojection.NormalEquations`
+per-call cost dominates: :class:`~fidtrack.vision.pose.reprojection.NormalEquations`
 forms ``J^T J``, ``J^T r`` and ``r^T r`` in one product, and the 6x6 systems go
 through ``cv2.solve``.
 """
@@ -21,11 +21,11 @@ import math
 
 import numpy as np
 
-from vision.errors import GeometryError
-from vision.geometry.se3 import exp_left
-from vision.geometry.so3 import rotation_angle
-from vision.pose.reprojection import NormalEquations, inverse_pd, solve6, whitening
-from vision.pose.result import PoseResult, check_correspondences
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.se3 import exp_left
+from fidtrack.vision.geometry.so3 import rotation_angle
+from fidtrack.vision.pose.reprojection import NormalEquations, inverse_pd, solve6, whitening
+from fidtrack.vision.pose.result import PoseResult, check_correspondences
 
 
 def lowe(object_pts, image_xy, T_init: np.ndarray, A: np.ndarray | None = None, max_iter: int = 50,

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.detect.marker_pose import PoseCandidate, marker_object_points, planar_pose_candidates
-from vision.errors import GeometryError
-from vision.geometry.transforms import apply_T
-from vision.pose.lowe import lowe
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect.marker_pose import PoseCandidate, marker_object_points, planar_pose_candidates
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.transforms import apply_T
+from fidtrack.vision.pose.lowe import lowe
 
 
 def marker_pose(corners_px, camera: CameraModel, size: float, refine: bool = True) -> list[PoseCandidate]:

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.geometry.jacobian import central_difference
-from vision.geometry.se3 import apply_update
-from vision.geometry.transforms import planar_from_T, planar_residual
+from fidtrack.vision.geometry.jacobian import central_difference
+from fidtrack.vision.geometry.se3 import apply_update
+from fidtrack.vision.geometry.transforms import planar_from_T, planar_residual
 
 
 def planar_measurement(T_C_B1: np.ndarray, T_B2_C: np.ndarray, cov6: np.ndarray | None = None):

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.errors import GeometryError
-from vision.pose.reprojection import covariance, residuals_and_jacobian
-from vision.pose.result import PoseResult, check_correspondences
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.pose.reprojection import covariance, residuals_and_jacobian
+from fidtrack.vision.pose.result import PoseResult, check_correspondences
 
 METHODS = {"sqpnp": "SOLVEPNP_SQPNP", "ippe": "SOLVEPNP_IPPE", "ippe_square": "SOLVEPNP_IPPE_SQUARE",
            "iterative": "SOLVEPNP_ITERATIVE"}

@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.errors import GeometryError
-from vision.geometry.so3 import rotation_angle
-from vision.pose.reprojection import covariance, residuals_and_jacobian
-from vision.pose.result import PoseResult, check_correspondences
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.so3 import rotation_angle
+from fidtrack.vision.pose.reprojection import covariance, residuals_and_jacobian
+from fidtrack.vision.pose.result import PoseResult, check_correspondences
 
 
 def absolute_orientation(P: np.ndarray, M: np.ndarray) -> np.ndarray:

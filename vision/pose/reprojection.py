@@ -4,9 +4,9 @@ and the pose covariance.
 Residuals are in pixels, ``r_i = A (x_i - pi(R p_i + t))`` with ``x_i`` undistorted normalised image
 points (N, 2), ``p_i`` model points (N, 3, metres), ``pi`` the pinhole projection and ``A`` the 2x2 pixel
 part of K (focal lengths and skew). The Jacobian is taken w.r.t. the SE(3) increment of
-:mod:`vision.geometry.se3` (rotation first). Under Gaussian pixel noise of ``sigma`` px per axis the
+:mod:`fidtrack.vision.geometry.se3` (rotation first). Under Gaussian pixel noise of ``sigma`` px per axis the
 maximum-likelihood pose has covariance ``sigma^2 (J^T J)^-1`` (docs/methods.md, "Lowe's method"), which
-is also the Cramer-Rao bound at the true pose (:mod:`vision.pose.crlb`).
+is also the Cramer-Rao bound at the true pose (:mod:`fidtrack.vision.pose.crlb`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from vision.errors import GeometryError
+from fidtrack.vision.errors import GeometryError
 
 
 def residuals_and_jacobian(T: np.ndarray, P: np.ndarray, x: np.ndarray, A: np.ndarray):

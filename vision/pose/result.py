@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vision.errors import GeometryError
+from fidtrack.vision.errors import GeometryError
 
 
 @dataclass(eq=False)

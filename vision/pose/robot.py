@@ -3,7 +3,7 @@
 All faces kept by the grouping (flagged ones left out) are solved at once: the model points are the code
 corners of those faces in the robot frame B1, so two or more non-coplanar faces leave no planar
 ambiguity. With one face, both IPPE candidates are kept and one is chosen by
-:func:`vision.pose.ambiguity.choose_planar_candidate`; the chosen candidate starts the solver (PRA warm,
+:func:`fidtrack.vision.pose.ambiguity.choose_planar_candidate`; the chosen candidate starts the solver (PRA warm,
 Lowe) and the other is kept in ``pose.candidates``.
 """
 
@@ -11,19 +11,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.detect import corner_noise
-from vision.detect.corner_noise import face_covariance, weigh_faces
-from vision.detect.grouping import RobotObservation
-from vision.detect.marker_pose import planar_pose_candidates
-from vision.errors import GeometryError
-from vision.estimation2d.covariance_intersection import covariance_intersection
-from vision.pose.ambiguity import choose_planar_candidate, start_from_faces, unseen_faces
-from vision.pose.measurement import planar_measurement
-from vision.pose.reprojection import residuals
-from vision.pose.result import RobotPose
-from vision.pose.solvers import DEFAULT_SOLVER, SOLVERS, normalised, solve_normalised
-from vision.pose.structure_wls import solve_robot_wls
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect import corner_noise
+from fidtrack.vision.detect.corner_noise import face_covariance, weigh_faces
+from fidtrack.vision.detect.grouping import RobotObservation
+from fidtrack.vision.detect.marker_pose import planar_pose_candidates
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.estimation2d.covariance_intersection import covariance_intersection
+from fidtrack.vision.pose.ambiguity import choose_planar_candidate, start_from_faces, unseen_faces
+from fidtrack.vision.pose.measurement import planar_measurement
+from fidtrack.vision.pose.reprojection import residuals
+from fidtrack.vision.pose.result import RobotPose
+from fidtrack.vision.pose.solvers import DEFAULT_SOLVER, SOLVERS, normalised, solve_normalised
+from fidtrack.vision.pose.structure_wls import solve_robot_wls
 
 #: every solver a robot can be solved with: the pose solvers and the WLS planar solver
 STRUCTURE_SOLVERS = SOLVERS + ("wls", "ci")
@@ -81,10 +81,10 @@ def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAUL
                 T_prev: np.ndarray | None = None, sigma_px: float | None = None, **kw) -> RobotPose:
     """Pose and planar measurement of one grouped robot (raises GeometryError with no usable face).
 
-    ``solver`` is any of :data:`STRUCTURE_SOLVERS`: a pose solver of :mod:`vision.pose.solvers`, ``"wls"``
-    (:mod:`vision.pose.structure_wls`: the planar pose from the faces' ground features in closed form), or
+    ``solver`` is any of :data:`STRUCTURE_SOLVERS`: a pose solver of :mod:`fidtrack.vision.pose.solvers`, ``"wls"``
+    (:mod:`fidtrack.vision.pose.structure_wls`: the planar pose from the faces' ground features in closed form), or
     ``"ci"``: Lowe's and the WLS planar results fused by covariance intersection
-    (:mod:`vision.estimation2d.covariance_intersection`; the two come from the same corners, so their
+    (:mod:`fidtrack.vision.estimation2d.covariance_intersection`; the two come from the same corners, so their
     correlation is unknown); its pose is Lowe's. With three faces or more, ``lowe``, ``wls`` and ``ci`` first
     leave out a face whose corners disagree with the others (:func:`gate_faces`, flagged with its reason).
     """

@@ -1,8 +1,8 @@
 """Pose solvers by name, from pixel corners through the camera model.
 
 ``solve_pose`` undistorts the corners (skew and distortion, through
-:class:`~vision.camera.model.CameraModel`), then runs one solver; every solver
-returns a :class:`~vision.pose.result.PoseResult`. Names:
+:class:`~fidtrack.vision.camera.model.CameraModel`), then runs one solver; every solver
+returns a :class:`~fidtrack.vision.pose.result.PoseResult`. Names:
 
 * ``pra``: projection ray attraction (cold start, or warm from ``T_init``);
 * ``lowe``: Lowe's method, started from ``T_init``, else from
@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.errors import GeometryError
-from vision.pose.lowe import lowe
-from vision.pose.opencv import METHODS, opencv_pnp
-from vision.pose.pra import pra
-from vision.pose.result import PoseResult, check_correspondences
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.pose.lowe import lowe
+from fidtrack.vision.pose.opencv import METHODS, opencv_pnp
+from fidtrack.vision.pose.pra import pra
+from fidtrack.vision.pose.result import PoseResult, check_correspondences
 
 SOLVERS = ("pra", "lowe") + tuple(METHODS)
 DEFAULT_SOLVER = "lowe"
@@ -62,7 +62,7 @@ def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray, method: str = "sqpn
     """
     import cv2
 
-    from vision.pose.reprojection import NormalEquations
+    from fidtrack.vision.pose.reprojection import NormalEquations
 
     if method not in LOWE_STARTS:
         raise GeometryError(f"unknown Lowe start {method!r}; use one of {', '.join(LOWE_STARTS)}")

@@ -5,7 +5,7 @@ follower frame B2, from its own planar (IPPE) pose: the **point** below its
 centre and its **base line** (the face plane's trace on the ground). Their
 counterparts in the leader frame B1 are known from the structure: the centre
 ``a (cos nu, sin nu)`` and the line with normal angle ``nu`` at distance ``a``
-(``nu`` the face's normal angle, ``a`` the apothem). :func:`vision.estimation2d.wls.wls_pose`
+(``nu`` the face's normal angle, ``a`` the apothem). :func:`fidtrack.vision.estimation2d.wls.wls_pose`
 then gives the planar transform in closed form, ``p_B2 = R(phi) (p_B1 - t)``:
 the leader's origin in B2 is ``-R(phi) t`` and its heading ``theta12 = -phi``.
 
@@ -13,7 +13,7 @@ Feature covariances come from each face's pose covariance (4 corners,
 ``sigma_px``) through a numerical Jacobian, and weight the correspondences
 (``w = 1 / trace``) and enter eq. 37. With one face (one point, one line: three
 constraints) the fit is exact and the planar ambiguity is resolved as for the
-other solvers (:func:`vision.pose.robot.choose_planar_candidate`); with
+other solvers (:func:`fidtrack.vision.pose.robot.choose_planar_candidate`); with
 several faces every combination of their two IPPE candidates is solved and the
 least weighted cost wins. A line's unified vector has no sign, so a turn by pi
 can fit as well; the faces' own IPPE headings are the prediction that breaks
@@ -27,20 +27,20 @@ import math
 
 import numpy as np
 
-from vision.camera.model import CameraModel
-from vision.detect import corner_noise
-from vision.detect.corner_noise import face_covariance, weigh_faces
-from vision.detect.marker_pose import PoseCandidate, planar_pose_candidates
-from vision.errors import GeometryError
-from vision.estimation2d.wls import Features, wls_pose
-from vision.geometry.jacobian import central_difference
-from vision.geometry.se3 import apply_update
-from vision.geometry.transforms import inv_T, planar_T, wrap_angle
-from vision.pose.ambiguity import choose_planar_candidate, unseen_faces
-from vision.pose.lowe import lowe
-from vision.pose.reprojection import covariance, residuals, residuals_and_jacobian
-from vision.pose.result import PoseResult, RobotPose
-from vision.pose.solvers import normalised
+from fidtrack.vision.camera.model import CameraModel
+from fidtrack.vision.detect import corner_noise
+from fidtrack.vision.detect.corner_noise import face_covariance, weigh_faces
+from fidtrack.vision.detect.marker_pose import PoseCandidate, planar_pose_candidates
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.estimation2d.wls import Features, wls_pose
+from fidtrack.vision.geometry.jacobian import central_difference
+from fidtrack.vision.geometry.se3 import apply_update
+from fidtrack.vision.geometry.transforms import inv_T, planar_T, wrap_angle
+from fidtrack.vision.pose.ambiguity import choose_planar_candidate, unseen_faces
+from fidtrack.vision.pose.lowe import lowe
+from fidtrack.vision.pose.reprojection import covariance, residuals, residuals_and_jacobian
+from fidtrack.vision.pose.result import PoseResult, RobotPose
+from fidtrack.vision.pose.solvers import normalised
 
 _H = 1e-6
 #: linearise each face's feature covariance at the solved robot pose (True) or at the face's own IPPE pose
@@ -135,7 +135,7 @@ def _face_candidates(P, corners, xy, camera, A, S):
 
 
 def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | None = None):
-    """:class:`~vision.pose.result.RobotPose` of one grouped robot by the WLS planar solver."""
+    """:class:`~fidtrack.vision.pose.result.RobotPose` of one grouped robot by the WLS planar solver."""
 
     if not obs.faces:
         raise GeometryError(f"robot {obs.robot_id}: no consistent face to solve with")

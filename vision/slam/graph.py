@@ -7,7 +7,7 @@ line map rebuilt at the optimised poses (a back-end after the seed's incremental
   :func:`close_loops`), beside odometry edges with the prediction's covariance.
 * Loop closures: for scans j and i < j - ``min_gap`` whose optimised poses lie within ``radius`` and
   ``max_dyaw``, the points of j are matched against the lines of i (and its two neighbours, composed with the
-  current relative poses) by the point-to-line Gauss-Newton of :meth:`vision.slam.slam.LineSlam._points_pose`
+  current relative poses) by the point-to-line Gauss-Newton of :meth:`fidtrack.vision.slam.slam.LineSlam._points_pose`
   from the current relative pose. Accepted when at least ``min_inlier`` of j's points lie within 5 cm of
   i's lines and the result constrains all three directions; covariance ``diag(0.03^2, 0.03^2, 0.01^2)``.
 * Optimisation: Gauss-Newton on ``sum r^T Sigma^-1 r`` over all poses (the first fixed), with
@@ -24,8 +24,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.linalg import spsolve
 
-from vision.errors import GeometryError
-from vision.geometry.transforms import wrap_angle
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.transforms import wrap_angle
 
 from . import se2
 from .icp import icp, normals
@@ -159,7 +159,7 @@ def close_loops(scans, poses, slam, rounds: int = 3, radius: float = 2.0, max_dy
     ``(optimised poses, info dict)`` with the number of closures tried and accepted per round.
 
     With ``sequential`` each consecutive step is re-measured by scan-to-scan point-to-line ICP
-    (:func:`vision.slam.icp.icp`: the points of scan k onto the points of scan k-1), from the odometry
+    (:func:`fidtrack.vision.slam.icp.icp`: the points of scan k onto the points of scan k-1), from the odometry
     increment and from the front-end's step, the result with more inliers kept when at least ``seq_inlier``
     of its points lie within 5 cm of the previous scan's local lines (default 0.6: the loop closures' own
     acceptance fraction, one rule for both) and it constrains all three directions. An accepted match replaces the
@@ -270,7 +270,7 @@ def close_loops(scans, poses, slam, rounds: int = 3, radius: float = 2.0, max_dy
 
 def rebuild_map(scans, poses, params):
     """The line map rebuilt with the poses fixed: each scan's lines matched (small pose uncertainty) and
-    merged or added as in the loop's map update. Returns the :class:`vision.slam.slam.LineSlam` holding it."""
+    merged or added as in the loop's map update. Returns the :class:`fidtrack.vision.slam.slam.LineSlam` holding it."""
     from .slam import LineSlam
 
     s = LineSlam(params)

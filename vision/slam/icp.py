@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from vision.errors import GeometryError
+from fidtrack.vision.errors import GeometryError
 
 
 @dataclass

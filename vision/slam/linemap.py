@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from vision.geometry.transforms import wrap_angle
+from fidtrack.vision.geometry.transforms import wrap_angle
 
 
 def to_local(rho_g, th_g, pose):

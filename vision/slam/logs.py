@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.errors import UsageError
+from fidtrack.vision.errors import UsageError
 
 
 class LogError(UsageError):
@@ -175,13 +175,13 @@ def read_carmen(path, max_range: float = 80.0) -> LaserLog:
 
 def read_rosbag(path, scan_topic: str | None = None, odom_topic: str | None = None) -> LaserLog:
     """Read sensor_msgs/LaserScan and nav_msgs/Odometry from a ROS 1 or ROS 2 bag (needs ``rosbags``; opened
-    and its topics chosen by :mod:`vision.bagio`, the package's one bag reader helper).
+    and its topics chosen by :mod:`fidtrack.vision.bagio`, the package's one bag reader helper).
 
     Each topic is the one given, else the bag's only one (several: an error naming them; the odometry may be
     absent). Each scan takes the odometry pose interpolated at its time (the nearest one outside the
     odometry span); stamps are the header stamps (the bag's receive time where a stamp is zero).
     """
-    from vision.bagio import connections, open_bag, stamp
+    from fidtrack.vision.bagio import connections, open_bag, stamp
 
     p = Path(path)
     raw, odo = [], []

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.geometry.transforms import wrap_angle
+from fidtrack.vision.geometry.transforms import wrap_angle
 
 
 def compose(a, b) -> np.ndarray:

@@ -5,16 +5,16 @@ Per scan k, with the fused pose ``x_{k-1}, P_{k-1}`` of the previous scan:
 1. Prediction (dead reckoning): the odometry increment ``u = odom_{k-1} (-) odom_k`` composed on the
    estimate, ``x- = x_{k-1} (+) u``, ``P- = Ja P Ja^T + Ju Q(u) Ju^T`` with ``Q(u)`` diagonal,
    ``sd_xy = a0 + a1 d``, ``sd_yaw = b0 + b1 d + b2 |dyaw|`` (``d`` the step length).
-2. Line extraction in the robot frame (:mod:`vision.slam.lines`).
+2. Line extraction in the robot frame (:mod:`fidtrack.vision.slam.lines`).
 3. Matching to the visible map (seed section 5): each map line seen from the pose estimate is predicted in
-   the robot frame (:func:`vision.slam.linemap.to_local`); innovation ``nu = w_L - h(w_G, x)``, covariance
+   the robot frame (:func:`fidtrack.vision.slam.linemap.to_local`); innovation ``nu = w_L - h(w_G, x)``, covariance
    ``S = Jx P Jx^T + Jm C_G Jm^T + C_L``; a pair is compatible when ``nu^T S^-1 nu <= chi2_2(gate)`` and the
    segments overlap along the line (within ``overlap_margin``). A local line with two compatible map lines
    whose distances differ by less than ``ambiguity_margin`` is ambiguous and not used (counted); a map
    line claimed by two local lines goes to the nearer one.
 4. Pose from the matches (seed eq. 16 for two lines; for three or more the WLS planar pose from lines,
-   :func:`vision.estimation2d.wls.wls_pose`, in the frame of the prediction), with its covariance.
-5. Fusion: covariance intersection (seed eq. 17, :func:`vision.estimation2d.covariance_intersection`),
+   :func:`fidtrack.vision.estimation2d.wls.wls_pose`, in the frame of the prediction), with its covariance.
+5. Fusion: covariance intersection (seed eq. 17, :func:`fidtrack.vision.estimation2d.covariance_intersection`),
    or, with ``fusion="ekf"``, an iterated EKF update of the pose with all matched lines (measurement model
    of step 3). Steps 3-5 repeat ``iterations`` times, re-matching at the new pose.
 6. Map update (seed section 7): the local lines at the fused pose (eq. 14) are merged into their matched
@@ -33,10 +33,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import chi2
 
-from vision.errors import GeometryError
-from vision.estimation2d.covariance_intersection import covariance_intersection
-from vision.estimation2d.wls import Features, wls_pose
-from vision.geometry.transforms import wrap_angle
+from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.estimation2d.covariance_intersection import covariance_intersection
+from fidtrack.vision.estimation2d.wls import Features, wls_pose
+from fidtrack.vision.geometry.transforms import wrap_angle
 
 from . import se2
 from .linemap import LineMap, extent, points_to_global, to_global, to_local
@@ -606,7 +606,7 @@ def _offset_lines(L: LineSet, off) -> LineSet:
 
 
 def run_slam(scans, params: SlamParams | None = None, progress=None):
-    """Run the loop over an iterable of :class:`vision.slam.logs.Scan`; returns ``(slam, [StepResult])``.
+    """Run the loop over an iterable of :class:`fidtrack.vision.slam.logs.Scan`; returns ``(slam, [StepResult])``.
     ``progress`` is called once per scan (the app passes a progress bar's update)."""
     s = LineSlam(params)
     out = []

@@ -1,3 +1,3 @@
 """Tracking: leader-follower kinematics, the filters (DUKF, joint UKF, EKF), scenarios, the simulator.
-Imports: :mod:`vision.geometry`, :mod:`vision.estimation2d`, filterpy; never I/O or plotting.
+Imports: :mod:`fidtrack.vision.geometry`, :mod:`fidtrack.vision.estimation2d`, filterpy; never I/O or plotting.
 """

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from vision.geometry.transforms import wrap_angle
+from fidtrack.vision.geometry.transforms import wrap_angle
 
 
 def _rates(e, a, th, v1, w1, v2, w2):

@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from markers.errors import UsageError
+from fidtrack.markers.errors import UsageError
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     p = Path(name_or_path)
     if not p.is_file():
         raise UsageError(f"unknown scenario {name_or_path!r}: not one of {', '.join(NAMED)} and not a file")
-    from vision.config import check_keys, read_mapping
+    from fidtrack.vision.config import check_keys, read_mapping
 
     d = read_mapping(p, "scenario", empty_ok=True)
     for where, got, known in (("", d, SCENARIO_KEYS), ("follower.", d.get("follower") or {}, FOLLOWER_KEYS),

@@ -3,10 +3,10 @@
 Per camera frame: the leader moves with the scenario's (v1, w1); the follower with (v2, w2) from the
 separation-bearing controller, fed by the true state (``closed_loop=False``: a given path) or by the first
 filter's estimates (``closed_loop=True``: formation from vision alone); a measurement source turns the true
-poses into ``(z, R)`` (:func:`synthetic_source`, or rendered frames through :mod:`vision.pipeline`, the code
-path of real frames: ``vision.app.rendered.RenderedMeasurements``); dropouts and gross outliers are
+poses into ``(z, R)`` (:func:`synthetic_source`, or rendered frames through :mod:`fidtrack.vision.pipeline`, the code
+path of real frames: ``fidtrack.vision.app.rendered.RenderedMeasurements``); dropouts and gross outliers are
 applied; every filter predicts with the follower's (v2, w2) and updates. :func:`simulate` returns one row
-per frame and the summary; :mod:`vision.app.reports.tracking` writes them.
+per frame and the summary; :mod:`fidtrack.vision.app.reports.tracking` writes them.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision.geometry.transforms import wrap_angle
-from vision.track.filters import FilterConfig, Update, make_filter
-from vision.track.kinematics import formation_control, relative_state, unicycle_step
-from vision.track.scenarios import Scenario
+from fidtrack.vision.geometry.transforms import wrap_angle
+from fidtrack.vision.track.filters import FilterConfig, Update, make_filter
+from fidtrack.vision.track.kinematics import formation_control, relative_state, unicycle_step
+from fidtrack.vision.track.scenarios import Scenario
 
 VARS = ("e", "alpha", "theta", "v1", "w1")
 
@@ -95,7 +95,7 @@ def simulate(sc: Scenario, filters=("dukf", "ukf", "ekf"), source=None, closed_l
     fs, rows, ms, steps = {}, [], {f: 0.0 for f in filters}, {f: 0 for f in filters}
     dr = sim = None
     if sc.odometry == "dead-reckoning":  # the follower's inputs from its wheels and gyro, not its commands
-        from vision.estimation2d.dead_reckoning import A_CEMENT, DeadReckoning, WheelGyroSim
+        from fidtrack.vision.estimation2d.dead_reckoning import A_CEMENT, DeadReckoning, WheelGyroSim
 
         dr, sim = DeadReckoning(), WheelGyroSim(A_CEMENT * np.array([[1.0], [0.97], [0.85]]))
     raw = []

@@ -55,9 +55,9 @@ def add_arguments(p):
 def _board(args) -> int:
     from pathlib import Path
 
-    from markers.errors import UsageError
-    from vision.app.board_pdf import write_board_pdf
-    from vision.camera.calibration import BoardSpec, parse_squares
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.app.board_pdf import write_board_pdf
+    from fidtrack.vision.camera.calibration import BoardSpec, parse_squares
 
     if args.out is None:
         raise UsageError("`calibrate board` needs --out board.pdf")
@@ -83,8 +83,8 @@ def _frames(source):
     """(name, image) pairs of a folder of images or a video file, and the frame count if known."""
     from pathlib import Path
 
-    from markers.errors import UsageError
-    from vision.app.sources import (
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.app.sources import (
         CaptureSource,
         FolderSource,
         SourceEnded,
@@ -121,8 +121,8 @@ def _frames(source):
 def _mount(args) -> int:
     import math
 
-    from markers.errors import UsageError
-    from vision.app.calibrate_mount import mount_from_photo
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.app.calibrate_mount import mount_from_photo
 
     missing = [o for o, v in (("--image", args.image), ("--calib", args.calib), ("--board", args.board),
                               ("--board-x", args.board_x), ("--board-y", args.board_y),
@@ -150,14 +150,14 @@ def run(args) -> int:
 
     from tqdm import tqdm
 
-    from markers.errors import UsageError
-    from vision.camera.calib_io import (
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.camera.calib_io import (
         save_camera_info,
         save_opencv_yaml,
         write_camera_info,
         write_opencv_calibration,
     )
-    from vision.camera.calibration import (
+    from fidtrack.vision.camera.calibration import (
         calibrate,
         check_coverage,
         detect_board,
@@ -165,8 +165,8 @@ def run(args) -> int:
         make_detector,
         select_views,
     )
-    from vision.camera.imageio import to_gray8
-    from vision.errors import CalibrationViewsError
+    from fidtrack.vision.camera.imageio import to_gray8
+    from fidtrack.vision.errors import CalibrationViewsError
 
     if args.source is None or args.board is None or args.out is None:
         raise UsageError("calibrate needs --source DIR|VIDEO and --board board.yaml and --out camera.yaml "
@@ -195,7 +195,7 @@ def run(args) -> int:
         check_coverage(views, size, min_views=args.min_views)  # on every view found: names the bare regions
     except CalibrationViewsError:
         if args.report:  # the map of what was covered shows where the missing photos go
-            from vision.app.calibrate_report import write_coverage
+            from fidtrack.vision.app.calibrate_report import write_coverage
 
             Path(args.report).mkdir(parents=True, exist_ok=True)
             write_coverage(views, size, Path(args.report) / "coverage.png")
@@ -219,7 +219,7 @@ def run(args) -> int:
             save_camera_info(cam, args.ros, rms=res.rms, std=res.std)
     files = [str(out)] + ([args.ros] if args.ros else [])
     if args.report:
-        from vision.app.calibrate_report import write_report
+        from fidtrack.vision.app.calibrate_report import write_report
 
         files += [str(f) for f in write_report(res, args.report, {"frames": total, "views_detected": len(views),
                                                                   "board": board.to_dict()})]

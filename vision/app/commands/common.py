@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from markers.errors import UsageError
+from fidtrack.markers.errors import UsageError
 
 
 def load_camera_arg(path, width=None, height=None):
@@ -11,9 +11,9 @@ def load_camera_arg(path, width=None, height=None):
     Resizing scales K with the image (same field of view); a calibration's K is
     only rescaled when asked for, with both sizes proportional.
     """
-    from vision.camera.calib_io import load_camera
-    from vision.camera.model import CameraModel
-    from vision.errors import CameraError
+    from fidtrack.vision.camera.calib_io import load_camera
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.errors import CameraError
 
     cam = CameraModel.default() if path is None else load_camera(path)
     if width is None and height is None:
@@ -27,7 +27,7 @@ def load_camera_arg(path, width=None, height=None):
 
 
 def load_structure_arg(path):
-    from markers.structure import load_structure
+    from fidtrack.markers.structure import load_structure
 
     return load_structure(path)
 
@@ -36,7 +36,7 @@ def mount_text(camera) -> str:
     """The camera mount in words, and whether it is the default one (no ``T_B_C`` in the calibration)."""
     import numpy as np
 
-    from vision.camera.model import default_mount
+    from fidtrack.vision.camera.model import default_mount
 
     x, y, z = camera.T_B_C[:3, 3]
     default = np.allclose(camera.T_B_C, default_mount())

@@ -1,4 +1,4 @@
-"""``fidtrack demo``: the main job end to end on the embedded default (:mod:`vision.app.demo`)."""
+"""``fidtrack demo``: the main job end to end on the embedded default (:mod:`fidtrack.vision.app.demo`)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from markers.errors import UsageError
-    from vision.app.demo import run_demo
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.app.demo import run_demo
 
     if not args.duration > 0:
         raise UsageError("--duration must be > 0")

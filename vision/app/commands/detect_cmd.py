@@ -30,10 +30,10 @@ def add_arguments(p):
 def run(args) -> int:
     from pathlib import Path
 
-    from markers.errors import UsageError
-    from markers.registry import Registry
-    from vision.app.commands.common import load_camera_arg, load_structure_arg, mount_text
-    from vision.app.detect_run import DetectOptions, detect_paths
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.markers.registry import Registry
+    from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg, mount_text
+    from fidtrack.vision.app.detect_run import DetectOptions, detect_paths
 
     if args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
@@ -41,7 +41,7 @@ def run(args) -> int:
         raise UsageError(f"--marker-size must be a positive length in metres, got {args.marker_size}")
     if args.marker_size is not None and args.calib is None:
         raise UsageError("--marker-size needs --calib (a pose needs the camera's intrinsics)")
-    from vision.pose.robot import STRUCTURE_SOLVERS as SOLVERS
+    from fidtrack.vision.pose.robot import STRUCTURE_SOLVERS as SOLVERS
 
     if args.solver not in SOLVERS:
         raise UsageError(f"unknown --solver {args.solver!r}; use one of {', '.join(SOLVERS)}")
@@ -54,7 +54,7 @@ def run(args) -> int:
     opts = DetectOptions(family=args.family, backend=args.backend, registry=registry, camera=camera,
                          marker_size=args.marker_size, annotate_dir=Path(args.annotate) if args.annotate else None,
                          solver=args.solver, corner_sigma_px=args.corner_sigma)
-    from vision.detect.detector import Detector
+    from fidtrack.vision.detect.detector import Detector
 
     Detector(family=opts.family, registry=registry, backend=opts.backend)  # bad family/backend: exit 2 now
     s = detect_paths(args.paths, args.out, opts, recursive=args.recursive, jobs=args.jobs,

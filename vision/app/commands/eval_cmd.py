@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from vision.app.cluster import add_cluster_arguments
+from fidtrack.vision.app.cluster import add_cluster_arguments
 
 
 def add_arguments(p):
@@ -20,9 +20,9 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from markers.errors import UsageError
-    from vision.app.evaluate import evaluate
-    from vision.app.reports.evaluation import empty_bins_text
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.app.evaluate import evaluate
+    from fidtrack.vision.app.reports.evaluation import empty_bins_text
 
     if args.count < 1:
         raise UsageError("--count must be >= 1")

@@ -28,7 +28,7 @@ def add_arguments(p):
                    help="a ROS bag's camera_info topic (default: the bag's only one); used when --calib is not given")
     p.add_argument("--no-roi", action="store_true",
                    help="search every frame whole at full resolution (default: tracked robots in regions of "
-                        "interest, with a reduced-resolution scan every 15 frames; see vision.pipeline)")
+                        "interest, with a reduced-resolution scan every 15 frames; see fidtrack.vision.pipeline)")
     p.add_argument("--odometry-topic", default=None, metavar="TOPIC",
                    help="a ROS bag's nav_msgs/Odometry topic for the follower's (v2, w2), instead of --odometry")
 
@@ -59,17 +59,17 @@ def roi_text(r: dict) -> str:
 
 
 def run(args) -> int:
-    from markers.errors import UsageError
-    from vision.app.commands.common import load_camera_arg, load_structure_arg
-    from vision.app.live import load_odometry, run_live
-    from vision.app.sources import Retrying, open_source
-    from vision.track.filters import FILTERS
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg
+    from fidtrack.vision.app.live import load_odometry, run_live
+    from fidtrack.vision.app.sources import Retrying, open_source
+    from fidtrack.vision.track.filters import FILTERS
 
     if args.filter not in FILTERS:
         raise UsageError(f"unknown --filter {args.filter!r}; use dukf, ukf or ekf")
     if args.max_frames is not None and args.max_frames < 1:
         raise UsageError("--max-frames must be >= 1")
-    from vision.app.bags import camera_from_bag, is_bag, odometry_from_bag
+    from fidtrack.vision.app.bags import camera_from_bag, is_bag, odometry_from_bag
 
     bag = is_bag(args.source)
     if not bag and (args.info_topic or args.odometry_topic):

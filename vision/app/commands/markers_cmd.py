@@ -10,8 +10,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from markers.sheet import write_sheet
-    from vision.app.commands.common import load_structure_arg
+    from fidtrack.markers.sheet import write_sheet
+    from fidtrack.vision.app.commands.common import load_structure_arg
 
     spec = load_structure_arg(args.structure)
     res = write_sheet(spec, args.out, paper=args.paper)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from vision.app.cluster import add_cluster_arguments
+from fidtrack.vision.app.cluster import add_cluster_arguments
 
 
 def add_arguments(p):
@@ -18,8 +18,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from markers.errors import UsageError
-    from vision.app.pra_curves import run_curves
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.app.pra_curves import run_curves
 
     if args.trials < 1 or args.max_iter < 1 or not args.tol >= 0:
         raise UsageError("--trials and --max-iter must be >= 1 and --tol >= 0")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from vision.app.cluster import add_cluster_arguments
+from fidtrack.vision.app.cluster import add_cluster_arguments
 
 
 def add_arguments(p):
@@ -28,11 +28,11 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from markers.errors import UsageError
-    from render.effects import Effects
-    from render.scenarios import SCENARIOS
-    from vision.app.commands.common import load_camera_arg, load_structure_arg
-    from vision.app.render_run import render_to_dir
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.render.effects import Effects
+    from fidtrack.render.scenarios import SCENARIOS
+    from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg
+    from fidtrack.vision.app.render_run import render_to_dir
 
     if args.scenario not in SCENARIOS:
         raise UsageError(f"unknown scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}")
@@ -40,7 +40,7 @@ def run(args) -> int:
     spec = load_structure_arg(args.structure)
     board = None
     if args.scenario == "calibration":
-        from vision.camera.calibration import load_board
+        from fidtrack.vision.camera.calibration import load_board
 
         if args.board is None:
             raise UsageError("--scenario calibration needs --board board.yaml "

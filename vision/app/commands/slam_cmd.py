@@ -28,9 +28,9 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from vision.app.slam_run import format_summary, run_log
-    from vision.slam.logs import read_log
-    from vision.slam.slam import SlamParams
+    from fidtrack.vision.app.slam_run import format_summary, run_log
+    from fidtrack.vision.slam.logs import read_log
+    from fidtrack.vision.slam.slam import SlamParams
 
     log = read_log(args.log, args.scan_topic, args.odom_topic, max_range=args.max_range)  # bags ignore max_range
     for n, why in log.skipped[:20]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 
-from vision.app.cluster import add_cluster_arguments
+from fidtrack.vision.app.cluster import add_cluster_arguments
 
 
 def add_arguments(p):
@@ -16,7 +16,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from vision.app.sweep import load_sweep, run_sweep
+    from fidtrack.vision.app.sweep import load_sweep, run_sweep
 
     cfg = load_sweep(args.config)
     s = run_sweep(cfg, args.out, workers=args.workers, scheduler=args.scheduler, progress=sys.stderr.isatty())

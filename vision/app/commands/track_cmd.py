@@ -26,10 +26,10 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from markers.errors import UsageError
-    from vision.app.track import run_track
-    from vision.track.filters import FILTERS
-    from vision.track.scenarios import load_scenario
+    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.app.track import run_track
+    from fidtrack.vision.track.filters import FILTERS
+    from fidtrack.vision.track.scenarios import load_scenario
 
     sc = load_scenario(args.scenario)
     for k in ("dropout", "outliers", "seed"):
@@ -46,10 +46,10 @@ def run(args) -> int:
         raise UsageError("--save-frames needs --measurements render")
     source, renderer = None, None
     if args.measurements == "render":
-        from markers.structure import load_structure
-        from render.renderer import SceneRenderer
-        from vision.app.rendered import RenderedMeasurements
-        from vision.camera.model import CameraModel
+        from fidtrack.markers.structure import load_structure
+        from fidtrack.render.renderer import SceneRenderer
+        from fidtrack.vision.app.rendered import RenderedMeasurements
+        from fidtrack.vision.camera.model import CameraModel
 
         cam = CameraModel.default()
         renderer = SceneRenderer(cam)

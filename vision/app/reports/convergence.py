@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.pose.convergence import DIST_BINS, NOISE_PX, Curves
+from fidtrack.vision.pose.convergence import DIST_BINS, NOISE_PX, Curves
 
 
 def write_curves(out_dir, c: Curves) -> dict:

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vision.geometry.transforms import wrap_angle
-from vision.track.simulate import VARS, TrackRun
+from fidtrack.vision.geometry.transforms import wrap_angle
+from fidtrack.vision.track.simulate import VARS, TrackRun
 
 
 def write_track(out_dir, run: TrackRun, plots: bool = True) -> dict:

@@ -1,7 +1,7 @@
 """Relative-state filters with one interface: the dual UKF, a joint UKF and an EKF.
 
-* :class:`~vision.track.filters.dukf.DUKF` (Wan & van der Merwe dual estimation), the package's filter;
-* :class:`~vision.track.filters.joint_ukf.JointUKF` and :class:`~vision.track.filters.ekf.EKF`: the
+* :class:`~fidtrack.vision.track.filters.dukf.DUKF` (Wan & van der Merwe dual estimation), the package's filter;
+* :class:`~fidtrack.vision.track.filters.joint_ukf.JointUKF` and :class:`~fidtrack.vision.track.filters.ekf.EKF`: the
   baselines, on the augmented state.
 
 All: ``predict(u, dt)``, ``update(z, R) -> Update`` (``z=None``: a frame without a measurement),
@@ -10,11 +10,11 @@ manoeuvre and re-locks), angle-aware means and residuals, covariances symmetrise
 failure raised as :class:`FilterError`. Models as callables: ``make_filter(name, x0, cfg, fx=..., hx=...)``.
 """
 
-from vision.errors import FidtrackError
-from vision.track.filters.base import ANGLES, FilterConfig, FilterError, RelativeFilter, Update
-from vision.track.filters.dukf import DUKF
-from vision.track.filters.ekf import EKF
-from vision.track.filters.joint_ukf import JointUKF
+from fidtrack.vision.errors import FidtrackError
+from fidtrack.vision.track.filters.base import ANGLES, FilterConfig, FilterError, RelativeFilter, Update
+from fidtrack.vision.track.filters.dukf import DUKF
+from fidtrack.vision.track.filters.ekf import EKF
+from fidtrack.vision.track.filters.joint_ukf import JointUKF
 
 FILTERS = {"dukf": DUKF, "ukf": JointUKF, "ekf": EKF}
 

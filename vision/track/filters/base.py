@@ -3,7 +3,7 @@
 State ``x = (e, alpha, theta)`` of the leader in the follower frame (metres, radians), leader velocities
 ``w = (v1, w1)`` (m/s, rad/s), follower inputs ``u = (v2, w2)``; measurement ``z = (e, alpha, theta)`` with
 covariance ``R`` (3, 3) sized per update. The models are passed in as callables, as filterpy's ``fx``/``hx``:
-``fx(x, u, w, dt) -> x'`` (default :func:`vision.track.kinematics.propagate`, the unicycle pair of
+``fx(x, u, w, dt) -> x'`` (default :func:`fidtrack.vision.track.kinematics.propagate`, the unicycle pair of
 docs/methods.md, "Leader-follower kinematics") and ``hx(x) -> z`` (default: the state itself).
 """
 
@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision.errors import FidtrackError
-from vision.geometry.transforms import wrap_angle
-from vision.track.kinematics import propagate
+from fidtrack.vision.errors import FidtrackError
+from fidtrack.vision.geometry.transforms import wrap_angle
+from fidtrack.vision.track.kinematics import propagate
 
 
 class FilterError(FidtrackError):
@@ -136,7 +136,7 @@ class RelativeFilter:
 
     @property
     def joseph_fallbacks(self) -> int:
-        """How many updates were redone in Joseph form (:func:`vision.track.filters.unscented.gated_update`)."""
+        """How many updates were redone in Joseph form (:func:`fidtrack.vision.track.filters.unscented.gated_update`)."""
         return sum(getattr(getattr(self, u), "joseph_fallbacks", 0) for u in self._ukfs)
 
     def _h(self, x):

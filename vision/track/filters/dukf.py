@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.geometry.jacobian import central_difference
-from vision.track.filters.base import ANGLES, RelativeFilter, sane_covariance
-from vision.track.filters.unscented import angle_ukf, gated_update
-from vision.track.kinematics import propagate
+from fidtrack.vision.geometry.jacobian import central_difference
+from fidtrack.vision.track.filters.base import ANGLES, RelativeFilter, sane_covariance
+from fidtrack.vision.track.filters.unscented import angle_ukf, gated_update
+from fidtrack.vision.track.kinematics import propagate
 
 
 class DUKF(RelativeFilter):

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.geometry.jacobian import central_difference
-from vision.geometry.transforms import planar_residual, wrap_angle
-from vision.track.filters.base import ANGLES, RelativeFilter, sane_covariance
-from vision.track.filters.joint_ukf import augmented_fx
-from vision.track.filters.unscented import angle_residual
+from fidtrack.vision.geometry.jacobian import central_difference
+from fidtrack.vision.geometry.transforms import planar_residual, wrap_angle
+from fidtrack.vision.track.filters.base import ANGLES, RelativeFilter, sane_covariance
+from fidtrack.vision.track.filters.joint_ukf import augmented_fx
+from fidtrack.vision.track.filters.unscented import angle_residual
 
 
 class EKF(RelativeFilter):

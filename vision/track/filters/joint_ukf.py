@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.track.filters.base import ANGLES, RelativeFilter, sane_covariance
-from vision.track.filters.unscented import angle_ukf, gated_update
+from fidtrack.vision.track.filters.base import ANGLES, RelativeFilter, sane_covariance
+from fidtrack.vision.track.filters.unscented import angle_ukf, gated_update
 
 
 def augmented_fx(fx):

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vision.track.filters.base import FilterError
+from fidtrack.vision.track.filters.base import FilterError
 
 
 def wrap_block(v: np.ndarray) -> np.ndarray:
