@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import FamilyError
+from fidtrack.vision.errors import FamilyError
 
 #: AprilTag families that OpenCV carries a code table for (renderable, decodable by both backends)
 APRILTAG_FAMILIES = ("tag16h5", "tag25h9", "tag36h10", "tag36h11")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .errors import SpecError
+from fidtrack.vision.errors import SpecError
 from .structure import FaceId, StructureSpec
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SpecError
+from fidtrack.vision.errors import SpecError
 from .structure import StructureSpec
 
 #: paper sizes (width, height), mm, portrait

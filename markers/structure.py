@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SpecError
+from fidtrack.vision.errors import SpecError
 from .families import MarkerFamily, get_family
 
 #: Names of the corners, in the documented order.

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import SpecError
+from fidtrack.vision.errors import SpecError
 from .structure import StructureSpec
 
 

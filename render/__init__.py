@@ -5,7 +5,7 @@ and only when a renderer is made (:func:`fidtrack.render.platform.choose_platfor
 """
 
 from .effects import Effects, apply_effects
-from .errors import GLUnavailableError, RenderError
+from fidtrack.vision.errors import GLUnavailableError, RenderError
 from .world import Board, Box, LooseMarker, Robot, World
 
 __all__ = ["Board", "Box", "Effects", "GLUnavailableError", "LooseMarker", "RenderError", "Robot", "SceneRenderer",

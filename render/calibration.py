@@ -39,7 +39,7 @@ from fidtrack.vision.geometry.transforms import apply_T, inv_T
 from .meshes import _CLAMP, _material
 
 _LINEAR = 9729  # GL_LINEAR
-from .errors import RenderError
+from fidtrack.vision.errors import RenderError
 from .platform import import_pyrender
 from .world import Board, World
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import RenderError
+from fidtrack.vision.errors import RenderError
 
 
 @dataclass(frozen=True)

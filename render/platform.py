@@ -12,7 +12,7 @@ import ctypes.util
 import os
 import sys
 
-from .errors import GLUnavailableError
+from fidtrack.vision.errors import GLUnavailableError
 
 FIX = ("install Mesa's EGL and DRI drivers (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) "
        "or OSMesa (apt-get install libosmesa6), or set PYOPENGL_PLATFORM")

@@ -23,7 +23,7 @@ from fidtrack.vision.geometry.transforms import T_GL_CV
 
 from . import meshes
 from .effects import Effects, apply_effects
-from .errors import GLUnavailableError, RenderError
+from fidtrack.vision.errors import GLUnavailableError, RenderError
 from .platform import choose_platform, import_pyrender
 from .truth import frame_truth
 from .world import World

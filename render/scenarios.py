@@ -32,7 +32,7 @@ from fidtrack.markers.structure import StructureSpec
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.geometry.transforms import make_T, planar_T
 
-from .errors import RenderError
+from fidtrack.vision.errors import RenderError
 from .world import Box, LooseMarker, Robot, World
 
 DIST_EDGES = np.array([0.3, 0.4, 0.55, 0.75, 1.0, 1.4, 2.0])

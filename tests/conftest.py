@@ -21,7 +21,7 @@ def spec():
 @pytest.fixture(scope="session")
 def renderer():
     """A session-wide SceneRenderer on the default camera; tests switch cameras with set_camera."""
-    from fidtrack.render.errors import GLUnavailableError
+    from fidtrack.vision.errors import GLUnavailableError
     from fidtrack.render.renderer import SceneRenderer
     from fidtrack.vision.camera.model import CameraModel
 

@@ -270,7 +270,7 @@ def test_calibration_of_rendered_views_recovers_the_rendered_camera(tmp_path):
     """36 rendered 1280x960 views (skew 0, k1 = -0.2, k2 = 0.05) through `fidtrack render` and `fidtrack
     calibrate`, against the intrinsics they were rendered with; the corner noise measured on its own."""
     from fidtrack.markers.structure import load_structure
-    from fidtrack.render.errors import GLUnavailableError
+    from fidtrack.vision.errors import GLUnavailableError
     from fidtrack.vision.app.render_run import render_to_dir
 
     cam, board = true_camera(), BoardSpec()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fidtrack.markers.errors import FamilyError, SpecError
+from fidtrack.vision.errors import FamilyError, SpecError
 from fidtrack.render.world import LooseMarker, Robot, World
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.backends import APRILTAG3_FAMILIES

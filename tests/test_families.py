@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fidtrack.markers.errors import FamilyError
+from fidtrack.vision.errors import FamilyError
 from fidtrack.markers.families import APRILTAG_FAMILIES, available_families, canonical_name, get_family
 
 

@@ -76,7 +76,7 @@ def test_bad_measurements_raise_the_package_error(name):
 
 
 def test_unknown_filter():
-    from fidtrack.markers.errors import FidtrackError
+    from fidtrack.vision.errors import FidtrackError
 
     with pytest.raises(FidtrackError, match="unknown filter"):
         make_filter("kalman9", [1, 0, 0])

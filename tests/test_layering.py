@@ -108,8 +108,8 @@ def violations(root: Path) -> list[str]:
             top = name.split(".")[0]
             if top in GL and not _within(mod, "render"):
                 out.append(f"{where} (only render/ imports pyrender or OpenGL)")
-            if _within(mod, "markers") and top in ("vision", "render"):
-                out.append(f"{where} (markers imports nothing of vision or render)")
+            if _within(mod, "markers") and top in ("vision", "render") and not _within(name, "vision.errors"):
+                out.append(f"{where} (markers imports nothing of vision or render but vision.errors)")
             if _within(mod, "render") and top in ("vision",) and not any(_within(name, p) for p in RENDER_MAY_IMPORT):
                 out.append(f"{where} (render imports only markers, vision.geometry and vision.camera)")
             if _within(mod, "vision") and not _within(mod, "vision.app"):

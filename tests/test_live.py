@@ -148,7 +148,7 @@ def test_odometry_file(tmp_path):
     t, u = load_odometry(p)
     assert t.tolist() == [0.0, 0.1] and u[0].tolist() == [0.2, 0.1]
     p.write_text("time,v\n1,2\n")
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
 
     with pytest.raises(UsageError, match="columns"):
         load_odometry(p)

@@ -200,7 +200,7 @@ def test_no_gl_gives_one_line_with_the_fix():
     code = ("import os; os.environ.pop('PYOPENGL_PLATFORM', None)\n"
             "import fidtrack.render.platform as p\n"
             "p._egl_works = lambda: False; p._osmesa_works = lambda: False\n"
-            "from fidtrack.render.errors import GLUnavailableError\n"
+            "from fidtrack.vision.errors import GLUnavailableError\n"
             "try:\n    p.choose_platform()\nexcept GLUnavailableError as e:\n    print(e)\n")
     env = {k: v for k, v in __import__("os").environ.items() if k != "PYOPENGL_PLATFORM"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)

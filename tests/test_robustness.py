@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from fidtrack.markers.errors import FidtrackError
+from fidtrack.vision.errors import FidtrackError
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.errors import GeometryError
 

@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from fidtrack.markers.errors import SpecError
+from fidtrack.vision.errors import SpecError
 from fidtrack.markers.sheet import MARGIN, layout, merged_rects, prism_dimensions, write_sheet
 
 DPI = 300

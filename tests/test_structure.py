@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from fidtrack.markers.errors import SpecError
+from fidtrack.vision.errors import SpecError
 from fidtrack.markers.structure import FaceId, StructureSpec, load_structure
 
 

@@ -22,7 +22,7 @@ def test_named_scenarios_and_scenario_file(tmp_path):
     sc = load_scenario(str(f))
     assert sc.leader_vw(2.0) == (0.2, 0.3) and sc.separation == 0.8 and sc.dropout == 0.1
     f.write_text("duration: -1\n")
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
 
     with pytest.raises(UsageError):
         load_scenario(str(f))
@@ -99,7 +99,7 @@ def test_dead_reckoning_odometry_feeds_the_filters(tmp_path):
     assert np.abs(used - cmd).max() > 1e-3  # the inputs are estimates, not the commands
     assert s["filters"]["dukf"]["rmse"]["e"] < 0.03 and s["filters"]["dukf"]["rmse"]["alpha"] < 0.01
     f.write_text("odometry: wheels\n")
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
 
     with pytest.raises(UsageError, match="odometry"):
         load_scenario(str(f))

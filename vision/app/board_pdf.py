@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fidtrack.markers.errors import UsageError
+from fidtrack.vision.errors import UsageError
 from fidtrack.markers.sheet import add_black_path, black_runs
 from fidtrack.vision.camera.calibration import BoardSpec
 

@@ -9,7 +9,7 @@ import importlib
 import os
 import sys
 
-from fidtrack.markers.errors import FidtrackError
+from fidtrack.vision.errors import FidtrackError
 
 #: command -> (module in fidtrack.vision.app.commands, one-line help)
 COMMANDS = {

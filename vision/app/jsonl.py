@@ -12,12 +12,12 @@ def load_done(path: str | Path, key: str = "image") -> tuple[list[dict], set]:
 
     A torn last line (the run was killed while writing it) is dropped, with a warning on stderr, and the file
     rewritten without it, so appending continues on a clean line. Any other line that is not a JSON record
-    with ``key`` means the file is not (only) this run's output: :class:`~fidtrack.markers.errors.UsageError` names its
+    with ``key`` means the file is not (only) this run's output: :class:`~fidtrack.vision.errors.UsageError` names its
     line number, and nothing is appended to it.
     """
     import sys
 
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
 
     path = Path(path)
     if not path.exists():

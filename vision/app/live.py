@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fidtrack.markers.errors import FidtrackError, UsageError
+from fidtrack.vision.errors import FidtrackError, UsageError
 from fidtrack.vision.app.sources import SourceEnded
 
 

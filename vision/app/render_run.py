@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fidtrack.markers.errors import UsageError
+from fidtrack.vision.errors import UsageError
 from fidtrack.markers.structure import StructureSpec
 from fidtrack.render.calibration import calibration_world
 from fidtrack.render.effects import Effects, apply_effects

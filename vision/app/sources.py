@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fidtrack.markers.errors import FidtrackError
+from fidtrack.vision.errors import FidtrackError
 from fidtrack.vision.app import bags
 from fidtrack.vision.camera.imageio import IMAGE_EXTENSIONS, ImageError, load_image
 

@@ -23,7 +23,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from fidtrack.markers.errors import FamilyError
+from fidtrack.vision.errors import FamilyError
 from fidtrack.markers.families import MarkerFamily
 
 #: AprilTag 3 corner k -> fidtrack corner order (TL, TR, BR, BL)

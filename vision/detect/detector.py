@@ -23,7 +23,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from fidtrack.markers.errors import SpecError
+from fidtrack.vision.errors import SpecError
 from fidtrack.markers.families import MarkerFamily, get_family
 from fidtrack.markers.registry import Registry
 from fidtrack.vision.camera.imageio import to_gray8

@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from fidtrack.markers.errors import UsageError
+from fidtrack.vision.errors import UsageError
 
 
 @dataclass(frozen=True)

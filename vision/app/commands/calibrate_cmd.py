@@ -55,7 +55,7 @@ def add_arguments(p):
 def _board(args) -> int:
     from pathlib import Path
 
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.board_pdf import write_board_pdf
     from fidtrack.vision.camera.calibration import BoardSpec, parse_squares
 
@@ -83,7 +83,7 @@ def _frames(source):
     """(name, image) pairs of a folder of images or a video file, and the frame count if known."""
     from pathlib import Path
 
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.sources import (
         CaptureSource,
         FolderSource,
@@ -121,7 +121,7 @@ def _frames(source):
 def _mount(args) -> int:
     import math
 
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.calibrate_mount import mount_from_photo
 
     missing = [o for o, v in (("--image", args.image), ("--calib", args.calib), ("--board", args.board),
@@ -150,7 +150,7 @@ def run(args) -> int:
 
     from tqdm import tqdm
 
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.vision.camera.calib_io import (
         save_camera_info,
         save_opencv_yaml,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fidtrack.markers.errors import UsageError
+from fidtrack.vision.errors import UsageError
 
 
 def load_camera_arg(path, width=None, height=None):

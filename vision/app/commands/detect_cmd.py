@@ -30,7 +30,7 @@ def add_arguments(p):
 def run(args) -> int:
     from pathlib import Path
 
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.markers.registry import Registry
     from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg, mount_text
     from fidtrack.vision.app.detect_run import DetectOptions, detect_paths

@@ -20,7 +20,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.evaluate import evaluate
     from fidtrack.vision.app.reports.evaluation import empty_bins_text
 

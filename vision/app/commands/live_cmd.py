@@ -59,7 +59,7 @@ def roi_text(r: dict) -> str:
 
 
 def run(args) -> int:
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg
     from fidtrack.vision.app.live import load_odometry, run_live
     from fidtrack.vision.app.sources import Retrying, open_source

@@ -18,7 +18,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.pra_curves import run_curves
 
     if args.trials < 1 or args.max_iter < 1 or not args.tol >= 0:

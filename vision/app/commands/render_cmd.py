@@ -28,7 +28,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.render.effects import Effects
     from fidtrack.render.scenarios import SCENARIOS
     from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg

@@ -26,7 +26,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from fidtrack.markers.errors import UsageError
+    from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.track import run_track
     from fidtrack.vision.track.filters import FILTERS
     from fidtrack.vision.track.scenarios import load_scenario
