@@ -259,9 +259,8 @@ class OursWithFilter(Ours):
     def step(self, f):
         got, dt, res = super().step(f)
         r = res.robot(0)
-        flt = self.pipe.filters.get(0)
         if r is not None:
-            r.x_filter = None if flt is None else np.asarray(flt.x, float).copy()
+            r.x_filter = None if r.filter is None else r.filter.x
         res.loop_s = sum(res.timings.get(k, 0.0) for k in self.LOOP)
         return got, dt, res
 
@@ -393,8 +392,9 @@ def main() -> None:
                   f"fall-backs; recall / full frame's {rows[k]['recall'] / f['recall']:.4f}; against the full "
                   f"frame's faces: {vs['missed']} missed, {vs['extra']} extra, corners median {vs['median']:.1e} px, "
                   f"p99 {vs['p99']:.3f} px, largest {vs['max']:.3f} px")
-        p = ours[2].pipe  # the last repeat's
-        print(f"{VER}: counts {p.roi_counts}; box decodes by reason {p.roi_box_decodes}")
+        c = res[-1].counts["roi"]  # the last repeat's
+        print(f"{VER}: counts { {k: v for k, v in c.items() if not k.endswith('_reasons')} }; "
+              f"box decodes by reason {c['box_decode_reasons']}")
         stage_breakdown(VER, out["results"][VER])
         if W == 640:
             targets += [("ROI (verify) 640x480: detection + refine + grouping / bare OpenCV", r["ms"] / cvb["ms"],

@@ -63,7 +63,7 @@ def test_axes_at_the_structure_centre_on_a_rendered_frame(renderer, spec):
     img = render_leader(renderer, spec, 1, leader, follower, CAMERA_LIKE, np.random.default_rng(3))
     pipe = Pipeline(Registry(spec), cam, "lowe", filter_name="dukf")
     res = pipe.process(img, 0.0)
-    robots = frame_robots(res, pipe.filters)
+    robots = frame_robots(res)
     assert [r["robot_id"] for r in robots] == [1] and "velocity" in robots[0]
     out = annotate(img, [d.to_dict() for d in res.detections.faces], cam, robots=robots,
                    structure=pipe.registry)

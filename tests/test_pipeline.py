@@ -10,7 +10,7 @@ from fidtrack.render.world import render_leader
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.detector import Detector
 from fidtrack.vision.detect.grouping import group_faces
-from fidtrack.vision.pipeline import Pipeline
+from fidtrack.vision.pipeline import Pipeline, RobotResult
 from fidtrack.vision.pose.robot import solve_robot
 from fidtrack.vision.track.filters import Update, make_filter
 from fidtrack.vision.track.kinematics import relative_state
@@ -72,7 +72,7 @@ def test_a_failed_solve_is_a_result_with_its_reason(spec, frames):
     pipe = Pipeline(Registry(spec), cam)
     obs = pipe.detect(imgs[0])[1][0]
     flagged = RobotObservation(obs.robot_id, obs.spec, [], [(f, "test: flagged") for f in obs.faces])
-    r = pipe.solve(flagged)
+    r = RobotResult.of(flagged, pipe.camera, pipe.solver, sigma_px=pipe.sigma_px)
     assert r.pose is None and r.z is None and "no consistent face" in r.error
 
 

@@ -4,256 +4,37 @@ Every command that turns frames into poses runs this: ``fidtrack live``, the tra
 measurements, ``eval``, the demo and ``detect --structure --calib``. Follow one frame::
 
     Pipeline.process(image, t, u)
-      detect     fidtrack.vision.detect.detector.Detector.detect     decode, refine, reconcile (timed)
-      group      fidtrack.vision.detect.grouping.group_faces         faces per robot, inconsistent ones flagged
-      pose       fidtrack.vision.pose.robot.solve_robot              T_cam_robot, covariance, planar z and R
-      filter     fidtrack.vision.track.filters (predict, update)     per robot, when a filter is named
+      detect, group   fidtrack.vision.detect.detector.Detector.detect, then grouping.group_faces
+                      (the whole frame), or fidtrack.vision.detect.tracking.TrackingDetector.detect
+                      (tracked robots where they are predicted; roi=True)
+      pose            fidtrack.vision.pose.robot.solve_robot     T_cam_robot, covariance, planar z and R
+      filter          fidtrack.vision.track.robots.RobotFilters.step   per robot, when a filter is named
+      -> fidtrack.vision.results.FrameResult                     what the frame gives; to_record() writes it
 
-State kept between frames, per robot: the previous pose (it breaks single-face ambiguities and starts
-Lowe; ``warm_start=False`` for independent frames), the filter and the time of its last frame. Nothing is
-dropped in silence: a failed solve is a :class:`RobotResult` with ``error`` set; a gated measurement is
-``update == Update.GATED``.
-
-**Faults stay with their robot.** One robot's filter is reset, never the run ended, when
-
-* it fails numerically (:class:`~fidtrack.vision.track.filters.FilterError`: a covariance no longer positive
-  definite, say): it restarts from the robot's next measurement;
-* its measurements were rejected (gated, or taken only by a re-lock) ``reset_after_rejections`` times in a
-  row, more than a manoeuvre explains: it restarts from the current measurement;
-* the time since its last frame is negative or beyond ``max_gap_s`` (a paused stream, a frame drop, a folder
-  of unrelated frames): a prediction that long means nothing, so it restarts from the measurement in hand;
-* it has had no measurement for longer than ``max_gap_s`` (the robot left the view): it is dropped (lost)
-  and starts again when the robot is seen.
-
-Each reset is written on the robot's result (``events``) with its reason and counted in
-:attr:`Pipeline.counts`.
-
-**Regions of interest** (``roi=True`` or a :class:`RoiConfig`; on in ``fidtrack live``, the tracker's
-rendered source and the demo, off with ``--no-roi``; off by default here, so ``eval`` and ``detect`` search
-every frame whole). A robot found in the previous frame is *tracked*: its faces are predicted at the new
-frame's time, from its filter's motion where it has a filter and a pose (the relative state propagated over
-dt with the follower's ``u`` and the filter's (v1, w1), applied to the last ``T_cam_robot``); without a
-filter, from its pose's constant velocity in the camera frame over its last two frames (rotation vector and
-origin displacement scaled by the time ratio; one frame seen: the last pose); without a camera, from the
-faces' image velocity. Every face turned towards the camera is projected, so a face coming into view is
-predicted too. The *box* of a robot is the box around its last and predicted corners, grown by ``margin``
-of its size (at least ``min_margin_px``), overlapping boxes merged.
-
-*Verification at the prediction* (``RoiConfig.verify``, the default). Each predicted face is, by its
-shortest side in pixels per code cell (``cells`` = bits + 2 across):
-
-* under ``min_decode_px_per_cell`` (0.75): too small for any decoder; not looked for;
-* under ``min_verify_px_per_cell`` (2): too small to read reliably; decoded in a box of its own (the
-  face's box grown by ``face_margin`` of its larger side), which is not a failure of the prediction;
-* otherwise its predicted corners are refined directly on the full image (the edge-line fit,
-  :func:`fidtrack.vision.detect.refine.refine_quads`, every face of every robot in one call) and its id *verified*:
-  the code cells read through the homography of the refined quad and compared with the code the marker
-  carries, border included (:mod:`fidtrack.vision.detect.verify`: contrast between the expected white and black
-  cells >= 30 grey levels and at most 1 of the 64 cells on the wrong side of their midpoint for tag36h11,
-  whose other codes differ in >= 11 cells; fewer for families whose codes are closer, and a family whose
-  codes differ in under 4 cells is not verified: its robots' boxes are decoded, reason "the family's codes
-  are too close to verify"). A verified face is a :class:`FaceDetection` like the
-  decoder's (``backend = "verify"``, ``quality`` the fraction of agreeing cells as a confidence in [0, 1],
-  ``hamming`` the disagreeing cells, robot and face from the registry); no decoder runs for it.
-
-*Policy, per tracked robot*: if every face it showed in the previous frame is verified (and every face newly
-predicted into view large enough is verified too), the decoder is not run in its box, and its verified
-faces are its observation as they are: grouping's single-face pose check is not run for them (each sits
-where the robot's one predicted pose puts it, refined from there by less than a quarter of its shortest
-side, and carries its code: a stronger agreement than the check's 25 degrees). Its box is decoded as
-without verification (and from there the whole-frame fall-back below applies) when
-
-* a face it showed in the previous frame is predicted turned away: ``a face seen in the last frame is
-  predicted turned away``;
-* a face large enough to be decoded is predicted within a pixel of the frame's edge: ``a face predicted at
-  the frame's edge``;
-* no face of it is predicted large enough to verify: ``no face predicted large enough to verify``;
-* the refinement fails on a predicted face (too few edge points: nothing there): ``the refinement failed
-  on a predicted face``;
-* a face it showed fails verification: ``a face seen in the last frame failed verification``; a new face
-  predicted into view large enough to verify fails: ``a new face failed verification``.
-
-Each is counted (:attr:`Pipeline.roi_counts` ``["box_decodes"]``) with its reason
-(:attr:`Pipeline.roi_box_decodes`) and written on the frame (``FrameResult.roi["box_decode"]``, robot id ->
-reason; ``FrameResult.roi["verified"]``: the robots verified); ``roi_counts["verified_frames"]`` counts the
-frames in which every tracked robot was verified, ``roi_counts["face_decodes"]`` the faces decoded in
-their own box. With ``verify=False`` every tracked robot's box is decoded at full resolution and the
-corners refined on the full image, so a face found in a box has the corners the whole-frame search gives
-it (``tests/test_roi.py``: the same ids, corners within 0.005 px; verified faces: the same ids, corners
-within 0.2 px, median 1e-4 px).
-
-Every ``scan_every`` frames, and on the frame after a tracked robot was lost, the whole frame is also
-decoded at ``1 / scan_scale`` resolution (refined at full resolution) for robots not tracked yet. With no
-robot tracked (the first frame, an empty view) the whole frame is searched at full resolution.
-
-*Fall-back*: the whole frame is searched at full resolution, the same frame, when the prediction fails:
-
-* a tracked robot whose box was decoded has no face in it (it jumped, or the prediction was wrong):
-  reason ``not found in its region of interest``;
-* the boxes cover more than ``max_area`` of the frame, a prediction is not finite or falls outside the
-  frame: reason as written.
-
-Each fall-back is counted (:attr:`Pipeline.roi_counts` ``["fallbacks"]``) with its reason
-(:attr:`Pipeline.roi_fallbacks`), and written on the frame (``FrameResult.roi["fallback"]``). A tracked robot
-not found even then is dropped from the tracking (lost).
+State kept between frames: per robot the previous pose (it breaks single-face ambiguities and starts Lowe;
+``warm_start=False`` for independent frames), the filters (:class:`~fidtrack.vision.track.robots.RobotFilters`:
+resets, losses and their counts) and, in ROI mode, the tracked robots
+(:class:`~fidtrack.vision.detect.tracking.TrackingDetector`). Nothing is dropped in silence: a failed solve is
+a :class:`~fidtrack.vision.results.RobotResult` with ``error`` set; a gated measurement is ``update ==
+Update.GATED``; a filter reset is an event of its robot's result with its reason; every frame's result carries
+the run's counters.
 """
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from fidtrack.vision.camera.imageio import to_gray8
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect.backends import merge_boxes
-from fidtrack.vision.detect.detector import Detections, Detector, FaceDetection
+from fidtrack.vision.detect.detector import Detections, Detector
 from fidtrack.vision.detect.grouping import RobotObservation, group_faces
-from fidtrack.vision.detect.refine import refine_quads
-from fidtrack.vision.detect.verify import allowed_disagreements, verify_quads
+from fidtrack.vision.detect.tracking import RoiConfig, TrackingDetector
 from fidtrack.vision.errors import FidtrackError, UsageError
-from fidtrack.vision.geometry.so3 import exp_so3, log_so3
-from fidtrack.vision.geometry.transforms import T_from_planar, inv_T
-from fidtrack.vision.pose.result import RobotPose
-from fidtrack.vision.pose.robot import STRUCTURE_SOLVERS, solve_robot
-from fidtrack.vision.track.filters import FilterConfig, FilterError, RelativeFilter, Update, make_filter
-from fidtrack.vision.track.filters.base import measurement_problem
-from fidtrack.vision.track.kinematics import propagate
-
-
-@dataclass(frozen=True)
-class RoiConfig:
-    """Tracking regions of interest (see the module text).
-
-    Attributes
-    ----------
-    scan_every : int
-        A reduced-resolution pass over the whole frame every this many frames, for robots not yet tracked.
-    scan_scale : int
-        That pass's downsampling factor (``INTER_AREA``).
-    margin : float
-        Each predicted box grows by this fraction of its larger side on every side ...
-    min_margin_px : float
-        ... and by at least this many pixels.
-    max_area : float
-        Boxes covering more than this fraction of the frame: the full frame is searched instead.
-    verify : bool
-        Verify each tracked face at its prediction (refine the predicted corners, read the code cells) and
-        run the decoder only where that fails; False: every tracked robot's box is decoded.
-    min_verify_px_per_cell : float
-        A predicted face whose shortest side has fewer pixels per code cell than this is not verified but
-        decoded (in its robot's box) ...
-    min_decode_px_per_cell : float
-        ... unless it has fewer than this, too few for any decoder: then it is not looked for.
-    face_margin : float
-        A face too small to verify is decoded in a box of its own, grown by this fraction of its larger side
-        on every side (at least ``min_margin_px``).
-    """
-
-    scan_every: int = 15
-    scan_scale: int = 2
-    margin: float = 0.25
-    min_margin_px: float = 12.0
-    max_area: float = 0.5
-    verify: bool = True
-    min_verify_px_per_cell: float = 2.0
-    min_decode_px_per_cell: float = 0.75
-    face_margin: float = 0.5
-
-    def __post_init__(self):
-        if self.scan_every < 1 or self.scan_scale < 1 or not self.margin >= 0 or not self.min_margin_px >= 0 \
-                or not self.face_margin >= 0 or not 0 < self.max_area <= 1 \
-                or not 0 <= self.min_decode_px_per_cell <= self.min_verify_px_per_cell:
-            raise UsageError(f"bad ROI settings {self}: scan_every and scan_scale >= 1, margins >= 0, "
-                             "0 < max_area <= 1, 0 <= min_decode_px_per_cell <= min_verify_px_per_cell")
-
-
-_FACES: dict = {}
-
-
-def _faces_of(spec) -> tuple[np.ndarray, np.ndarray]:
-    """(F, 4, 3) code corners and (F, 3) outward normals of every face of ``spec``, in the robot frame."""
-    if spec not in _FACES:
-        _FACES[spec] = (spec.all_code_corners(), np.stack([spec.face_normal(f) for f in range(spec.faces_per_robot)]))
-    return _FACES[spec]
-
-
-def _gray_inside(image: np.ndarray, boxes) -> np.ndarray | None:
-    """The grey image converted only inside ``boxes`` (zero elsewhere), for a BGR uint8 frame; None for any
-    other kind of image (converted whole). The ROI search and the refinement read only inside the boxes."""
-    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        return None
-    gray = np.zeros(image.shape[:2], np.uint8)
-    _convert_more(gray, image, boxes)
-    return gray
-
-
-def _convert_more(gray: np.ndarray, image: np.ndarray, boxes) -> None:
-    """Convert ``image`` into ``gray`` (from :func:`_gray_inside`) inside more ``boxes`` too, in place."""
-    import cv2
-
-    for x0, y0, x1, y1 in boxes:
-        gray[y0:y1, x0:x1] = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
-
-
-@dataclass
-class _Track:
-    """What the ROI search keeps of one robot: its faces' corners (by marker id) and its solved pose
-    ``T_cam_robot`` (None where not solved) in its last two frames."""
-
-    t: float
-    corners: dict
-    t_prev: float | None = None
-    corners_prev: dict | None = None
-    T: np.ndarray | None = None
-    T_prev: np.ndarray | None = None
-
-
-@dataclass(eq=False)
-class RobotResult:
-    """One robot in one frame.
-
-    ``observation``: the faces used and the faces flagged, with why. ``pose``: the solved pose with the
-    planar measurement ``pose.planar`` (e12, alpha12, theta12) and its covariance, or None when the solve
-    failed (``error`` says why) or was not asked for (no camera). ``R``: the filter's measurement covariance
-    (``pose.filter_R``). ``update``: what the filter did (None without a filter, or for the frame that
-    started it). ``events``: resets of this robot's filter in this frame, each with its reason.
-    """
-
-    robot_id: int
-    observation: RobotObservation
-    pose: RobotPose | None = None
-    error: str | None = None
-    update: Update | None = None
-    started: bool = False
-    events: list = field(default_factory=list)
-
-    @property
-    def z(self) -> np.ndarray | None:
-        return None if self.pose is None else self.pose.planar
-
-    @property
-    def R(self) -> np.ndarray | None:
-        return None if self.pose is None else self.pose.filter_R
-
-
-@dataclass(eq=False)
-class FrameResult:
-    """What :meth:`Pipeline.process` returns for one frame: the detections, each robot's result (the robots
-    seen, then the robots only predicted by their filters, with ``observation=None``), timings (s) and, in
-    ROI mode, how the frame was searched: ``roi = {"mode": "roi" | "full", "scan": bool, "boxes": [...],
-    "fallback": reason or None, "verified": [robot ids], "box_decode": {robot id: reason}}``."""
-
-    t: float
-    detections: Detections
-    robots: list[RobotResult]
-    timings: dict = field(default_factory=dict)
-    roi: dict | None = None
-
-    def robot(self, robot_id: int) -> RobotResult | None:
-        return next((r for r in self.robots if r.robot_id == robot_id), None)
+from fidtrack.vision.pose.robot import STRUCTURE_SOLVERS
+from fidtrack.vision.results import FrameResult, FrameSizeError, RobotResult, zero_counts
+from fidtrack.vision.track.filters import FilterConfig
+from fidtrack.vision.track.robots import RobotFilters
 
 
 class Pipeline:
@@ -268,7 +49,7 @@ class Pipeline:
     solver : str
         Any of :data:`fidtrack.vision.pose.robot.STRUCTURE_SOLVERS`.
     sigma_px : float, optional
-        Corner noise (px per axis) behind the pose covariance; None: each solve's residual estimate.
+        Corner noise (px per axis) behind the pose covariance; None: the corner-noise model's.
     robots : set of int, optional
         Solve only these robot ids (the others are still detected and grouped).
     filter_name : str, optional
@@ -281,46 +62,34 @@ class Pipeline:
     max_gap_s : float
         A robot's filter restarts when more time than this passed since its last frame (s).
     reset_after_rejections : int
-        A robot's filter restarts after this many rejected measurements in a row.
+        A robot's filter restarts after this many measurements in a row not accepted outright.
     roi : RoiConfig or bool, optional
         Search tracked robots in regions of interest (``True``: the default :class:`RoiConfig`); None or
         False: every frame is searched whole, at full resolution.
+    rescale_camera : bool
+        A frame of another size than the camera's is taken as the same camera at another resolution (K
+        rescaled; the frame's result says ``rescaled``), or refused with :class:`FrameSizeError` when the
+        aspect ratio differs. False: frames are not checked.
     """
 
     def __init__(self, registry, camera: CameraModel | None = None, solver: str = "lowe",
                  sigma_px: float | None = None, robots=None, filter_name: str | None = None,
                  filter_cfg: FilterConfig | None = None, warm_start: bool = True, detector: Detector | None = None,
-                 max_gap_s: float = 1.0, reset_after_rejections: int = 9, roi: RoiConfig | bool | None = None):
+                 max_gap_s: float = 1.0, reset_after_rejections: int = 9, roi: RoiConfig | bool | None = None,
+                 rescale_camera: bool = False):
         if solver not in STRUCTURE_SOLVERS:
             raise UsageError(f"unknown solver {solver!r}; use one of {', '.join(STRUCTURE_SOLVERS)}")
         self.registry, self.camera, self.solver, self.sigma_px = registry, camera, solver, sigma_px
         self.robots = None if robots is None else set(robots)
-        self.filter_name, self.filter_cfg, self.warm_start = filter_name, filter_cfg, warm_start
+        self.warm_start, self.rescale_camera, self._camera0 = warm_start, rescale_camera, camera
         self.detector = detector or Detector(registry=registry)
-        self.max_gap_s, self.reset_after_rejections = float(max_gap_s), int(reset_after_rejections)
+        self.filters = None if filter_name is None else RobotFilters(filter_name, filter_cfg, max_gap_s,
+                                                                     reset_after_rejections)
+        roi = RoiConfig() if roi is True else (roi or None)
+        self.tracking = None if roi is None else TrackingDetector(self.detector, registry, camera, roi, robots)
         self.T_prev: dict[int, np.ndarray] = {}
-        self.filters: dict[int, RelativeFilter] = {}
-        self.last_t: dict[int, float] = {}
-        self.rejected_in_row: dict[int, int] = {}
-        #: every event of the run, by kind: failed solves, gated measurements, filter resets by cause
-        self.counts = {"failed_solves": 0, "gated": 0, "relocked": 0, "refused_measurements": 0,
-                       "joseph_fallbacks": 0, "reset_filter_failed": 0, "reset_rejections": 0, "reset_time_gap": 0,
-                       "reset_lost": 0}
-        self.last_seen: dict[int, float] = {}
-        self.roi = RoiConfig() if roi is True else (roi or None)
-        self._tracks: dict[int, _Track] = {}
-        self._frames = 0
-        self._scan_next = False
-        #: ROI mode: frames searched in ROIs, searched whole, with a reduced-resolution scan, and fall-backs
-        #: to the whole frame by reason
-        self.roi_counts = {"roi_frames": 0, "full_frames": 0, "scan_frames": 0, "fallbacks": 0,
-                           "verified_frames": 0, "box_decodes": 0, "face_decodes": 0}
-        self.roi_fallbacks: dict[str, int] = {}
-        #: verification mode: robots whose box was decoded because verification could not stand for them,
-        #: by reason
-        self.roi_box_decodes: dict[str, int] = {}
+        self.failed_solves = 0
 
-    # ---- stages ---------------------------------------------------------
     def detect(self, image: np.ndarray) -> tuple[Detections, list[RobotObservation]]:
         """Decoded faces and their grouping per registered robot (a robot whose faces were all flagged has
         ``faces == []``). The whole frame, at full resolution."""
@@ -330,327 +99,52 @@ class Pipeline:
         det.timings["group"] = time.perf_counter() - t0
         return det, groups
 
-    # ---- regions of interest -------------------------------------------
-    def _tracked(self, rid: int) -> bool:
-        return self.robots is None or rid in self.robots
-
-    def _project_faces(self, rid: int, T_C_B: np.ndarray) -> dict[int, np.ndarray]:
-        """The (4, 2) pixel quads, by marker id, of robot ``rid``'s faces turned towards the camera at the
-        pose ``T_C_B`` (camera <- robot)."""
-        spec = self.registry.spec_of(rid)
-        corners, normals = _faces_of(spec)
-        P = corners @ T_C_B[:3, :3].T + T_C_B[:3, 3]  # (F, 4, 3) in the camera frame
-        n = normals @ T_C_B[:3, :3].T
-        seen = np.all(P[:, :, 2] > 0, axis=1) & (np.einsum("fk,fk->f", n, P.mean(1)) < 0)  # facing the camera
-        if not seen.any():
-            return {}
-        quads = self.camera.project(P[seen].reshape(-1, 3)).reshape(-1, 4, 2)
-        return {spec.marker_id(rid, int(k)): q for k, q in zip(np.flatnonzero(seen), quads)}
-
-    def _predicted_corners(self, rid: int, tr: _Track, t: float, u) -> dict[int, np.ndarray]:
-        """Where robot ``rid``'s faces will be at ``t``: (4, 2) pixel quads by marker id (see the module text)."""
-        f = self.filters.get(rid)
-        T_prev = self.T_prev.get(rid)
-        if f is not None and T_prev is not None and self.camera is not None and rid in self.last_t:
-            # the filter's motion over dt, applied to the last pose: T_B2_B1(t) = P(x(t)) P(x)^-1 T_B2_B1
-            dt = max(0.0, t - self.last_t[rid])
-            x = np.asarray(f.x, float)
-            x_t = propagate(x, u, f.w, dt)
-            T_B_C = self.camera.T_B_C
-            T_B2_B1 = T_from_planar(*x_t) @ inv_T(T_from_planar(*x)) @ T_B_C @ T_prev
-            return self._project_faces(rid, inv_T(T_B_C) @ T_B2_B1)
-        if tr.t_prev is None or not tr.t > tr.t_prev:  # one frame seen: where it was
-            return self._project_faces(rid, tr.T) if self.camera is not None and tr.T is not None else dict(tr.corners)
-        k = (t - tr.t) / (tr.t - tr.t_prev)
-        if self.camera is not None and tr.T is not None and tr.T_prev is not None:
-            # no filter: the pose's constant velocity in the camera frame over the last two frames (the
-            # rotation's axis-angle and the origin's displacement scaled by k)
-            T = np.eye(4)
-            T[:3, :3] = exp_so3(k * log_so3(tr.T[:3, :3] @ tr.T_prev[:3, :3].T)) @ tr.T[:3, :3]
-            T[:3, 3] = tr.T[:3, 3] + k * (tr.T[:3, 3] - tr.T_prev[:3, 3])
-            return self._project_faces(rid, T)
-        if tr.corners_prev:  # constant image velocity from the last two frames
-            return {m: c + k * (c - tr.corners_prev[m]) for m, c in tr.corners.items() if m in tr.corners_prev}
-        return {}
-
-    def _roi_boxes(self, preds: dict, W: int, H: int) -> tuple[dict | None, str | None]:
-        """The search box of every tracked robot (by robot id) around its last and predicted faces
-        (``preds``: :meth:`_predicted_corners` by robot id), or (None, reason)."""
-        boxes = {}
-        cfg = self.roi
-        for rid, tr in self._tracks.items():
-            pts = np.concatenate([*tr.corners.values(), *preds[rid].values()])
-            if not np.all(np.isfinite(pts)):
-                return None, f"robot {rid}: its predicted corners are not finite"
-            x0, y0, x1, y1 = self._box_around(pts, W, H)
-            if x1 - x0 < 8 or y1 - y0 < 8:
-                return None, f"robot {rid}: predicted outside the frame"
-            boxes[rid] = (x0, y0, x1, y1)
-        merged = merge_boxes(boxes.values())
-        area = sum((b[2] - b[0]) * (b[3] - b[1]) for b in merged)
-        if area > cfg.max_area * W * H:
-            return None, f"the regions cover {area / (W * H):.0%} of the frame (limit {cfg.max_area:.0%})"
-        return boxes, None
-
-    def _fallback(self, why: str) -> None:
-        self.roi_counts["fallbacks"] += 1
-        key = why.split(": ", 1)[-1] if why.startswith("robot ") else why
-        self.roi_fallbacks[key] = self.roi_fallbacks.get(key, 0) + 1
-
-    def _verify_tracked(self, gray: np.ndarray, preds: dict, W: int, H: int) -> tuple[dict, dict, list, float, float]:
-        """Verification at the prediction (see the module text): ``(verified, decode, small, t_refine,
-        t_verify)``: ``verified`` the robots whose faces all passed, as {robot id: [FaceDetection]};
-        ``decode`` the others, {robot id: why its box must be decoded}; ``small`` the boxes (x0, y0, x1, y1)
-        of the verified robots' faces too small to verify, to decode; the two stages' times (s)."""
-        cfg, fam = self.roi, self.detector.family
-        cells = fam.cells
-        decode, tries, small = {}, [], []
-        for rid, tr in self._tracks.items():
-            p = preds[rid]
-            if any(m not in p for m in tr.corners):
-                decode[rid] = "a face seen in the last frame is predicted turned away"
-                continue
-            Q = np.stack(list(p.values())) if p else np.zeros((0, 4, 2))
-            shortest = np.linalg.norm(Q - Q[:, [1, 2, 3, 0]], axis=2).min(1, initial=np.inf).tolist()
-            inside = np.all((Q >= 1.0) & (Q <= (W - 2.0, H - 2.0)), axis=(1, 2)).tolist()
-            for m, q, short, ins in zip(p, Q, shortest, inside):
-                if not short >= cfg.min_decode_px_per_cell * cells:
-                    continue  # too small for any decoder (or not finite): not looked for
-                if not ins:
-                    decode[rid] = "a face predicted at the frame's edge"
-                    break
-                if short < cfg.min_verify_px_per_cell * cells:
-                    small.append((rid, q))  # decoded in a box of its own
-                    continue
-                tries.append((rid, m, q, m in tr.corners))
-            else:
-                if not any(x[0] == rid for x in tries):
-                    decode[rid] = "no face predicted large enough to verify"
-        tries = [x for x in tries if x[0] not in decode]  # a robot decoded anyway: its faces are not verified
-        t0 = time.perf_counter()
-        Q = np.stack([x[2] for x in tries]) if tries else np.zeros((0, 4, 2))
-        refined = refine_quads(gray, Q, cells=cells)
-        t1 = time.perf_counter()
-        passed, disagree, _ = verify_quads(gray, refined, [x[1] for x in tries], fam.name)
-        faces: dict[int, list] = {}
-        for (rid, m, q, seen), c, ok, bad in zip(tries, refined, passed, disagree):
-            if rid in decode:
-                continue
-            if np.array_equal(c, q):  # refine_quads keeps the input corners where it fails
-                decode[rid] = "the refinement failed on a predicted face"
-                continue
-            if not ok:
-                decode[rid] = ("a face seen in the last frame failed verification" if seen
-                               else "a new face failed verification")
-                continue
-            ref = self.registry.lookup(m)
-            faces.setdefault(rid, []).append(FaceDetection(m, c, 1.0 - int(bad) / cells ** 2, "confidence", int(bad), "verify",
-                                                           ref.robot_id, ref.face_index))
-        verified = {rid: fs for rid, fs in faces.items() if rid not in decode}
-        small_boxes = [self._box_around(q, W, H, cfg.face_margin) for rid, q in small if rid in verified]
-        return verified, decode, small_boxes, t1 - t0, time.perf_counter() - t1
-
-    def _box_around(self, pts: np.ndarray, W: int, H: int, margin: float | None = None) -> tuple[int, int, int, int]:
-        """The box around ``pts`` (N, 2) grown by ``margin`` (default: the config's) of its larger side (at
-        least ``min_margin_px``), clipped to the frame."""
-        lo, hi = pts.min(0), pts.max(0)
-        m = max((self.roi.margin if margin is None else margin) * float((hi - lo).max()), self.roi.min_margin_px)
-        return (max(0, int(lo[0] - m)), max(0, int(lo[1] - m)), min(W, int(hi[0] + m) + 2),
-                min(H, int(hi[1] + m) + 2))
-
-    def detect_roi(self, image: np.ndarray, t: float, u) -> tuple[Detections, list[RobotObservation], dict]:
-        """The ROI search of one frame (see the module text): detections, grouping and how it was searched."""
-        H, W = image.shape[:2]
-        self._frames += 1
-        cfg = self.roi
-        info = {"mode": "full", "scan": False, "boxes": [], "fallback": None, "verified": [], "box_decode": {}}
-        t0 = time.perf_counter()
-        preds = {rid: self._predicted_corners(rid, tr, t, u) for rid, tr in self._tracks.items()}
-        robot_boxes, why = self._roi_boxes(preds, W, H) if self._tracks else (None, None)
-        boxes = None if robot_boxes is None else merge_boxes(robot_boxes.values())
-        t_roi = time.perf_counter() - t0
-        scan = boxes is not None and (self._scan_next or (self._frames - 1) % cfg.scan_every == 0)
-        t0 = time.perf_counter()
-        part = _gray_inside(image, boxes) if boxes is not None and not scan else None
-        gray = part if part is not None else to_gray8(image)
-        t_convert = time.perf_counter() - t0
-        if why:
-            self._fallback(why)
-            info["fallback"] = why
-        t_refine = t_verify = 0.0
-        verified = {}
-        if boxes is not None:
-            info.update(mode="roi", boxes=[list(b) for b in boxes])
-            verified, decode, small = {}, {rid: None for rid in self._tracks}, []
-            if cfg.verify and allowed_disagreements(self.detector.family.name) < 0:
-                # the family's codes are too close to tell apart by a few cells (vision/detect/verify.py)
-                decode = {rid: "the family's codes are too close to verify" for rid in self._tracks}
-                for reason in decode.values():
-                    self.roi_counts["box_decodes"] += 1
-                    self.roi_box_decodes[reason] = self.roi_box_decodes.get(reason, 0) + 1
-            elif cfg.verify:
-                verified, decode, small, t_refine, t_verify = self._verify_tracked(gray, preds, W, H)
-                info.update(verified=sorted(verified), box_decode=dict(decode))
-                for reason in decode.values():
-                    self.roi_counts["box_decodes"] += 1
-                    self.roi_box_decodes[reason] = self.roi_box_decodes.get(reason, 0) + 1
-                self.roi_counts["verified_frames"] += not decode
-                self.roi_counts["face_decodes"] += len(small)
-            mine = [f for fs in verified.values() for f in fs]
-            if small and part is not None:  # a face's box may reach past its robot's
-                t0 = time.perf_counter()
-                _convert_more(gray, image, small)
-                t_convert += time.perf_counter() - t0
-            if decode or small:  # the decoder in the boxes of the robots not verified, and of the small faces
-                det = self.detector.detect(gray, regions=merge_boxes([robot_boxes[rid] for rid in decode] + small))
-                have = {f.marker_id for f in mine}
-                det.faces = [f for f in det.faces if f.marker_id not in have] + mine
-            else:
-                det = Detections(mine, W, H, {"convert": 0.0, "decode": 0.0, "refine": 0.0, "reconcile": 0.0})
-            det.faces.sort(key=lambda f: (f.marker_id, float(f.corners[0, 0])))
-            missing = [rid for rid in decode if not any(f.robot_id == rid for f in det.faces)]
-            if missing:  # the prediction failed: the whole frame, at full resolution, this frame
-                why = f"robot {missing[0]}: not found in its region of interest"
-                self._fallback(why)
-                info.update(mode="full", fallback=why)
-                if part is not None:
-                    t0 = time.perf_counter()
-                    gray = to_gray8(image)
-                    t_convert += time.perf_counter() - t0
-                full = self.detector.detect(gray)
-                full.timings = {k: v + full.timings.get(k, 0.0) for k, v in det.timings.items()}
-                det = full
-            elif scan:
-                # the cheap pass for robots not tracked yet: the whole frame at reduced resolution
-                info["scan"] = True
-                self.roi_counts["scan_frames"] += 1
-                scan = self.detector.detect(gray, scale=cfg.scan_scale)
-                have = {f.marker_id for f in det.faces}
-                det.faces = sorted(det.faces + [f for f in scan.faces if f.marker_id not in have],
-                                   key=lambda f: (f.marker_id, float(f.corners[0, 0])))
-                det.timings = {k: v + scan.timings.get(k, 0.0) for k, v in det.timings.items()}
-            self._scan_next = False
-        else:
-            det = self.detector.detect(gray)
-        self.roi_counts["roi_frames" if info["mode"] == "roi" else "full_frames"] += 1
-        det.timings["convert"] += t_convert
-        det.timings["roi"] = t_roi
-        det.timings["refine"] += t_refine
-        det.timings["verify"] = t_verify
-        t0 = time.perf_counter()
-        groups = self._group_verified(det.faces, verified if info["mode"] == "roi" else {})
-        det.timings["group"] = time.perf_counter() - t0
-        return det, groups, info
-
-    def _group_verified(self, faces: list, verified: dict) -> list[RobotObservation]:
-        """:func:`~fidtrack.vision.detect.grouping.group_faces`, except for a robot whose faces in the frame are all
-        verified ones: its observation is its faces as they are (see the module text)."""
-        pure = {}
-        for rid in verified:
-            mine = [f for f in faces if f.robot_id == rid]
-            spec = self.registry.spec_of(rid)
-            if all(f.backend == "verify" for f in mine) and len(mine) <= math.ceil(spec.sides / 2):
-                pure[rid] = RobotObservation(rid, spec, sorted(mine, key=lambda f: f.face_index))
-        groups = group_faces([f for f in faces if f.robot_id not in pure], self.registry, self.camera)
-        return sorted(groups + list(pure.values()), key=lambda o: o.robot_id)
-
-    def _update_tracks(self, t: float, groups: list[RobotObservation], robots: list[RobotResult]) -> None:
-        """Keep each found robot's face corners and solved pose for the next frame's prediction; a tracked
-        robot not found is dropped from the ROI search (lost), and the next frame gets the reduced-resolution
-        scan."""
-        found = {}
-        for obs in groups:
-            if obs.faces and self._tracked(obs.robot_id):
-                found[obs.robot_id] = {f.marker_id: f.corners for f in obs.faces}
-        poses = {r.robot_id: r.pose.pose.T_cam_obj for r in robots if r.pose is not None}
-        for rid in list(self._tracks):
-            if rid not in found:
-                del self._tracks[rid]
-                self._scan_next = True
-        for rid, corners in found.items():
-            old = self._tracks.get(rid)
-            self._tracks[rid] = _Track(t, corners, old.t if old else None, old.corners if old else None,
-                                       poses.get(rid), old.T if old else None)
-
-    def solve(self, obs: RobotObservation, solver: str | None = None, T_prev=None) -> RobotResult:
-        """Solve one grouped robot; a failure is a result with ``error`` set, never an exception."""
+    def _fit_camera(self, image: np.ndarray) -> bool:
+        """With ``rescale_camera``: the camera rescaled to the frame's size when it differs; True when it was
+        rescaled for this frame."""
+        h, w = image.shape[:2]
+        if not self.rescale_camera or self.camera is None or (w, h) == (self.camera.width, self.camera.height):
+            return False
+        cam0 = self._camera0
         try:
-            rp = solve_robot(obs, self.camera, solver or self.solver, T_prev=T_prev, sigma_px=self.sigma_px)
-        except FidtrackError as e:
-            return RobotResult(obs.robot_id, obs, error=str(e))
-        return RobotResult(obs.robot_id, obs, pose=rp)
+            self.camera = cam0.resized(w, h)
+        except FidtrackError:
+            raise FrameSizeError(f"the frame is {w}x{h} but the calibration is for {cam0.width}x{cam0.height}") \
+                from None
+        if self.tracking is not None:
+            self.tracking.camera = self.camera
+        return True
 
-    def _reset(self, res: RobotResult, kind: str, why: str) -> None:
-        self.filters.pop(res.robot_id, None)
-        self.rejected_in_row.pop(res.robot_id, None)
-        self.counts[kind] += 1
-        res.events.append(f"filter reset: {why}")
+    def _motion_predictions(self, t: float, u) -> dict:
+        """Robot id -> ``T_C_B`` at ``t`` from its filter's motion, for the tracked robots with a filter and a
+        previous pose."""
+        if self.filters is None or self.camera is None:
+            return {}
+        out = {}
+        for rid in self.tracking.tracked:
+            if rid in self.T_prev:
+                T = self.filters.motion_prediction(rid, t, u, self.camera.T_B_C, self.T_prev[rid])
+                if T is not None:
+                    out[rid] = T
+        return out
 
-    def filter_step(self, res: RobotResult, t: float, u) -> None:
-        """Predict the robot's filter to ``t`` with the follower's ``u = (v2, w2)`` and update it; a fault
-        resets this robot's filter only (see the module text)."""
-        rid = res.robot_id
-        f = self.filters.get(rid)
-        ok = res.pose is not None and bool(np.all(np.isfinite(res.R)))  # a NaN R: no measurement
-        if ok:
-            why = measurement_problem(res.z, res.R)
-            if why:  # not a fault of the filter: the measurement is skipped, the filter kept
-                ok = False
-                self.counts["refused_measurements"] += 1
-                res.events.append(f"measurement refused: {why}")
-        if ok:
-            self.last_seen[rid] = t
-        if f is not None and not ok and t - self.last_seen.get(rid, t) > self.max_gap_s:
-            self._reset(res, "reset_lost", f"not measured for {t - self.last_seen[rid]:.3g} s (limit "
-                        f"{self.max_gap_s:g} s): the robot is lost")
-            self.last_t[rid] = t
-            return
-        if f is not None:
-            dt = t - self.last_t[rid]
-            if not 0.0 <= dt <= self.max_gap_s:
-                self._reset(res, "reset_time_gap", f"{dt:.3g} s since the robot's last frame (limit "
-                            f"{self.max_gap_s:g} s)")
-                f = None
-        if f is not None:
-            joseph = f.joseph_fallbacks
-            try:
-                f.predict(u, dt)
-                res.update = f.update(res.z, res.R) if ok else Update.NO_MEASUREMENT
-                if f.joseph_fallbacks > joseph:
-                    self.counts["joseph_fallbacks"] += f.joseph_fallbacks - joseph
-                    res.events.append("update redone in Joseph form (P - K S K^T lost positive definiteness)")
-            except FilterError as e:
-                self._reset(res, "reset_filter_failed", f"the filter failed ({e}); it restarts from the "
-                            "next measurement")
-                res.update = None
-                self.last_t[rid] = t
-                return
-            if res.update is Update.GATED or res.update is Update.RELOCKED:
-                self.counts["gated"] += res.update is Update.GATED
-                self.counts["relocked"] += res.update is Update.RELOCKED
-                n = self.rejected_in_row[rid] = self.rejected_in_row.get(rid, 0) + 1
-                if n >= self.reset_after_rejections:
-                    self._reset(res, "reset_rejections", f"{n} measurements in a row rejected by the gate")
-                    f = None
-            elif res.update is Update.ACCEPTED:
-                self.rejected_in_row[rid] = 0
-        if f is None:
-            if not ok:
-                self.last_t[rid] = t
-                return
-            self.filters[rid] = make_filter(self.filter_name, res.z, self.filter_cfg)
-            self.rejected_in_row[rid] = 0
-            res.started = True
-        self.last_t[rid] = t
+    def counts(self) -> dict:
+        """The run's counters so far (:func:`fidtrack.vision.results.zero_counts`)."""
+        out = zero_counts()
+        out["failed_solves"] = self.failed_solves
+        out["roi"] = None if self.tracking is None else self.tracking.summary()
+        if self.filters is not None:
+            out.update(self.filters.counts)
+        return out
 
-    # ---- one frame --------------------------------------------------------
     def process(self, image: np.ndarray, t: float = 0.0, u=(0.0, 0.0)) -> FrameResult:
         """Run every stage on one frame taken at ``t`` (s); ``u``: the follower's (v2, w2) since the last one."""
+        rescaled = self._fit_camera(image)
         roi = None
-        if self.roi is None:
+        if self.tracking is None:
             det, groups = self.detect(image)
         else:
-            det, groups, roi = self.detect_roi(image, t, u)
+            det, groups, roi = self.tracking.detect(image, t, self._motion_predictions(t, u))
         timings = dict(det.timings)
         robots = []
         t0 = time.perf_counter()
@@ -660,20 +154,24 @@ class Pipeline:
             if self.camera is None:
                 robots.append(RobotResult(obs.robot_id, obs))
                 continue
-            res = self.solve(obs, T_prev=self.T_prev.get(obs.robot_id) if self.warm_start else None)
-            self.counts["failed_solves"] += res.error is not None
+            res = RobotResult.of(obs, self.camera, self.solver, sigma_px=self.sigma_px,
+                                 T_prev=self.T_prev.get(obs.robot_id) if self.warm_start else None)
+            self.failed_solves += res.error is not None
             if res.pose is not None and self.warm_start:
                 self.T_prev[obs.robot_id] = res.pose.pose.T_cam_obj
             robots.append(res)
         timings["pose"] = time.perf_counter() - t0
-        if self.filter_name is not None:
+        if self.filters is not None:
             t0 = time.perf_counter()
             seen = {r.robot_id for r in robots}
-            robots += [RobotResult(rid, None) for rid in sorted(set(self.filters) - seen)]
+            robots += [RobotResult(rid, None) for rid in self.filters.robots if rid not in seen]
             robots.sort(key=lambda r: r.robot_id)
             for res in robots:
-                self.filter_step(res, t, u)
+                res.take(self.filters.step(res.robot_id, t, res.z, res.R, u))
             timings["filter"] = time.perf_counter() - t0
-        if self.roi is not None:
-            self._update_tracks(t, groups, robots)
-        return FrameResult(t, det, robots, timings, roi)
+        if self.tracking is not None:
+            self.tracking.update(t, groups, {r.robot_id: r.pose.pose.T_cam_obj for r in robots if r.pose is not None})
+        return FrameResult(t, det, robots, timings, roi, self.camera, self.counts(), rescaled)
+
+
+__all__ = ["FrameResult", "FrameSizeError", "Pipeline", "RobotResult", "RoiConfig"]

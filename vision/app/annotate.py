@@ -106,9 +106,9 @@ def draw_axes(out: np.ndarray, camera: CameraModel, T_cam_robot, centre_height: 
     return uv
 
 
-def frame_robots(result, filters=None) -> list[dict]:
-    """Robot records for :func:`annotate` from a :class:`fidtrack.vision.pipeline.FrameResult`: each solved robot's
-    ``T_cam_robot`` and planar measurement, and, from its filter (``filters``: robot id -> filter), the
+def frame_robots(result) -> list[dict]:
+    """Robot records for :func:`annotate` from a :class:`fidtrack.vision.results.FrameResult`: each solved
+    robot's ``T_cam_robot`` and planar measurement, and, from its filter's state after the frame, the
     estimated leader velocities ``w = (v1, w1)``."""
     out = []
     for r in result.robots:
@@ -117,9 +117,8 @@ def frame_robots(result, filters=None) -> list[dict]:
         z = r.pose.planar
         rec = {"robot_id": r.robot_id, "T_cam_robot": r.pose.pose.T_cam_obj,
                "planar": {"e12": float(z[0]), "alpha12": float(z[1]), "theta12": float(z[2])}}
-        f = (filters or {}).get(r.robot_id)
-        if f is not None:
-            w = np.asarray(f.w, float)
+        if r.filter is not None:
+            w = r.filter.w
             rec["velocity"] = {"v1": float(w[0]), "w1": float(w[1])}
         out.append(rec)
     return out

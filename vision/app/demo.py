@@ -146,7 +146,7 @@ def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Se
 
     from fidtrack.markers.registry import Registry
     from fidtrack.vision.geometry.transforms import wrap_angle
-    from fidtrack.vision.pipeline import Pipeline
+    from fidtrack.vision.pipeline import Pipeline, RobotResult
 
     truth = {round(float(r["t"]), 6): r for r in csv.DictReader((out / "tracking" / "steps.csv").open())}
     pipe = Pipeline(Registry(spec), cam, warm_start=False)
@@ -176,7 +176,7 @@ def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Se
         z_true = np.array([float(tr["true_e"]), float(tr["true_alpha"]), float(tr["true_theta"])])
         for s in errs:
             t0 = time.perf_counter()
-            res = pipe.solve(obs[0], s, T_prev=T_prev)
+            res = RobotResult.of(obs[0], pipe.camera, s, T_prev=T_prev, sigma_px=pipe.sigma_px)
             if res.pose is None:
                 failed[s] += 1
                 reasons[(s, f"failed: {res.error}")] = reasons.get((s, f"failed: {res.error}"), 0) + 1
@@ -248,7 +248,7 @@ def _scenes(out: Path, renderer, cam, spec, seed: int, progress: bool):
     from fidtrack.render.effects import CAMERA_LIKE
     from fidtrack.vision.app.render_run import render_to_dir
     from fidtrack.vision.geometry.transforms import wrap_angle
-    from fidtrack.vision.pipeline import Pipeline
+    from fidtrack.vision.pipeline import Pipeline, RobotResult
 
     sets = {"envelope": 12, "random": 6}
     for name, n in sets.items():
@@ -282,7 +282,7 @@ def _scenes(out: Path, renderer, cam, spec, seed: int, progress: bool):
             for rb in rec["robots"]:
                 g = groups.get(rb["robot_id"])
                 if g is not None and g.faces:
-                    res = pipe.solve(g)
+                    res = RobotResult.of(g, pipe.camera, pipe.solver, sigma_px=pipe.sigma_px)
                     if res.pose is None:
                         failed += 1
                         continue

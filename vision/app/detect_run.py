@@ -25,7 +25,7 @@ from fidtrack.vision.app.jsonl import JsonlWriter, load_done
 from fidtrack.vision.app.sources import BagSource, SourceEnded
 from fidtrack.vision.camera.imageio import IMAGE_EXTENSIONS, load_image
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.pipeline import Pipeline
+from fidtrack.vision.pipeline import Pipeline, RobotResult
 
 
 @dataclass
@@ -137,7 +137,7 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
                 for rd, g in zip(robots, groups):
                     if not g.faces:
                         continue
-                    res = pipe.solve(g)
+                    res = RobotResult.of(g, pipe.camera, pipe.solver, sigma_px=pipe.sigma_px)
                     if res.pose is None:
                         rd["pose_error"] = res.error
                     else:

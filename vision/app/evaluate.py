@@ -26,7 +26,7 @@ from fidtrack.vision.app.reports.evaluation import write_eval
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.corner_noise import face_covariance
 from fidtrack.vision.geometry.transforms import wrap_angle
-from fidtrack.vision.pipeline import Pipeline
+from fidtrack.vision.pipeline import Pipeline, RobotResult
 from fidtrack.vision.pose.crlb import crlb, pose_error
 from fidtrack.vision.pose.measurement import planar_measurement
 
@@ -112,13 +112,13 @@ _WARM: set = set()
 
 
 def _timed_solve(pipe: Pipeline, o, s: str):
-    """``pipe.solve(o, s)`` and its time (s); a solver's first call in a process is run once untimed before
+    """``RobotResult.of(o, ...)`` with solver ``s`` and its time (s); a solver's first call in a process is run once untimed before
     (the WLS kernel's numba compile and first-call caches are no solve time)."""
     if s not in _WARM:
-        pipe.solve(o, s)
+        RobotResult.of(o, pipe.camera, s, sigma_px=pipe.sigma_px)
         _WARM.add(s)
     t0 = time.perf_counter()
-    res = pipe.solve(o, s)
+    res = RobotResult.of(o, pipe.camera, s, sigma_px=pipe.sigma_px)
     return res, time.perf_counter() - t0
 
 

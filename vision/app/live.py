@@ -19,12 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fidtrack.vision.errors import FidtrackError, UsageError
+from fidtrack.vision.errors import UsageError
 from fidtrack.vision.app.sources import SourceEnded
-
-
-class FrameSizeError(UsageError):
-    """A frame's size differs from the calibration's."""
+from fidtrack.vision.results import FrameSizeError
 
 
 def load_odometry(path) -> tuple[np.ndarray, np.ndarray]:
@@ -55,19 +52,6 @@ def _u_at(odo, t: float) -> tuple[float, float]:
     ts, us = odo
     i = int(np.searchsorted(ts, t + 1e-9, side="right")) - 1
     return (0.0, 0.0) if i < 0 else (float(us[i, 0]), float(us[i, 1]))
-
-
-#: the per-stage timings of a ``live`` line (ms), from the pipeline's finer ones (s)
-STAGES = {"detect": ("convert", "roi", "decode", "verify", "reconcile"), "refine": ("refine",), "group": ("group",),
-          "pose": ("pose",), "filter": ("filter",)}
-
-
-def stage_timings_ms(timings: dict, t_read: float) -> dict:
-    """``{"image_decode", "detect", "refine", "group", "pose", "filter"}`` in ms (a stage not run: 0)."""
-    out = {"image_decode": 1000 * t_read}
-    for name, keys in STAGES.items():
-        out[name] = 1000 * sum(timings.get(k, 0.0) for k in keys)
-    return {k: round(v, 4) for k, v in out.items()}
 
 
 NO_ODOMETRY_WARNING = ("live: warning: no --odometry: the follower's own motion (v2, w2) is taken as zero, so the "
@@ -102,15 +86,17 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
 
     from fidtrack.markers.registry import Registry
     from fidtrack.vision.app.annotate import annotate, frame_robots
+    from fidtrack.vision.camera.model import mount_text
     from fidtrack.vision.pipeline import Pipeline
+    from fidtrack.vision.results import unreadable_record, zero_counts
 
     say = (lambda msg: print(msg, file=log, flush=True)) if log is not None else (lambda msg: None)
-    from fidtrack.vision.app.commands.common import mount_text
-
     say("live: " + mount_text(camera))
     if odometry is None:
         say(NO_ODOMETRY_WARNING)
-    pipe = Pipeline(Registry(spec), camera, "lowe", filter_name=filter_name, max_gap_s=max_gap_s, roi=roi)
+    registry = Registry(spec)
+    pipe = Pipeline(registry, camera, "lowe", filter_name=filter_name, max_gap_s=max_gap_s, roi=roi,
+                    rescale_camera=True)
     fh = open(out, "w", buffering=1) if out else None  # line-buffered: every frame reaches the disk
     tw = None
     if tum is not None:
@@ -119,7 +105,8 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
         tw = TumWriter(tum)
     writer = None
     n = seen = unreadable = 0
-    rescaled = False
+    warned_rescale = False
+    counts = zero_counts(roi=bool(roi))
     t_start = time.perf_counter()
     try:
         while (max_frames is None or n < max_frames) and not (stop is not None and stop()):
@@ -133,52 +120,30 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
             if fr.image is None:
                 unreadable += 1
                 if fh:
-                    fh.write(json.dumps({"frame": fr.index, "t": fr.t, "name": fr.name, "ok": False,
-                                         "error": fr.error, "timings_ms": {"image_decode": 1000 * t_read}}) + "\n")
+                    fh.write(json.dumps(unreadable_record(fr.index, fr.t, fr.name, fr.error, t_read)) + "\n")
                 continue
-            h, w = fr.image.shape[:2]
-            if (w, h) != (pipe.camera.width, pipe.camera.height):
-                try:
-                    pipe.camera = camera.resized(w, h)
-                except FidtrackError:
-                    raise FrameSizeError(f"frame {fr.index} ({fr.name}) is {w}x{h} but the calibration is for "
-                                         f"{camera.width}x{camera.height}") from None
-                if not rescaled:
-                    rescaled = True
-                    say(f"live: warning: frame {fr.index} is {w}x{h}, the calibration {camera.width}x{camera.height}: "
-                        "the same camera at another resolution is assumed (K rescaled); calibrate at this size "
-                        "if it is not")
-            res = pipe.process(fr.image, fr.t, _u_at(odometry, fr.t))
-            rec = {"frame": fr.index, "t": fr.t, "name": fr.name, "ok": True,
-                   "timings_ms": stage_timings_ms(res.timings, t_read), "robots": []}
-            if res.roi is not None:
-                rec["roi"] = {k: res.roi[k] for k in ("mode", "scan", "fallback", "verified")}
-                rec["roi"]["box_decode"] = {str(k): v for k, v in res.roi["box_decode"].items()}
-            for r in res.robots:
-                f = pipe.filters.get(r.robot_id)
-                R = r.R
-                rec["robots"].append({
-                    "robot_id": r.robot_id, "faces": r.pose.faces if r.pose else [],
-                    **({"pose_error": r.error} if r.error else {}),
-                    **({"events": r.events} if r.events else {}),
-                    "measurement": None if r.pose is None else {
-                        "z": r.z.tolist(), "R": R.tolist() if np.all(np.isfinite(R)) else None,
-                        "accepted": bool(r.started or r.update)},
-                    "filter": None if f is None else {
-                        "update": "started" if r.started else r.update.value if r.update is not None else None,
-                        "x": np.asarray(f.x).tolist(), "P": np.asarray(f.P).tolist(),
-                        "w": np.asarray(f.w).tolist(), "Pw": np.asarray(f.Pw).tolist(), "gated": f.gated}})
+            try:
+                res = pipe.process(fr.image, fr.t, _u_at(odometry, fr.t))
+            except FrameSizeError as e:
+                raise FrameSizeError(f"frame {fr.index} ({fr.name}): {e}") from None
+            if res.rescaled and not warned_rescale:
+                warned_rescale = True
+                h, w = fr.image.shape[:2]
+                say(f"live: warning: frame {fr.index} is {w}x{h}, the calibration {camera.width}x{camera.height}: "
+                    "the same camera at another resolution is assumed (K rescaled); calibrate at this size "
+                    "if it is not")
+            counts = res.counts
             if fh:
-                fh.write(json.dumps(rec) + "\n")
+                fh.write(json.dumps(res.to_record(fr.index, fr.name, t_read)) + "\n")
             if tw is not None:
                 for r in res.robots:
                     if r.pose is not None:
                         tw.write(f"robot{r.robot_id}_measured", fr.t, r.z)
-                    if r.robot_id in pipe.filters:
-                        tw.write(f"robot{r.robot_id}_{filter_name}", fr.t, pipe.filters[r.robot_id].x)
+                    if r.filter is not None:
+                        tw.write(f"robot{r.robot_id}_{filter_name}", fr.t, r.filter.x)
             if record:
-                img = annotate(fr.image, [d.to_dict() for d in res.detections.faces], pipe.camera,
-                               robots=frame_robots(res, pipe.filters), structure=pipe.registry)
+                img = annotate(fr.image, [d.to_dict() for d in res.detections.faces], res.camera,
+                               robots=frame_robots(res), structure=registry)
                 if writer is None:
                     fourcc = cv2.VideoWriter_fourcc(*("MJPG" if str(record).lower().endswith(".avi") else "mp4v"))
                     writer = cv2.VideoWriter(str(record), fourcc, record_fps, (img.shape[1], img.shape[0]))
@@ -195,11 +160,9 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
             writer.release()
         source.close()
     dt = time.perf_counter() - t_start
-    resets = {k[len("reset_"):]: v for k, v in pipe.counts.items() if k.startswith("reset_")}
-    roi_summary = None if pipe.roi is None else {**pipe.roi_counts, "fallback_reasons": dict(pipe.roi_fallbacks),
-                                                 "box_decode_reasons": dict(pipe.roi_box_decodes)}
+    resets = {k[len("reset_"):]: v for k, v in counts.items() if k.startswith("reset_")}
     return {"frames": n, "frames_with_robot": seen, "unreadable_frames": unreadable, "fps": n / dt if dt > 0 else 0.0,
-            "failed_solves": pipe.counts["failed_solves"], "gated": pipe.counts["gated"],
-            "relocked": pipe.counts["relocked"], "refused_measurements": pipe.counts["refused_measurements"],
-            "joseph_fallbacks": pipe.counts["joseph_fallbacks"], "resets": resets,
-            "retries": getattr(source, "retries", 0), "stopped": bool(stop is not None and stop()), "roi": roi_summary}
+            "failed_solves": counts["failed_solves"], "gated": counts["gated"],
+            "relocked": counts["relocked"], "refused_measurements": counts["refused_measurements"],
+            "joseph_fallbacks": counts["joseph_fallbacks"], "resets": resets,
+            "retries": getattr(source, "retries", 0), "stopped": bool(stop is not None and stop()), "roi": counts["roi"]}

@@ -41,6 +41,7 @@ class RenderedMeasurements:
         self.ms: list[float] = []  # per frame: detection + refinement + grouping + pose (ms)
         self.frames = self.found = 0
         self.failures: dict[str, int] = {}
+        self.roi_counts = None  # the last frame's ROI counters (None: every frame whole)
         self.save_dir = None if save_dir is None else Path(save_dir)
         if self.save_dir is not None:
             self.save_dir.mkdir(parents=True, exist_ok=True)
@@ -54,6 +55,7 @@ class RenderedMeasurements:
             cv2.imwrite(str(self.save_dir / f"{t:015.9f}.png"), img)
         fr = self.pipeline.process(img, t)
         self.ms.append(1000 * sum(fr.timings.values()))
+        self.roi_counts = fr.counts["roi"]
         res = fr.robot(self.robot_id)
         if res is None or res.pose is None:
             why = "leader not found" if res is None else res.error
@@ -65,12 +67,12 @@ class RenderedMeasurements:
     def report(self) -> str:
         """``found N of M frames`` and why the others gave no measurement."""
         why = "; ".join(f"{n} {k}" for k, n in sorted(self.failures.items()))
-        p = self.pipeline
-        roi = ("" if p.roi is None else
-               f"; regions of interest: {p.roi_counts['roi_frames']} frames in ROIs, {p.roi_counts['full_frames']} "
-               f"whole, {p.roi_counts['verified_frames']} verified, {p.roi_counts['box_decodes']} box decodes"
-               + "".join(f" ({n} x {k})" for k, n in sorted(p.roi_box_decodes.items()))
-               + f", {p.roi_counts['fallbacks']} fall-backs"
-               + "".join(f", {n} x {k}" for k, n in sorted(p.roi_fallbacks.items())))
+        c = self.roi_counts
+        roi = ("" if c is None else
+               f"; regions of interest: {c['roi_frames']} frames in ROIs, {c['full_frames']} "
+               f"whole, {c['verified_frames']} verified, {c['box_decodes']} box decodes"
+               + "".join(f" ({n} x {k})" for k, n in sorted(c['box_decode_reasons'].items()))
+               + f", {c['fallbacks']} fall-backs"
+               + "".join(f", {n} x {k}" for k, n in sorted(c['fallback_reasons'].items())))
         return (f"leader found in {self.found} of {self.frames} frames" + (f" (no measurement: {why})" if why else "")
                 + roi)

@@ -30,16 +30,3 @@ def load_structure_arg(path):
     from fidtrack.markers.structure import load_structure
 
     return load_structure(path)
-
-
-def mount_text(camera) -> str:
-    """The camera mount in words, and whether it is the default one (no ``T_B_C`` in the calibration)."""
-    import numpy as np
-
-    from fidtrack.vision.camera.model import default_mount
-
-    x, y, z = camera.T_B_C[:3, 3]
-    default = np.allclose(camera.T_B_C, default_mount())
-    return (f"camera mount T_B_C: {x:.3f} m forward, {y:.3f} m left, {z:.3f} m up"
-            + (" (the default mount: the calibration gives no T_B_C, so e12 and alpha12 hold only for a camera "
-               "mounted there; add T_B_C to the calibration file, docs/calibration.md)" if default else ""))

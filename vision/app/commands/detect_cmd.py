@@ -32,7 +32,8 @@ def run(args) -> int:
 
     from fidtrack.vision.errors import UsageError
     from fidtrack.markers.registry import Registry
-    from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg, mount_text
+    from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg
+    from fidtrack.vision.camera.model import mount_text
     from fidtrack.vision.app.detect_run import DetectOptions, detect_paths
 
     if args.jobs < 1:

@@ -115,7 +115,8 @@ class RelativeFilter:
 
     Subclasses implement ``_init``, ``_predict``, ``_update`` (True when taken, False when gated),
     ``_inflate_w`` and ``_inflate_x`` (add a diagonal to the leader-velocity / the relative-state
-    covariance). Counters: ``updates`` (taken), ``gated``, ``relocks``.
+    covariance). Counters: ``updates`` (taken), ``gated``, ``relocks``, and ``unaccepted_in_row``: the
+    measurements in a row not accepted outright (gated, or taken only by a re-lock) since the last one that was.
     """
 
     name = "filter"
@@ -127,6 +128,7 @@ class RelativeFilter:
         self.gated = 0
         self.updates = 0
         self.relocks = 0
+        self.unaccepted_in_row = 0
         self._rejected_in_row = 0
         self._gate = chi2_gate(self.cfg.gate_p)
         self._init(np.asarray(x0, float))
@@ -197,4 +199,5 @@ class RelativeFilter:
         else:
             self.gated += 1
             self._rejected_in_row += 1
+        self.unaccepted_in_row = 0 if outcome is Update.ACCEPTED else self.unaccepted_in_row + 1
         return outcome

@@ -1,5 +1,6 @@
-"""Tracking regions of interest: the same faces as the whole-frame search, counted fall-backs, the switch
-and the per-stage timings of ``fidtrack live``."""
+"""The tracking-region search (:class:`fidtrack.vision.detect.tracking.TrackingDetector`), alone and through
+the pipeline: the same faces as the whole-frame search, counted fall-backs, the switch and the per-stage
+timings of ``fidtrack live``."""
 
 from __future__ import annotations
 
@@ -40,6 +41,61 @@ def sequence(renderer, spec):
     return cam, out
 
 
+def _leader_poses(spec):
+    """The ``standard`` run's first two frames as (leader, follower) planar poses and the true ``T_C_B``."""
+    from fidtrack.vision.geometry.transforms import inv_T, planar_T
+
+    cam = CameraModel.default()
+    sc = load_scenario("standard")
+    dt = 1.0 / sc.camera_rate
+    leader, follower = sc.start_poses()
+    out = [(leader, follower)]
+    v1, w1 = sc.leader_vw(dt)
+    leader, follower, _ = formation_step(sc, leader, follower, relative_state(leader, follower), (v1, w1), v1, w1,
+                                         dt)
+    out.append((leader, follower))
+    return [(lf, inv_T(cam.T_B_C) @ inv_T(planar_T(*lf[1])) @ planar_T(*lf[0])) for lf in out], dt
+
+
+def test_the_tracking_detector_verifies_faces_where_the_caller_predicts_them(renderer, spec):
+    """TrackingDetector alone: the first frame is searched whole; given the true pose of the next frame as
+    the prediction, every face it shows is verified at the prediction (no decoder run for it), with the ids
+    and, within VERIFY_TOL, the corners of a whole-frame detection; given a prediction 0.3 m off, the robot
+    is still found (its box decoded, or the whole frame searched), and the reason is counted."""
+    from fidtrack.vision.detect.detector import Detector
+    from fidtrack.vision.detect.tracking import TrackingDetector
+
+    cam = CameraModel.default()
+    renderer.set_camera(cam)
+    reg = Registry(spec)
+    ((p0, T0), (p1, T1)), _ = _leader_poses(spec)
+    T_off = T1.copy()
+    T_off[0, 3] += 0.3  # 0.3 m to the right of where the robot is
+    imgs = [render_leader(renderer, spec, 0, *p, CAMERA_LIKE, np.random.default_rng([1, k]))
+            for k, p in enumerate((p0, p1))]
+    full = {f.marker_id: f.corners for f in Detector(registry=reg).detect(imgs[1]).faces}
+    for T_pred, verified in ((T1, True), (T_off, False)):
+        tracker = TrackingDetector(Detector(registry=reg), reg, cam)
+        det, groups, info = tracker.detect(imgs[0], 0.0)
+        assert info["mode"] == "full" and [g.robot_id for g in groups if g.faces] == [0]
+        tracker.update(0.0, groups, {0: T0})
+        assert tracker.tracked == [0]
+        det, groups, info = tracker.detect(imgs[1], 1 / 30, {0: T_pred})
+        got = {f.marker_id: f.corners for f in det.faces}
+        assert set(got) == set(full), (info, sorted(got), sorted(full))
+        assert {"convert", "roi", "decode", "refine", "verify", "reconcile", "group"} <= set(det.timings)
+        if verified:
+            assert info["mode"] == "roi" and info["verified"] == [0] and not info["box_decode"]
+            assert all(f.backend == "verify" for f in det.faces)
+            assert max(float(np.abs(got[m] - full[m]).max()) for m in full) < VERIFY_TOL
+            assert tracker.counts["verified_frames"] == 1 and tracker.counts["box_decodes"] == 0
+        else:
+            assert not info["verified"] and (info["box_decode"] or info["fallback"]), info
+            assert tracker.counts["box_decodes"] + tracker.counts["fallbacks"] >= 1
+            assert sum(tracker.box_decode_reasons.values()) == tracker.counts["box_decodes"]
+            assert sum(tracker.fallback_reasons.values()) == tracker.counts["fallbacks"]
+
+
 def _faces(pipe, frames):
     got = []
     for t, img, u in frames:
@@ -62,7 +118,7 @@ def test_roi_finds_the_same_faces_as_the_whole_frame(sequence, spec, filter_name
     assert sum(len(a) for a in full) >= 2 * len(frames)  # the leader's faces are seen
     diff = max(np.abs(a[m] - b[m]).max() for a, b in zip(full, roi) for m in a)
     assert diff <= 0.03, diff
-    c = pipe.roi_counts
+    c = pipe.tracking.counts
     assert c["roi_frames"] == len(frames) - 1 and c["full_frames"] == 1 and c["fallbacks"] == 0
     assert c["scan_frames"] == (len(frames) - 1) // 15  # frames 15, 30, ... (frame 0 is searched whole)
     assert c["verified_frames"] == 0 and c["box_decodes"] == 0
@@ -91,7 +147,7 @@ def test_verified_faces_are_the_whole_frames_faces(sequence, spec, filter_name):
     assert len(verified) >= 0.8 * sum(len(a) for a in full[1:])  # most faces are verified (measured 0.89)
     assert max(verified) <= VERIFY_TOL, max(verified)
     assert np.median(verified) <= 2e-3  # measured 8e-4 px
-    c = pipe.roi_counts
+    c = pipe.tracking.counts
     assert c["verified_frames"] == len(frames) - 1 and c["box_decodes"] == 0 and c["fallbacks"] == 0
     assert c["roi_frames"] == len(frames) - 1 and c["scan_frames"] == (len(frames) - 1) // 15
 
@@ -181,8 +237,8 @@ def test_a_face_of_another_id_is_refused_and_its_box_decoded(sequence, spec):
     res = pipe.process(painted, t, u)
     assert res.roi["mode"] == "roi" and res.roi["verified"] == [] and res.roi["fallback"] is None
     assert res.roi["box_decode"] == {0: "a face seen in the last frame failed verification"}
-    assert pipe.roi_counts["box_decodes"] == 1
-    assert pipe.roi_box_decodes == {"a face seen in the last frame failed verification": 1}
+    assert pipe.tracking.counts["box_decodes"] == 1
+    assert pipe.tracking.box_decode_reasons == {"a face seen in the last frame failed verification": 1}
     ids = {f.marker_id: f for f in res.detections.faces}
     assert 1 not in ids and 100 in ids and ids[100].unknown
     assert set(ids) - {100} == {f.marker_id for f in truth.detections.faces} - {1}
@@ -205,12 +261,12 @@ def test_a_jump_falls_back_to_the_whole_frame_and_is_counted(sequence, spec, ver
     assert res.roi["mode"] == "full" and "not found in its region of interest" in res.roi["fallback"]
     assert sorted(f.marker_id for f in res.detections.faces) == sorted(f.marker_id for f in ref.detections.faces)
     assert len(ref.detections.faces) >= 2
-    assert pipe.roi_counts["fallbacks"] == 1
-    assert pipe.roi_fallbacks == {"not found in its region of interest": 1}
+    assert pipe.tracking.counts["fallbacks"] == 1
+    assert pipe.tracking.fallback_reasons == {"not found in its region of interest": 1}
     if verify:  # the faces predicted where the leader was: the refinement finds no edge there
         assert res.roi["box_decode"] == {0: "the refinement failed on a predicted face"}
-        assert pipe.roi_counts["box_decodes"] == 1
-        assert pipe.roi_box_decodes == {"the refinement failed on a predicted face": 1}
+        assert pipe.tracking.counts["box_decodes"] == 1
+        assert pipe.tracking.box_decode_reasons == {"the refinement failed on a predicted face": 1}
     nxt = pipe.process(np.roll(frames[6][1], 250, axis=1), frames[6][0])  # tracked again, from the new place
     assert nxt.roi["mode"] == "roi" and nxt.roi["fallback"] is None
 
@@ -221,7 +277,7 @@ def test_regions_too_large_fall_back_with_their_reason(sequence, spec):
     for t, img, u in frames[:3]:
         res = pipe.process(img, t, u)
     assert res.roi["mode"] == "full" and "of the frame (limit 1%)" in res.roi["fallback"]
-    assert pipe.roi_counts["fallbacks"] == 2 and len(res.detections.faces) >= 2
+    assert pipe.tracking.counts["fallbacks"] == 2 and len(res.detections.faces) >= 2
 
 
 def test_a_robot_that_leaves_is_dropped_and_the_frame_searched_whole(sequence, spec):
@@ -234,7 +290,7 @@ def test_a_robot_that_leaves_is_dropped_and_the_frame_searched_whole(sequence, s
     r2 = pipe.process(blank, frames[4][0])  # nothing tracked: the whole frame, not a fall-back
     assert r1.roi["fallback"] and r2.roi == {"mode": "full", "scan": False, "boxes": [], "fallback": None,
                                              "verified": [], "box_decode": {}}
-    assert pipe.roi_counts["fallbacks"] == 1 and not r2.detections.faces
+    assert pipe.tracking.counts["fallbacks"] == 1 and not r2.detections.faces
 
 
 def test_bad_roi_settings_are_refused():
