@@ -25,7 +25,7 @@ from fidtrack.vision.app.jsonl import JsonlWriter, load_done
 from fidtrack.vision.app.sources import BagSource, SourceEnded
 from fidtrack.vision.camera.imageio import IMAGE_EXTENSIONS, load_image
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.pipeline import Pipeline, RobotResult
+from fidtrack.vision.pipeline import Pipeline
 
 
 @dataclass
@@ -120,28 +120,27 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
         cam = opts.camera
         if cam is not None and (cam.width, cam.height) != (w, h):
             raise UsageError(f"image is {w}x{h} but the calibration is {cam.width}x{cam.height}")
-        pipe = Pipeline(opts.registry, cam, opts.solver, opts.corner_sigma_px, warm_start=False,
-                        detector=detector) if opts.registry is not None else None
-        if pipe is None:
-            det, groups = detector.detect(img), []
+        if opts.registry is None:
+            det, results = detector.detect(img), []
+            timings = det.timings
         else:
-            det, groups = pipe.detect(img)
+            fr = Pipeline(opts.registry, cam, opts.solver, opts.corner_sigma_px, warm_start=False,
+                          detector=detector).process(img)
+            det, results, timings = fr.detections, fr.robots, fr.timings
         markers = [f.to_dict() for f in det.faces]
-        robots = []
-        if pipe is not None:
-            flagged = {(f.marker_id, tuple(np.round(f.corners[0], 3))) for g in groups for f, _ in g.flagged}
-            for m, f in zip(markers, det.faces):
+        flagged = {(f.marker_id, tuple(np.round(f.corners[0], 3))) for r in results for f, _ in r.observation.flagged}
+        for m, f in zip(markers, det.faces):
+            if opts.registry is not None:
                 m["flagged"] = (f.marker_id, tuple(np.round(f.corners[0], 3))) in flagged
-            robots = [g.to_dict() for g in groups]
-            if cam is not None:
-                for rd, g in zip(robots, groups):
-                    if not g.faces:
-                        continue
-                    res = RobotResult.of(g, pipe.camera, pipe.solver, sigma_px=pipe.sigma_px)
-                    if res.pose is None:
-                        rd["pose_error"] = res.error
-                    else:
-                        rd.update(res.pose.to_dict())
+        robots = []
+        for r in results:
+            rd = r.observation.to_dict()
+            if cam is not None and r.observation.faces:  # a robot whose faces were all flagged is not solved
+                if r.pose is None:
+                    rd["pose_error"] = r.error
+                else:
+                    rd.update(r.pose.to_dict())
+            robots.append(rd)
         if cam is not None and opts.marker_size:
             from fidtrack.vision.pose.marker import marker_pose
 
@@ -158,7 +157,7 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
                     m["T_cam_marker_alt"] = np.round(cands[1].T_cam_obj, 9).tolist()
                     m["reprojection_rms_px_alt"] = round(cands[1].rms_px, 4)
         rec.update(ok=True, family=detector.family.name, backend=detector.backend_name, markers=markers,
-                   robots=robots, timings_ms={k: round(v * 1000, 3) for k, v in det.timings.items()})
+                   robots=robots, timings_ms={k: round(v * 1000, 3) for k, v in timings.items()})
         if opts.annotate_dir is not None:
             import cv2
 
