@@ -234,7 +234,7 @@ class HybridBackend:
     #: tracking run at 640x480 and 1280x960) and every real tag (Duckietown photos, dt-rotation); the three
     #: find in addition a few faces seen too obliquely to count as visible (1 of 402 on the envelope, 11 of
     #: 1864 on the 640x480 run). Windows 3 and 23 lose the 70 degree dt-rotation tag; 5 and 19 move the ROI
-    #: search's corners from the whole frame's by more (tests/test_roi.py); 3 alone loses envelope faces and
+    #: search's corners from the whole frame's by more (tests/test_tracking.py); 3 alone loses envelope faces and
     #: real tags, 13 alone a real tag and small ones. ``bench/bench_roi.py`` prints the markers found with two
     #: and with three.
     OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 13,

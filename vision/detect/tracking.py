@@ -60,7 +60,7 @@ reason; ``info["verified"]``: the robots verified); ``counts["verified_frames"]`
 frames in which every tracked robot was verified, ``counts["face_decodes"]`` the faces decoded in
 their own box. With ``verify=False`` every tracked robot's box is decoded at full resolution and the
 corners refined on the full image, so a face found in a box has the corners the whole-frame search gives
-it (``tests/test_roi.py``: the same ids, corners within 0.005 px; verified faces: the same ids, corners
+it (``tests/test_tracking.py``: the same ids, corners within 0.005 px; verified faces: the same ids, corners
 within 0.2 px, median 1e-4 px).
 
 Every ``scan_every`` frames, and on the frame after a tracked robot was lost, the whole frame is also

@@ -28,7 +28,7 @@ placed quad (or this one turned by 90 degrees) disagrees in at least ``d`` cells
 :func:`allowed_disagreements` cells may disagree, ``min(MAX_DISAGREE, d - 4)``: a wrong code is then taken
 only if at least 4 of its cells are misread towards the expected code. A family with ``d < 4`` is not
 verified at all (every quad refused: its robots' boxes are decoded). A quad shifted by half a cell reads the
-border half on the white quiet zone and the code cells mixed with their neighbours. ``tests/test_roi.py`` checks it on rendered frames, every face of 2 px a
+border half on the white quiet zone and the code cells mixed with their neighbours. ``tests/test_tracking.py`` checks it on rendered frames, every face of 2 px a
 cell or more against the whole-frame decoder's ids: measured 0 disagreeing cells under the face's own id,
 >= 11 under each of the 586 other ids, >= 16 turned, >= 11 shifted by half a cell along either side.
 """

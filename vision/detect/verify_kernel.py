@@ -3,7 +3,7 @@
 :func:`fidtrack.vision.detect.verify.verify_quads` is the documented entry point; the numpy functions there
 (:func:`~fidtrack.vision.detect.verify.square_to_quads`, :func:`~fidtrack.vision.detect.verify.read_cells`,
 :func:`~fidtrack.vision.detect.verify.verify_cells`) are the reference this is tested against
-(``tests/test_roi.py``). The sampling is the refinement's exact bilinear interpolation.
+(``tests/test_tracking.py``). The sampling is the refinement's exact bilinear interpolation.
 """
 
 from __future__ import annotations
