@@ -30,7 +30,7 @@ def run(folder: Path = DATA) -> dict:
     import cv2
     import pupil_apriltags
 
-    from fidtrack.vision.camera.calib_io import load_camera
+    from fidtrack.vision.camera.files import load_camera
     from fidtrack.vision.detect.backends import APRILTAG_TO_FIDTRACK
     from fidtrack.vision.detect.detector import Detector
     from fidtrack.vision.pose.marker import marker_pose

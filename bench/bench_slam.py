@@ -97,7 +97,7 @@ def synthetic(length, seed, fusion, refine):
 
 def intel(folder, fusion, refine, backend, graph_options=None):
     from fidtrack.vision.app.slam_run import run_log
-    from fidtrack.vision.slam.logs import read_carmen
+    from fidtrack.vision.io.carmen import read_carmen
     from fidtrack.vision.slam.slam import SlamParams
 
     L = read_carmen(folder / "intel.log")
@@ -115,7 +115,8 @@ def intel_odometry_stats(folder):
     synthetic odometry model and the prediction noise of docs/slam.md)."""
     from fidtrack.vision.slam import se2
     from fidtrack.vision.slam.lines import extract_lines
-    from fidtrack.vision.slam.logs import read_carmen, read_tum
+    from fidtrack.vision.io.carmen import read_carmen
+    from fidtrack.vision.io.tum import read_tum
 
     L = read_carmen(folder / "intel.log")
     ref = read_tum(folder / "intel-corrected.tum")[:, 1:]

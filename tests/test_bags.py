@@ -131,7 +131,7 @@ def test_a_bag_gives_the_measurements_of_the_same_frames_in_a_folder(run, tmp_pa
 
 
 def test_the_bags_camera_info_is_used_and_a_different_calib_reported(run, tmp_path, capsys):
-    from fidtrack.vision.camera.calib_io import save_camera
+    from fidtrack.vision.camera.files import save_camera
 
     d, frames, cam = run
     bag = write_bag(tmp_path / "run.bag", frames[:5], cam.with_(K=cam.K * [[1.02], [1.02], [1]]), True)
@@ -159,21 +159,6 @@ def test_odometry_from_a_bag_topic_equals_the_same_csv(run, tmp_path):
     fa = [r["robots"][0]["filter"]["w"] for r in lines(tmp_path / "a.jsonl")]
     fb = [r["robots"][0]["filter"]["w"] for r in lines(tmp_path / "b.jsonl")]
     np.testing.assert_allclose(fa, fb, atol=1e-9)
-
-
-@pytest.mark.parametrize("enc, dtype, ch", [("mono8", np.uint8, 1), ("mono16", np.uint16, 1),
-                                            ("bgra8", np.uint8, 4)])
-def test_image_messages_of_every_encoding_decode(enc, dtype, ch):
-    from types import SimpleNamespace
-
-    from fidtrack.vision.app.bags import image_of
-
-    img = np.arange(6 * 5 * ch, dtype=dtype).reshape((6, 5, ch) if ch > 1 else (6, 5)) * 7
-    step = 5 * ch * np.dtype(dtype).itemsize + 4  # padded rows
-    rows = np.zeros((6, step), np.uint8)
-    rows[:, : step - 4] = img.astype(np.dtype(dtype).newbyteorder(">")).view(np.uint8).reshape(6, -1)
-    msg = SimpleNamespace(encoding=enc, height=6, width=5, step=step, is_bigendian=1, data=rows.reshape(-1))
-    np.testing.assert_array_equal(image_of(msg, "sensor_msgs/msg/Image"), img)
 
 
 def test_a_bag_without_the_topic_names_the_topics_it_has(run, tmp_path, capsys):

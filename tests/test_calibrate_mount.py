@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fidtrack.vision.app.cli import main
-from fidtrack.vision.camera.calib_io import load_camera, save_camera_info, save_opencv_yaml, write_mount
+from fidtrack.vision.camera.files import load_camera, save_camera_info, save_opencv_yaml, write_mount
 from fidtrack.vision.camera.calibration import BoardSpec, board_on_floor
 from fidtrack.vision.camera.model import CameraModel, default_mount
 

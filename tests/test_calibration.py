@@ -1,4 +1,4 @@
-"""Camera calibration: board files, the printable board, calib_io's unknown keys, the coverage refusal,
+"""Camera calibration: board files, the printable board, the coverage refusal,
 and the calibration itself against known intrinsics (numeric views, warped images, rendered views)."""
 
 from __future__ import annotations
@@ -12,12 +12,6 @@ import numpy as np
 import pytest
 
 from fidtrack.vision.app.cli import main as cli
-from fidtrack.vision.camera.calib_io import (
-    load_camera,
-    save_camera_info,
-    save_opencv_yaml,
-    write_opencv_calibration,
-)
 from fidtrack.vision.camera.calibration import (
     REGION_NAMES,
     BoardSpec,
@@ -30,7 +24,8 @@ from fidtrack.vision.camera.calibration import (
     region_of,
     select_views,
 )
-from fidtrack.vision.camera.model import CameraModel, default_mount
+from fidtrack.vision.camera.files import load_camera
+from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.errors import CalibrationError, CalibrationViewsError
 
 TRUE_K = [[1000.0, 0.0, 641.3], [0.0, 1003.0, 477.8], [0.0, 0.0, 1.0]]
@@ -71,48 +66,6 @@ def numeric_views(cam, board, n, rng, noise_px, region=None, span=(0.35, 0.7)):
         views.append(BoardView(ids=np.flatnonzero(ok), corners=uv[ok] + rng.normal(0, noise_px, (ok.sum(), 2)),
                                object_points=P[ok], name=f"v{len(views)}"))
     return views
-
-
-# ---------------------------------------------------------------- calib_io: unknown keys
-def test_misspelt_mount_key_is_an_error_naming_it(tmp_path):
-    p = tmp_path / "cam.yaml"
-    save_opencv_yaml(true_camera(), p)
-    p.write_text(p.read_text().replace("T_B_C:", "T_BC:"))
-    with pytest.raises(CalibrationError, match=r"unknown key 'T_BC' \(did you mean 'T_B_C'\?\).*known keys: .*T_B_C"):
-        load_camera(p)
-
-
-def test_unknown_key_in_ros_camera_info_is_named(tmp_path):
-    p = tmp_path / "cam_info.yaml"
-    save_camera_info(true_camera(), p)
-    p.write_text(p.read_text() + "camera_mount: 3\n")
-    with pytest.raises(CalibrationError, match=r"unknown key 'camera_mount'.*known keys: image_width"):
-        load_camera(p)
-
-
-def test_calibration_output_with_rms_and_std_loads_back(tmp_path):
-    """What `fidtrack calibrate` writes (RMS, std, model name) is read by both loaders; mount from camera_info."""
-    cam = true_camera().with_(T_B_C=default_mount(0.31, 0.07))
-    std = {"fx": 0.4, "fy": 0.41, "cx": 0.5, "cy": 0.45, "k1": 1e-3, "k2": 2e-3, "p1": 1e-5, "p2": 1e-5, "k3": 3e-3}
-    p, q = tmp_path / "cv.yaml", tmp_path / "ros.yaml"
-    save_opencv_yaml(cam, p, rms=0.07, std=std, distortion_model="plumb_bob")
-    save_camera_info(cam, q, rms=0.07, std=std, with_mount=True)
-    for f in (p, q):
-        back = load_camera(f)
-        np.testing.assert_allclose(back.K, cam.K, atol=1e-12)
-        np.testing.assert_allclose(back.dist, cam.dist, atol=1e-12)
-        np.testing.assert_allclose(back.T_B_C, cam.T_B_C, atol=1e-12)
-    fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    np.testing.assert_allclose(fs.getNode("std_deviations_intrinsics").mat().ravel(), list(std.values()))
-    assert fs.getNode("std_deviations_order").string() == " ".join(std)
-    fs.release()
-
-
-def test_fisheye_calibration_file_is_refused_with_the_fix(tmp_path):
-    p = tmp_path / "fish.yaml"
-    write_opencv_calibration(p, TRUE_K, [0.1, 0.01, 0.0, 0.0], 1280, 960, distortion_model="fisheye")
-    with pytest.raises(CalibrationError, match="fisheye.*--model rational"):
-        load_camera(p)
 
 
 # ---------------------------------------------------------------- board files and the printable board

@@ -21,7 +21,7 @@ def _imports_gl(code: str) -> list[str]:
 
 
 def test_import_vision_never_imports_gl():
-    assert _imports_gl("import vision, fidtrack.vision.app.cli, fidtrack.vision.camera.model, fidtrack.vision.camera.calib_io, fidtrack.vision.detect.refine, markers") == []
+    assert _imports_gl("import vision, fidtrack.vision.app.cli, fidtrack.vision.camera.model, fidtrack.vision.camera.files, fidtrack.vision.io.calibration, fidtrack.vision.detect.refine, markers") == []
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["render", "--help"], ["markers", "--help"], ["detect", "--help"]])

@@ -196,7 +196,7 @@ def test_calib_and_marker_size_add_marker_poses(frames, tmp_path, spec):
 
 
 def test_calibration_size_mismatch_is_a_per_image_error(frames, tmp_path):
-    from fidtrack.vision.camera.calib_io import save_camera
+    from fidtrack.vision.camera.files import save_camera
     from fidtrack.vision.camera.model import CameraModel
 
     big = tmp_path / "big.yaml"

@@ -55,7 +55,7 @@ def test_real_photo_commands_as_written(tmp_path):
     assert line["ok"] and int(marker_id) == line["markers"][0]["marker_id"] and float(tz) > 0
     ref = json.loads((REAL / "reference_apriltag3.jsonl").read_text().splitlines()[0])
     assert ref["image"] == "test_image.png"
-    from fidtrack.vision.camera.calib_io import load_camera
+    from fidtrack.vision.camera.files import load_camera
 
     cam = load_camera(REAL / "camera_sample.yaml")
     for m in line["markers"]:

@@ -57,7 +57,7 @@ def _png_header(w, h):
 @SETTINGS
 @given(st.binary(max_size=2048))
 def test_random_bytes_decode_or_raise_image_error(data):
-    from fidtrack.vision.camera.imageio import ImageError, decode_image
+    from fidtrack.vision.io.images import ImageError, decode_image
 
     try:
         img = decode_image(data)
@@ -72,7 +72,7 @@ def test_random_bytes_decode_or_raise_image_error(data):
 def test_truncated_files_raise_image_error(ext, frac, w, h):
     import cv2
 
-    from fidtrack.vision.camera.imageio import ImageError, decode_image
+    from fidtrack.vision.io.images import ImageError, decode_image
 
     data = cv2.imencode(ext, np.random.default_rng(w * h).integers(0, 255, (h, w), dtype=np.uint8))[1].tobytes()
     cut = data[:int(len(data) * frac)]
@@ -85,7 +85,7 @@ def test_truncated_files_raise_image_error(ext, frac, w, h):
 
 @pytest.mark.parametrize("w,h", [(0, 0), (1, 1), (60000, 60000), (1, 2**31 - 1), (100000, 1)])
 def test_extreme_dimensions(w, h):
-    from fidtrack.vision.camera.imageio import ImageError, decode_image
+    from fidtrack.vision.io.images import ImageError, decode_image
 
     data = _png_bytes(w, h) if w * h <= 1 and w > 0 else _png_header(w, h)
     try:

@@ -1,4 +1,4 @@
-"""Line-feature laser SLAM (vision/slam): readers, SE(2) metrics, line extraction and its covariance,
+"""Line-feature laser SLAM (vision/slam): SE(2) metrics, line extraction and its covariance,
 line transforms, the two-line pose (seed eq. 16), merging (eq. 15), the loop on a synthetic office with
 truth, the CLI, and the Intel Research Lab log (skipped when ../shared is absent)."""
 
@@ -13,10 +13,10 @@ import pytest
 from scipy.stats import chi2
 
 from fidtrack.vision.geometry.transforms import planar_T, wrap_angle
+from fidtrack.vision.io.carmen import read_carmen
 from fidtrack.vision.slam import se2
 from fidtrack.vision.slam.linemap import info_merge, to_global, to_local
 from fidtrack.vision.slam.lines import LineParams, extract_lines, fit_line
-from fidtrack.vision.slam.logs import LogError, read_carmen
 from fidtrack.vision.slam.metrics import ate_rmse, relation_errors
 from fidtrack.vision.slam.slam import LineSlam, SlamParams, pose_two_lines, pose_two_lines_cov
 
@@ -26,89 +26,11 @@ needs_intel = pytest.mark.skipif(not (INTEL / "intel.log").is_file(),
                                  reason="the Intel log lives in ../shared/data/real/intel-lab (not in this checkout)")
 
 
-# -- readers -----------------------------------------------------------------------------------------------
+# -- CARMEN lines for the synthetic logs (the reader's own tests: test_io_carmen.py) ---------------------
 def _flaser(ranges, odom=(1.0, 2.0, 0.5), t=100.0):
     r = " ".join(f"{v:g}" for v in ranges)
     o = " ".join(f"{v:g}" for v in odom)
     return f"FLASER {len(ranges)} {r} {o} {o} {t:.6f} host {t:.6f}\n"
-
-
-def test_carmen_flaser_angles_no_return_and_malformed_lines(tmp_path):
-    p = tmp_path / "a.log"
-    p.write_text("# comment\nPARAM robot_width 0.5\n" + _flaser([1.0, 2.0, 80.0, 81.5, 3.0])
-                 + "FLASER 5 1 2 3\n" + "FLASER 5 1 2 x 4 5 0 0 0 0 0 0 1.0 h 1.0\n" + _flaser([4.0] * 5, t=101.0)
-                 + "ODOM 1 2 0.5 0.1 0.0 0 102.0 host 102.0\n")
-    L = read_carmen(p)
-    assert len(L) == 2 and L.counts["FLASER"] == 2 and L.counts["ODOM"] == 1 and L.counts["ignored"] == 1
-    assert [n for n, _ in L.skipped] == [4, 5] and L.counts["skipped"] == 2
-    s = L.scans[0]
-    np.testing.assert_allclose(s.angles, np.radians([-90, -45, 0, 45, 90]), atol=1e-12)
-    assert np.isnan(s.ranges[2]) and np.isnan(s.ranges[3]) and s.ranges[4] == 3.0
-    np.testing.assert_allclose(s.odom, [1.0, 2.0, 0.5])
-    assert s.time == 100.0 and s.line_no == 3
-
-
-def test_carmen_robotlaser1(tmp_path):
-    # type start fov res maxrange acc remission n r.. n_rem laser(x y th) robot(x y th) tv rv fsd ssd turn t h lt
-    line = ("ROBOTLASER1 0 -1.5708 3.14159 0.0174 20.0 0.01 0 3 1.0 25.0 2.0 0 "
-            "1.1 2.0 0.0 1.0 2.0 0.0 0 0 0 0 0 55.5 host 55.5\n")
-    p = tmp_path / "b.log"
-    p.write_text(line)
-    s = read_carmen(p).scans[0]
-    np.testing.assert_allclose(s.angles, [-1.5708, -1.5708 + 3.14159 / 2, -1.5708 + 3.14159])
-    assert np.isnan(s.ranges[1]) and s.time == 55.5
-    np.testing.assert_allclose(s.laser_offset, [0.1, 0.0, 0.0], atol=1e-12)
-
-
-@pytest.mark.parametrize("text, want", [("", "empty log"), ("ODOM 1 2 3 0 0 0 1.0 h 1.0\n", "no laser line"),
-                                        ("FLASER 3 1 2\n", "no laser line")])
-def test_empty_or_laserless_logs_are_errors_naming_what_was_expected(tmp_path, text, want):
-    p = tmp_path / "c.log"
-    p.write_text(text)
-    with pytest.raises(LogError, match=want) as e:
-        read_carmen(p)
-    assert "FLASER" in str(e.value) and e.value.exit_code == 2
-
-
-def test_rosbag_laserscan_and_odometry(tmp_path):
-    """A ROS 2 bag written with rosbags: ranges (inf -> no return), bearings from angle_min and
-    angle_increment, stamps, and the odometry pose at each scan (interpolated; here at the same stamps)."""
-    pytest.importorskip("rosbags", reason="ROS bags need the optional 'rosbags' package (pip install fidtrack[ros])")
-    from rosbags.rosbag2 import Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    from fidtrack.vision.slam.logs import read_log
-
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    T = ts.types
-    LS, OD = T["sensor_msgs/msg/LaserScan"], T["nav_msgs/msg/Odometry"]
-    H, Tm = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
-    g = {k: T[f"geometry_msgs/msg/{k}"] for k in ("PoseWithCovariance", "Pose", "Point", "Quaternion",
-                                                  "TwistWithCovariance", "Twist", "Vector3")}
-    bag = tmp_path / "bag"
-    odom = [(0.0, 0.0, 0.0), (1.0, 0.5, 0.5), (2.0, 1.0, 3.0)]
-    with Writer(bag, version=8) as w:
-        cs = w.add_connection("/scan", LS.__msgtype__, typestore=ts)
-        co = w.add_connection("/odom", OD.__msgtype__, typestore=ts)
-        for k, o in enumerate(odom):
-            st = Tm(sec=10 + k, nanosec=500_000_000)
-            m = LS(header=H(stamp=st, frame_id="laser"), angle_min=-1.0, angle_max=0.5, angle_increment=0.5,
-                   time_increment=0.0, scan_time=0.0, range_min=0.05, range_max=30.0,
-                   ranges=np.array([1.0, 2.0, np.inf, 40.0], np.float32), intensities=np.zeros(0, np.float32))
-            w.write(cs, (10 + k) * 10**9, ts.serialize_cdr(m, LS.__msgtype__))
-            q = g["Quaternion"](x=0.0, y=0.0, z=math.sin(o[2] / 2), w=math.cos(o[2] / 2))
-            v0 = g["Vector3"](x=0.0, y=0.0, z=0.0)
-            od = OD(header=H(stamp=st, frame_id="odom"), child_frame_id="base",
-                    pose=g["PoseWithCovariance"](pose=g["Pose"](position=g["Point"](x=o[0], y=o[1], z=0.0),
-                                                                orientation=q), covariance=np.zeros(36)),
-                    twist=g["TwistWithCovariance"](twist=g["Twist"](linear=v0, angular=v0), covariance=np.zeros(36)))
-            w.write(co, (10 + k) * 10**9, ts.serialize_cdr(od, OD.__msgtype__))
-    L = read_log(bag)
-    assert len(L) == 3 and L.counts["Odometry"] == 3
-    s = L.scans[2]
-    np.testing.assert_allclose(s.angles, [-1.0, -0.5, 0.0, 0.5])
-    assert s.ranges[0] == 1.0 and np.isnan(s.ranges[2]) and np.isnan(s.ranges[3]) and s.time == 12.5
-    np.testing.assert_allclose(s.odom, odom[2], atol=1e-9)
 
 
 # -- SE(2) and metrics -------------------------------------------------------------------------------------
@@ -345,7 +267,7 @@ def test_cli_on_a_short_synthetic_log_with_a_truncated_line(tmp_path, capsys):
     text.insert(5, text[5][: len(text[5]) // 2] + "\n")   # a truncated line at line 6
     log.write_text("".join(text))
     ref = tmp_path / "ref.tum"
-    from fidtrack.vision.app.slam_run import write_tum
+    from fidtrack.vision.io.tum import write_tum
 
     write_tum(ref, run.times + 1000.0, run.truth)
     out = tmp_path / "out"
@@ -376,7 +298,8 @@ def test_intel_metrics_reproduce_the_readme_baselines():
     """Raw odometry on the Intel log: ATE 24.0 m and relation error 3.3 m / 17 deg, as the data's README
     states (an independent computation of the same metrics; the README counts 92 relations with a looser
     time match, this exact match finds 90)."""
-    from fidtrack.vision.slam.logs import read_relations, read_tum
+    from fidtrack.vision.io.relations import read_relations
+    from fidtrack.vision.io.tum import read_tum
 
     L = read_carmen(INTEL / "intel.log")
     ref = read_tum(INTEL / "intel-corrected.tum")
@@ -407,7 +330,8 @@ def intel_ekf():
 @needs_intel
 def test_intel_ekf_regression_and_speed(intel_ekf):
     """What the method reaches on the Intel log (EKF fusion): far better than odometry, at >= 50 scans/s."""
-    from fidtrack.vision.slam.logs import read_relations, read_tum
+    from fidtrack.vision.io.relations import read_relations
+    from fidtrack.vision.io.tum import read_tum
 
     L, s, res, rate = intel_ekf
     est = np.array([r.pose for r in res])
@@ -465,7 +389,7 @@ def intel_graph():
 def test_intel_relation_targets_with_the_graph_back_end(intel_graph):
     """Acceptance: relation error <= 0.10 m and <= 1.5 deg (EKF, no refinement, graph back-end); the
     back-end's loop closures are what get there (the front-end alone: 0.226 m)."""
-    from fidtrack.vision.slam.logs import read_relations
+    from fidtrack.vision.io.relations import read_relations
 
     L, front, x, info = intel_graph
     t = np.array([s.time for s in L.scans])
@@ -483,7 +407,7 @@ def test_intel_ate_target(intel_graph):
     """Acceptance: ATE <= 0.5 m against the corrected reference (EKF, no refinement, graph back-end). What gets
     there: the sequential ICP edges replace the front-end's wrong steps (a wrong line match turns a scan by
     10-30 deg while the odometry is right); without them (``sequential=False``) the ATE was 0.561 m."""
-    from fidtrack.vision.slam.logs import read_tum
+    from fidtrack.vision.io.tum import read_tum
 
     L, front, x, info = intel_graph
     ref = read_tum(INTEL / "intel-corrected.tum")[:, 1:]

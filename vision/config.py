@@ -1,7 +1,7 @@
 """Reading fidtrack's YAML files: one mapping per file, unknown keys refused by name.
 
 Sweep configs (:mod:`fidtrack.vision.app.sweep`), scenario files (:mod:`fidtrack.vision.track.scenarios`), ROS camera_info
-calibrations (:mod:`fidtrack.vision.camera.calib_io`) and board files (:mod:`fidtrack.vision.camera.calibration`) are all a
+calibrations (:mod:`fidtrack.vision.io.calibration`) and board files (:mod:`fidtrack.vision.camera.calibration`) are all a
 YAML mapping of known keys. :func:`read_mapping` reads one and :func:`check_keys` refuses a key it does
 not know, with the nearest known key as a hint; each failure is one line of the caller's own error class
 (so that the command maps it to its exit code). Like :mod:`fidtrack.vision.errors`, every part of the package may

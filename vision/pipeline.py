@@ -106,7 +106,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fidtrack.vision.camera.imageio import to_gray8
+from fidtrack.vision.io.images import to_gray8
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.backends import merge_boxes
 from fidtrack.vision.detect.detector import Detections, Detector, FaceDetection

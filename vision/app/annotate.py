@@ -128,7 +128,7 @@ def frame_robots(result, filters=None) -> list[dict]:
 def _bgr(image: np.ndarray) -> np.ndarray:
     import cv2
 
-    from fidtrack.vision.camera.imageio import to_gray8
+    from fidtrack.vision.io.images import to_gray8
 
     img = image
     if img.dtype != np.uint8 or img.ndim == 2 or img.shape[2] == 1:

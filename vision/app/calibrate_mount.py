@@ -26,9 +26,9 @@ def mount_from_photo(image, calib, board, x: float, y: float, yaw: float, height
     CalibrationError
         The board is not found in the photo (or too few corners), the photo is not the calibration's size.
     """
-    from fidtrack.vision.camera.calib_io import load_camera, write_mount
+    from fidtrack.vision.camera.files import load_camera, write_mount
     from fidtrack.vision.camera.calibration import board_on_floor, detect_board, load_board, solve_mount
-    from fidtrack.vision.camera.imageio import ImageError, load_image, to_gray8
+    from fidtrack.vision.io.images import ImageError, load_image, to_gray8
     from fidtrack.vision.errors import CalibrationError, UsageError
 
     cam = load_camera(calib)

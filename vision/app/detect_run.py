@@ -21,9 +21,9 @@ import numpy as np
 
 from fidtrack.vision.errors import FidtrackError, UsageError
 from fidtrack.markers.registry import Registry
-from fidtrack.vision.app.jsonl import JsonlWriter, load_done
+from fidtrack.vision.io.jsonl import JsonlWriter, load_done
 from fidtrack.vision.app.sources import BagSource, SourceEnded
-from fidtrack.vision.camera.imageio import IMAGE_EXTENSIONS, load_image
+from fidtrack.vision.io.images import IMAGE_EXTENSIONS, load_image
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.pipeline import Pipeline
 
@@ -37,12 +37,12 @@ class Discovered:
 
 def discover(paths, recursive: bool = False) -> Discovered:
     """Image files under ``paths``: files given are taken as they are; folders are scanned for image
-    extensions (:data:`fidtrack.vision.camera.imageio.IMAGE_EXTENSIONS`), other files skipped and counted.
+    extensions (:data:`fidtrack.vision.io.images.IMAGE_EXTENSIONS`), other files skipped and counted.
 
     Raises :class:`UsageError` (exit 2) for a path that does not exist, and when no image is found at all,
     saying ``--recursive`` where the images are in subfolders.
     """
-    from fidtrack.vision.app.bags import is_bag
+    from fidtrack.vision.io.bags import is_bag
 
     files, bags, skipped, nested = [], [], 0, 0
     for p in map(Path, paths):

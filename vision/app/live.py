@@ -114,7 +114,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     fh = open(out, "w", buffering=1) if out else None  # line-buffered: every frame reaches the disk
     tw = None
     if tum is not None:
-        from fidtrack.vision.app.reports.tum import TumWriter
+        from fidtrack.vision.io.tum import TumWriter
 
         tw = TumWriter(tum)
     writer = None

@@ -21,7 +21,7 @@ from fidtrack.markers.structure import StructureSpec
 from fidtrack.render.calibration import calibration_world
 from fidtrack.render.effects import Effects, apply_effects
 from fidtrack.render.scenarios import DEFAULT_COUNT, scenario_world
-from fidtrack.vision.app.jsonl import load_done
+from fidtrack.vision.io.jsonl import load_done
 from fidtrack.vision.camera.model import CameraModel
 
 

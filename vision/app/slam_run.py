@@ -10,18 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from fidtrack.vision.io.laser import read_log
+from fidtrack.vision.io.relations import read_relations
+from fidtrack.vision.io.scans import LaserLog, LogError
+from fidtrack.vision.io.tum import read_tum, write_tum
 from fidtrack.vision.slam import se2
-from fidtrack.vision.slam.logs import LaserLog, LogError, read_log, read_relations, read_tum
 from fidtrack.vision.slam.metrics import align_se2, ate_rmse, match_times, relation_errors
 from fidtrack.vision.slam.slam import LineSlam, SlamParams
-
-
-def write_tum(path, times, poses) -> None:
-    """TUM trajectory ``t x y z qx qy qz qw`` (yaw only)."""
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("# timestamp x y z qx qy qz qw\n")
-        for t, (x, y, th) in zip(times, poses):
-            fh.write(f"{t:.6f} {x:.6f} {y:.6f} 0 0 0 {math.sin(th / 2):.9f} {math.cos(th / 2):.9f}\n")
 
 
 def map_records(M) -> list[dict]:
@@ -201,4 +196,4 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["format_summary", "run_log", "score", "write_tum", "se2"]
+__all__ = ["format_summary", "run_log", "score", "se2"]

@@ -16,7 +16,7 @@ back-off, and after ``max_retries`` failures in a row it gives up with a
 * :class:`CaptureSource`: OpenCV ``VideoCapture`` over a video file, a camera
   index or a URL; files are timed by their frame position, live sources by the
   clock.
-* :class:`BagSource`: the image topic of a ROS bag (:mod:`fidtrack.vision.app.bags`), timed by the message stamps.
+* :class:`BagSource`: the image topic of a ROS bag (:mod:`fidtrack.vision.io.bags`), timed by the message stamps.
 * :class:`RenderSource`: the renderer's view of a leader-follower scenario
   (:func:`fidtrack.render.world.render_leader`), timed by the camera rate.
 
@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from fidtrack.vision.errors import FidtrackError
-from fidtrack.vision.app import bags
-from fidtrack.vision.camera.imageio import IMAGE_EXTENSIONS, ImageError, load_image
+from fidtrack.vision.io import bags
+from fidtrack.vision.io.images import IMAGE_EXTENSIONS, ImageError, load_image
 
 
 class SourceError(FidtrackError):
@@ -177,7 +177,7 @@ class RenderSource:
 
 
 class BagSource:
-    """Image frames of one topic of a ROS bag (:mod:`fidtrack.vision.app.bags`), in bag order, timed by their header stamps."""
+    """Image frames of one topic of a ROS bag (:mod:`fidtrack.vision.io.bags`), in bag order, timed by their header stamps."""
 
     def __init__(self, path, topic: str | None = None):
         self.path = Path(path)

@@ -122,7 +122,7 @@ def build_cell(cfg: SweepConfig, values: dict) -> dict:
     from fidtrack.markers.families import get_family
     from fidtrack.markers.structure import load_structure
     from fidtrack.render.effects import Effects
-    from fidtrack.vision.camera.calib_io import load_camera
+    from fidtrack.vision.camera.files import load_camera
     from fidtrack.vision.camera.model import CameraModel
 
     where = ", ".join(f"{a}={values[a]}" for a in AXES)
@@ -216,7 +216,7 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, workers: int = 1, scheduler
     """Run every cell's missing frames (in chunks of ``cfg.chunk``), append them to ``frames.jsonl`` as each
     chunk finishes, then write the tables and plots; returns what was done and where."""
     from fidtrack.vision.app.cluster import Engine, chunked
-    from fidtrack.vision.app.jsonl import JsonlWriter, load_done
+    from fidtrack.vision.io.jsonl import JsonlWriter, load_done
     from fidtrack.vision.app.reports.sweep import write_sweep
 
     out = Path(out_dir)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fidtrack.vision.app.reports.tracking import write_track
+from fidtrack.vision.app.reports.tracking import write_track, write_track_tum
 from fidtrack.vision.track.filters import FilterConfig
 from fidtrack.vision.track.scenarios import Scenario
 from fidtrack.vision.track.simulate import simulate
@@ -24,7 +24,5 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
         if bar:
             bar.close()
     if tum is not None:
-        from fidtrack.vision.app.reports.tum import write_track_tum
-
         write_track_tum(tum, run.rows, run.filters)
     return write_track(out_dir, run, plots)

@@ -26,7 +26,7 @@ import numpy as np
 from fidtrack.vision.errors import SpecError
 from fidtrack.markers.families import MarkerFamily, get_family
 from fidtrack.markers.registry import Registry
-from fidtrack.vision.camera.imageio import to_gray8
+from fidtrack.vision.io.images import to_gray8
 from fidtrack.vision.detect.backends import RawMarker, default_backend, make_backend
 from fidtrack.vision.detect.refine import refine_quads
 

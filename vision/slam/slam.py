@@ -606,7 +606,7 @@ def _offset_lines(L: LineSet, off) -> LineSet:
 
 
 def run_slam(scans, params: SlamParams | None = None, progress=None):
-    """Run the loop over an iterable of :class:`fidtrack.vision.slam.logs.Scan`; returns ``(slam, [StepResult])``.
+    """Run the loop over an iterable of :class:`fidtrack.vision.io.scans.Scan`; returns ``(slam, [StepResult])``.
     ``progress`` is called once per scan (the app passes a progress bar's update)."""
     s = LineSlam(params)
     out = []

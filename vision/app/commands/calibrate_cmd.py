@@ -151,12 +151,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from fidtrack.vision.errors import UsageError
-    from fidtrack.vision.camera.calib_io import (
-        save_camera_info,
-        save_opencv_yaml,
-        write_camera_info,
-        write_opencv_calibration,
-    )
+    from fidtrack.vision.camera.files import save_camera_info, save_opencv_yaml
     from fidtrack.vision.camera.calibration import (
         calibrate,
         check_coverage,
@@ -165,7 +160,8 @@ def run(args) -> int:
         make_detector,
         select_views,
     )
-    from fidtrack.vision.camera.imageio import to_gray8
+    from fidtrack.vision.io.calibration import write_camera_info, write_opencv_calibration
+    from fidtrack.vision.io.images import to_gray8
     from fidtrack.vision.errors import CalibrationViewsError
 
     if args.source is None or args.board is None or args.out is None:

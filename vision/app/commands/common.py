@@ -11,7 +11,7 @@ def load_camera_arg(path, width=None, height=None):
     Resizing scales K with the image (same field of view); a calibration's K is
     only rescaled when asked for, with both sizes proportional.
     """
-    from fidtrack.vision.camera.calib_io import load_camera
+    from fidtrack.vision.camera.files import load_camera
     from fidtrack.vision.camera.model import CameraModel
     from fidtrack.vision.errors import CameraError
 

@@ -69,7 +69,8 @@ def run(args) -> int:
         raise UsageError(f"unknown --filter {args.filter!r}; use dukf, ukf or ekf")
     if args.max_frames is not None and args.max_frames < 1:
         raise UsageError("--max-frames must be >= 1")
-    from fidtrack.vision.app.bags import camera_from_bag, is_bag, odometry_from_bag
+    from fidtrack.vision.camera.files import camera_from_bag
+    from fidtrack.vision.io.bags import is_bag, odometry_from_bag
 
     bag = is_bag(args.source)
     if not bag and (args.info_topic or args.odometry_topic):

@@ -29,7 +29,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from fidtrack.vision.app.slam_run import format_summary, run_log
-    from fidtrack.vision.slam.logs import read_log
+    from fidtrack.vision.io.laser import read_log
     from fidtrack.vision.slam.slam import SlamParams
 
     log = read_log(args.log, args.scan_topic, args.odom_topic, max_range=args.max_range)  # bags ignore max_range

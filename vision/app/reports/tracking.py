@@ -1,4 +1,4 @@
-"""Writing a tracking run: ``steps.csv`` (one row per frame), ``summary.json`` and the plots."""
+"""Writing a tracking run: ``steps.csv`` (one row per frame), ``summary.json``, the plots, and its TUM tracks."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from fidtrack.vision.geometry.transforms import wrap_angle
+from fidtrack.vision.io.tum import TumWriter
 from fidtrack.vision.track.simulate import VARS, TrackRun
 
 
@@ -35,6 +36,23 @@ _AXES = {"e": ("e12 (mm)", 1000.0), "alpha": ("alpha12 (deg)", 180 / math.pi),
 _STYLE = {"dukf": dict(color="C0", ls="-", lw=1.4), "ukf": dict(color="C1", ls="--", lw=2.0),
           "ekf": dict(color="C2", ls=":", lw=2.2)}
 
+
+
+def write_track_tum(folder, rows, filters) -> list[Path]:
+    """``truth.tum``, ``measured.tum`` and ``<filter>.tum`` (:class:`fidtrack.vision.io.tum.TumWriter`) from the
+    rows of a tracking run; returns the files written."""
+    w = TumWriter(folder)
+    try:
+        for r in rows:
+            w.write("truth", r["t"], (r["true_e"], r["true_alpha"], r["true_theta"]))
+            if r["meas_e"] != "":
+                w.write("measured", r["t"], (r["meas_e"], r["meas_alpha"], r["meas_theta"]))
+            for f in filters:
+                if f"{f}_e" in r:
+                    w.write(f, r["t"], (r[f"{f}_e"], r[f"{f}_alpha"], r[f"{f}_theta"]))
+    finally:
+        w.close()
+    return sorted(Path(folder).glob("*.tum"))
 
 def _style(name: str, k: int) -> dict:
     return _STYLE.get(name, dict(color=f"C{3 + k}", ls="-.", lw=1.4))

@@ -1,4 +1,5 @@
-"""Reading images safely: whole images or a clear :class:`ImageError`, never half an image.
+"""Image files: read whole or refused with a clear :class:`ImageError`, never half an image; and
+:func:`to_gray8`, the one conversion of any image array to grey uint8 (the detector's input).
 
 ``cv2.imread`` decodes a truncated JPEG into a partly grey image with only a
 warning, and returns ``None`` for everything else that goes wrong; here every
@@ -39,7 +40,17 @@ def _check_complete(data: bytes, suffix: str) -> None:
 
 
 def decode_image(data: bytes, name: str = "<bytes>") -> np.ndarray:
-    """Decode image bytes (grey, colour, 8- or 16-bit) or raise :class:`ImageError`."""
+    """Decode image bytes (grey, colour, 8- or 16-bit) or raise :class:`ImageError`.
+
+    Parameters
+    ----------
+    data : bytes, the encoded file (PNG, JPEG, BMP, TIFF, PGM/PPM, WebP).
+    name : str, the file's name, for its suffix.
+
+    Returns
+    -------
+    (H, W) or (H, W, C) array, uint8 or uint16 (float32/float64 only when finite); colour in OpenCV's BGR(A).
+    """
     import cv2
 
     if len(data) == 0:
@@ -66,7 +77,12 @@ def decode_image(data: bytes, name: str = "<bytes>") -> np.ndarray:
 
 
 def load_image(path: str | Path) -> np.ndarray:
-    """Read an image file completely, or raise :class:`ImageError` saying why not."""
+    """Read an image file completely, or raise :class:`ImageError` saying why not.
+
+    Returns
+    -------
+    (H, W) or (H, W, C) array, as :func:`decode_image`.
+    """
     path = Path(path)
     try:
         data = path.read_bytes()
@@ -85,7 +101,7 @@ def _as_float32(a: np.ndarray) -> np.ndarray:
 
 
 def to_gray8(img: np.ndarray) -> np.ndarray:
-    """Grey uint8 view of a grey/colour, 8/16-bit or float image.
+    """Grey uint8 view of a grey/colour, 8/16-bit or float image: (H, W) or (H, W, C) -> (H, W) uint8.
 
     16-bit and float images are stretched between their 0.1 and 99.9
     percentiles (a 12-bit camera in a 16-bit container is then not nearly

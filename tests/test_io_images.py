@@ -1,7 +1,9 @@
+"""Image files (vision/io/images.py): complete images or ImageError, and to_gray8."""
+
 import numpy as np
 import pytest
 
-from fidtrack.vision.camera.imageio import ImageError, decode_image, load_image, to_gray8
+from fidtrack.vision.io.images import ImageError, decode_image, load_image, to_gray8
 
 
 @pytest.fixture

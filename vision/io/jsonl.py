@@ -1,4 +1,8 @@
-"""JSON-lines result files that survive being killed: append, flush per line, resume."""
+"""JSON-lines result files that survive being killed: append, flush per line, resume.
+
+One JSON object per line (``detect``, ``render``'s ``truth.jsonl``, ``sweep``'s ``frames.jsonl``); a rerun into
+the same file skips the records already there (:func:`load_done`) and appends (:class:`JsonlWriter`).
+"""
 
 from __future__ import annotations
 

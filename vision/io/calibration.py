@@ -12,22 +12,26 @@ ROS ``camera_info`` (camera_calibration_parsers): ``image_width``,
 ``T_B_C`` is given (as an argument, or as fidtrack's optional
 ``T_B_C: {rows: 4, cols: 4, data: [...]}`` key).
 
-Both loaders refuse a key they do not know (:data:`OPENCV_KEYS`,
+Both readers refuse a key they do not know (:data:`OPENCV_KEYS`,
 :data:`ROS_KEYS`), naming it and the known ones: a misspelt ``T_BC:`` would
 otherwise load with the default mount, silently. Calibrations from
 ``fidtrack calibrate`` also carry ``avg_reprojection_error`` (pixels) and
 ``std_deviations_intrinsics`` (one standard deviation per estimated
 parameter, in the order of ``std_deviations_order``).
+
+The readers return plain :class:`CameraCalibration` records and the writers take arrays;
+:mod:`fidtrack.vision.camera.files` turns them into and from a
+:class:`~fidtrack.vision.camera.model.CameraModel` (``load_camera``, ``save_camera``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from fidtrack.vision.camera.model import CameraModel, default_mount
-from fidtrack.vision.errors import CalibrationError, CameraError
+from fidtrack.vision.errors import CalibrationError
 
 #: keys an OpenCV FileStorage calibration may hold: fidtrack's, and those OpenCV's calibration samples write
 OPENCV_KEYS = ("camera_name", "image_width", "image_height", "camera_matrix", "distortion_coefficients",
@@ -41,6 +45,31 @@ ROS_KEYS = ("image_width", "image_height", "camera_name", "camera_matrix", "dist
             "avg_reprojection_error", "std_deviations_intrinsics", "std_deviations_order")
 #: distortion models fidtrack's camera model represents
 SUPPORTED_MODELS = ("plumb_bob", "rational_polynomial")
+#: what :func:`read_calibration` reads, in words (for error messages)
+FORMATS = ("an OpenCV FileStorage YAML (camera_matrix, distortion_coefficients, image_width, image_height, "
+           "optional T_B_C) or a ROS camera_info YAML (image_width, image_height, camera_matrix, "
+           "distortion_coefficients)")
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """What a calibration file (or a bag's ``camera_info`` message) holds, as plain data.
+
+    Attributes
+    ----------
+    K : (3, 3) float array, the camera matrix (pixels).
+    dist : (n,) float array, OpenCV distortion coefficients (n = 0, 4, 5, 8, 12; unitless).
+    width, height : int, the image size (pixels).
+    T_B_C : (4, 4) float array, camera to follower body (metres), or None when the source holds no mount.
+    name : str, the camera's name (the file's stem when it names none).
+    """
+
+    K: np.ndarray
+    dist: np.ndarray
+    width: int
+    height: int
+    T_B_C: np.ndarray | None
+    name: str
 
 
 def _check_keys(keys, known, path, kind: str) -> None:
@@ -62,14 +91,21 @@ def _is_ros(text: str) -> bool:
     return "camera_matrix" in text and "data:" in text and "opencv-matrix" not in text
 
 
-#: what :func:`load_camera` reads, in words (for error messages)
-FORMATS = ("an OpenCV FileStorage YAML (camera_matrix, distortion_coefficients, image_width, image_height, "
-           "optional T_B_C) or a ROS camera_info YAML (image_width, image_height, camera_matrix, "
-           "distortion_coefficients)")
+def _size(w, h, path) -> tuple[int, int]:
+    try:
+        return int(w), int(h)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise CalibrationError(f"{path}: {e}") from None
 
 
-def load_camera(path: str | Path, T_B_C=None) -> CameraModel:
-    """Read a calibration in either format (detected from the content)."""
+def read_calibration(path: str | Path) -> CameraCalibration:
+    """Read a calibration in either format (detected from the content).
+
+    Raises
+    ------
+    CalibrationError : the file cannot be read, is an image or a binary file, or is not a valid calibration of
+        either format (unknown keys named, unsupported distortion models refused).
+    """
     path = Path(path)
     try:
         data = path.read_bytes()
@@ -80,12 +116,11 @@ def load_camera(path: str | Path, T_B_C=None) -> CameraModel:
         what = "an image" if image else "a binary file"
         raise CalibrationError(f"{path} is {what}, not a calibration: give {FORMATS}")
     text = data.decode("utf-8", errors="replace")
-    loader = load_camera_info if _is_ros(text) else load_opencv_yaml
-    return loader(path, T_B_C=T_B_C)
+    return read_camera_info(path) if _is_ros(text) else read_opencv_yaml(path)
 
 
-def load_opencv_yaml(path: str | Path, T_B_C=None) -> CameraModel:
-    """Read an OpenCV FileStorage YAML calibration."""
+def read_opencv_yaml(path: str | Path) -> CameraCalibration:
+    """Read an OpenCV FileStorage YAML calibration (:data:`OPENCV_KEYS`)."""
     import cv2
 
     path = Path(path)
@@ -119,14 +154,9 @@ def load_opencv_yaml(path: str | Path, T_B_C=None) -> CameraModel:
         name = fs.getNode("camera_name").string() if not fs.getNode("camera_name").empty() else path.stem
     finally:
         fs.release()
-    if T_B_C is not None:
-        mount = T_B_C
-    try:
-        return CameraModel(K=K, width=int(w), height=int(h),
-                           dist=np.zeros(0) if dist is None else dist.reshape(-1),
-                           T_B_C=default_mount() if mount is None else mount, name=name or path.stem)
-    except CameraError as e:
-        raise CalibrationError(f"{path}: {e}") from None
+    width, height = _size(w, h, path)
+    return CameraCalibration(K=K, dist=np.zeros(0) if dist is None else dist.reshape(-1), width=width,
+                             height=height, T_B_C=mount, name=name or path.stem)
 
 
 def _std_order(std: dict | None) -> tuple[list[str], list[float]]:
@@ -136,29 +166,24 @@ def _std_order(std: dict | None) -> tuple[list[str], list[float]]:
     return names, [float(std[k]) for k in names]
 
 
-def save_opencv_yaml(cam: CameraModel, path: str | Path, *, rms: float | None = None, std: dict | None = None,
-                     distortion_model: str | None = None) -> None:
-    """Write ``cam`` as OpenCV FileStorage YAML.
-
-    Parameters
-    ----------
-    rms : float, optional
-        RMS reprojection error of the calibration, pixels (``avg_reprojection_error``).
-    std : dict, optional
-        Parameter name -> standard deviation (``fx fy cx cy`` in pixels, distortion unitless).
-    distortion_model : str, optional
-        Written as ``distortion_model`` (``plumb_bob`` / ``rational_polynomial``); omitted when None.
-    """
-    write_opencv_calibration(path, cam.K, cam.dist if cam.dist.size else np.zeros(5), cam.width, cam.height,
-                             name=cam.name, T_B_C=cam.T_B_C, rms=rms, std=std, distortion_model=distortion_model)
-
-
 def write_opencv_calibration(path, K, dist, width: int, height: int, *, name: str = "camera", T_B_C=None,
                              rms: float | None = None, std: dict | None = None,
                              distortion_model: str | None = None) -> None:
-    """The one OpenCV FileStorage writer: ``K`` (3, 3) px, ``dist`` (n,), size px, optional mount (4, 4),
-    RMS (px), standard deviations and distortion model name (``fisheye`` for equidistant coefficients,
-    which fidtrack itself cannot load back)."""
+    """The one OpenCV FileStorage writer.
+
+    Parameters
+    ----------
+    path : str or Path, the file written.
+    K : (3, 3) array, the camera matrix (pixels).
+    dist : (n,) array, distortion coefficients (unitless).
+    width, height : int, image size (pixels).
+    name : str, written as ``camera_name``.
+    T_B_C : (4, 4) array, optional, the mount (camera to body, metres).
+    rms : float, optional, RMS reprojection error of the calibration, pixels (``avg_reprojection_error``).
+    std : dict, optional, parameter name -> standard deviation (``fx fy cx cy`` in pixels, distortion unitless).
+    distortion_model : str, optional, written as ``distortion_model`` (``plumb_bob`` / ``rational_polynomial``;
+        ``fisheye`` for equidistant coefficients, which fidtrack itself cannot load back); omitted when None.
+    """
     import cv2
 
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
@@ -196,8 +221,8 @@ def _matrix(node, key: str, shape, path) -> np.ndarray:
     return a
 
 
-def load_camera_info(path: str | Path, T_B_C=None) -> CameraModel:
-    """Read a ROS ``camera_info`` YAML calibration."""
+def read_camera_info(path: str | Path) -> CameraCalibration:
+    """Read a ROS ``camera_info`` YAML calibration (:data:`ROS_KEYS`)."""
     from fidtrack.vision.config import read_mapping
 
     path = Path(path)
@@ -213,30 +238,17 @@ def load_camera_info(path: str | Path, T_B_C=None) -> CameraModel:
     model = d.get("distortion_model", "plumb_bob")
     if dist.size:
         _check_model(model, path)
-    if T_B_C is None and d.get("T_B_C") is not None:
-        T_B_C = _matrix(d["T_B_C"], "T_B_C", (4, 4), path)
-    try:
-        return CameraModel(K=K, width=int(d["image_width"]), height=int(d["image_height"]), dist=dist,
-                           T_B_C=default_mount() if T_B_C is None else T_B_C,
-                           name=str(d.get("camera_name") or path.stem))
-    except (CameraError, TypeError, ValueError) as e:
-        raise CalibrationError(f"{path}: {e}") from None
-
-
-def save_camera_info(cam: CameraModel, path: str | Path, *, rms: float | None = None, std: dict | None = None,
-                     with_mount: bool = False) -> None:
-    """Write ``cam`` as ROS camera_info YAML (``rms`` px and ``std`` as in :func:`save_opencv_yaml`;
-    ``with_mount`` adds fidtrack's ``T_B_C``)."""
-    d = cam.dist if cam.dist.size else np.zeros(5)
-    write_camera_info(path, cam.K, d, cam.width, cam.height, name=cam.name,
-                      distortion_model="rational_polynomial" if d.size > 5 else "plumb_bob", rms=rms, std=std,
-                      T_B_C=cam.T_B_C if with_mount else None)
+    mount = _matrix(d["T_B_C"], "T_B_C", (4, 4), path) if d.get("T_B_C") is not None else None
+    width, height = _size(d["image_width"], d["image_height"], path)
+    return CameraCalibration(K=K, dist=dist, width=width, height=height, T_B_C=mount,
+                             name=str(d.get("camera_name") or path.stem))
 
 
 def write_camera_info(path, K, dist, width: int, height: int, *, name: str = "camera",
                       distortion_model: str = "plumb_bob", rms: float | None = None, std: dict | None = None,
                       T_B_C=None) -> None:
-    """The one ROS camera_info writer (``equidistant`` for fisheye coefficients)."""
+    """The one ROS camera_info writer (``equidistant`` for fisheye coefficients); the parameters as in
+    :func:`write_opencv_calibration`."""
     import yaml
 
     K = np.asarray(K, float)
@@ -263,16 +275,6 @@ def write_camera_info(path, K, dist, width: int, height: int, *, name: str = "ca
     Path(path).write_text(yaml.safe_dump(doc, sort_keys=False))
 
 
-def save_camera(cam: CameraModel, path: str | Path, fmt: str = "opencv") -> None:
-    """Write ``cam`` as ``fmt`` = ``"opencv"`` (FileStorage) or ``"ros"`` (camera_info)."""
-    if fmt == "opencv":
-        save_opencv_yaml(cam, path)
-    elif fmt == "ros":
-        save_camera_info(cam, path)
-    else:
-        raise CalibrationError(f"unknown calibration format {fmt!r}; use 'opencv' or 'ros'")
-
-
 def _opencv_matrix_block(key: str, M: np.ndarray) -> str:
     M = np.asarray(M, float)
     data = ", ".join(repr(float(v)) for v in M.reshape(-1))
@@ -280,12 +282,13 @@ def _opencv_matrix_block(key: str, M: np.ndarray) -> str:
             f"   data: [ {data} ]\n")
 
 
-def write_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Path:
+def rewrite_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Path:
     """Set ``T_B_C`` in a calibration file (OpenCV FileStorage or ROS camera_info), every other key kept.
 
     The OpenCV file is edited as text (its ``T_B_C`` block replaced, or appended), so comments and keys
     fidtrack does not read survive; the ROS file is rewritten through YAML. The result is read back and
-    its mount compared with ``T_B_C``.
+    its mount compared with ``T_B_C`` before it replaces anything. Whether ``T_B_C`` is a rigid transform is
+    the camera model's to check (:func:`fidtrack.vision.camera.files.write_mount`).
 
     Parameters
     ----------
@@ -304,7 +307,7 @@ def write_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Path:
 
     path = Path(path)
     out = path if out is None else Path(out)
-    load_camera(path)  # a valid calibration, or its own error
+    read_calibration(path)  # a calibration, or its own error
     T = np.asarray(T_B_C, float)
     text = path.read_text()
     if _is_ros(text):
@@ -321,10 +324,14 @@ def write_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Path:
     tmp = out.with_name(f".{out.stem}.partial{out.suffix}")  # checked before it replaces anything
     tmp.write_text(new)
     try:
-        back = load_camera(tmp).T_B_C
-        if not np.allclose(back, T, atol=1e-9):
+        back = read_calibration(tmp).T_B_C
+        if back is None or back.shape != T.shape or not np.allclose(back, T, atol=1e-9):
             raise CalibrationError(f"{out}: the mount read back differs from the one written; {out} is unchanged")
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)
     return out
+
+
+__all__ = ["FORMATS", "OPENCV_KEYS", "ROS_KEYS", "SUPPORTED_MODELS", "CameraCalibration", "read_calibration",
+           "read_camera_info", "read_opencv_yaml", "rewrite_mount", "write_camera_info", "write_opencv_calibration"]
