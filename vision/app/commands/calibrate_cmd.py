@@ -151,7 +151,6 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from fidtrack.vision.errors import UsageError
-    from fidtrack.vision.camera.files import save_camera_info, save_opencv_yaml
     from fidtrack.vision.camera.calibration import (
         calibrate,
         check_coverage,
@@ -160,6 +159,7 @@ def run(args) -> int:
         make_detector,
         select_views,
     )
+    from fidtrack.vision.camera.files import save_camera_info, save_opencv_yaml
     from fidtrack.vision.io.calibration import write_camera_info, write_opencv_calibration
     from fidtrack.vision.io.images import to_gray8
     from fidtrack.vision.errors import CalibrationViewsError
