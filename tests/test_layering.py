@@ -36,12 +36,11 @@ LIBRARY = {
     "vision.errors": set(),
     "vision.config": set(),
     "vision.io": set(),
-    "vision.bagio": set(),
     "vision": {"vision.camera"},  # the package face (vision/__init__.py)
 }
 #: importable by every part of the package; each imports nothing of fidtrack but what is listed
 LEAVES = {"vision.errors": set(), "vision.config": {"vision.errors"},
-          "vision.io": {"vision.errors", "vision.config"}, "vision.bagio": {"vision.errors"}}
+          "vision.io": {"vision.errors", "vision.config"}}
 #: never imported by the library (vision outside vision.app): the synthetic sensors, plotting, progress bars,
 #: the application
 NOT_IN_LIBRARY = ("render", "matplotlib", "tqdm", "vision.app", "csv")
@@ -293,18 +292,21 @@ def _imports(path: Path) -> set[str]:
     return mods
 
 
-def test_slam_and_the_laser_import_only_their_short_lists():
-    """vision/slam imports numpy/scipy, vision.geometry, vision.estimation2d, vision.errors, the shared bag
-    reader vision.bagio (and itself, relatively); vision/bagio.py imports only rosbags and vision.errors;
-    render/laser.py imports numpy, vision.geometry and markers only."""
-    ok = ("numpy", "scipy", "vision.geometry", "vision.estimation2d", "vision.errors", "vision.bagio")
+def test_slam_io_and_the_laser_import_only_their_short_lists():
+    """vision/slam reads no file: numpy/scipy, vision.geometry, vision.estimation2d, vision.errors and the laser
+    records of vision.io.scans (and itself, relatively); vision/io imports only the standard library, numpy,
+    cv2, yaml, rosbags, vision.errors, vision.config and itself; render/laser.py imports numpy,
+    vision.geometry and markers only."""
+    ok = ("numpy", "scipy", "vision.geometry", "vision.estimation2d", "vision.errors", "vision.io.scans")
     std = {"__future__", "math", "dataclasses", "pathlib", "collections"}
     for f in (ROOT / "vision" / "slam").glob("*.py"):
         bad = {m for m in _imports(f) if m not in std and not m.startswith(ok)}
         assert not bad, f"{f.name} imports {bad}"
-    bad = {m for m in _imports(ROOT / "vision" / "bagio.py") if m not in std and not m.startswith(("rosbags",
-                                                                                                  "vision.errors"))}
-    assert not bad, f"bagio.py imports {bad}"
+    io_ok = ("vision.errors", "vision.config", "vision.io", "numpy", "cv2", "yaml", "rosbags")
+    io_std = std | {"os", "re", "sys", "json", "io", "struct", "zlib", "typing"}
+    for f in (ROOT / "vision" / "io").glob("*.py"):
+        bad = {m for m in _imports(f) if m not in io_std and not m.startswith(io_ok)}
+        assert not bad, f"io/{f.name} imports {bad}"
     bad = {m for m in _imports(ROOT / "render" / "laser.py")
            if m not in std and not m.startswith(("numpy", "vision.geometry", "markers"))}
     assert not bad
