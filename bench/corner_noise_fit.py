@@ -1,4 +1,4 @@
-"""Fit and check the per-face corner-noise model (vision/detect/corner_noise.py) on rendered frames.
+"""Fit and check the per-face corner-noise model (vision/pose/corner_noise.py) on rendered frames.
 
     PYTHONPATH=. python bench/corner_noise_fit.py --count 144 --seed 1 --out /tmp/cn
 
@@ -27,7 +27,7 @@ def collect(out: Path, count: int, seed: int, noise: float = 2.0, blur: float = 
     from fidtrack.render.effects import Effects
     from fidtrack.vision.app.render_run import render_to_dir
     from fidtrack.vision.camera.model import CameraModel
-    from fidtrack.vision.detect.corner_noise import face_geometry, local_errors, predicted_sigma
+    from fidtrack.vision.pose.corner_noise import face_geometry, local_errors, predicted_sigma
     from fidtrack.vision.pipeline import Pipeline
 
     cam, spec = CameraModel.default(), load_structure()
@@ -52,7 +52,7 @@ def collect(out: Path, count: int, seed: int, noise: float = 2.0, blur: float = 
 
 def templates(cos_v, loc) -> np.ndarray:
     """(bins, 8, 8): per view-angle bin (by the corners' cos v), the symmetrised mean outer product of ``loc``."""
-    from fidtrack.vision.detect.corner_noise import symmetrised, template_bin
+    from fidtrack.vision.pose.corner_noise import symmetrised, template_bin
 
     b = np.array([template_bin(c) for c in cos_v])
     out = []
@@ -68,7 +68,7 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default="/tmp/corner_noise")
     a = ap.parse_args()
-    from fidtrack.vision.detect.corner_noise import fit, predicted_sigma
+    from fidtrack.vision.pose.corner_noise import fit, predicted_sigma
 
     R = collect(Path(a.out), a.count, a.seed)
     np.save(Path(a.out) / "faces.npy", R)
@@ -81,7 +81,7 @@ def main():
         if m.any():
             print(f"| {lo}-{hi} | {m.sum()} | {np.sqrt(msq[m].mean()):.3f} | {np.sqrt(np.mean(pred[m]**2)):.3f} |")
     T = templates(cos_v, R[:, 5:13])
-    from fidtrack.vision.detect.corner_noise import template_bin
+    from fidtrack.vision.pose.corner_noise import template_bin
 
     counts = np.bincount([template_bin(c) for c in cos_v], minlength=len(T))
     print(f"\ncorrelation templates (faces per bin: {', '.join(map(str, counts))}):")

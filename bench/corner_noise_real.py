@@ -1,4 +1,4 @@
-"""Check the per-face corner-noise model (vision/detect/corner_noise.py) on the real photos.
+"""Check the per-face corner-noise model (vision/pose/corner_noise.py) on the real photos.
 
     PYTHONPATH=. python bench/corner_noise_real.py
 
@@ -36,7 +36,7 @@ def _match(c, ref):
 def duckietown():
     import cv2
 
-    from fidtrack.vision.detect.corner_noise import face_geometry, predicted_sigma
+    from fidtrack.vision.pose.corner_noise import face_geometry, predicted_sigma
     from fidtrack.vision.detect.detector import Detector
 
     det = Detector(family="tag36h11")

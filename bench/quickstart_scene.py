@@ -16,7 +16,7 @@ def main():
     from fidtrack.markers import load_structure
     from fidtrack.render import Robot, SceneRenderer, World
     from fidtrack.vision import CameraModel
-    from fidtrack.vision.detect.corner_noise import face_sigma
+    from fidtrack.vision.pose.corner_noise import face_sigma
     from fidtrack.vision.detect.detector import Detector
     from fidtrack.vision.detect.grouping import group_faces
     from fidtrack.vision.geometry.transforms import wrap_angle

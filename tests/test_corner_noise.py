@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect import corner_noise
-from fidtrack.vision.detect.corner_noise import face_covariance, symmetrised
+from fidtrack.vision.pose import corner_noise
+from fidtrack.vision.pose.corner_noise import face_covariance, symmetrised
 from fidtrack.vision.detect.detector import FaceDetection
 from fidtrack.vision.detect.grouping import RobotObservation
 from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T, wrap_angle

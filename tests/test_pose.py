@@ -230,7 +230,7 @@ def test_crlb_with_a_corner_covariance(spec):
     """``cov_px = s^2 I`` is the bound of independent corners of sigma s; with each face's correlated 8x8
     covariance the bound matches the spread of Lowe's estimates from corners drawn with that covariance
     (Monte Carlo, 400 trials, Lowe started at SQPnP; measured sd / bound 0.91-1.07 on the six parameters)."""
-    from fidtrack.vision.detect.corner_noise import face_covariance
+    from fidtrack.vision.pose.corner_noise import face_covariance
     from scipy.linalg import block_diag
 
     cam, T, P, x = setup(spec)

@@ -24,7 +24,7 @@ from fidtrack.markers.structure import StructureSpec
 from fidtrack.render.scenarios import DIST_EDGES, HEAD_EDGES
 from fidtrack.vision.app.reports.evaluation import write_eval
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect.corner_noise import face_covariance
+from fidtrack.vision.pose.corner_noise import face_covariance
 from fidtrack.vision.geometry.transforms import wrap_angle
 from fidtrack.vision.pipeline import Pipeline
 from fidtrack.vision.pose.crlb import crlb, pose_error

@@ -5,7 +5,7 @@ pose is ``J^T J / sigma^2`` (J: Jacobian of all projected corners w.r.t. the
 six pose parameters, left rotation perturbation then translation); its
 inverse bounds the covariance of any unbiased estimator. With correlated corner
 noise of covariance ``S`` (px^2, e.g. each face's 8x8 block of
-:func:`fidtrack.vision.detect.corner_noise.face_covariance`) the information is
+:func:`fidtrack.vision.pose.corner_noise.face_covariance`) the information is
 ``J^T S^-1 J``.
 """
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect import corner_noise
-from fidtrack.vision.detect.corner_noise import face_covariance, weigh_faces
+from fidtrack.vision.pose import corner_noise
+from fidtrack.vision.pose.corner_noise import face_covariance, weigh_faces
 from fidtrack.vision.detect.grouping import RobotObservation
 from fidtrack.vision.detect.marker_pose import planar_pose_candidates
 from fidtrack.vision.errors import GeometryError
@@ -124,7 +124,7 @@ def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAU
     obs, face_sig = weigh_faces(obs, sigma_px)
     sig_pts = np.repeat(face_sig, 4)
     # Lowe weighs each corner by its own sigma, and with the corner-noise model each face's corners by their
-    # correlated 8x8 covariance (vision/detect/corner_noise.py); the other solvers take one sigma (the RMS)
+    # correlated 8x8 covariance (vision/pose/corner_noise.py); the other solvers take one sigma (the RMS)
     if solver == "lowe" and model and corner_noise.CORRELATED and "corner_cov" not in kw:
         kw["corner_cov"] = np.array([face_covariance(f.corners) for f in obs.faces])
     sigma_px = sig_pts if solver == "lowe" else float(np.sqrt(np.mean(sig_pts**2)))

@@ -28,8 +28,8 @@ import math
 import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect import corner_noise
-from fidtrack.vision.detect.corner_noise import face_covariance, weigh_faces
+from fidtrack.vision.pose import corner_noise
+from fidtrack.vision.pose.corner_noise import face_covariance, weigh_faces
 from fidtrack.vision.detect.marker_pose import PoseCandidate, planar_pose_candidates
 from fidtrack.vision.errors import GeometryError
 from fidtrack.vision.estimation2d.wls import Features, wls_pose
