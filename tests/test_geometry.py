@@ -1,4 +1,5 @@
-"""The geometry helpers: the SE(3) update and the one central-difference Jacobian, against closed forms."""
+"""The geometry helpers: the SE(3) update, the one central-difference Jacobian and the rvec/tvec transform,
+against closed forms."""
 
 import numpy as np
 import pytest
@@ -6,7 +7,7 @@ import pytest
 from fidtrack.vision.geometry.jacobian import central_difference
 from fidtrack.vision.geometry.se3 import apply_update
 from fidtrack.vision.geometry.so3 import exp_so3, rotation_angle
-from fidtrack.vision.geometry.transforms import make_T, planar_residual
+from fidtrack.vision.geometry.transforms import T_from_rvec_tvec, apply_T, inv_T, make_T, planar_residual
 
 
 def test_central_difference_matches_an_analytic_jacobian(rng):
@@ -29,6 +30,25 @@ def test_central_difference_on_se3_increments_is_the_left_perturbation(rng):
     a = T[:3, :3] @ p
     skew = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     np.testing.assert_allclose(J, np.hstack([-skew, np.eye(3)]), atol=1e-8)
+
+
+def test_T_from_rvec_tvec_is_the_axis_angle_rotation_then_the_translation(rng):
+    """OpenCV's (rvec, tvec) as T_a_b: against this package's own Rodrigues formula (exp_so3), for (3,) and
+    (3, 1) inputs and a zero rotation; p_a = R p_b + t, and projectPoints agrees with the transform."""
+    import cv2
+
+    for w in (rng.normal(size=3), np.array([0.0, 0.0, 3.1]), np.zeros(3)):
+        t = rng.normal(size=3)
+        T = T_from_rvec_tvec(w.reshape(3, 1), t.reshape(3, 1))
+        np.testing.assert_allclose(T[:3, :3], exp_so3(w), atol=1e-12)
+        np.testing.assert_array_equal(T[:3, 3], t)
+        np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
+        np.testing.assert_array_equal(T_from_rvec_tvec(w, t), T)
+        np.testing.assert_allclose(inv_T(T) @ T, np.eye(4), atol=1e-12)
+    w, t, p = rng.normal(size=3), rng.normal(size=3), rng.normal(size=(5, 3)) + [0, 0, 5]
+    uv = cv2.projectPoints(p, w, t, np.eye(3), None)[0].reshape(-1, 2)
+    q = apply_T(T_from_rvec_tvec(w, t), p)
+    np.testing.assert_allclose(uv, q[:, :2] / q[:, 2:], atol=1e-12)
 
 
 def test_the_update_rotates_on_the_left_by_the_step_angle(rng):

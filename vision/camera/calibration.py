@@ -29,6 +29,7 @@ import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel, default_mount
 from fidtrack.vision.errors import CalibrationError, CalibrationViewsError
+from fidtrack.vision.geometry.transforms import T_from_rvec_tvec
 
 #: the 3 x 3 image regions, row-major from the top-left
 REGION_NAMES = ("top-left", "top", "top-right", "left", "centre", "right", "bottom-left", "bottom", "bottom-right")
@@ -400,15 +401,6 @@ class CalibrationResult:
 _STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 
 
-def _T(rvec, tvec) -> np.ndarray:
-    import cv2
-
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, float).reshape(3))[0]
-    T[:3, 3] = np.asarray(tvec, float).reshape(3)
-    return T
-
-
 def calibrate(views, size, model: str = "pinhole", check: bool = True, **coverage) -> CalibrationResult:
     """Calibrate a camera from board views.
 
@@ -473,7 +465,7 @@ def calibrate(views, size, model: str = "pinhole", check: bool = True, **coverag
         r = v.corners - proj.reshape(-1, 2)
         residuals.append(r)
         per_view.append(math.sqrt(float(np.mean(np.sum(r * r, axis=1)))))
-        Ts.append(_T(rv, tv))
+        Ts.append(T_from_rvec_tvec(rv, tv))
     allr = np.vstack(residuals)
     rms_all = math.sqrt(float(np.mean(np.sum(allr * allr, axis=1))))
     return CalibrationResult(model=model, K=K, dist=dist, width=W, height=H, rms=rms_all, std=std,
@@ -568,7 +560,7 @@ def solve_mount(view: BoardView, camera: CameraModel, T_B_board: np.ndarray) -> 
     if not ok:
         raise CalibrationError(f"{view.name or 'the photo'}: no board pose from {len(view.ids)} corners")
     rvec, tvec = cv2.solvePnPRefineLM(obj, xy, I3, None, rvec, tvec)
-    T_C_board = _T(rvec, tvec)
+    T_C_board = T_from_rvec_tvec(rvec, tvec)
     uv = camera.project(apply_T(T_C_board, view.object_points))
     rms = float(np.sqrt(np.mean(np.sum((uv - view.corners) ** 2, axis=1))))
     T_B_C = np.asarray(T_B_board, float) @ inv_T(T_C_board)

@@ -20,7 +20,7 @@ import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.errors import GeometryError
-from fidtrack.vision.geometry.transforms import apply_T
+from fidtrack.vision.geometry.transforms import T_from_rvec_tvec, apply_T
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,15 +29,6 @@ class PoseCandidate:
 
     T_cam_obj: np.ndarray
     rms_px: float
-
-
-def _rt_to_T(rvec, tvec) -> np.ndarray:
-    import cv2
-
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, float).reshape(3))[0]
-    T[:3, 3] = np.asarray(tvec, float).reshape(3)
-    return T
 
 
 def planar_pose_candidates(object_pts, corners_px, camera: CameraModel, square: bool = False,
@@ -66,7 +57,7 @@ def planar_pose_candidates(object_pts, corners_px, camera: CameraModel, square: 
         raise GeometryError(f"planar pose failed: {str(e).strip().splitlines()[-1]}") from None
     out = []
     for rv, tv in zip(rvecs[:n], tvecs[:n]):
-        T = _rt_to_T(rv, tv)
+        T = T_from_rvec_tvec(rv, tv)
         if not rms:
             out.append(PoseCandidate(T, float("nan")))
             continue

@@ -51,6 +51,30 @@ def make_T(R: np.ndarray | None = None, t=None) -> np.ndarray:
     return T
 
 
+def T_from_rvec_tvec(rvec, tvec) -> np.ndarray:
+    """The rigid transform ``T_a_b`` (4, 4) of an OpenCV rotation vector and translation.
+
+    Parameters
+    ----------
+    rvec : array_like, 3 values (any shape, e.g. (3,) or (3, 1))
+        Rotation vector (radians): axis times angle, as OpenCV's ``solvePnP`` and ``calibrateCamera`` return
+        it; the rotation is ``cv2.Rodrigues(rvec)``.
+    tvec : array_like, 3 values
+        Translation (metres): the origin of frame b in frame a.
+
+    Returns
+    -------
+    (4, 4) float array
+        ``T_a_b`` with ``p_a = R p_b + t``; for a pose from ``solvePnP`` of object points, ``T_cam_obj``.
+    """
+    import cv2
+
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, float).reshape(3))[0]
+    T[:3, 3] = np.asarray(tvec, float).reshape(3)
+    return T
+
+
 def planar_T(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
     """``T_world_body`` of a robot standing at (x, y) with heading ``yaw``."""
     return make_T(rot_z(yaw), (x, y, z))

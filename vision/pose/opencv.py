@@ -15,20 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.transforms import T_from_rvec_tvec
 from fidtrack.vision.pose.reprojection import covariance, residuals_and_jacobian
 from fidtrack.vision.pose.result import PoseResult, check_correspondences
 
 METHODS = {"sqpnp": "SOLVEPNP_SQPNP", "ippe": "SOLVEPNP_IPPE", "ippe_square": "SOLVEPNP_IPPE_SQUARE",
            "iterative": "SOLVEPNP_ITERATIVE"}
-
-
-def _T(rvec, tvec) -> np.ndarray:
-    import cv2
-
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, float).reshape(3))[0]
-    T[:3, 3] = np.asarray(tvec, float).reshape(3)
-    return T
 
 
 def opencv_pnp(object_pts, image_xy, method: str = "sqpnp", A: np.ndarray | None = None,
@@ -71,7 +63,7 @@ def opencv_pnp(object_pts, image_xy, method: str = "sqpnp", A: np.ndarray | None
     for rv, tv in sols:
         if not (np.all(np.isfinite(rv)) and np.all(np.isfinite(tv))):
             continue
-        T = _T(rv, tv)
+        T = T_from_rvec_tvec(rv, tv)
         try:
             r, J = residuals_and_jacobian(T, P, x, A)
         except GeometryError:

@@ -16,6 +16,7 @@ import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.errors import GeometryError
+from fidtrack.vision.geometry.transforms import T_from_rvec_tvec
 from fidtrack.vision.pose.lowe import lowe
 from fidtrack.vision.pose.opencv import METHODS, opencv_pnp
 from fidtrack.vision.pose.pra import pra
@@ -80,18 +81,16 @@ def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray, method: str = "sqpn
     ne = NormalEquations(P, xy, A) if len(cands) > 1 else None  # one candidate (SQPnP) needs no scoring
     best, best_cost = None, np.inf
     for rv, tv in cands:
-        R, t = cv2.Rodrigues(rv)[0], tv.ravel()
-        e = ne.residuals(R, t) if ne is not None else np.zeros(1)
+        T = T_from_rvec_tvec(rv, tv)
+        e = ne.residuals(T[:3, :3], T[:3, 3]) if ne is not None else np.zeros(1)
         if e is None:  # a point behind the camera under this candidate
             continue
         c = float(np.vdot(e, e))
         if c < best_cost:
-            best, best_cost = (R, t), c
+            best, best_cost = T, c
     if best is None:
         return pra(P, xy, max_iter=50, A=A, check=False).T_cam_obj
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = best
-    return T
+    return best
 
 
 def solve_normalised(object_pts, xy, A: np.ndarray, solver: str = DEFAULT_SOLVER, T_init=None,
