@@ -85,12 +85,8 @@ def test_lowe_and_wls_covariances_match_the_spread_under_correlated_corners(spec
             nees[s].append(n)
             if s == "lowe":
                 err["lowe"].append(e)
-        corner_noise.CORRELATED = False
-        try:
-            nees["wls_iid"].append(_planar_nees(solve_robot(obs, cam, "wls"), zt)[0])
-            err["lowe_iid"].append(_planar_nees(solve_robot(obs, cam, "lowe"), zt)[1])
-        finally:
-            corner_noise.CORRELATED = True
+        nees["wls_iid"].append(_planar_nees(solve_robot(obs, cam, "wls", correlated=False), zt)[0])
+        err["lowe_iid"].append(_planar_nees(solve_robot(obs, cam, "lowe", correlated=False), zt)[1])
     m = {k: float(np.mean(v)) for k, v in nees.items()}
     assert 2.76 <= m["lowe"] <= 3.24 and 2.76 <= m["wls"] <= 3.24, m
     assert m["wls_iid"] > 3.8, m  # 4.56 / 5.19 measured

@@ -353,6 +353,30 @@ def test_structure_wls_solver_is_exact_on_noise_free_corners(spec, faces, yaw):
     assert rp.pose.rms_px < 1e-6
 
 
+def test_structure_wls_switches_are_parameters(spec, rng):
+    """The WLS solver's switches (WLSOptions) and the corner model's ``correlated`` are keywords of solve_robot:
+    the defaults give the same answer as no options; every variant stays exact on noise-free corners; on noisy
+    corners linearising at the face poses instead of the solution changes the covariance, not the estimate."""
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.pose.robot import solve_robot
+    from fidtrack.vision.pose.structure_wls import WLSOptions
+
+    cam = CameraModel.default()
+    exact = _observation(spec, cam, (1, 2, 3), yaw=0.2)
+    for opts in (WLSOptions(refine_faces=False), WLSOptions(linearise_at_solution=False)):
+        for corr in (True, False):
+            rp = solve_robot(exact, cam, "wls", correlated=corr, wls_options=opts)
+            np.testing.assert_allclose(rp.planar, [math.hypot(1.2, 0.1), math.atan2(0.1, 1.2), 0.2], atol=1e-6)
+    obs = _observation(spec, cam, (1, 2, 3), noise=0.3, rng=rng)
+    base = solve_robot(obs, cam, "wls")
+    same = solve_robot(obs, cam, "wls", correlated=True, wls_options=WLSOptions())
+    np.testing.assert_array_equal(same.planar, base.planar)
+    np.testing.assert_array_equal(same.planar_cov, base.planar_cov)
+    at_faces = solve_robot(obs, cam, "wls", wls_options=WLSOptions(linearise_at_solution=False))
+    np.testing.assert_array_equal(at_faces.planar, base.planar)
+    assert not np.allclose(at_faces.planar_cov, base.planar_cov, rtol=1e-6, atol=0)
+
+
 def test_structure_wls_agrees_with_lowe_on_noisy_corners(spec, rng):
     """Three faces, 0.3 px noise: the WLS planar answer lies within a few sigma of Lowe's."""
     from fidtrack.vision.camera.model import CameraModel

@@ -25,6 +25,9 @@ face's 8x8 corner covariance ``sigma^2 ((1 - l) T_b + l tr(T_b)/8 I)``: ``T_b`` 
 template of the face's view-angle bin (errors in the face's own edge frame, in units of its predicted sigma^2,
 symmetrised left-right and top-bottom), ``l`` = :data:`TEMPLATE_IID` an independent share that keeps the
 covariance well conditioned (``bench/corner_noise_fit.py`` fits both on the same frames as the sigma).
+The pose solvers that weigh corners one by one (Lowe, the WLS solver's face poses) take these correlated
+covariances unless told ``correlated=False`` (:func:`fidtrack.vision.pose.robot.solve_robot`), which gives them
+independent corners of each face's sigma.
 """
 
 from __future__ import annotations
@@ -38,10 +41,6 @@ S0_PX, K_PX2, CAP_PX, COS_POWER = 0.0322, 0.0812, 0.451, 4.64
 #: a face whose predicted sigma exceeds this many times the least of its robot's faces is left out
 DROP_RATIO = 10.0
 
-
-#: with the model (no sigma given), the pose solvers that weigh corners one by one (Lowe, the WLS solver's face
-#: poses) take each face's correlated 8x8 covariance (True) or independent corners of its sigma (False)
-CORRELATED = True
 #: view-angle bin edges (deg, from the corners' cos v) of the correlation templates
 TEMPLATE_BINS_DEG = (40.0, 65.0)
 #: the independent share mixed into each template

@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.pose import corner_noise
 from fidtrack.vision.pose.corner_noise import face_covariance, weigh_faces
 from fidtrack.vision.detect.grouping import RobotObservation
 from fidtrack.vision.detect.marker_pose import planar_pose_candidates
@@ -23,7 +22,7 @@ from fidtrack.vision.pose.measurement import planar_measurement
 from fidtrack.vision.pose.reprojection import residuals
 from fidtrack.vision.pose.result import RobotPose
 from fidtrack.vision.pose.solvers import DEFAULT_SOLVER, SOLVERS, normalised, solve_normalised
-from fidtrack.vision.pose.structure_wls import solve_robot_wls
+from fidtrack.vision.pose.structure_wls import WLSOptions, solve_robot_wls
 
 #: every solver a robot can be solved with: the pose solvers and the WLS planar solver
 STRUCTURE_SOLVERS = SOLVERS + ("wls", "ci")
@@ -37,18 +36,19 @@ STRUCTURE_SOLVERS = SOLVERS + ("wls", "ci")
 FACE_GATE_CHI2 = 150.0
 
 
-def gate_faces(obs: RobotObservation, camera: CameraModel, sigma_px: float | None = None) -> RobotObservation:
+def gate_faces(obs: RobotObservation, camera: CameraModel, sigma_px: float | None = None,
+               correlated: bool = True) -> RobotObservation:
     """``obs`` with the one face (if any) whose corners disagree with the others moved to ``flagged``
-    (:func:`_gate`)."""
-    return _gate(obs, camera, sigma_px)[0]
+    (:func:`_gate`; ``sigma_px`` and ``correlated`` as in :func:`solve_robot`)."""
+    return _gate(obs, camera, sigma_px, correlated=correlated)[0]
 
 
-def _gate(obs: RobotObservation, camera: CameraModel, sigma_px=None, T_prev=None, **kw):
+def _gate(obs: RobotObservation, camera: CameraModel, sigma_px=None, T_prev=None, correlated: bool = True, **kw):
     """(observation, Lowe's RobotPose of it or None): the face (if any) whose corners disagree with the others
     moved to ``flagged``; the pose is returned when no face was flagged (it is then the robot's Lowe solve).
 
     Lowe's joint pose of all faces, then each face's chi-square ``r_k^T S_k^-1 r_k`` (its 8 pixel residuals,
-    S_k its corner covariance: the model's, or ``sigma_px^2 I``); the worst face beyond the
+    S_k its corner covariance: the model's, correlated or not, or ``sigma_px^2 I``); the worst face beyond the
     :data:`FACE_GATE_CHI2` is flagged with its value. Needs three faces (with two, a
     gross face cannot be told from the other).
     """
@@ -57,11 +57,11 @@ def _gate(obs: RobotObservation, camera: CameraModel, sigma_px=None, T_prev=None
     obs_w, face_sig = weigh_faces(obs, sigma_px)
     if len(obs_w.faces) < 3:
         return obs, None
-    S = [face_covariance(f.corners) if sigma_px is None and corner_noise.CORRELATED else np.eye(8) * s**2
-         for f, s in zip(obs_w.faces, face_sig)]
-    if sigma_px is None and corner_noise.CORRELATED:
+    corr = sigma_px is None and correlated
+    S = [face_covariance(f.corners) if corr else np.eye(8) * s**2 for f, s in zip(obs_w.faces, face_sig)]
+    if corr:
         kw = {**kw, "corner_cov": np.array(S)}
-    rp = _solve_robot(obs_w, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, **kw)
+    rp = _solve_robot(obs_w, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, correlated=correlated, **kw)
     spec, A = obs.spec, camera.K[:2, :2]
     r = residuals(rp.pose.T_cam_obj, np.concatenate([spec.code_corners(f.face_index) for f in obs_w.faces]),
                   normalised(camera, np.concatenate([f.corners for f in obs_w.faces])), A)
@@ -78,33 +78,68 @@ def _gate(obs: RobotObservation, camera: CameraModel, sigma_px=None, T_prev=None
 
 
 def solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAULT_SOLVER,
-                T_prev: np.ndarray | None = None, sigma_px: float | None = None, **kw) -> RobotPose:
+                T_prev: np.ndarray | None = None, sigma_px: float | None = None, *, correlated: bool = True,
+                wls_options: WLSOptions = WLSOptions(), **kw) -> RobotPose:
     """Pose and planar measurement of one grouped robot (raises GeometryError with no usable face).
 
-    ``solver`` is any of :data:`STRUCTURE_SOLVERS`: a pose solver of :mod:`fidtrack.vision.pose.solvers`, ``"wls"``
-    (:mod:`fidtrack.vision.pose.structure_wls`: the planar pose from the faces' ground features in closed form), or
-    ``"ci"``: Lowe's and the WLS planar results fused by covariance intersection
-    (:mod:`fidtrack.vision.estimation2d.covariance_intersection`; the two come from the same corners, so their
-    correlation is unknown); its pose is Lowe's. With three faces or more, ``lowe``, ``wls`` and ``ci`` first
-    leave out a face whose corners disagree with the others (:func:`gate_faces`, flagged with its reason).
+    With three faces or more, ``lowe``, ``wls`` and ``ci`` first leave out a face whose corners disagree with
+    the others (:func:`gate_faces`, flagged with its reason).
+
+    Parameters
+    ----------
+    obs : RobotObservation
+        The robot's faces from the grouping (flagged ones are not solved with).
+    camera : CameraModel
+        Intrinsics, distortion and the mount ``T_B_C``.
+    solver : str
+        Any of :data:`STRUCTURE_SOLVERS`: a pose solver of :mod:`fidtrack.vision.pose.solvers`, ``"wls"``
+        (:mod:`fidtrack.vision.pose.structure_wls`: the planar pose from the faces' ground features in closed
+        form), or ``"ci"``: Lowe's and the WLS planar results fused by covariance intersection
+        (:mod:`fidtrack.vision.estimation2d.covariance_intersection`; the two come from the same corners, so
+        their correlation is unknown); its pose is Lowe's.
+    T_prev : (4, 4) array or None
+        The ``T_cam_robot`` expected in this frame (the previous frame's, or its prediction): Lowe's start, and
+        the prediction that resolves a single face's planar ambiguity.
+    sigma_px : float or None
+        Corner noise (px, per axis) of every face, independent corners; None: each face's own from the
+        corner-noise model (:mod:`fidtrack.vision.pose.corner_noise`).
+    correlated : bool
+        With the model (``sigma_px`` None): the solvers that weigh corners one by one (Lowe, the gate, the WLS
+        solver's face poses) take each face's correlated 8x8 corner covariance (True), or independent corners
+        of its sigma (False).
+    wls_options : WLSOptions
+        The ``"wls"`` solver's switches (also the WLS half of ``"ci"``).
+    **kw
+        Passed to the pose solver (e.g. ``max_iter``, ``corner_cov``).
+
+    Returns
+    -------
+    RobotPose
+        ``T_cam_robot`` (4, 4), ``T_B2_B1`` (4, 4), the planar measurement (e12 m, alpha12 rad, theta12 rad)
+        with its (3, 3) covariance, the faces used and those left out with their reasons.
     """
     before = {id(f) for f, _ in obs.flagged}
     lw = None
     if solver in ("lowe", "wls", "ci") and FACE_GATE_CHI2 is not None:
-        obs, lw = _gate(obs, camera, sigma_px, T_prev, **kw)
-    rp = lw if lw is not None and solver == "lowe" else _solve_robot(obs, camera, solver, T_prev, sigma_px, **kw)
+        obs, lw = _gate(obs, camera, sigma_px, T_prev, correlated=correlated, **kw)
+    rp = lw if lw is not None and solver == "lowe" else _solve_robot(obs, camera, solver, T_prev, sigma_px,
+                                                                   correlated=correlated,
+                                                                   wls_options=wls_options, **kw)
     rp.left_out = [{"face_index": f.face_index, "marker_id": f.marker_id, "reason": why}
                    for f, why in weigh_faces(obs, sigma_px)[0].flagged if id(f) not in before]
     return rp
 
 
 def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAULT_SOLVER,
-                 T_prev: np.ndarray | None = None, sigma_px: float | None = None, **kw) -> RobotPose:
+                 T_prev: np.ndarray | None = None, sigma_px: float | None = None, correlated: bool = True,
+                 wls_options: WLSOptions = WLSOptions(), **kw) -> RobotPose:
+    """:func:`solve_robot` without the gate: the faces of ``obs`` as they are."""
     if solver == "ci":
-        lw = _solve_robot(obs, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, **kw)
+        lw = _solve_robot(obs, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, correlated=correlated, **kw)
         lw.pose.solver = "ci"
         try:
-            wl = _solve_robot(obs, camera, "wls", T_prev=T_prev, sigma_px=sigma_px)
+            wl = _solve_robot(obs, camera, "wls", T_prev=T_prev, sigma_px=sigma_px, correlated=correlated,
+                              wls_options=wls_options)
         except GeometryError as e:
             lw.pose.fallback = f"lowe: the WLS solve failed ({e})"
             return lw
@@ -117,7 +152,8 @@ def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAU
         lw.planar, lw.planar_cov = z, Pz
         return lw
     if solver == "wls":
-        return solve_robot_wls(obs, camera, T_prev=T_prev, sigma_px=sigma_px)
+        return solve_robot_wls(obs, camera, T_prev=T_prev, sigma_px=sigma_px, correlated=correlated,
+                               options=wls_options)
     if not obs.faces:
         raise GeometryError(f"robot {obs.robot_id}: no consistent face to solve with")
     model = sigma_px is None
@@ -125,7 +161,7 @@ def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAU
     sig_pts = np.repeat(face_sig, 4)
     # Lowe weighs each corner by its own sigma, and with the corner-noise model each face's corners by their
     # correlated 8x8 covariance (vision/pose/corner_noise.py); the other solvers take one sigma (the RMS)
-    if solver == "lowe" and model and corner_noise.CORRELATED and "corner_cov" not in kw:
+    if solver == "lowe" and model and correlated and "corner_cov" not in kw:
         kw["corner_cov"] = np.array([face_covariance(f.corners) for f in obs.faces])
     sigma_px = sig_pts if solver == "lowe" else float(np.sqrt(np.mean(sig_pts**2)))
     spec = obs.spec

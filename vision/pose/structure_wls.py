@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.pose import corner_noise
 from fidtrack.vision.pose.corner_noise import face_covariance, weigh_faces
 from fidtrack.vision.detect.marker_pose import PoseCandidate, planar_pose_candidates
 from fidtrack.vision.errors import GeometryError
@@ -43,9 +43,25 @@ from fidtrack.vision.pose.result import PoseResult, RobotPose
 from fidtrack.vision.pose.solvers import normalised
 
 _H = 1e-6
-#: linearise each face's feature covariance at the solved robot pose (True) or at the face's own IPPE pose
-LINEARISE_AT_SOLUTION = True
-REFINE_FACES = True
+
+
+@dataclass(frozen=True)
+class WLSOptions:
+    """The WLS solver's two switches; both on by default (off: the earlier variants of docs/methods.md,
+    "Structure-level WLS solver").
+
+    Attributes
+    ----------
+    refine_faces : bool
+        Each face's IPPE candidates refined by Lowe's method weighted by the face's corner covariance (True),
+        or IPPE's closed-form poses as they are (False).
+    linearise_at_solution : bool
+        Each face's feature covariance linearised at the solved robot pose (True), or at the face's own IPPE
+        pose (False).
+    """
+
+    refine_faces: bool = True
+    linearise_at_solution: bool = True
 
 
 def _ground_features(T_C_B1: np.ndarray, T_B2_C: np.ndarray, centre_B1: np.ndarray, normal_B1: np.ndarray):
@@ -116,12 +132,13 @@ def _wls_covariance(F, t, phi, face_covs) -> np.ndarray:
     return (C + C.T) / 2
 
 
-def _face_candidates(P, corners, xy, camera, A, S):
+def _face_candidates(P, corners, xy, camera, A, S, refine: bool = True):
     """The face's planar (IPPE) pose candidates, each refined by Lowe's method weighted by the face's corner
     covariance ``S`` (8, 8): the estimate whose covariance ``(J^T S^-1 J)^-1`` the features then carry (an
-    unweighted refinement under correlated corners has a larger one: WLS NEES 3.50 -> see docs/methods.md)."""
+    unweighted refinement under correlated corners has a larger one: WLS NEES 3.50 -> see docs/methods.md).
+    ``refine=False``: IPPE's candidates unrefined."""
     cands = planar_pose_candidates(P, corners, camera)
-    if not REFINE_FACES:
+    if not refine:
         return cands
     out = []
     for c in cands:
@@ -134,15 +151,20 @@ def _face_candidates(P, corners, xy, camera, A, S):
     return out
 
 
-def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | None = None):
-    """:class:`~fidtrack.vision.pose.result.RobotPose` of one grouped robot by the WLS planar solver."""
+def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | None = None, correlated: bool = True,
+                    options: WLSOptions = WLSOptions()):
+    """:class:`~fidtrack.vision.pose.result.RobotPose` of one grouped robot by the WLS planar solver.
+
+    ``sigma_px`` (px, per axis) and ``correlated`` choose each face's corner covariance as in
+    :func:`fidtrack.vision.pose.robot.solve_robot`; ``options`` the solver's switches (:class:`WLSOptions`).
+    """
 
     if not obs.faces:
         raise GeometryError(f"robot {obs.robot_id}: no consistent face to solve with")
     spec = obs.spec
     T_B2_C = camera.T_B_C
     A = camera.K[:2, :2]
-    correlated = sigma_px is None and corner_noise.CORRELATED
+    correlated = sigma_px is None and correlated
     obs, face_sig = weigh_faces(obs, sigma_px)
     # each face's corner covariance (8, 8): the model's correlated one, or independent corners of its sigma
     face_S = [face_covariance(f.corners) if correlated else np.eye(8) * s**2 for f, s in zip(obs.faces, face_sig)]
@@ -152,7 +174,7 @@ def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | Non
         xy = normalised(camera, f.corners)
         centre, normal = P.mean(0), spec.face_normal(f.face_index)
         opts = []
-        for cand in _face_candidates(P, f.corners, xy, camera, A, sig):
+        for cand in _face_candidates(P, f.corners, xy, camera, A, sig, options.refine_faces):
             _, J = residuals_and_jacobian(cand.T_cam_obj, P, xy, A)
             opts.append((cand, _face_features(cand.T_cam_obj, covariance(J, sig), T_B2_C, centre, normal)))
         if not opts:
@@ -199,7 +221,7 @@ def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | Non
             best_res, best_cost, best_F, best_c4 = res, c, F, c4s
     if best_res is None:
         raise GeometryError(f"robot {obs.robot_id}: the WLS planar solve failed for every candidate")
-    if LINEARISE_AT_SOLUTION:
+    if options.linearise_at_solution:
         # each face's feature covariance re-linearised at the solved robot pose (the face's own IPPE pose
         # can be far off in tilt, near-frontal faces above all)
         z0, _ = _planar_from_wls(best_res.t, best_res.phi, np.zeros((3, 3)))
