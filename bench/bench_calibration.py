@@ -1,7 +1,7 @@
 """Calibration against the synthetic camera's known intrinsics: measured figures vs the issue's targets.
 
 Renders ``--count`` views of the default ChArUco board (``fidtrack render
---scenario calibration``: random poses, the camera's distortion applied by an
+--scenes calibration``: random poses, the camera's distortion applied by an
 exact inverse remap) with a 1280x960 camera (skew 0, k1 = -0.2, k2 = 0.05),
 detects the board, and compares:
 

@@ -18,7 +18,7 @@ import time
 from fidtrack.markers.structure import load_structure
 from fidtrack.render.effects import Effects
 from fidtrack.render.renderer import SceneRenderer
-from fidtrack.render.scenarios import envelope_world
+from fidtrack.render.scenes import envelope_world
 from fidtrack.vision.app.render_run import render_to_dir
 from fidtrack.vision.camera.model import CameraModel
 

@@ -96,7 +96,7 @@ def envelope_frames(n: int = 144, cache: Path | None = None) -> list[dict]:
     from fidtrack.markers.structure import load_structure
     from fidtrack.render.effects import Effects, apply_effects
     from fidtrack.render.renderer import SceneRenderer
-    from fidtrack.render.scenarios import envelope_world
+    from fidtrack.render.scenes import envelope_world
     from fidtrack.vision.camera.model import CameraModel
 
     cam, spec = CameraModel.default(), load_structure()

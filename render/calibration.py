@@ -1,4 +1,4 @@
-"""The calibration scenario: a ChArUco board in random poses before the synthetic camera.
+"""The calibration scene set: a ChArUco board in random poses before the synthetic camera.
 
 The board is one textured quad (OpenCV's ``CharucoBoard.generateImage`` plus
 a white margin of half a square) at a resolution where every square and
@@ -136,7 +136,7 @@ def board_pose(rng: np.random.Generator, i: int, camera: CameraModel, board: Boa
 
 
 def calibration_world(i: int, seed: int, camera: CameraModel, board: BoardSpec) -> World:
-    """Frame ``i`` of the calibration scenario: the board only (no ground), follower at the origin."""
+    """Frame ``i`` of the calibration scene set: the board only (no ground), follower at the origin."""
     rng = np.random.default_rng([seed, i])
     T_C_board = board_pose(rng, i, camera, board)
     T_W_board = camera.T_B_C @ T_C_board

@@ -316,7 +316,7 @@ def test_calibration_of_rendered_views_recovers_the_rendered_camera(tmp_path):
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["render", "--scenario", "calibration", "--out", "x"], "needs --board board.yaml"),
+    (["render", "--scenes", "calibration", "--out", "x"], "needs --board board.yaml"),
     (["calibrate", "--out", "cam.yaml"], "needs --source DIR|VIDEO and --board"),
     (["calibrate", "board", "--out", "board.png"], "must be a .pdf"),
     (["calibrate", "board", "--out", "b.pdf", "--squares", "7by5"], "must look like 7x5"),

@@ -33,7 +33,7 @@ def test_help_never_imports_gl(argv):
 
 def test_render_writes_images_and_truth_and_resumes(tmp_path, capsys):
     out = tmp_path / "r"
-    assert main(["render", "--out", str(out), "--count", "3", "--scenario", "random", "--seed", "4"]) == 0
+    assert main(["render", "--out", str(out), "--count", "3", "--scenes", "random", "--seed", "4"]) == 0
     lines = (out / "truth.jsonl").read_text().splitlines()
     assert len(lines) == 3
     recs = [json.loads(l) for l in lines]
@@ -45,15 +45,15 @@ def test_render_writes_images_and_truth_and_resumes(tmp_path, capsys):
             assert set(rb["planar"]) == {"e12", "alpha12", "theta12"}
     # a run killed mid-line: the torn line is dropped and that frame rendered again, nothing duplicated
     (out / "truth.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][: len(lines[2]) // 2])
-    assert main(["render", "--out", str(out), "--count", "3", "--scenario", "random", "--seed", "4"]) == 0
+    assert main(["render", "--out", str(out), "--count", "3", "--scenes", "random", "--seed", "4"]) == 0
     again = (out / "truth.jsonl").read_text().splitlines()
     assert [json.loads(l)["image"] for l in again] == [r["image"] for r in recs]
     assert json.loads(again[2]) == recs[2]
     capsys.readouterr()
-    assert main(["render", "--out", str(out), "--count", "3", "--scenario", "random", "--seed", "4"]) == 0
+    assert main(["render", "--out", str(out), "--count", "3", "--scenes", "random", "--seed", "4"]) == 0
     assert "0 frame(s) (3 already there)" in capsys.readouterr().out
     # other settings into the same folder are refused, not mixed
-    assert main(["render", "--out", str(out), "--count", "3", "--scenario", "random", "--seed", "5"]) == 2
+    assert main(["render", "--out", str(out), "--count", "3", "--scenes", "random", "--seed", "5"]) == 2
     assert "other settings" in capsys.readouterr().err
 
 
@@ -66,7 +66,7 @@ def test_render_size_and_camera_options(tmp_path):
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["render", "--out", "X", "--scenario", "nope"], "unknown scenario"),
+    (["render", "--out", "X", "--scenes", "nope"], "unknown scene set"),
     (["render", "--out", "X", "--width", "100"], "both --width and --height"),
     (["render", "--out", "X", "--width", "100", "--height", "100"], "aspect ratio"),
     (["render", "--out", "X", "--structure", "/nonexistent.yaml"], "cannot read structure spec"),

@@ -69,7 +69,7 @@ def test_serial_eval_imports_no_dask(serial_eval):
 
 
 def test_eval_warns_about_empty_bins_and_joins_paths(serial_eval):
-    from fidtrack.render.scenarios import DIST_EDGES, HEAD_EDGES
+    from fidtrack.render.scenes import DIST_EDGES, HEAD_EDGES
 
     out, p = serial_eval
     # the bins the envelope's frames fall in, counted from frames.csv (distance and true heading of each row)
@@ -190,7 +190,7 @@ def test_render_and_pra_curves_on_two_workers_equal_serial(tmp_path, local_clust
 
 SMALL = """name: small
 frames: 2
-scenario: [envelope, far, clutter]
+scenes: [envelope, far, clutter]
 family: [DICT_4X4_50, tag36h11]
 code_size: quiet-zone
 noise: [0.0, 2.0]
@@ -233,15 +233,15 @@ def test_sweep_killed_halfway_and_rerun_lists_every_cell_once(tmp_path):
     ids = [c["id"] for c in json.loads((out / "sweep.json").read_text())["cells"]]
     table = _rows(out / "table.csv")
     assert sorted(t["cell"] for t in table) == sorted(ids) and len(set(ids)) == 12
-    assert {(t["scenario"], t["family"], t["noise"]) for t in table} == {
+    assert {(t["scenes"], t["family"], t["noise"]) for t in table} == {
         (s, f, n) for s in ("envelope", "far", "clutter") for f in ("DICT_4X4_50", "tag36h11") for n in ("0.0", "2.0")}
     for t in table:  # the scores against the truth: the envelope is the detector's home ground
-        if t["scenario"] == "envelope":
+        if t["scenes"] == "envelope":
             assert float(t["face_recall"]) == 1.0 and float(t["robot_rate"]) == 1.0
             assert float(t["e12_err_pct_median"]) < 1.0  # % of e12; measured <= 0.012
-        if t["scenario"] == "clutter":
+        if t["scenes"] == "clutter":
             assert int(t["visible_faces"]) == 0 and int(t["wrong_ids"]) == 0
-    for axis in ("scenario", "family", "noise"):
+    for axis in ("scenes", "family", "noise"):
         assert (out / f"plot_{axis}.png").stat().st_size > 1000
 
 
@@ -251,10 +251,10 @@ def test_sweep_config_refuses_unknown_keys(tmp_path, capsys):
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "unknown key 'familly' (did you mean 'family'?)" in err
-    assert "known keys: scenario, family, code_size" in err
-    cfg.write_text("scenario: [envelope, moon]\n")
+    assert "known keys: scenes, family, code_size" in err
+    cfg.write_text("scenes: [envelope, moon]\n")
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "o")]) == 2
-    assert "unknown scenario 'moon'" in capsys.readouterr().err
+    assert "unknown scene set 'moon'" in capsys.readouterr().err
 
 
 def test_family_study_config_has_twelve_cells():

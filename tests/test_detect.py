@@ -16,7 +16,7 @@ from fidtrack.vision.detect.detector import Detector
 def frame(renderer, spec):
     renderer.set_camera(CameraModel.default())
     T = np.eye(4)
-    from fidtrack.render.scenarios import card_rotation
+    from fidtrack.render.scenes import card_rotation
 
     T[:3, :3] = card_rotation(np.pi)
     T[:3, 3] = (1.4, -0.35, 0.3)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fidtrack.render.effects import Effects, apply_effects
-from fidtrack.render.scenarios import clutter_world, envelope_world
+from fidtrack.render.scenes import clutter_world, envelope_world
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.detector import Detector
 

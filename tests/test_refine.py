@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fidtrack.render.effects import Effects
-from fidtrack.render.scenarios import envelope_world
+from fidtrack.render.scenes import envelope_world
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.backends import OpenCVBackend
 from fidtrack.vision.detect.refine import refine_quads, refine_quads_numpy

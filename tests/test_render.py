@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fidtrack.render.effects import Effects, apply_effects
-from fidtrack.render.scenarios import envelope_world, random_world
+from fidtrack.render.scenes import envelope_world, random_world
 from fidtrack.render.world import Robot, World
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.refine import refine_quad_edges

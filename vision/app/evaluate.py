@@ -21,7 +21,7 @@ from scipy.linalg import block_diag
 
 from fidtrack.markers.registry import Registry
 from fidtrack.markers.structure import StructureSpec
-from fidtrack.render.scenarios import DIST_EDGES, HEAD_EDGES
+from fidtrack.render.scenes import DIST_EDGES, HEAD_EDGES
 from fidtrack.vision.app.reports.evaluation import write_eval
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.pose.corner_noise import face_covariance
@@ -200,7 +200,7 @@ def worker_pipeline(ctx: dict) -> Pipeline:
 
 
 def eval_chunk(ctx: dict, indices) -> list[dict]:
-    """A worker's task: render frames ``indices`` of ``ctx['scenario']`` with the worker's renderer, score
+    """A worker's task: render frames ``indices`` of the scene set ``ctx['scenes']`` with the worker's renderer, score
     each with its pipeline; per frame ``{frame, name, png, truth, rows, corners}``."""
     import cv2
 
@@ -209,7 +209,7 @@ def eval_chunk(ctx: dict, indices) -> list[dict]:
     pipe = worker_pipeline(ctx)
     out = []
     for i, name, img, rec in render_frames(ctx, indices):
-        rows, corners = score_frame(rec, cv2.cvtColor(img, cv2.COLOR_RGB2BGR), ctx["scenario"], ctx["spec"], pipe,
+        rows, corners = score_frame(rec, cv2.cvtColor(img, cv2.COLOR_RGB2BGR), ctx["scenes"], ctx["spec"], pipe,
                                     ctx["solvers"])
         out.append({"frame": i, "name": name, "png": encode_png(img), "truth": rec, "rows": rows,
                     "corners": corners})
@@ -225,7 +225,7 @@ def _eval_on_cluster(out: Path, sweeps, seed, cam, spec, effects, solvers, corne
 
     with Engine(workers, scheduler) as eng:
         for sweep, n, sub in sweeps:
-            ctx = {"scenario": sweep, "seed": int(seed), "camera": cam, "spec": spec, "effects": effects,
+            ctx = {"scenes": sweep, "seed": int(seed), "camera": cam, "spec": spec, "effects": effects,
                    "supersample": 2, "board": None, "solvers": tuple(solvers), "corner_sigma_px": corner_sigma_px}
             truth_path, done = prepare_dir(out / sub, ctx, n)
             bar = None

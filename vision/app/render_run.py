@@ -1,4 +1,4 @@
-"""Render a scenario to a folder: PNG images plus ``truth.jsonl``, written as it goes, resumable.
+"""Render a scene set to a folder: PNG images plus ``truth.jsonl``, written as it goes, resumable.
 
 ``DIR/render.json`` records the settings; a rerun into the same folder with the
 same settings skips the frames already in ``truth.jsonl`` (a truncated last
@@ -20,18 +20,19 @@ from fidtrack.vision.errors import UsageError
 from fidtrack.markers.structure import StructureSpec
 from fidtrack.render.calibration import calibration_world
 from fidtrack.render.effects import Effects, apply_effects
-from fidtrack.render.scenarios import DEFAULT_COUNT, scenario_world
+from fidtrack.render.scenes import DEFAULT_COUNT, scene_world
 from fidtrack.vision.app.jsonl import load_done
 from fidtrack.vision.camera.model import CameraModel
 
 
-def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, camera: CameraModel,
+def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, camera: CameraModel,
                   spec: StructureSpec, effects: Effects | None = None, supersample: int = 2,
                   progress: bool = False, renderer=None, board=None, workers: int = 1,
                   scheduler: str | None = None) -> dict:
-    """Render ``count`` frames of ``scenario`` into ``out``; returns a summary dict.
+    """Render ``count`` frames of the scene set ``scenes`` (:data:`fidtrack.render.scenes.SCENE_SETS`) into
+    ``out``; returns a summary dict.
 
-    The ``calibration`` scenario renders ``board`` (a
+    The ``calibration`` scene set renders ``board`` (a
     :class:`fidtrack.vision.camera.calibration.BoardSpec`) instead of robots; its truth
     lines add ``dist`` and ``boards`` (``T_cam_board`` and the projected
     charuco corners), and ``render.json`` records the board.
@@ -43,18 +44,18 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
     from fidtrack.vision.app.cluster import uses_cluster
 
     out = Path(out)
-    count = DEFAULT_COUNT.get(scenario, 50) if count is None else int(count)
+    count = DEFAULT_COUNT.get(scenes, 50) if count is None else int(count)
     if count < 0:
         raise UsageError(f"--count must be >= 0, got {count}")
     effects = effects or Effects()
-    calib = scenario == "calibration"
+    calib = scenes == "calibration"
     if calib and board is None:
-        raise UsageError("the calibration scenario needs a board: --board board.yaml "
+        raise UsageError("the calibration scene set needs a board: --board board.yaml "
                          "(write one with `fidtrack calibrate board --out board.pdf`)")
-    ctx = {"scenario": scenario, "seed": int(seed), "camera": camera, "spec": spec, "effects": effects,
+    ctx = {"scenes": scenes, "seed": int(seed), "camera": camera, "spec": spec, "effects": effects,
            "supersample": int(supersample), "board": board}
     truth_path, done = prepare_dir(out, ctx, count)
-    todo = [i for i in range(count) if f"{scenario}_{i:06d}.png" not in done]
+    todo = [i for i in range(count) if f"{scenes}_{i:06d}.png" not in done]
     if uses_cluster(workers, scheduler) and todo:
         _render_on_cluster(out, ctx, todo, workers, scheduler, progress)
         return {"out": str(out), "frames": count, "rendered": len(todo), "skipped": count - len(todo),
@@ -64,7 +65,7 @@ def render_to_dir(out: str | Path, scenario: str, count: int | None, seed: int, 
         from fidtrack.render.renderer import SceneRenderer
 
         renderer = SceneRenderer(camera, supersample=supersample)
-    bar = _bar(progress and todo, len(todo), f"render {scenario}")
+    bar = _bar(progress and todo, len(todo), f"render {scenes}")
 
     def write(image, rng, name, rec, fh):
         write_frame(out, name, encode_png(apply_effects(image, effects, rng)), rec, fh)
@@ -107,8 +108,8 @@ def prepare_dir(out: Path, ctx: dict, count: int) -> tuple[Path, set]:
     """Create ``out``, check or write ``render.json`` (other settings are refused) and return the truth file
     and the image names already in it."""
     out.mkdir(parents=True, exist_ok=True)
-    calib = ctx["scenario"] == "calibration"
-    settings = {"scenario": ctx["scenario"], "seed": ctx["seed"], "camera": ctx["camera"].to_dict(),
+    calib = ctx["scenes"] == "calibration"
+    settings = {"scenes": ctx["scenes"], "seed": ctx["seed"], "camera": ctx["camera"].to_dict(),
                 **({"board": ctx["board"].to_dict()} if calib else {"structure": ctx["spec"].to_dict()}),
                 "effects": asdict(ctx["effects"]), "supersample": ctx["supersample"]}
     meta = out / "render.json"
@@ -126,16 +127,16 @@ def effects_rng(seed: int, i: int) -> np.random.Generator:
 
 
 def frame_world(ctx: dict, i: int):
-    """What frame ``i`` of the scenario shows (a function of the settings, the seed and ``i`` only)."""
-    if ctx["scenario"] == "calibration":
+    """What frame ``i`` of the scene set shows (a function of the settings, the seed and ``i`` only)."""
+    if ctx["scenes"] == "calibration":
         return calibration_world(i, ctx["seed"], ctx["camera"], ctx["board"])
-    return scenario_world(ctx["scenario"], i, ctx["seed"], ctx["camera"], ctx["spec"])
+    return scene_world(ctx["scenes"], i, ctx["seed"], ctx["camera"], ctx["spec"])
 
 
 def frame_record(ctx: dict, world, frame, i: int) -> tuple[str, dict]:
     """The image name and the truth line of a rendered frame."""
     cam = ctx["camera"]
-    rec = {"image": f"{world.name}.png", "frame": i, "ok": True, "scenario": ctx["scenario"], "width": cam.width,
+    rec = {"image": f"{world.name}.png", "frame": i, "ok": True, "scenes": ctx["scenes"], "width": cam.width,
            "height": cam.height, "K": cam.K.tolist(), "dist": cam.dist.tolist(), "T_B_C": cam.T_B_C.tolist(),
            **frame.truth}
     return rec["image"], rec
@@ -191,7 +192,7 @@ def _render_on_cluster(out: Path, ctx: dict, todo: list, workers, scheduler, pro
     from fidtrack.vision.app.cluster import Engine, chunk_size, chunked
 
     with Engine(workers, scheduler) as eng:
-        bar = _bar(progress, len(todo), f"render {ctx['scenario']} ({eng.n_workers} workers)")
+        bar = _bar(progress, len(todo), f"render {ctx['scenes']} ({eng.n_workers} workers)")
         try:
             with (out / "truth.jsonl").open("a") as fh:
                 for _, frames in eng.map(render_chunk, chunked(todo, chunk_size(len(todo), eng.n_workers)), ctx):

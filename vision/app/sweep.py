@@ -6,7 +6,7 @@ A config (YAML) names the axes; each is one value or a list, and the cells are e
     name: my-study
     frames: 144                     # frames per cell (frame i of a cell drawn from (seed, i) alone)
     seed: 0
-    scenario: [envelope, far]       # envelope | side | far | clutter (render/scenarios.py)
+    scenes: [envelope, far]         # scene sets: envelope | side | far | clutter (render/scenes.py)
     family: [tag36h11, tag25h9]     # marker families (markers/families.py); default: the structure's
     code_size: [quiet-zone]         # metres, "quiet-zone" (face * cells / (cells + 2)) or "structure"
     structure: [default]            # structure spec files (relative to the config) or "default"
@@ -38,10 +38,11 @@ import numpy as np
 
 from fidtrack.vision.errors import UsageError
 
-AXES = ("scenario", "family", "code_size", "structure", "camera", "resolution", "noise", "blur")
+AXES = ("scenes", "family", "code_size", "structure", "camera", "resolution", "noise", "blur")
 SETTINGS = ("name", "frames", "seed", "solvers", "distance_bins", "heading_bins_deg", "chunk", "supersample")
-SWEEP_SCENARIOS = ("envelope", "side", "far", "clutter")
-DEFAULTS = {"scenario": "envelope", "family": "structure", "code_size": "structure", "structure": "default",
+#: the scene sets (:data:`fidtrack.render.scenes.SCENE_SETS`) a sweep can render
+SWEEP_SCENE_SETS = ("envelope", "side", "far", "clutter")
+DEFAULTS = {"scenes": "envelope", "family": "structure", "code_size": "structure", "structure": "default",
             "camera": "default", "resolution": None, "noise": 2.0, "blur": 0.5}
 
 
@@ -83,9 +84,9 @@ def load_sweep(path: str | Path) -> SweepConfig:
         if not v:
             raise UsageError(f"sweep config {p}: axis {a!r} has no value")
         axes[a] = v
-    bad = [s for s in axes["scenario"] if s not in SWEEP_SCENARIOS]
+    bad = [s for s in axes["scenes"] if s not in SWEEP_SCENE_SETS]
     if bad:
-        raise UsageError(f"sweep config {p}: unknown scenario {bad[0]!r} (known: {', '.join(SWEEP_SCENARIOS)})")
+        raise UsageError(f"sweep config {p}: unknown scene set {bad[0]!r} (known: {', '.join(SWEEP_SCENE_SETS)})")
     solvers = d.get("solvers", ["lowe"])
     solvers = [solvers] if isinstance(solvers, str) else list(solvers)
     bad = [s for s in solvers if s not in STRUCTURE_SOLVERS]
@@ -148,7 +149,7 @@ def build_cell(cfg: SweepConfig, values: dict) -> dict:
     except (TypeError, ValueError) as e:
         raise UsageError(f"sweep cell ({where}): {e}") from None
     key = json.dumps({"values": values, "seed": cfg.seed, "supersample": cfg.supersample}, sort_keys=True)
-    return {"id": hashlib.sha1(key.encode()).hexdigest()[:12], "values": values, "scenario": values["scenario"],
+    return {"id": hashlib.sha1(key.encode()).hexdigest()[:12], "values": values, "scenes": values["scenes"],
             "seed": cfg.seed, "camera": cam, "spec": spec, "effects": effects, "supersample": cfg.supersample,
             "board": None, "solvers": cfg.solvers}
 
@@ -195,7 +196,7 @@ def score(cell: dict, pipe, i: int, img_rgb: np.ndarray, rec: dict) -> dict:
            "corner_sq": 0.0, "corner_n": 0}
     if not rec["robots"]:
         return out
-    rows, corners = score_frame(rec, None, cell["scenario"], cell["spec"], pipe, cell["solvers"],
+    rows, corners = score_frame(rec, None, cell["scenes"], cell["spec"], pipe, cell["solvers"],
                                 detected=(det, groups), corners=True)
     d = np.array([c["dxy"] for c in corners], float).reshape(-1)
     T = np.asarray(rec["robots"][0]["T_cam_robot"])

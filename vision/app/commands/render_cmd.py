@@ -9,16 +9,17 @@ from fidtrack.vision.app.cluster import add_cluster_arguments
 
 def add_arguments(p):
     p.add_argument("--out", required=True, help="output folder (images + truth.jsonl)")
-    p.add_argument("--count", type=int, default=None, help="frames to render (default per scenario)")
+    p.add_argument("--count", type=int, default=None, help="frames to render (default per scene set)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--width", type=int, default=None, help="image width (K scales with the image)")
     p.add_argument("--height", type=int, default=None)
     p.add_argument("--camera", default=None, metavar="CALIB.yaml",
                    help="OpenCV FileStorage or ROS camera_info YAML (default: assets' 640x480 camera)")
     p.add_argument("--structure", default=None, metavar="SPEC", help="structure spec YAML/JSON")
-    p.add_argument("--scenario", default="envelope", help="envelope | side | far | random | clutter | calibration")
+    p.add_argument("--scenes", default="envelope", metavar="NAME",
+                   help="scene set: envelope | side | far | random | clutter | calibration")
     p.add_argument("--board", default=None, metavar="BOARD.yaml",
-                   help="ChArUco board for --scenario calibration (from `fidtrack calibrate board`)")
+                   help="ChArUco board for --scenes calibration (from `fidtrack calibrate board`)")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="Gaussian noise, grey levels")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX", help="Gaussian blur sigma, pixels")
     p.add_argument("--exposure", type=float, default=1.0)
@@ -30,29 +31,29 @@ def add_arguments(p):
 def run(args) -> int:
     from fidtrack.vision.errors import UsageError
     from fidtrack.render.effects import Effects
-    from fidtrack.render.scenarios import SCENARIOS
+    from fidtrack.render.scenes import SCENE_SETS
     from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg
     from fidtrack.vision.app.render_run import render_to_dir
 
-    if args.scenario not in SCENARIOS:
-        raise UsageError(f"unknown scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}")
+    if args.scenes not in SCENE_SETS:
+        raise UsageError(f"unknown scene set {args.scenes!r}; known: {', '.join(SCENE_SETS)}")
     cam = load_camera_arg(args.camera, args.width, args.height)
     spec = load_structure_arg(args.structure)
     board = None
-    if args.scenario == "calibration":
+    if args.scenes == "calibration":
         from fidtrack.vision.camera.calibration import load_board
 
         if args.board is None:
-            raise UsageError("--scenario calibration needs --board board.yaml "
+            raise UsageError("--scenes calibration needs --board board.yaml "
                              "(write one with `fidtrack calibrate board --out board.pdf`)")
         board = load_board(args.board)
     elif args.board is not None:
-        raise UsageError("--board is only used with --scenario calibration")
+        raise UsageError("--board is only used with --scenes calibration")
     try:
         fx = Effects(noise_sigma=args.noise, blur_sigma=args.blur, exposure=args.exposure, gamma=args.gamma)
     except Exception as e:
         raise UsageError(str(e)) from None
-    res = render_to_dir(args.out, args.scenario, args.count, args.seed, cam, spec, fx,
+    res = render_to_dir(args.out, args.scenes, args.count, args.seed, cam, spec, fx,
                         supersample=args.supersample, progress=sys.stderr.isatty(), board=board,
                         workers=args.workers, scheduler=args.scheduler)
     print(f"rendered {res['rendered']} frame(s) ({res['skipped']} already there) -> {res['truth']}")

@@ -1,5 +1,5 @@
 """``fidtrack sweep``: a design study over the axes of a config (structures, families, code sizes, cameras,
-resolutions, noise, blur, scenarios, solvers), every cell rendered, detected, solved and scored; resumable."""
+resolutions, noise, blur, scene sets, solvers), every cell rendered, detected, solved and scored; resumable."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Named scene sets for ``fidtrack render``.
+"""Named scene sets for ``fidtrack render --scenes NAME`` (what frames show; the leader-follower motion
+scenarios of ``fidtrack track --scenario`` are :mod:`fidtrack.vision.track.scenarios`).
 
 * ``envelope``: one leader, swept over the envelope: distance 0.3-2.0 m from
   the camera to the leader's origin (horizontal), relative heading -90..+90
@@ -38,7 +39,7 @@ from .world import Box, LooseMarker, Robot, World
 DIST_EDGES = np.array([0.3, 0.4, 0.55, 0.75, 1.0, 1.4, 2.0])
 HEAD_EDGES = np.radians(np.linspace(-90, 90, 7))
 FAR_EDGES = np.array([2.0, 2.5, 3.0, 3.5, 4.0])
-SCENARIOS = ("envelope", "side", "far", "random", "clutter", "calibration")  # calibration: render/calibration.py
+SCENE_SETS = ("envelope", "side", "far", "random", "clutter", "calibration")  # calibration: render/calibration.py
 SIDE_HEADING_DEG = (105.0, 145.0)
 
 
@@ -166,12 +167,12 @@ _BUILDERS = {"envelope": envelope_world, "side": side_world, "far": far_world, "
 DEFAULT_COUNT = {"envelope": 144, "side": 144, "far": 96, "random": 50, "clutter": 50, "calibration": 40}
 
 
-def scenario_world(name: str, i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
-    """Frame ``i`` of scenario ``name``."""
+def scene_world(name: str, i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
+    """Frame ``i`` of the scene set ``name`` (one of :data:`SCENE_SETS` but ``calibration``)."""
     if name == "calibration":
-        raise RenderError("the calibration scenario renders a board: use fidtrack.render.calibration.calibration_world")
+        raise RenderError("the calibration scene set renders a board: use fidtrack.render.calibration.calibration_world")
     try:
         build = _BUILDERS[name]
     except KeyError:
-        raise RenderError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+        raise RenderError(f"unknown scene set {name!r}; known: {', '.join(SCENE_SETS)}") from None
     return build(i, seed, camera, spec)
