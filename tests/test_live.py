@@ -163,8 +163,8 @@ def test_live_on_a_video_of_a_rendered_run_matches_track(tmp_path, renderer, spe
 
     import cv2
 
-    from fidtrack.vision.app.rendered import RenderedMeasurements
-    from fidtrack.vision.app.track import run_track
+    from fidtrack.vision.app.rendered_measurements import RenderedMeasurements
+    from fidtrack.vision.app.track_run import run_track
     from fidtrack.vision.track.scenarios import load_scenario
 
     cam = CameraModel.default()

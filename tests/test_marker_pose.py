@@ -6,7 +6,7 @@ import pytest
 
 from tests.conftest import REPO, SHARED
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect.marker_pose import marker_object_points
+from fidtrack.vision.detect.ippe import marker_object_points
 from fidtrack.vision.geometry.so3 import exp_so3
 from fidtrack.vision.geometry.transforms import apply_T, make_T
 from fidtrack.vision.pose.marker import marker_pose

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fidtrack.vision.app.cli import main
-from fidtrack.vision.app.track import run_track
+from fidtrack.vision.app.track_run import run_track
 from fidtrack.vision.track.scenarios import NAMED, load_scenario
 
 
@@ -64,7 +64,7 @@ def test_closed_loop_formation_from_estimates(tmp_path):
 
 def test_rendered_measurements_path(renderer, spec, tmp_path):
     """A short run on rendered frames: the same code path as real frames, every frame measured."""
-    from fidtrack.vision.app.rendered import RenderedMeasurements
+    from fidtrack.vision.app.rendered_measurements import RenderedMeasurements
     from fidtrack.vision.camera.model import CameraModel
 
     renderer.set_camera(CameraModel.default())

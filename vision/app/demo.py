@@ -103,8 +103,8 @@ def _speed_text(sp: dict, roi: bool) -> str:
 
 def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progress: bool,
               roi: bool = True) -> Section:
-    from fidtrack.vision.app.rendered import RenderedMeasurements
-    from fidtrack.vision.app.track import run_track
+    from fidtrack.vision.app.rendered_measurements import RenderedMeasurements
+    from fidtrack.vision.app.track_run import run_track
     from fidtrack.vision.track.scenarios import load_scenario
 
     sc = load_scenario("standard").with_(duration=duration, seed=seed)

@@ -29,7 +29,7 @@ from fidtrack.markers.registry import Registry
 from fidtrack.markers.structure import StructureSpec
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.detector import FaceDetection
-from fidtrack.vision.detect.marker_pose import planar_pose_candidates
+from fidtrack.vision.detect.ippe import planar_pose_candidates
 from fidtrack.vision.errors import GeometryError
 from fidtrack.vision.geometry.so3 import rotation_angle
 

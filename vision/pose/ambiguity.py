@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect.marker_pose import planar_pose_candidates
+from fidtrack.vision.detect.ippe import planar_pose_candidates
 from fidtrack.vision.geometry.so3 import rotation_angle
 from fidtrack.vision.geometry.transforms import apply_T
 from fidtrack.vision.pose.measurement import tilt_of

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect.marker_pose import PoseCandidate, marker_object_points, planar_pose_candidates
+from fidtrack.vision.detect.ippe import PoseCandidate, marker_object_points, planar_pose_candidates
 from fidtrack.vision.errors import GeometryError
 from fidtrack.vision.geometry.transforms import apply_T
 from fidtrack.vision.pose.lowe import lowe

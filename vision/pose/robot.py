@@ -14,7 +14,7 @@ import numpy as np
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.pose.corner_noise import face_covariance, weigh_faces
 from fidtrack.vision.detect.grouping import RobotObservation
-from fidtrack.vision.detect.marker_pose import planar_pose_candidates
+from fidtrack.vision.detect.ippe import planar_pose_candidates
 from fidtrack.vision.errors import GeometryError
 from fidtrack.vision.estimation2d.covariance_intersection import covariance_intersection
 from fidtrack.vision.pose.ambiguity import choose_planar_candidate, start_from_faces, unseen_faces

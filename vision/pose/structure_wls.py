@@ -30,7 +30,7 @@ import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.pose.corner_noise import face_covariance, weigh_faces
-from fidtrack.vision.detect.marker_pose import PoseCandidate, planar_pose_candidates
+from fidtrack.vision.detect.ippe import PoseCandidate, planar_pose_candidates
 from fidtrack.vision.errors import GeometryError
 from fidtrack.vision.estimation2d.wls import Features, wls_pose
 from fidtrack.vision.geometry.jacobian import central_difference

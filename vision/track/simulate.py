@@ -4,7 +4,7 @@ Per camera frame: the leader moves with the scenario's (v1, w1); the follower wi
 separation-bearing controller, fed by the true state (``closed_loop=False``: a given path) or by the first
 filter's estimates (``closed_loop=True``: formation from vision alone); a measurement source turns the true
 poses into ``(z, R)`` (:func:`synthetic_source`, or rendered frames through :mod:`fidtrack.vision.pipeline`, the code
-path of real frames: ``fidtrack.vision.app.rendered.RenderedMeasurements``); dropouts and gross outliers are
+path of real frames: ``fidtrack.vision.app.rendered_measurements.RenderedMeasurements``); dropouts and gross outliers are
 applied; every filter predicts with the follower's (v2, w2) and updates. :func:`simulate` returns one row
 per frame and the summary; :mod:`fidtrack.vision.app.reports.tracking` writes them.
 """

@@ -27,7 +27,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from fidtrack.vision.errors import UsageError
-    from fidtrack.vision.app.track import run_track
+    from fidtrack.vision.app.track_run import run_track
     from fidtrack.vision.track.filters import FILTERS
     from fidtrack.vision.track.scenarios import load_scenario
 
@@ -48,7 +48,7 @@ def run(args) -> int:
     if args.measurements == "render":
         from fidtrack.markers.structure import load_structure
         from fidtrack.render.renderer import SceneRenderer
-        from fidtrack.vision.app.rendered import RenderedMeasurements
+        from fidtrack.vision.app.rendered_measurements import RenderedMeasurements
         from fidtrack.vision.camera.model import CameraModel
 
         cam = CameraModel.default()

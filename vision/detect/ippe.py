@@ -1,4 +1,5 @@
-"""Poses of single planar markers: both IPPE candidates, with their reprojection errors.
+"""Single-face IPPE pose candidates: both closed-form poses of one planar face, with their reprojection errors
+(used by the grouping; the refined pose of one marker alone is :mod:`fidtrack.vision.pose.marker`).
 
 A square seen alone has two poses of near-equal error (tilted towards or
 away from the camera); both are returned, best first, as AprilTag 3 does.
