@@ -43,7 +43,7 @@ def relation_summary(times, poses, rel) -> dict:
     return out
 
 
-def score(times, est, odom, reference=None, relations=None) -> dict:
+def score_trajectory(times, est, odom, reference=None, relations=None) -> dict:
     """ATE (after SE(2) alignment, scans with a reference pose at their time) and relation errors."""
     out = {}
     if reference is not None:
@@ -163,9 +163,9 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
         "params": {k: (v if not hasattr(v, "__dict__") else vars(v)) for k, v in vars(p).items()},
     }
     ref_arr = read_tum(reference) if reference is not None else None
-    summary.update(score(times, est, odom, ref_arr, relations))
+    summary.update(score_trajectory(times, est, odom, ref_arr, relations))
     if front is not None and (ref_arr is not None or relations is not None):
-        summary["frontend"] = score(times, front, odom, ref_arr, relations)
+        summary["frontend"] = score_trajectory(times, front, odom, ref_arr, relations)
     with open(out / "summary.json", "w", encoding="utf-8") as fh:
         json.dump(summary, fh, indent=1, default=float)
     if plots:
@@ -201,4 +201,4 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["format_summary", "run_log", "score", "write_tum", "se2"]
+__all__ = ["format_summary", "run_log", "score_trajectory", "write_tum", "se2"]

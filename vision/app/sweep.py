@@ -162,7 +162,7 @@ def cells(cfg: SweepConfig) -> list[dict]:
 def sweep_chunk(task) -> dict:
     """A worker's task: ``task = (cell, frame indices)``; renders them with the worker's renderer, detects and
     solves with the worker's pipeline for the cell's camera and structure; returns the cell id and per frame
-    its scores (:func:`score`)."""
+    its scores (:func:`score_sweep_frame`)."""
     from fidtrack.markers.registry import Registry
     from fidtrack.vision.app.cluster import worker_cached
     from fidtrack.vision.app.render_run import render_frames
@@ -171,11 +171,11 @@ def sweep_chunk(task) -> dict:
     cell, indices = task
     key = ("sweep-pipeline", json.dumps([cell["camera"].to_dict(), cell["spec"].to_dict()]))
     pipe = worker_cached(key, lambda: Pipeline(Registry(cell["spec"]), cell["camera"], warm_start=False))
-    return {"cell": cell["id"], "frames": [score(cell, pipe, i, img, rec) for i, _, img, rec in
-                                           render_frames(cell, indices)]}
+    return {"cell": cell["id"], "frames": [score_sweep_frame(cell, pipe, i, img, rec)
+                                           for i, _, img, rec in render_frames(cell, indices)]}
 
 
-def score(cell: dict, pipe, i: int, img_rgb: np.ndarray, rec: dict) -> dict:
+def score_sweep_frame(cell: dict, pipe, i: int, img_rgb: np.ndarray, rec: dict) -> dict:
     """One frame's scores: faces visible and decoded, ids no marker in view has (``wrong``), the corner errors'
     sum of squares per axis (px^2) and count, the detection time (ms); with a leader: its distance (m) and
     heading (deg), whether it was found, and per solver the e12 error (fraction of e12), alpha12 and theta12

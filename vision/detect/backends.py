@@ -60,7 +60,7 @@ class RawMarker:
 
     ``quality`` is backend-specific: OpenCV's confidence in [0, 1]
     (``quality_kind = "confidence"``) or AprilTag 3's decision margin
-    (``"decision_margin"``); ``score`` is both on one scale (:func:`quality_score`);
+    (``"decision_margin"``); ``decode_score`` is both on one scale (:func:`quality_score`);
     ``hamming`` is the number of corrected bits where the backend reports it.
     """
 
@@ -72,7 +72,8 @@ class RawMarker:
     backend: str
 
     @property
-    def score(self) -> float:
+    def decode_score(self) -> float:
+        """How well the code was read, in [0, 1] for every backend (:func:`quality_score`)."""
         return quality_score(self.quality, self.quality_kind)
 
 

@@ -44,7 +44,7 @@ class FaceDetection(RawMarker):
         Backend's figure: OpenCV confidence in [0, 1] or AprilTag 3 decision margin.
     quality_kind : str
         ``"confidence"`` or ``"decision_margin"``.
-    score : float (property)
+    decode_score : float (property)
         Both on one scale in [0, 1] (:func:`fidtrack.vision.detect.backends.quality_score`): what faces are ranked by.
     hamming : int or None
         Corrected bit errors, where the backend reports them.
@@ -64,7 +64,7 @@ class FaceDetection(RawMarker):
         q = None if not np.isfinite(self.quality) else round(float(self.quality), 4)
         return {"marker_id": self.marker_id, "robot_id": self.robot_id, "face_index": self.face_index,
                 "unknown": self.unknown, "corners": np.round(self.corners, 4).tolist(), "quality": q,
-                "quality_kind": self.quality_kind, "score": round(self.score, 4), "hamming": self.hamming,
+                "quality_kind": self.quality_kind, "score": round(self.decode_score, 4), "hamming": self.hamming,
                 "backend": self.backend}
 
 
@@ -137,7 +137,7 @@ class Detector:
 
     def reconcile(self, raw: list[RawMarker]) -> list[FaceDetection]:
         kept: list[RawMarker] = []
-        for m in sorted(raw, key=lambda m: -m.score):
+        for m in sorted(raw, key=lambda m: -m.decode_score):
             if any(k.marker_id == m.marker_id and _same_place(k, m) for k in kept):
                 continue
             kept.append(m)

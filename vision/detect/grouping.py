@@ -79,7 +79,7 @@ def _pose_outliers(faces, spec, camera, max_angle_deg, max_offset) -> dict[int, 
     bad = {}
     if best == 0:
         if len(faces) == 2:  # two faces that disagree: keep the better one
-            worse = min(range(2), key=lambda k: faces[k].score)
+            worse = min(range(2), key=lambda k: faces[k].decode_score)
             bad[worse] = "single-face pose disagrees with the robot's other face"
         elif len(faces) > 2:
             for i in range(len(faces)):
@@ -111,7 +111,7 @@ def _adjacency_outliers(faces, spec) -> dict[int, str]:
                     seen.add(fj)
                     grow = True
         runs.append(run)
-    best = max(runs, key=lambda r: (sum(faces[sides[f]].score for f in r), len(r)))
+    best = max(runs, key=lambda r: (sum(faces[sides[f]].decode_score for f in r), len(r)))
     return {sides[f]: "not a neighbour of the robot's other faces" for f in sides if f not in best}
 
 
@@ -127,7 +127,7 @@ def group_faces(faces: list[FaceDetection], registry: Registry, camera: CameraMo
         spec = registry.spec_of(rid)
         obs = RobotObservation(rid, spec, [], [])
         by_face: dict[int, FaceDetection] = {}
-        for f in sorted(per_robot[rid], key=lambda f: -f.score):
+        for f in sorted(per_robot[rid], key=lambda f: -f.decode_score):
             if f.face_index in by_face:
                 obs.flagged.append((f, "duplicate marker id in the image"))
             else:
@@ -135,7 +135,7 @@ def group_faces(faces: list[FaceDetection], registry: Registry, camera: CameraMo
         kept = [by_face[k] for k in sorted(by_face)]
         limit = math.ceil(spec.sides / 2)
         if len(kept) > limit:
-            order = sorted(kept, key=lambda f: f.score, reverse=True)
+            order = sorted(kept, key=lambda f: f.decode_score, reverse=True)
             for f in order[limit:]:
                 obs.flagged.append((f, f"more faces than a {spec.sides}-gon shows at once ({limit})"))
             kept = sorted(order[:limit], key=lambda f: f.face_index)

@@ -24,7 +24,7 @@ def _median_abs(v) -> float:
 
 
 def cell_row(cell: dict, frames: list, solver: str) -> dict:
-    """The figures of one cell for one solver, from its frames' scores (:func:`fidtrack.vision.app.sweep.score`).
+    """The figures of one cell for one solver, from its frames' scores (:func:`fidtrack.vision.app.sweep.score_sweep_frame`).
 
     face_recall: decoded / visible faces; robot_rate: frames where the leader was found / frames where it shows
     a face; corner_rms_axis_px: per-axis RMS corner error of the decoded faces (px); e12 error in % of e12,
