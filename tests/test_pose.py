@@ -14,7 +14,7 @@ from fidtrack.vision.pose.lowe import lowe
 from fidtrack.vision.pose.opencv import opencv_pnp
 from fidtrack.vision.pose.pra import pra
 from fidtrack.vision.pose.reprojection import residuals_and_jacobian
-from fidtrack.vision.pose.solvers import SOLVERS, lowe_start, solve_normalised, solve_pose
+from fidtrack.vision.pose.solvers import SOLVERS, _solve_normalised, lowe_start, solve_pose
 
 
 def setup(spec, faces=(1, 2, 3), x=1.2, y=0.1, yaw=0.3):
@@ -164,7 +164,7 @@ def test_every_solver_through_one_interface(spec, solver):
 @pytest.mark.parametrize("solver", ["pra", "lowe", "sqpnp", "iterative"])
 def test_degenerate_input_raises_geometry_error(P, x, match, solver):
     with pytest.raises(GeometryError, match=match):
-        solve_normalised(P, x, np.eye(2) * 500, solver)
+        _solve_normalised(P, x, np.eye(2) * 500, solver)
 
 
 def test_points_behind_the_camera(spec):
@@ -174,7 +174,7 @@ def test_points_behind_the_camera(spec):
     with pytest.raises(GeometryError, match="behind"):
         lowe(P, x, T_back, A=cam.K[:2, :2])
     with pytest.raises(GeometryError, match="forward"):
-        solve_normalised(P, np.column_stack([x, -np.ones(len(x))]), np.eye(2), "lowe")
+        _solve_normalised(P, np.column_stack([x, -np.ones(len(x))]), np.eye(2), "lowe")
 
 
 @pytest.mark.parametrize("faces, dist", [((1, 2, 3), 0.6), ((2, 3), 1.2), ((1, 2, 3), 1.9)])
@@ -190,7 +190,7 @@ def test_lowe_is_efficient(spec, faces, dist):
     uv = cam.normalised_to_pixels(x)
     for _ in range(500):
         xn = cam.pixels_to_normalised(uv + rng.normal(0, sigma, uv.shape))
-        errs.append(pose_error(solve_normalised(P, xn, A, "lowe").T_cam_obj, T))
+        errs.append(pose_error(_solve_normalised(P, xn, A, "lowe").T_cam_obj, T))
     rmse = np.sqrt(np.mean(np.square(errs), axis=0))
     assert np.all(rmse <= 1.1 * bound), rmse / bound
     assert np.all(rmse >= 0.8 * bound)  # and the bound is not vacuous: an estimator reaches it
@@ -211,13 +211,13 @@ def test_covariance_matches_the_spread(spec, per_face_sigma):
     errs, nees, covs, plain = [], [], [], []
     for _ in range(1000):
         xn = cam.pixels_to_normalised(uv + rng.normal(0, 1, uv.shape) * sig[:, None])
-        r = solve_normalised(P, xn, A, "lowe", sigma_px=sig)
+        r = _solve_normalised(P, xn, A, "lowe", sigma_px=sig)
         e = pose_error(r.T_cam_obj, T)
         errs.append(e)
         covs.append(r.covariance)
         nees.append(e @ np.linalg.solve(r.covariance, e))
         if len(set(per_face_sigma)) > 1:
-            plain.append(pose_error(solve_normalised(P, xn, A, "lowe").T_cam_obj, T))
+            plain.append(pose_error(_solve_normalised(P, xn, A, "lowe").T_cam_obj, T))
     ratio = np.diag(np.mean(covs, axis=0)) / np.var(errs, axis=0)
     assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
     assert 5.5 < np.mean(nees) < 6.6, np.mean(nees)

@@ -21,8 +21,8 @@ from fidtrack.vision.pose.ambiguity import choose_planar_candidate, start_from_f
 from fidtrack.vision.pose.measurement import planar_measurement
 from fidtrack.vision.pose.reprojection import residuals
 from fidtrack.vision.pose.result import RobotPose
-from fidtrack.vision.pose.solvers import DEFAULT_SOLVER, SOLVERS, normalised, solve_normalised
-from fidtrack.vision.pose.structure_wls import WLSOptions, solve_robot_wls
+from fidtrack.vision.pose.solvers import DEFAULT_SOLVER, SOLVERS, _solve_normalised, normalised
+from fidtrack.vision.pose.structure_wls import WLSOptions, _solve_robot_wls
 
 #: every solver a robot can be solved with: the pose solvers and the WLS planar solver
 STRUCTURE_SOLVERS = SOLVERS + ("wls", "ci")
@@ -152,7 +152,7 @@ def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAU
         lw.planar, lw.planar_cov = z, Pz
         return lw
     if solver == "wls":
-        return solve_robot_wls(obs, camera, T_prev=T_prev, sigma_px=sigma_px, correlated=correlated,
+        return _solve_robot_wls(obs, camera, T_prev=T_prev, sigma_px=sigma_px, correlated=correlated,
                                options=wls_options)
     if not obs.faces:
         raise GeometryError(f"robot {obs.robot_id}: no consistent face to solve with")
@@ -180,16 +180,16 @@ def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAU
     elif T_init is None and solver == "lowe":
         T_init = start_from_faces(obs, camera, T_B2_C)
     if solver in ("pra", "lowe"):
-        pose = solve_normalised(P, xy, A, solver, T_init=T_init if solver == "lowe" or len(obs.faces) == 1
+        pose = _solve_normalised(P, xy, A, solver, T_init=T_init if solver == "lowe" or len(obs.faces) == 1
                                 else T_prev, sigma_px=sigma_px, **kw)
     elif len(obs.faces) == 1:
         # an OpenCV baseline on one face makes its own choice among its own solutions (lowest reprojection
         # RMS, OpenCV's order), with its own RMS and covariance; ITERATIVE gets no start from fidtrack's
         # choice. Only pra and lowe (and wls, ci) use fidtrack's candidate choice.
-        pose = solve_normalised(P, xy, A, solver, T_init=None, sigma_px=sigma_px)
+        pose = _solve_normalised(P, xy, A, solver, T_init=None, sigma_px=sigma_px)
         ambiguous = bool(pose.candidates) and pose.candidates[0][1] <= 3 * max(pose.rms_px, 1e-3)
     else:
-        pose = solve_normalised(P, xy, A, solver, T_init=T_init, sigma_px=sigma_px)
+        pose = _solve_normalised(P, xy, A, solver, T_init=T_init, sigma_px=sigma_px)
     if len(obs.faces) == 1:
         pose.ambiguous = ambiguous
         if other is not None and solver in ("pra", "lowe"):

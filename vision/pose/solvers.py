@@ -93,9 +93,10 @@ def lowe_start(P: np.ndarray, xy: np.ndarray, A: np.ndarray, method: str = "sqpn
     return best
 
 
-def solve_normalised(object_pts, xy, A: np.ndarray, solver: str = DEFAULT_SOLVER, T_init=None,
-                     sigma_px: float | None = None, T_true=None, **kw) -> PoseResult:
-    """Run ``solver`` on (N, 3) model points and (N, 2) undistorted normalised points."""
+def _solve_normalised(object_pts, xy, A: np.ndarray, solver: str = DEFAULT_SOLVER, T_init=None,
+                      sigma_px: float | None = None, T_true=None, **kw) -> PoseResult:
+    """:func:`solve_pose` on (N, 3) model points and (N, 2) undistorted normalised points ``xy``, ``A`` (2, 2)
+    the pixel scale of the residuals (``K[:2, :2]``): the core the robot solver calls after undistorting once."""
     if solver not in SOLVERS:
         raise GeometryError(f"unknown pose solver {solver!r}; use one of {', '.join(SOLVERS)}")
     P, xy = check_correspondences(object_pts, xy)
@@ -114,6 +115,30 @@ def solve_normalised(object_pts, xy, A: np.ndarray, solver: str = DEFAULT_SOLVER
 
 def solve_pose(object_pts, corners_px, camera: CameraModel, solver: str = DEFAULT_SOLVER, T_init=None,
                sigma_px: float | None = None, **kw) -> PoseResult:
-    """``T_cam_obj`` of (N, 3) model points seen at (N, 2) pixel corners (distorted image)."""
-    return solve_normalised(object_pts, normalised(camera, corners_px), camera.K[:2, :2], solver, T_init,
-                            sigma_px, **kw)
+    """The pose of one object from its points: the entry point of the pose solvers (a robot from all its faces
+    is :func:`fidtrack.vision.pose.robot.solve_robot`).
+
+    Parameters
+    ----------
+    object_pts : (N, 3) array
+        Model points in the object frame (metres).
+    corners_px : (N, 2) array
+        Their image points, pixels of the distorted image (undistorted here through ``camera``).
+    camera : CameraModel
+    solver : str
+        One of :data:`SOLVERS` (module text).
+    T_init : (4, 4) array or None
+        ``T_cam_obj`` to start from (Lowe, PRA warm start, OpenCV ITERATIVE).
+    sigma_px : float or None
+        Corner noise (px, per axis) for the covariance (Lowe also takes an (N,) array, one per point); None:
+        estimated from the residuals.
+    **kw
+        Passed to the solver (e.g. ``max_iter``, ``corner_cov``).
+
+    Returns
+    -------
+    PoseResult
+        ``T_cam_obj`` (4, 4), the 6x6 covariance, iterations, reprojection RMS (px).
+    """
+    return _solve_normalised(object_pts, normalised(camera, corners_px), camera.K[:2, :2], solver, T_init,
+                             sigma_px, **kw)

@@ -151,8 +151,8 @@ def _face_candidates(P, corners, xy, camera, A, S, refine: bool = True):
     return out
 
 
-def solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | None = None, correlated: bool = True,
-                    options: WLSOptions = WLSOptions()):
+def _solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | None = None, correlated: bool = True,
+                     options: WLSOptions = WLSOptions()):
     """:class:`~fidtrack.vision.pose.result.RobotPose` of one grouped robot by the WLS planar solver.
 
     ``sigma_px`` (px, per axis) and ``correlated`` choose each face's corner covariance as in
