@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect import corner_noise
-from fidtrack.vision.detect.corner_noise import face_covariance, symmetrised
+from fidtrack.vision.pose import corner_noise
+from fidtrack.vision.pose.corner_noise import face_covariance, symmetrised
 from fidtrack.vision.detect.detector import FaceDetection
 from fidtrack.vision.detect.grouping import RobotObservation
 from fidtrack.vision.geometry.transforms import apply_T, inv_T, planar_T, wrap_angle
@@ -85,12 +85,8 @@ def test_lowe_and_wls_covariances_match_the_spread_under_correlated_corners(spec
             nees[s].append(n)
             if s == "lowe":
                 err["lowe"].append(e)
-        corner_noise.CORRELATED = False
-        try:
-            nees["wls_iid"].append(_planar_nees(solve_robot(obs, cam, "wls"), zt)[0])
-            err["lowe_iid"].append(_planar_nees(solve_robot(obs, cam, "lowe"), zt)[1])
-        finally:
-            corner_noise.CORRELATED = True
+        nees["wls_iid"].append(_planar_nees(solve_robot(obs, cam, "wls", correlated=False), zt)[0])
+        err["lowe_iid"].append(_planar_nees(solve_robot(obs, cam, "lowe", correlated=False), zt)[1])
     m = {k: float(np.mean(v)) for k, v in nees.items()}
     assert 2.76 <= m["lowe"] <= 3.24 and 2.76 <= m["wls"] <= 3.24, m
     assert m["wls_iid"] > 3.8, m  # 4.56 / 5.19 measured

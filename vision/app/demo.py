@@ -2,7 +2,7 @@
 
 1. **Tracking**: a 5 s leader-follower run of the ``standard`` scenario rendered by the synthetic camera;
    every frame detected, solved (Lowe) and fed to the DUKF, the joint UKF and the EKF
-   (:func:`fidtrack.vision.app.track.run_track`, the frames kept); RMSE table, plots of the trajectory, the
+   (:func:`fidtrack.vision.app.track_run.run_track`, the frames kept); RMSE table, plots of the trajectory, the
    estimates and the errors.
 2. **Pose solvers** on the same frames: Lowe, PRA (warm from the previous frame), WLS and ci against the
    ground truth, with time per solve.
@@ -103,8 +103,8 @@ def _speed_text(sp: dict, roi: bool) -> str:
 
 def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progress: bool,
               roi: bool = True) -> Section:
-    from fidtrack.vision.app.rendered import RenderedMeasurements
-    from fidtrack.vision.app.track import run_track
+    from fidtrack.vision.app.rendered_measurements import RenderedMeasurements
+    from fidtrack.vision.app.track_run import run_track
     from fidtrack.vision.track.scenarios import load_scenario
 
     sc = load_scenario("standard").with_(duration=duration, seed=seed)

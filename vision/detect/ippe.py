@@ -1,4 +1,5 @@
-"""Poses of single planar markers: both IPPE candidates, with their reprojection errors.
+"""Single-face IPPE pose candidates: both closed-form poses of one planar face, with their reprojection errors
+(used by the grouping; the refined pose of one marker alone is :mod:`fidtrack.vision.pose.marker`).
 
 A square seen alone has two poses of near-equal error (tilted towards or
 away from the camera); both are returned, best first, as AprilTag 3 does.
@@ -20,7 +21,7 @@ import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.errors import GeometryError
-from fidtrack.vision.geometry.transforms import apply_T
+from fidtrack.vision.geometry.transforms import T_from_rvec_tvec, apply_T
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,15 +30,6 @@ class PoseCandidate:
 
     T_cam_obj: np.ndarray
     rms_px: float
-
-
-def _rt_to_T(rvec, tvec) -> np.ndarray:
-    import cv2
-
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, float).reshape(3))[0]
-    T[:3, 3] = np.asarray(tvec, float).reshape(3)
-    return T
 
 
 def planar_pose_candidates(object_pts, corners_px, camera: CameraModel, square: bool = False,
@@ -66,7 +58,7 @@ def planar_pose_candidates(object_pts, corners_px, camera: CameraModel, square: 
         raise GeometryError(f"planar pose failed: {str(e).strip().splitlines()[-1]}") from None
     out = []
     for rv, tv in zip(rvecs[:n], tvecs[:n]):
-        T = _rt_to_T(rv, tv)
+        T = T_from_rvec_tvec(rv, tv)
         if not rms:
             out.append(PoseCandidate(T, float("nan")))
             continue

@@ -23,7 +23,7 @@ class RenderedMeasurements:
     ``R`` is the pose stage's planar covariance (sized per frame), with a small floor; ``(None, None)``
     when no face of the leader is found or its solve fails (counted in ``frames - found``). The corner
     noise behind it is ``corner_sigma_px`` when given, else (default) each face's predicted sigma
-    (:mod:`fidtrack.vision.detect.corner_noise`); with each solve's residual estimate instead (the earlier default)
+    (:mod:`fidtrack.vision.pose.corner_noise`); with each solve's residual estimate instead (the earlier default)
     the standard scenario's filtered / raw alpha12 was 0.49-0.56, with the model it is 0.65 (README,
     "Tracking"), while the model's covariance is the consistent one on the envelope (NEES 3.05 against 3.8
     for a residual-updated scale). ``save_dir``: every rendered frame as ``<t seconds>.png``, a folder
