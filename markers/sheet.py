@@ -457,13 +457,17 @@ def _render(spec: StructureSpec, lay: Layout, paper: str):
             plt.close(fig)
 
 
+#: the Creator in the metadata of every sheet written (how ``fidtrack markers`` tells its own files)
+CREATOR = "fidtrack markers"
+
+
 def write_pdf(spec: StructureSpec, path: str | Path, paper: str = "a4") -> SheetResult:
     """Write the sheet as one multi-page PDF at true scale."""
     from matplotlib.backends.backend_pdf import PdfPages
 
     lay = layout(spec, paper)
     path = Path(path)
-    with PdfPages(path) as pdf:
+    with PdfPages(path, metadata={"Creator": CREATOR}) as pdf:
         for fig in _render(spec, lay, paper):
             pdf.savefig(fig)
     return SheetResult([path], len(lay.pages), lay)
@@ -476,7 +480,7 @@ def write_svg(spec: StructureSpec, path: str | Path, paper: str = "a4") -> Sheet
     out = []
     for p, fig in enumerate(_render(spec, lay, paper)):
         target = path if p == 0 else path.with_name(f"{path.stem}-{p + 1}{path.suffix}")
-        fig.savefig(target, format="svg")
+        fig.savefig(target, format="svg", metadata={"Creator": CREATOR})
         out.append(target)
     return SheetResult(out, len(lay.pages), lay)
 

@@ -25,6 +25,9 @@ PAPER = {"a4": (210.0, 297.0), "letter": (215.9, 279.4)}  # mm, portrait
 MARGIN = 8.0  # mm, at least, around the board
 BAND = 20.0  # mm under the board: scale bar and caption
 
+#: the Creator in the board PDF's metadata (how `fidtrack calibrate board` tells its own files)
+CREATOR = "fidtrack calibrate board"
+
 
 def board_rects(board: BoardSpec) -> list[tuple[float, float, float, float]]:
     """Black rectangles ``(x, y, w, h)`` of the board in millimetres, board frame (x right, y down).
@@ -142,6 +145,6 @@ def write_board_pdf(board: BoardSpec, path: str | Path, paper: str = "a4", yaml_
     for i, line in enumerate(caption(board, yaml_name)):
         ax.text(page[0] / 2, sy + 9.5 + 3.2 * i, line, ha="center", va="center", fontsize=5.5, family="sans-serif")
     path = Path(path)
-    fig.savefig(path, format="pdf")
+    fig.savefig(path, format="pdf", metadata={"Creator": CREATOR})
     plt.close(fig)
     return path

@@ -23,6 +23,9 @@ def add_arguments(p):
     p.add_argument("--out", default=None, metavar="FILE",
                    help="board: the PDF (board.pdf, plus board.yaml beside it); mount: the calibration with the "
                         "mount set (default: --calib itself); else the calibration YAML")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out, --ros or --report that is not this command's earlier output "
+                        "(default: refused, nothing written)")
     g = p.add_argument_group("board")
     g.add_argument("--squares", default="7x5", metavar="NxM", help="squares across x down (default 7x5)")
     g.add_argument("--square", type=float, default=0.035, metavar="M", help="square side, metres (default 0.035)")
@@ -71,6 +74,11 @@ def _board(args) -> int:
     board = BoardSpec(squares_x=sx, squares_y=sy, square_length=args.square, marker_length=marker,
                       dictionary=args.dict)
     yaml_path = out.with_suffix(".yaml")
+    from fidtrack.vision.app.board_pdf import CREATOR
+    from fidtrack.vision.app.commands.common import check_output_file
+
+    check_output_file(out, "--out", "calibrate board", accept=("pdf",), force=args.force, marker=CREATOR.encode())
+    check_output_file(yaml_path, "the board file", "calibrate board", accept=("board",), force=args.force)
     write_board_pdf(board, out, args.paper, yaml_name=yaml_path.name)
     yaml_path.write_text(board.to_yaml())
     W, H = (v * 1000 for v in board.size_m)
@@ -129,6 +137,9 @@ def _mount(args) -> int:
                               ("--board-yaw", args.board_yaw)) if v is None]
     if missing:
         raise UsageError(f"`calibrate mount` needs {', '.join(missing)} (docs/calibration.md, step 5)")
+    from fidtrack.vision.app.commands.common import check_output_file
+
+    check_output_file(args.out, "--out", "calibrate mount", accept=("calibration",), force=args.force)
     res, out = mount_from_photo(args.image, args.calib, args.board, args.board_x, args.board_y,
                                 math.radians(args.board_yaw), args.board_height, out=args.out)
     T = res.T_B_C
@@ -169,6 +180,11 @@ def run(args) -> int:
                          "(or `fidtrack calibrate board --out board.pdf` to print a board)")
     if args.min_views < 3:
         raise UsageError(f"--min-views must be >= 3, got {args.min_views}")
+    from fidtrack.vision.app.commands.common import check_output_dir, check_output_file
+
+    check_output_file(args.out, "--out", "calibrate", accept=("calibration",), force=args.force)
+    check_output_file(args.ros, "--ros", "calibrate", accept=("calibration",), force=args.force)
+    check_output_dir(args.report, "--report", "calibrate", kind="report", force=args.force)
     board = load_board(args.board)
     det = make_detector(board)
     frames, n = _frames(args.source)

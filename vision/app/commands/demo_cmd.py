@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 
 def add_arguments(p):
     p.add_argument("--out", default="fidtrack-demo", help="report folder (default: ./fidtrack-demo)")
@@ -10,9 +12,13 @@ def add_arguments(p):
     p.add_argument("--quiet", action="store_true", help="no progress on the terminal")
     p.add_argument("--no-roi", action="store_true",
                    help="the tracking run searches every frame whole (default: regions of interest)")
+    add_force_argument(p, "an existing --out folder of other files")
 
 
 def run(args) -> int:
+    from fidtrack.vision.app.commands.common import check_output_dir
+
+    check_output_dir(args.out, "--out", "demo", force=args.force)
     from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.demo import run_demo
 

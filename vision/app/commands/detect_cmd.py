@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 
 def add_arguments(p):
     p.add_argument("paths", nargs="+", metavar="PATH",
@@ -25,6 +27,7 @@ def add_arguments(p):
                    help="append results here, skipping images already in it (default: stdout)")
     p.add_argument("--annotate", default=None, metavar="DIR", help="write annotated images here")
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="worker processes")
+    add_force_argument(p, "an existing --out (a fresh file instead of resuming) or --annotate folder")
 
 
 def run(args) -> int:
@@ -48,6 +51,11 @@ def run(args) -> int:
         raise UsageError(f"unknown --solver {args.solver!r}; use one of {', '.join(SOLVERS)}")
     if not args.corner_sigma > 0:
         raise UsageError(f"--corner-sigma must be positive, got {args.corner_sigma}")
+    from fidtrack.vision.app.commands.common import check_output_dir, check_output_file
+
+    # a text or JSON-lines file of other lines is load_done's to refuse, naming the first line that is no record
+    check_output_file(args.out, "--out", "detect", accept=("detect", "text", "jsonl"), force=args.force)
+    check_output_dir(args.annotate, "--annotate", "detect", kind="annotate", force=args.force)
     registry = Registry(load_structure_arg(args.structure)) if args.structure else None
     camera = load_camera_arg(args.calib) if args.calib else None
     if camera is not None and registry is not None:  # planar measurements follow: say which mount they assume
@@ -58,6 +66,8 @@ def run(args) -> int:
     from fidtrack.vision.detect.detector import Detector
 
     Detector(family=opts.family, registry=registry, backend=opts.backend)  # bad family/backend: exit 2 now
+    if args.force and args.out is not None and Path(args.out).is_file():
+        Path(args.out).unlink()  # --force: a fresh file, not a resumed one
     s = detect_paths(args.paths, args.out, opts, recursive=args.recursive, jobs=args.jobs,
                      progress=sys.stderr.isatty(), stream=sys.stdout, topic=args.topic)
     print(f"fidtrack detect: {s.processed} image(s) processed, {s.failed} failed, {s.already_done} already in "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 import sys
 from pathlib import Path
 
@@ -17,9 +19,13 @@ def add_arguments(p):
     p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA")
     p.add_argument("--blur", type=float, default=0.5, metavar="PX")
     add_cluster_arguments(p)
+    add_force_argument(p, "an existing --out folder of other files")
 
 
 def run(args) -> int:
+    from fidtrack.vision.app.commands.common import check_output_dir
+
+    check_output_dir(args.out, "--out", "eval", force=args.force)
     from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.evaluate import evaluate
     from fidtrack.vision.app.reports.evaluation import empty_bins_text

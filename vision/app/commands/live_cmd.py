@@ -6,6 +6,8 @@ import signal
 import sys
 import threading
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 
 def add_arguments(p):
     p.add_argument("--source", required=True, metavar="SRC",
@@ -31,6 +33,7 @@ def add_arguments(p):
                         "interest, with a reduced-resolution scan every 15 frames; see fidtrack.vision.pipeline)")
     p.add_argument("--odometry-topic", default=None, metavar="TOPIC",
                    help="a ROS bag's nav_msgs/Odometry topic for the follower's (v2, w2), instead of --odometry")
+    add_force_argument(p, "an existing --out, --record or --tum")
 
 
 def camera_mismatch(a, b, rel: float = 1e-3) -> list[str]:
@@ -58,6 +61,26 @@ def roi_text(r: dict) -> str:
             + (f" ({why})" if why else ""))
 
 
+def check_live_outputs(args) -> None:
+    """Refuse, before anything runs, an ``--out``, ``--record`` or ``--tum`` that would overwrite something else.
+
+    An earlier ``live`` result in ``--out`` is refused too (``live`` does not resume: its filters run over the
+    frames in order, from the first), unless ``--force``.
+    """
+    from fidtrack.vision.app.commands.common import check_output_dir, check_output_file
+    from fidtrack.vision.errors import UsageError
+    from fidtrack.vision.io.kinds import sniff
+
+    if args.out is not None and not args.force and sniff(args.out).kind == "live":
+        n = sum(1 for line in open(args.out, "rb") if line.strip())
+        raise UsageError(f"--out {args.out} is a `fidtrack live` result of an earlier run ({n} frames): refusing "
+                         "to overwrite it, and live does not resume (its filters run over the frames in order, "
+                         "from the first); give another --out, or --force to replace it")
+    check_output_file(args.out, "--out", "live", force=args.force)
+    check_output_file(args.record, "--record", "live", accept=("video",), force=args.force)
+    check_output_dir(args.tum, "--tum", "live", kind="tum", force=args.force)
+
+
 def run(args) -> int:
     from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.commands.common import load_camera_arg, load_structure_arg
@@ -69,6 +92,7 @@ def run(args) -> int:
         raise UsageError(f"unknown --filter {args.filter!r}; use dukf, ukf or ekf")
     if args.max_frames is not None and args.max_frames < 1:
         raise UsageError("--max-frames must be >= 1")
+    check_live_outputs(args)
     from fidtrack.vision.camera.files import camera_from_bag
     from fidtrack.vision.io.bags import is_bag, odometry_from_bag
 

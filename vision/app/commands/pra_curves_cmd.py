@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 import sys
 from pathlib import Path
 
@@ -15,9 +17,13 @@ def add_arguments(p):
     p.add_argument("--max-iter", type=int, default=5000, help="PRA iteration cap (default 5000)")
     p.add_argument("--tol", type=float, default=1e-12, help="PRA: stop at this relative decrease of F")
     add_cluster_arguments(p)
+    add_force_argument(p, "an existing --out folder of other files")
 
 
 def run(args) -> int:
+    from fidtrack.vision.app.commands.common import check_output_dir
+
+    check_output_dir(args.out, "--out", "pra-curves", force=args.force)
     from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.pra_curves import run_curves
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 import sys
 
 from fidtrack.vision.app.cluster import add_cluster_arguments
@@ -26,9 +28,13 @@ def add_arguments(p):
     p.add_argument("--gamma", type=float, default=1.0)
     p.add_argument("--supersample", type=int, default=2, help="antialiasing factor (1 = off)")
     add_cluster_arguments(p)
+    add_force_argument(p, "an existing --out folder of other files")
 
 
 def run(args) -> int:
+    from fidtrack.vision.app.commands.common import check_output_dir
+
+    check_output_dir(args.out, "--out", "render", force=args.force)
     from fidtrack.vision.errors import UsageError
     from fidtrack.render.effects import Effects
     from fidtrack.render.scenes import SCENE_SETS

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 import argparse
 import sys
 
@@ -25,9 +27,13 @@ def add_arguments(p):
     p.add_argument("--max-range", type=float, default=80.0, help="FLASER ranges at or above it are no return (m)")
     p.add_argument("--scan-topic", default=None, help="a ROS bag's sensor_msgs/LaserScan topic (default: its only one)")
     p.add_argument("--odom-topic", default=None, help="a ROS bag's nav_msgs/Odometry topic (default: its only one)")
+    add_force_argument(p, "an existing --out folder of other files")
 
 
 def run(args) -> int:
+    from fidtrack.vision.app.commands.common import check_output_dir
+
+    check_output_dir(args.out, "--out", "slam", force=args.force)
     from fidtrack.vision.app.slam_run import format_summary, run_log
     from fidtrack.vision.io.laser import read_log
     from fidtrack.vision.slam.slam import SlamParams

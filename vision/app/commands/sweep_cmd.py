@@ -3,6 +3,8 @@ resolutions, noise, blur, scene sets, solvers), every cell rendered, detected, s
 
 from __future__ import annotations
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 import sys
 
 from fidtrack.vision.app.cluster import add_cluster_arguments
@@ -13,9 +15,13 @@ def add_arguments(p):
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output folder; a rerun into it computes only the frames not there yet")
     add_cluster_arguments(p)
+    add_force_argument(p, "an existing --out folder of other files")
 
 
 def run(args) -> int:
+    from fidtrack.vision.app.commands.common import check_output_dir
+
+    check_output_dir(args.out, "--out", "sweep", force=args.force)
     from fidtrack.vision.app.sweep import load_sweep, run_sweep
 
     cfg = load_sweep(args.config)

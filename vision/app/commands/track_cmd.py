@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fidtrack.vision.app.commands.common import add_force_argument
+
 import sys
 from pathlib import Path
 
@@ -23,9 +25,15 @@ def add_arguments(p):
     p.add_argument("--tum", default=None, metavar="DIR",
                    help="the leader's relative pose track in TUM format: truth, measured and each filter, for evo")
     p.add_argument("--out", required=True, metavar="DIR")
+    add_force_argument(p, "an existing --out folder of other files")
 
 
 def run(args) -> int:
+    from fidtrack.vision.app.commands.common import check_output_dir
+
+    check_output_dir(args.out, "--out", "track", force=args.force)
+    check_output_dir(args.tum, "--tum", "track", kind="tum", force=args.force)
+    check_output_dir(args.save_frames, "--save-frames", "track", kind="frames", force=args.force)
     from fidtrack.vision.errors import UsageError
     from fidtrack.vision.app.track_run import run_track
     from fidtrack.vision.track.filters import FILTERS

@@ -1,0 +1,135 @@
+"""What a new user trips on (issue 31): outputs never overwrite other files, the command line's messages,
+calibration and wrong-file messages, paths."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fidtrack.vision.app.cli import main
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+CAMERA = ASSETS / "cameras" / "default_opencv.yaml"
+
+
+def _err_line(capsys) -> str:
+    """The one line a refused command printed on stderr."""
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1, err
+    return err[0]
+
+
+def _live_line() -> str:
+    return json.dumps({"frame": 0, "t": 0.0, "name": "render#0", "ok": True, "timings_ms": {"detect": 1.0},
+                       "robots": []}) + "\n"
+
+
+# --- 1. no output overwrites a file that is not the command's own ------------------------------------------------
+
+def test_live_out_refuses_a_calibration_file_and_leaves_it_intact(tmp_path, capsys):
+    calib = tmp_path / "camera.yaml"
+    shutil.copy(CAMERA, calib)
+    before = calib.read_bytes()
+    assert main(["live", "--source", "render", "--max-frames", "1", "--out", str(calib)]) == 2
+    line = _err_line(capsys)
+    assert line.startswith("fidtrack live: error: --out") and "camera calibration" in line and "--force" in line
+    assert calib.read_bytes() == before
+
+
+def test_live_out_refuses_an_earlier_live_result_and_says_why(tmp_path, capsys):
+    out = tmp_path / "run.jsonl"
+    out.write_text(_live_line() * 3)
+    before = out.read_bytes()
+    assert main(["live", "--source", "render", "--max-frames", "1", "--out", str(out)]) == 2
+    line = _err_line(capsys)
+    assert "`fidtrack live` result of an earlier run (3 frames)" in line and "does not resume" in line
+    assert out.read_bytes() == before
+
+
+def test_live_force_replaces_an_existing_file(tmp_path, capsys):
+    out = tmp_path / "notes.txt"
+    out.write_text("my notes\n")
+    assert main(["live", "--source", "render", "--max-frames", "1", "--out", str(out), "--force"]) == 0
+    recs = [json.loads(ln) for ln in out.read_text().splitlines()]
+    assert len(recs) == 1 and recs[0]["frame"] == 0
+
+
+def test_live_record_and_tum_refuse_other_files(tmp_path, capsys):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    assert main(["live", "--source", "render", "--record", str(notes)]) == 2
+    assert "a text file" in _err_line(capsys) and notes.read_text() == "my notes\n"
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "thesis.tex").write_text("x")
+    assert main(["live", "--source", "render", "--tum", str(folder)]) == 2
+    assert "thesis.tex" in _err_line(capsys) and (folder / "thesis.tex").read_text() == "x"
+
+
+def test_detect_out_refuses_a_live_result_and_force_starts_afresh(tmp_path, capsys):
+    import cv2
+    import numpy as np
+
+    img = tmp_path / "a.png"
+    cv2.imwrite(str(img), np.full((48, 64), 255, np.uint8))
+    out = tmp_path / "run.jsonl"
+    out.write_text(_live_line())
+    assert main(["detect", str(img), "--out", str(out)]) == 2
+    assert "JSON-lines result of `fidtrack live`" in _err_line(capsys)
+    assert out.read_text() == _live_line()
+    assert main(["detect", str(img), "--out", str(out), "--force"]) == 0
+    recs = [json.loads(ln) for ln in out.read_text().splitlines()]
+    assert [r["image"] for r in recs] == [str(img)]
+
+
+@pytest.mark.parametrize("argv", [["eval", "--count", "1"], ["track"], ["pra-curves"], ["render", "--count", "1"],
+                                  ["demo"], ["sweep", str(ASSETS / "sweeps" / "family_study.yaml")]])
+def test_folder_outputs_refuse_a_folder_of_other_files(tmp_path, capsys, argv):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "summary.json").write_text('{"mine": 1}')
+    (folder / "thesis.tex").write_text("x")
+    assert main(argv + ["--out", str(folder)]) == 2
+    line = _err_line(capsys)
+    assert "not `fidtrack" in line and "--force" in line
+    assert sorted(p.name for p in folder.iterdir()) == ["summary.json", "thesis.tex"]
+    assert (folder / "summary.json").read_text() == '{"mine": 1}'
+
+
+def test_slam_out_refuses_a_folder_of_other_files(tmp_path, capsys):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "map.png").write_text("x")
+    log = tmp_path / "x.log"
+    log.write_text("")
+    assert main(["slam", str(log), "--out", str(folder)]) == 2
+    assert "map.png" in _err_line(capsys) and (folder / "map.png").read_text() == "x"
+
+
+def test_markers_replaces_its_own_sheet_and_refuses_another_pdf(tmp_path, capsys):
+    sheet = tmp_path / "sheet.pdf"
+    assert main(["markers", "--out", str(sheet)]) == 0
+    assert main(["markers", "--out", str(sheet)]) == 0  # its own sheet: written again
+    other = tmp_path / "paper.pdf"
+    other.write_bytes(b"%PDF-1.4\n% someone's paper\n")
+    capsys.readouterr()
+    assert main(["markers", "--out", str(other)]) == 2
+    assert "a PDF document, not an output of `fidtrack markers`" in _err_line(capsys)
+    assert other.read_bytes() == b"%PDF-1.4\n% someone's paper\n"
+
+
+def test_calibrate_out_refuses_a_board_file(tmp_path, capsys):
+    board_pdf = tmp_path / "board.pdf"
+    assert main(["calibrate", "board", "--out", str(board_pdf)]) == 0
+    board = tmp_path / "board.yaml"
+    before = board.read_bytes()
+    (tmp_path / "frames").mkdir()
+    capsys.readouterr()
+    assert main(["calibrate", "--source", str(tmp_path / "frames"), "--board", str(board), "--out", str(board)]) == 2
+    assert "a calibration board file" in _err_line(capsys)
+    assert board.read_bytes() == before
