@@ -133,3 +133,111 @@ def test_calibrate_out_refuses_a_board_file(tmp_path, capsys):
     assert main(["calibrate", "--source", str(tmp_path / "frames"), "--board", str(board), "--out", str(board)]) == 2
     assert "a calibration board file" in _err_line(capsys)
     assert board.read_bytes() == before
+
+
+# --- 2. the command line -----------------------------------------------------------------------------------------
+
+def _cli(*argv):
+    return subprocess.run([sys.executable, "-m", "fidtrack.vision.app.cli", *argv], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_version_is_the_package_metadata():
+    from importlib.metadata import version
+
+    r = _cli("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"fidtrack {version('fidtrack')}"
+
+
+def test_a_misspelt_option_names_the_command_and_the_closest_option(tmp_path):
+    r = _cli("detect", str(tmp_path), "--famly", "tag36h11")
+    last = r.stderr.strip().splitlines()[-1]
+    assert r.returncode == 2 and r.stderr.startswith("usage: fidtrack detect")
+    assert last.startswith("fidtrack detect: error: unknown option '--famly' (did you mean '--family'?)")
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["calibrate", "bord"], "fidtrack calibrate: error: invalid action 'bord' (did you mean 'board'?); choose from "
+                            "board, mount"),
+    (["detct", "x.png"], "fidtrack: error: unknown command 'detct' (did you mean 'detect'?)"),
+    (["calibrate", "--model", "pinhol"], "fidtrack calibrate: error: invalid --model 'pinhol' (did you mean "
+                                         "'pinhole'?)"),
+])
+def test_a_misspelt_command_or_choice_says_what_was_given_and_the_closest(argv, line):
+    r = _cli(*argv)
+    last = r.stderr.strip().splitlines()[-1]
+    assert r.returncode == 2 and last.startswith(line), last
+    assert "argument action" not in r.stderr and "argument COMMAND" not in r.stderr
+
+
+def _subparsers():
+    from fidtrack.vision.app.cli import build_parser, subparsers
+
+    return subparsers(build_parser())
+
+
+def _options(sp):
+    return [a for a in sp._actions if a.option_strings and a.dest != "help"]
+
+
+def test_every_option_of_every_command_has_help():
+    missing = [f"{name} {a.option_strings[-1]}" for name, sp in _subparsers().items() for a in _options(sp)
+               if not (a.help or "").strip()]
+    assert missing == []
+
+
+def test_every_default_is_shown_in_the_help():
+    """Each option's default (from the parser itself) appears in its entry of ``COMMAND --help``."""
+    import argparse
+
+    wrong = []
+    for name, sp in _subparsers().items():
+        text = " ".join(sp.format_help().split())
+        fmt = sp._get_formatter()
+        acts = [a for a in sp._actions if a.option_strings]
+        starts = {id(a): text.index(" " + fmt._format_action_invocation(a) + " ") for a in acts}
+        ends = sorted(starts.values()) + [len(text)]
+        for a in acts:
+            if a.default in (None, False, argparse.SUPPRESS) or a.dest == "help":
+                continue
+            s = starts[id(a)]
+            entry = text[s: next(e for e in ends if e > s)]
+            if f"default: {a.default}" not in entry and f"default {a.default}" not in entry:
+                wrong.append(f"{name} {a.option_strings[-1]} (default {a.default!r}): {entry}")
+    assert wrong == []
+
+
+def test_calibrate_help_groups_board_calibration_and_mount_options():
+    help_ = _cli("calibrate", "--help").stdout
+    heads = [ln for ln in help_.splitlines() if ln and not ln.startswith(" ") and ln.endswith(":")]
+    assert [h for h in heads if h.startswith(("board", "calibration", "mount"))] == [
+        "board:", "calibration:", "mount (the board on the ground in front of the robot):"]
+    board, calib, mount = (help_.index(h) for h in ("\nboard:", "\ncalibration:", "\nmount ("))
+    assert board < help_.index("--squares", board) < calib < help_.index("--min-views", calib) < mount < \
+        help_.index("--board-x", mount)
+
+
+def test_ctrl_c_in_detect_says_how_many_are_done_and_a_rerun_resumes(tmp_path, monkeypatch, capsys):
+    import cv2
+    import numpy as np
+
+    import fidtrack.vision.app.detect_run as detect_run
+
+    for k in range(4):
+        cv2.imwrite(str(tmp_path / f"im{k}.png"), np.full((48, 64), 255, np.uint8))
+    real, calls = detect_run.process_image, []
+
+    def interrupted_at_the_third(*a, **kw):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*a, **kw)
+
+    monkeypatch.setattr(detect_run, "process_image", interrupted_at_the_third)
+    out = tmp_path / "r.jsonl"
+    assert main(["detect", str(tmp_path), "--out", str(out)]) == 130
+    assert _err_line(capsys) == (f"fidtrack detect: interrupted; 2 image(s) done in {out}; rerun the same command "
+                                 "to resume")
+    monkeypatch.setattr(detect_run, "process_image", real)
+    assert main(["detect", str(tmp_path), "--out", str(out)]) == 0
+    assert "2 image(s) processed, 0 failed, 2 already in" in capsys.readouterr().err

@@ -26,14 +26,15 @@ def add_arguments(p):
     p.add_argument("--force", action="store_true",
                    help="replace an existing --out, --ros or --report that is not this command's earlier output "
                         "(default: refused, nothing written)")
-    g = p.add_argument_group("board")
+    g = p.add_argument_group("board", "`fidtrack calibrate board --out board.pdf`: the printable board")
     g.add_argument("--squares", default="7x5", metavar="NxM", help="squares across x down (default 7x5)")
     g.add_argument("--square", type=float, default=0.035, metavar="M", help="square side, metres (default 0.035)")
     g.add_argument("--marker", type=float, default=None, metavar="M",
                    help="marker side, metres (default 0.8 x --square)")
     g.add_argument("--dict", default="DICT_5X5_100", metavar="NAME", help="ArUco dictionary (default DICT_5X5_100)")
-    g.add_argument("--paper", default="a4", choices=["a4", "letter"])
-    c = p.add_argument_group("calibration")
+    g.add_argument("--paper", default="a4", choices=["a4", "letter"], help="paper size of the board PDF")
+    c = p.add_argument_group("calibration", "`fidtrack calibrate --source DIR|VIDEO --board board.yaml --out "
+                                            "camera.yaml`: the camera's intrinsics")
     c.add_argument("--source", default=None, metavar="DIR|VIDEO", help="folder of images or a video file")
     c.add_argument("--board", default=None, metavar="BOARD.yaml", help="the board file from `calibrate board`")
     c.add_argument("--ros", default=None, metavar="camera_info.yaml", help="also write ROS camera_info here")
@@ -42,7 +43,9 @@ def add_arguments(p):
     c.add_argument("--report", default=None, metavar="DIR", help="write per-view RMS, coverage and residual plots")
     c.add_argument("--min-views", type=int, default=10, metavar="N", help="refuse fewer views (default 10)")
     c.add_argument("--name", default=None, help="camera_name in the output (default: the output file's stem)")
-    m = p.add_argument_group("mount (the board on the ground in front of the robot)")
+    m = p.add_argument_group("mount (the board on the ground in front of the robot)",
+                             "`fidtrack calibrate mount --image PHOTO --calib camera.yaml --board board.yaml "
+                             "--board-x X --board-y Y --board-yaw DEG`: the camera mount T_B_C")
     m.add_argument("--image", default=None, metavar="PHOTO", help="one photo of the board, taken by the mounted camera")
     m.add_argument("--calib", default=None, metavar="CAMERA.yaml", help="the camera's calibration (OpenCV or ROS)")
     m.add_argument("--board-x", type=float, default=None, metavar="M",

@@ -137,3 +137,21 @@ def check_output_dir(path, option: str, command: str, kind: str | None = None, f
     raise UsageError(f"{option} {path} is a folder of {len(entries)} entries that are not `fidtrack {command}` "
                      f"output ({shown}): refusing to write into it; give a new or empty folder, or --force to "
                      "write into it anyway")
+
+
+def count_records(path, key: str) -> int:
+    """How many JSON lines of ``path`` are records with ``key`` (0 when there is no such file); reads only."""
+    import json
+    from pathlib import Path
+
+    n = 0
+    p = Path(path)
+    if not p.is_file():
+        return 0
+    for raw in p.read_bytes().splitlines():
+        try:
+            rec = json.loads(raw)
+        except ValueError:
+            continue
+        n += isinstance(rec, dict) and key in rec
+    return n

@@ -6,9 +6,9 @@ from fidtrack.vision.app.commands.common import add_force_argument
 
 
 def add_arguments(p):
-    p.add_argument("--out", default="fidtrack-demo", help="report folder (default: ./fidtrack-demo)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=5.0, help="seconds of the rendered tracking run (default 5)")
+    p.add_argument("--out", default="fidtrack-demo", help="report folder, relative to the current folder (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of every rendered scene and run")
+    p.add_argument("--duration", type=float, default=5.0, help="seconds of the rendered tracking run")
     p.add_argument("--quiet", action="store_true", help="no progress on the terminal")
     p.add_argument("--no-roi", action="store_true",
                    help="the tracking run searches every frame whole (default: regions of interest)")

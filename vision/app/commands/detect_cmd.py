@@ -75,3 +75,21 @@ def run(args) -> int:
     for name, err in s.failures[:20]:
         print(f"  {name}: {err}", file=sys.stderr)
     return 1 if s.failed else 0
+
+
+def interrupted(args) -> str | None:
+    """What a Ctrl-C leaves: how many images are done in ``--out`` (a rerun resumes), None without ``--out``."""
+    import json
+    from pathlib import Path
+
+    if args.out is None or not Path(args.out).is_file():
+        return None
+    last = {}
+    for raw in Path(args.out).read_bytes().splitlines():
+        try:
+            rec = json.loads(raw)
+        except ValueError:
+            continue
+        if isinstance(rec, dict) and "image" in rec:
+            last[rec.get("path") or rec["image"]] = rec.get("ok")
+    return f"{sum(1 for ok in last.values() if ok)} image(s) done in {args.out}; rerun the same command to resume"

@@ -11,13 +11,14 @@ from fidtrack.vision.app.cluster import add_cluster_arguments
 
 
 def add_arguments(p):
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: table.md, table.csv, frames.csv, corners.csv, summary.json, plots")
     p.add_argument("--count", type=int, default=144, help="envelope frames (default 144)")
     p.add_argument("--side-count", type=int, default=None, metavar="N",
                    help="frames of the 'side' sweep, where one face is seen (default: --count; 0 skips it)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA")
-    p.add_argument("--blur", type=float, default=0.5, metavar="PX")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the rendered scenes")
+    p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA", help="Gaussian image noise, grey levels")
+    p.add_argument("--blur", type=float, default=0.5, metavar="PX", help="Gaussian blur sigma, pixels")
     add_cluster_arguments(p)
     add_force_argument(p, "an existing --out folder of other files")
 

@@ -23,7 +23,8 @@ def add_arguments(p):
     p.add_argument("--record", default=None, metavar="VIDEO", help="annotated video (.avi: MJPG, else mp4v)")
     p.add_argument("--tum", default=None, metavar="DIR",
                    help="the leader's relative pose track per robot in TUM format (measured, filtered), for evo")
-    p.add_argument("--max-frames", type=int, default=None, metavar="N")
+    p.add_argument("--max-frames", type=int, default=None, metavar="N",
+                   help="stop after N frames (default: when the source ends, or on Ctrl-C)")
     p.add_argument("--retries", type=int, default=5, help="failed reads in a row before giving up (default 5)")
     p.add_argument("--topic", default=None, help="a ROS bag's image topic (sensor_msgs/Image or CompressedImage)")
     p.add_argument("--info-topic", default=None,

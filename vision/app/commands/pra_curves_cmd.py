@@ -13,7 +13,7 @@ from fidtrack.vision.app.cluster import add_cluster_arguments
 def add_arguments(p):
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (CSV, PNG, summary.json)")
     p.add_argument("--trials", type=int, default=30, help="Monte-Carlo trials per case (default 30)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the Monte-Carlo trials")
     p.add_argument("--max-iter", type=int, default=5000, help="PRA iteration cap (default 5000)")
     p.add_argument("--tol", type=float, default=1e-12, help="PRA: stop at this relative decrease of F")
     add_cluster_arguments(p)

@@ -12,9 +12,9 @@ from fidtrack.vision.app.cluster import add_cluster_arguments
 def add_arguments(p):
     p.add_argument("--out", required=True, help="output folder (images + truth.jsonl)")
     p.add_argument("--count", type=int, default=None, help="frames to render (default per scene set)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same frames")
     p.add_argument("--width", type=int, default=None, help="image width (K scales with the image)")
-    p.add_argument("--height", type=int, default=None)
+    p.add_argument("--height", type=int, default=None, help="image height (give with --width)")
     p.add_argument("--camera", default=None, metavar="CALIB.yaml",
                    help="OpenCV FileStorage or ROS camera_info YAML (default: assets' 640x480 camera)")
     p.add_argument("--structure", default=None, metavar="SPEC", help="structure spec YAML/JSON")
@@ -24,8 +24,10 @@ def add_arguments(p):
                    help="ChArUco board for --scenes calibration (from `fidtrack calibrate board`)")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="Gaussian noise, grey levels")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX", help="Gaussian blur sigma, pixels")
-    p.add_argument("--exposure", type=float, default=1.0)
-    p.add_argument("--gamma", type=float, default=1.0)
+    p.add_argument("--exposure", type=float, default=1.0, metavar="GAIN",
+                   help="gain on the rendered intensity (1: none; < 1 darker, > 1 brighter, clipped at white)")
+    p.add_argument("--gamma", type=float, default=1.0, metavar="G",
+                   help="output = input ** (1 / G) on [0, 1], after the gain (1: none)")
     p.add_argument("--supersample", type=int, default=2, help="antialiasing factor (1 = off)")
     add_cluster_arguments(p)
     add_force_argument(p, "an existing --out folder of other files")
@@ -64,3 +66,13 @@ def run(args) -> int:
                         workers=args.workers, scheduler=args.scheduler)
     print(f"rendered {res['rendered']} frame(s) ({res['skipped']} already there) -> {res['truth']}")
     return 0
+
+
+def interrupted(args) -> str:
+    """What a Ctrl-C leaves: the frames done in ``--out`` (a rerun renders only the others)."""
+    from pathlib import Path
+
+    from fidtrack.vision.app.commands.common import count_records
+
+    n = count_records(Path(args.out) / "truth.jsonl", "image")
+    return f"{n} frame(s) done in {args.out}; rerun the same command to resume"

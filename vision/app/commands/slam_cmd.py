@@ -10,15 +10,16 @@ import sys
 
 def add_arguments(p):
     p.add_argument("log", help="CARMEN log (FLASER / RLASER / ROBOTLASER1 lines) or a ROS bag")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: trajectory.tum, map.json, scans.jsonl, summary.json, plots")
     p.add_argument("--reference", default=None, metavar="REF.tum", help="reference trajectory: absolute error")
     p.add_argument("--relations", default=None, metavar="FILE", help="relations (t1 t2 x y z roll pitch yaw)")
     p.add_argument("--fusion", default="ekf", choices=("ci", "ekf"),
-                   help="fuse the map pose with dead reckoning by an EKF update (default) or by covariance "
-                        "intersection (ci, the seed's eq. 17)")
+                   help="fuse the map pose with dead reckoning by an EKF update (ekf) or by covariance "
+                        "intersection (ci, the seed's eq. 17) (default: %(default)s)")
     p.add_argument("--backend", default="graph", choices=("none", "graph"),
-                   help="graph (default): loop closures and a pose-graph optimisation after the incremental loop; "
-                        "none: the incremental loop only")
+                   help="graph: loop closures and a pose-graph optimisation after the incremental loop; "
+                        "none: the incremental loop only (default: %(default)s)")
     p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=False,
                    help="refine the map pose by the scan's points against the map lines (default off: on the Intel "
                         "log it keeps the relation targets but triples the absolute error; docs/slam.md)")

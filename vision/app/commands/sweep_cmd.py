@@ -30,3 +30,18 @@ def run(args) -> int:
           f"{s['frames_computed']} frames computed in {s['chunks_computed']} chunks")
     print(f"sweep: wrote {s['table']}, {s['csv']}, {s['bins']}" + "".join(f", {p}" for p in s["plots"]))
     return 0
+
+
+def interrupted(args) -> str:
+    """What a Ctrl-C leaves: the frames done in ``--out`` (a rerun computes only the others)."""
+    import json
+    from pathlib import Path
+
+    n = 0
+    store = Path(args.out) / "frames.jsonl"
+    for raw in (store.read_bytes().splitlines() if store.is_file() else []):
+        try:
+            n += len(json.loads(raw)["frames"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return f"{n} frame(s) done in {args.out}; rerun the same command to resume"

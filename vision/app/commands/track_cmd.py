@@ -16,7 +16,7 @@ def add_arguments(p):
     p.add_argument("--closed-loop", action="store_true", help="the follower's controller uses the DUKF's estimates")
     p.add_argument("--dropout", type=float, default=None, help="fraction of frames dropped (overrides the scenario)")
     p.add_argument("--outliers", type=float, default=None, help="fraction of gross outliers (overrides)")
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None, help="random seed (overrides the scenario's)")
     p.add_argument("--save-frames", default=None, metavar="DIR",
                    help="with --measurements render: keep every rendered frame as DIR/<t seconds>.png")
     p.add_argument("--no-roi", action="store_true",
@@ -24,7 +24,8 @@ def add_arguments(p):
                         "interest around its predicted faces)")
     p.add_argument("--tum", default=None, metavar="DIR",
                    help="the leader's relative pose track in TUM format: truth, measured and each filter, for evo")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: steps.csv, summary.json, estimates.png, errors.png")
     add_force_argument(p, "an existing --out folder of other files")
 
 
