@@ -241,3 +241,46 @@ def test_ctrl_c_in_detect_says_how_many_are_done_and_a_rerun_resumes(tmp_path, m
     monkeypatch.setattr(detect_run, "process_image", real)
     assert main(["detect", str(tmp_path), "--out", str(out)]) == 0
     assert "2 image(s) processed, 0 failed, 2 already in" in capsys.readouterr().err
+
+
+# --- 4. a file of the wrong kind is named as what it is ----------------------------------------------------------
+
+def _calib_refusal(tmp_path, capsys, calib) -> str:
+    import cv2
+    import numpy as np
+
+    img = tmp_path / "a.png"
+    cv2.imwrite(str(img), np.full((48, 64), 255, np.uint8))
+    assert main(["detect", str(img), "--calib", str(calib)]) == 2
+    return _err_line(capsys)
+
+
+def test_calib_given_a_live_result_says_it_is_a_json_lines_result(tmp_path, capsys):
+    pose = tmp_path / "pose.jsonl"
+    pose.write_text(_live_line())
+    line = _calib_refusal(tmp_path, capsys, pose)
+    assert f"{pose} is a JSON-lines result of `fidtrack live`, not a camera calibration" in line
+    assert "unknown key" not in line
+
+
+def test_calib_given_a_board_file_says_it_is_a_board_file(tmp_path, capsys):
+    assert main(["calibrate", "board", "--out", str(tmp_path / "board.pdf")]) == 0
+    capsys.readouterr()
+    line = _calib_refusal(tmp_path, capsys, tmp_path / "board.yaml")
+    assert "is a calibration board file (from `fidtrack calibrate board`), not a camera calibration" in line
+    assert "unknown key 'type'" not in line
+
+
+def test_calib_given_a_structure_spec_says_so(tmp_path, capsys):
+    line = _calib_refusal(tmp_path, capsys, ASSETS / "structures" / "truncated_octagon.yaml")
+    assert "is a structure spec (YAML), not a camera calibration" in line
+
+
+def test_a_mount_whose_last_row_is_not_0001_is_reported_as_that(tmp_path, capsys):
+    text = CAMERA.read_text().split("T_B_C:")[0]
+    bad = tmp_path / "camera.yaml"
+    bad.write_text(text.rstrip("\n") + "\nT_B_C: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 0., 0., "
+                   "1., 0.1, -1., 0., 0., 0., 0., -1., 0., 0.2, 0., 0., 0.5, 1. ]\n")
+    line = _calib_refusal(tmp_path, capsys, bad)
+    assert "T_B_C's last row is [0.0, 0.0, 0.5, 1.0], not [0, 0, 0, 1]" in line
+    assert "orthonormal" not in line

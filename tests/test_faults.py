@@ -119,7 +119,7 @@ def test_a_misspelt_scenario_key_is_named(tmp_path, capsys):
 def test_an_image_given_as_calibration_says_what_is_read(tmp_path, capsys):
     img = tmp_path / "calib.png"
     img.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
-    _one_line_exit_2(["detect", str(img), "--calib", str(img)], capsys, "is an image, not a calibration: give an "
+    _one_line_exit_2(["detect", str(img), "--calib", str(img)], capsys, "is an image, not a camera calibration: give an "
                      "OpenCV FileStorage YAML")
 
 

@@ -204,8 +204,11 @@ class CameraModel:
         T = np.asarray(self.T_B_C, dtype=float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise CameraError("camera mount T_B_C must be a finite 4x4 matrix")
+        if not np.allclose(T[3], [0, 0, 0, 1]):
+            raise CameraError(f"camera mount T_B_C's last row is {np.round(T[3], 6).tolist()}, not [0, 0, 0, 1] "
+                              "(a 4x4 rigid transform: rotation and translation above, 0 0 0 1 below)")
         R = T[:3, :3]
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise CameraError("camera mount T_B_C must be a rigid transform (orthonormal R, det +1)")
         for name, val in (("K", K), ("dist", dist), ("T_B_C", T)):
             val = val.copy()

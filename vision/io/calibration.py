@@ -111,10 +111,11 @@ def read_calibration(path: str | Path) -> CameraCalibration:
         data = path.read_bytes()
     except OSError as e:
         raise CalibrationError(f"cannot read calibration {path}: {e.strerror or e}") from None
-    image = data[:8] == b"\x89PNG\r\n\x1a\n" or data[:3] == b"\xff\xd8\xff"
-    if image or b"\x00" in data[:4096]:
-        what = "an image" if image else "a binary file"
-        raise CalibrationError(f"{path} is {what}, not a calibration: give {FORMATS}")
+    from fidtrack.vision.io.kinds import sniff
+
+    kind = sniff(path)
+    if kind.kind not in ("calibration", "yaml", "text"):  # a result, a board, a spec, an image ...: named as such
+        raise CalibrationError(f"{path} is {kind.words}, not a camera calibration: give {FORMATS}")
     text = data.decode("utf-8", errors="replace")
     return read_camera_info(path) if _is_ros(text) else read_opencv_yaml(path)
 
