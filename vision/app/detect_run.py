@@ -87,6 +87,50 @@ class DetectOptions:
     annotate_dir: Path | None = None
     solver: str = "lowe"
     corner_sigma_px: float = 0.25
+    #: ``--annotate``'s file name per image (its absolute path): :func:`annotate_names`
+    annotate_names: dict = field(default_factory=dict)
+
+
+def annotate_names(files) -> dict:
+    """The file name of each image's annotated copy: its own name as ``.png`` (``photo.jpg`` -> ``photo.png``).
+
+    Names that collide are told apart by their extension (``a.png`` beside ``a.jpg``: ``a.png``, ``a.jpg.png``),
+    else by their enclosing folders (two folders' ``test_image.png``: ``real__test_image.png``,
+    ``synthetic__test_image.png``; innermost first, as many as it takes), and a name still taken by a number
+    (``b-2.png``).
+
+    Parameters
+    ----------
+    files : iterable of path-like, the images.
+
+    Returns
+    -------
+    dict : absolute path (str) -> file name (str).
+    """
+    paths = list(dict.fromkeys(Path(os.path.abspath(f)) for f in files))
+    groups: dict = {}
+    for p in paths:
+        groups.setdefault(p.stem + ".png", []).append(p)
+    names = {}
+    for first, g in groups.items():
+        if len(g) == 1:
+            names[g[0]] = first
+            continue
+        base = {p: p.stem if p.suffix.lower() == ".png" else p.name for p in g}  # a.png, a.jpg -> a, a.jpg
+        for k in range(0, max(len(p.parents) for p in g) + 1):
+            cand = {p: "__".join([q.name for q in list(p.parents)[:k]][::-1] + [base[p]]) + ".png" for p in g}
+            if len(set(cand.values())) == len(g):
+                break
+        names.update(cand)
+    seen: dict = {}
+    for p in paths:  # a folder-prefixed name may still meet another image's own name: numbered
+        n = names[p]
+        if n in seen:
+            seen[n] += 1
+            n = f"{n[:-4]}-{seen[names[p]]}.png"
+        seen.setdefault(n, 1)
+        names[p] = n
+    return {str(p): n for p, n in names.items()}
 
 
 _worker_state: dict = {}
@@ -163,8 +207,11 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
 
             from fidtrack.vision.app.annotate import annotate
 
-            flat = name.replace(os.sep, "__").lstrip("._") or "image"
-            target = Path(opts.annotate_dir) / (Path(flat).stem + ".png")
+            own = opts.annotate_names.get(extra.get("path", ""))
+            if own is None:  # a bag's frame (BAG::TOPIC#i): the bag's name, the topic and the index
+                own = "".join(c if c.isalnum() or c in "-_." else "_" for c in
+                              name.replace("::", "_").replace("#", "_").replace(os.sep, "_")).strip("._") + ".png"
+            target = Path(opts.annotate_dir) / own
             cv2.imwrite(str(target), annotate(img, markers, cam, robots=[r for r in robots if "planar" in r],
                                               structure=opts.registry))
     except FidtrackError as e:
@@ -204,6 +251,9 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
     summary = RunSummary(skipped_non_images=found.skipped_non_images)
     if opts.annotate_dir is not None:
         Path(opts.annotate_dir).mkdir(parents=True, exist_ok=True)
+        from dataclasses import replace
+
+        opts = replace(opts, annotate_names=annotate_names(found.files))
     done: set = set()
     if out is not None:  # the last line per image is its current result: only images that succeeded are done
         # keyed by the absolute path each record carries (``path``), so a rerun from another folder resumes
