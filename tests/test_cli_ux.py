@@ -284,3 +284,46 @@ def test_a_mount_whose_last_row_is_not_0001_is_reported_as_that(tmp_path, capsys
     line = _calib_refusal(tmp_path, capsys, bad)
     assert "T_B_C's last row is [0.0, 0.0, 0.5, 1.0], not [0, 0, 0, 1]" in line
     assert "orthonormal" not in line
+
+
+# --- 5. paths and defaults ---------------------------------------------------------------------------------------
+
+def test_slam_max_range_with_a_bag_is_refused_in_one_line(tmp_path, capsys):
+    bag = tmp_path / "run.bag"
+    assert main(["slam", str(bag), "--out", str(tmp_path / "o"), "--max-range", "30"]) == 2
+    line = _err_line(capsys)
+    assert line.startswith("fidtrack slam: error: --max-range is for CARMEN logs") and "range_max" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_slam_params_defaults_are_the_commands_defaults():
+    import inspect
+
+    from fidtrack.vision.app.slam_run import run_log
+    from fidtrack.vision.slam.slam import SlamParams
+
+    args = _subparsers()["slam"].parse_args(["x.log", "--out", "o"])
+    p = SlamParams()
+    assert (p.fusion, p.refine, p.joint_compatibility) == (args.fusion, args.refine, args.joint_compatibility)
+    sig = inspect.signature(run_log).parameters
+    assert (sig["fusion"].default, sig["backend"].default) == (args.fusion, args.backend)
+    assert (args.fusion, args.refine, args.joint_compatibility, args.backend) == ("ekf", False, False, "graph")
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_detect_annotate_writes_each_image_under_its_own_name(tmp_path, capsys, jobs):
+    import cv2
+    import numpy as np
+
+    white = np.full((48, 64), 255, np.uint8)
+    for sub in ("real", "synth"):
+        (tmp_path / "data" / sub).mkdir(parents=True)
+        cv2.imwrite(str(tmp_path / "data" / sub / "test_image.png"), white)
+    cv2.imwrite(str(tmp_path / "data" / "a.png"), white)
+    cv2.imwrite(str(tmp_path / "data" / "a.jpg"), white)
+    cv2.imwrite(str(tmp_path / "data" / "photo.jpg"), white)
+    ann = tmp_path / "ann"
+    assert main(["detect", str(tmp_path / "data"), "--recursive", "--annotate", str(ann), "--jobs", jobs,
+                 "--out", str(tmp_path / "r.jsonl")]) == 0
+    assert sorted(p.name for p in ann.iterdir()) == ["a.jpg.png", "a.png", "photo.png", "real__test_image.png",
+                                                     "synth__test_image.png"]

@@ -213,7 +213,7 @@ def _map_line_errors(M, world):
 @pytest.mark.parametrize("fusion, ate_max", [("ci", 0.03), ("ekf", 0.03)])   # measured 0.0102 (ci), 0.0102 (ekf)
 def test_synthetic_office_200m(office, fusion, ate_max):
     run = office
-    s = LineSlam(SlamParams(fusion=fusion))
+    s = LineSlam(SlamParams(fusion=fusion, refine=True))  # measured with the refinement on
     res = [s.step(r, run.laser.angles, o, t) for r, o, t in zip(run.ranges, run.odom, run.times)]
     est = np.array([r.pose for r in res])
     assert ate_rmse(run.odom, run.truth) > 10.0          # the odometry alone drifts (measured 36.6 m)
@@ -323,7 +323,7 @@ def intel_ekf():
 
     L = read_carmen(INTEL / "intel.log")
     t0 = time.process_time()
-    s, res = run_slam(L.scans, SlamParams(fusion="ekf"))
+    s, res = run_slam(L.scans, SlamParams(fusion="ekf", refine=True))  # measured with the refinement on
     return L, s, res, len(res) / (time.process_time() - t0)
 
 

@@ -47,7 +47,11 @@ from .lines import LineParams, LineSet, extract_lines
 class SlamParams:
     """Parameters (metres, radians).
 
-    fusion : ``"ci"`` (covariance intersection, seed eq. 17) or ``"ekf"``.
+    The defaults are ``fidtrack slam``'s (``fusion="ekf"``, ``refine=False``, ``joint_compatibility=False``):
+    the configuration that meets the targets on the Intel log (docs/slam.md); ``tests/test_cli_ux.py`` holds
+    the two equal.
+
+    fusion : ``"ekf"`` (an iterated EKF update, the default) or ``"ci"`` (covariance intersection, seed eq. 17).
     odo_a0, odo_a1 : translation sd per step ``a0 + a1 d`` (m, m/m).
     odo_b0, odo_b1, odo_b2 : heading sd per step ``b0 + b1 d + b2 |dyaw|`` (rad, rad/m, rad/rad).
     gate : chi-square probability of the association gate (2 dof).
@@ -66,14 +70,15 @@ class SlamParams:
         default: with the map's overconfident covariances it drops valid matches (measured worse on the
         synthetic office and on the Intel log, docs/slam.md).
     refine : after the line steps, refine the map pose with the scan's points against the visible map
-        segments (point-to-line distances, Gauss-Newton; see :meth:`LineSlam._points_pose`).
+        segments (point-to-line distances, Gauss-Newton; see :meth:`LineSlam._points_pose`). Off by default:
+        on the Intel log it keeps the relation targets but triples the absolute error (docs/slam.md).
     point_sigma : sd of a point's distance to its map line beyond the map's own uncertainty (m).
     point_gate : largest point-to-segment distance for a point to be associated (m), shrunk to 3 sd of
         the current estimate after the first round (never below 2 ``point_sigma``).
     point_iterations : re-association rounds.       point_stride : use every n-th valid beam.
     """
 
-    fusion: str = "ci"
+    fusion: str = "ekf"
     odo_a0: float = 0.02
     odo_a1: float = 0.10
     odo_b0: float = 0.05
@@ -92,7 +97,7 @@ class SlamParams:
     prune_after: int = 10
     map_cov_floor: tuple = (0.003, math.radians(0.1))
     joint_compatibility: bool = False
-    refine: bool = True
+    refine: bool = False
     point_sigma: float = 0.03
     point_gate: float = 0.3
     point_iterations: int = 6

@@ -25,7 +25,9 @@ def add_arguments(p):
                         "log it keeps the relation targets but triples the absolute error; docs/slam.md)")
     p.add_argument("--joint-compatibility", action="store_true",
                    help="drop matches until the matched set is jointly compatible (measured worse; docs/slam.md)")
-    p.add_argument("--max-range", type=float, default=80.0, help="FLASER ranges at or above it are no return (m)")
+    p.add_argument("--max-range", type=float, default=None, metavar="M",
+                   help="a CARMEN log's ranges at or above it are no return, m (default 80); not for a ROS bag, whose "
+                        "LaserScan messages carry their own range_max")
     p.add_argument("--scan-topic", default=None, help="a ROS bag's sensor_msgs/LaserScan topic (default: its only one)")
     p.add_argument("--odom-topic", default=None, help="a ROS bag's nav_msgs/Odometry topic (default: its only one)")
     add_force_argument(p, "an existing --out folder of other files")
@@ -39,7 +41,18 @@ def run(args) -> int:
     from fidtrack.vision.io.laser import read_log
     from fidtrack.vision.slam.slam import SlamParams
 
-    log = read_log(args.log, args.scan_topic, args.odom_topic, max_range=args.max_range)  # bags ignore max_range
+    from pathlib import Path
+
+    from fidtrack.vision.errors import UsageError
+
+    log_path = Path(args.log)
+    if args.max_range is not None and (log_path.suffix in (".bag", ".db3", ".mcap") or log_path.is_dir()):
+        raise UsageError(f"--max-range is for CARMEN logs; {args.log} is a ROS bag, whose LaserScan messages carry "
+                         "their own range_max (ranges at or above it are no return): drop --max-range")
+    if args.max_range is not None and not args.max_range > 0:
+        raise UsageError(f"--max-range must be a positive range in metres, got {args.max_range}")
+    kw = {} if args.max_range is None else {"max_range": args.max_range}
+    log = read_log(args.log, args.scan_topic, args.odom_topic, **kw)
     for n, why in log.skipped[:20]:
         print(f"fidtrack slam: {args.log}:{n}: {why} (skipped)", file=sys.stderr)
     if len(log.skipped) > 20:
