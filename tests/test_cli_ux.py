@@ -327,3 +327,115 @@ def test_detect_annotate_writes_each_image_under_its_own_name(tmp_path, capsys, 
                  "--out", str(tmp_path / "r.jsonl")]) == 0
     assert sorted(p.name for p in ann.iterdir()) == ["a.jpg.png", "a.png", "photo.png", "real__test_image.png",
                                                      "synth__test_image.png"]
+
+
+# --- 3. calibration rough edges ----------------------------------------------------------------------------------
+
+def _views_missing_the_bottom_row(n=12, size=(640, 480)):
+    """Board views with 4 corners in each of the 3 x 3 regions but the bottom row (plain records)."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    W, H = size
+    pts = [(W * (i + 0.5) / 3 + dx, H * (j + 0.5) / 3 + dy) for j in range(2) for i in range(3)
+           for dx, dy in ((-5, -5), (5, -5), (5, 5), (-5, 5))]
+    return [SimpleNamespace(corners=np.array(pts, float), name=f"v{k}") for k in range(n)]
+
+
+def test_the_coverage_refusal_is_words_with_the_counts_and_the_minimum():
+    from fidtrack.vision.camera.calibration import check_coverage
+    from fidtrack.vision.errors import CalibrationViewsError
+
+    with pytest.raises(CalibrationViewsError) as e:
+        check_coverage(_views_missing_the_bottom_row(), (640, 480))
+    msg = str(e.value)
+    assert "leave the bottom-left, bottom, bottom-right of the image uncovered" in msg
+    assert "those have bottom-left 0, bottom 0, bottom-right 0" in msg
+    assert "12 distinct view(s) of the board in all (10 needed)" in msg
+    assert "--allow-uncovered bottom-left,bottom,bottom-right" in msg
+    assert "{" not in msg and "}" not in msg
+
+
+def test_allow_uncovered_accepts_a_region_the_camera_cannot_see():
+    from fidtrack.vision.camera.calibration import check_coverage
+    from fidtrack.vision.errors import CalibrationViewsError
+
+    check_coverage(_views_missing_the_bottom_row(), (640, 480), allow_uncovered=("bottom-left", "bottom",
+                                                                               "bottom-right"))
+    with pytest.raises(CalibrationViewsError, match="leave the bottom-right of the image uncovered"):
+        check_coverage(_views_missing_the_bottom_row(), (640, 480), allow_uncovered=("bottom-left", "bottom"))
+
+
+def _board(tmp_path, capsys):
+    assert main(["calibrate", "board", "--out", str(tmp_path / "board.pdf")]) == 0
+    capsys.readouterr()
+    return tmp_path / "board.yaml"
+
+
+def test_calibrate_refuses_an_unknown_region_name(tmp_path, capsys):
+    board = _board(tmp_path, capsys)
+    (tmp_path / "frames").mkdir()
+    assert main(["calibrate", "--source", str(tmp_path / "frames"), "--board", str(board), "--out",
+                 str(tmp_path / "cam.yaml"), "--allow-uncovered", "bottom,bottm"]) == 2
+    line = _err_line(capsys)
+    assert "unknown image region(s) 'bottm'; the regions are top-left, top, top-right" in line
+
+
+def test_calibrate_on_a_missing_path_says_no_such_file_or_folder(tmp_path, capsys):
+    board = _board(tmp_path, capsys)
+    assert main(["calibrate", "--source", str(tmp_path / "nope"), "--board", str(board), "--out",
+                 str(tmp_path / "cam.yaml")]) == 2
+    assert _err_line(capsys) == f"fidtrack calibrate: error: --source {tmp_path / 'nope'}: no such file or folder"
+
+
+def test_a_placeholder_mount_is_commented_and_named_truthfully(tmp_path, capsys):
+    import cv2
+    import numpy as np
+
+    from fidtrack.vision.camera.files import load_camera, save_opencv_yaml, write_mount
+    from fidtrack.vision.camera.model import CameraModel
+
+    path = tmp_path / "camera.yaml"
+    save_opencv_yaml(CameraModel.default(), path, rms=0.2, mount_placeholder=True)
+    text = path.read_text()
+    head = text[: text.index("T_B_C:")]
+    assert "# T_B_C below is a PLACEHOLDER, not measured" in head and "`fidtrack calibrate mount`" in head
+    assert np.allclose(load_camera(path).T_B_C, CameraModel.default().T_B_C)
+    img = tmp_path / "a.png"
+    cv2.imwrite(str(img), np.full((480, 640), 255, np.uint8))
+    main(["detect", str(img), "--calib", str(path), "--structure", str(ASSETS / "structures" /
+                                                                     "truncated_octagon.yaml")])
+    err = capsys.readouterr().err
+    assert "the calibration gives no T_B_C" not in err
+    assert "the default mount, not a measured one: the calibration has no T_B_C or the placeholder" in err
+    # the measured mount replaces the placeholder, and its comment goes with it
+    T = np.array(CameraModel.default().T_B_C)
+    T[2, 3] = 0.31
+    write_mount(path, T)
+    assert "PLACEHOLDER" not in path.read_text() and np.allclose(load_camera(path).T_B_C, T)
+
+
+def test_the_residual_plot_keeps_its_title_in_the_figure_and_the_rms_off_the_colour_bar():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import numpy as np
+
+    from fidtrack.vision.app.calibrate_report import residual_figure
+
+    rng = np.random.default_rng(0)
+    uv = rng.uniform([0, 0], [640, 480], (200, 2))
+    fig = residual_figure(uv, rng.normal(0, 0.2, (200, 2)), (640, 480), 0.173)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    fig_box = fig.bbox
+    ax, cbar = fig.axes
+    title = ax.title.get_window_extent(r)
+    assert fig_box.x0 <= title.x0 and title.x1 <= fig_box.x1 and title.y1 <= fig_box.y1
+    rms = next(t for t in ax.texts if t.get_text() == "RMS 0.173 px")
+    box = rms.get_window_extent(r)
+    assert not box.overlaps(cbar.get_window_extent(r)) and ax.bbox.contains(box.x0, box.y0)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)

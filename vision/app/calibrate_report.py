@@ -63,6 +63,41 @@ def write_coverage(views, size, path: str | Path) -> Path:
     return path
 
 
+def residual_figure(uv, res, size, rms: float):
+    """The residual map of ``residuals.png``: one arrow per corner, scaled up, coloured by its length.
+
+    The title is on two lines (both within the figure) and the RMS in the plot's top-left corner, clear of the
+    colour bar.
+
+    Parameters
+    ----------
+    uv : (N, 2) array, the detected corners, pixels.
+    res : (N, 2) array, detected minus reprojected, pixels.
+    size : (width, height) of the image, pixels.
+    rms : float, the calibration's RMS reprojection error, pixels.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    plt = _plt()
+    W, H = size
+    mag = np.linalg.norm(res, axis=1)
+    scale = 0.04 * W / max(float(np.percentile(mag, 99)), 1e-9)
+    fig, ax = plt.subplots(figsize=(7.5, 7 * H / W + 1.0))
+    q = ax.quiver(uv[:, 0], uv[:, 1], res[:, 0] * scale, res[:, 1] * scale, mag, angles="xy", scale_units="xy",
+                  scale=1, cmap="viridis", width=0.002)
+    fig.colorbar(q, ax=ax, label="residual (px)", fraction=0.04)
+    ax.set_xlim(-0.5, W - 0.5)
+    ax.set_ylim(H - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.set_title(f"residuals (detected - reprojected)\narrows x{scale:.0f}, image axes (y down)")
+    ax.text(0.015, 0.985, f"RMS {rms:.3f} px", transform=ax.transAxes, ha="left", va="top",
+            bbox={"facecolor": "white", "edgecolor": "0.6", "alpha": 0.9}, gid="rms")
+    fig.tight_layout()
+    return fig
+
+
 def write_report(result: CalibrationResult, out: str | Path, extra: dict | None = None) -> list[Path]:
     """Write the report's figures and ``calibration.json`` into ``out``; returns the files written."""
     plt = _plt()
@@ -89,19 +124,7 @@ def write_report(result: CalibrationResult, out: str | Path, extra: dict | None 
     counts = region_view_counts(result.views, (W, H))
     uv = np.vstack([v.corners for v in result.views])
 
-    res = np.vstack(result.residuals)
-    mag = np.linalg.norm(res, axis=1)
-    scale = 0.04 * W / max(float(np.percentile(mag, 99)), 1e-9)
-    fig, ax = plt.subplots(figsize=(7, 7 * H / W + 0.6))
-    q = ax.quiver(uv[:, 0], uv[:, 1], res[:, 0] * scale, res[:, 1] * scale, mag, angles="xy", scale_units="xy",
-                  scale=1, cmap="viridis", width=0.002)
-    fig.colorbar(q, ax=ax, label="residual (px)", fraction=0.04)
-    ax.set_xlim(-0.5, W - 0.5)
-    ax.set_ylim(H - 0.5, -0.5)
-    ax.set_aspect("equal")
-    ax.set_title(f"residuals (detected - reprojected), arrows x{scale:.0f} (image axes, y down); "
-                 f"RMS {result.rms:.3f} px")
-    fig.tight_layout()
+    fig = residual_figure(uv, np.vstack(result.residuals), (W, H), result.rms)
     files.append(out / "residuals.png")
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)

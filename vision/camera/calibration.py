@@ -311,26 +311,54 @@ def _tilt(v: BoardView) -> float:
     return float(np.linalg.norm(Hm[2, :2] / Hm[2, 2]) * extent)
 
 
+def parse_regions(text: str) -> tuple[str, ...]:
+    """``"top-left,top"`` -> ``("top-left", "top")``; a name not in :data:`REGION_NAMES` is refused by name.
+
+    Raises
+    ------
+    CalibrationError : an unknown region name (the known ones listed).
+    """
+    names = tuple(r.strip() for r in str(text).split(",") if r.strip())
+    bad = [r for r in names if r not in REGION_NAMES]
+    if bad:
+        raise CalibrationError(f"unknown image region(s) {', '.join(map(repr, bad))}; the regions are "
+                               f"{', '.join(REGION_NAMES)}")
+    return names
+
+
 def check_coverage(views, size, min_views: int = 10, min_views_per_region: int = 2,
-                   min_corners_in_region: int = 4) -> None:
+                   min_corners_in_region: int = 4, allow_uncovered=()) -> None:
     """Refuse too few or too poorly spread views.
+
+    Parameters
+    ----------
+    views : list of board views.
+    size : (width, height) of the images, pixels.
+    min_views : int, the fewest distinct views accepted.
+    min_views_per_region : int, the fewest views each of the 3 x 3 regions needs.
+    min_corners_in_region : int, the fewest board corners a view needs in a region to count for it.
+    allow_uncovered : region names (:data:`REGION_NAMES`) accepted without views (a camera that cannot see
+        them, e.g. its own body in the bottom of the image).
 
     Raises
     ------
     CalibrationViewsError
-        Some of the 3 x 3 regions covered by fewer than ``min_views_per_region``
-        views (the message names them; checked first), or fewer than
-        ``min_views`` views.
+        Some of the 3 x 3 regions (other than ``allow_uncovered``) covered by fewer than
+        ``min_views_per_region`` views (the message names them, with their counts, the views in all and the
+        minimum; checked first), or fewer than ``min_views`` views.
     """
     n = len(views)
     counts = region_view_counts(views, size, min_corners_in_region)
-    missing = [REGION_NAMES[r] for r in range(9) if counts[r] < min_views_per_region]
+    missing = [REGION_NAMES[r] for r in range(9) if counts[r] < min_views_per_region
+               and REGION_NAMES[r] not in allow_uncovered]
     if n and missing:
+        have = ", ".join(f"{REGION_NAMES[r]} {counts[r]}" for r in range(9) if REGION_NAMES[r] in missing)
         raise CalibrationViewsError(
-            f"the views leave the {', '.join(missing)} of the image uncovered "
-            f"(each region needs >= {min_views_per_region} views with >= {min_corners_in_region} corners in it; "
-            f"views per region: {dict(zip(REGION_NAMES, counts.tolist()))}); "
-            "take more photos with the board in those parts of the image")
+            f"the views leave the {', '.join(missing)} of the image uncovered: each of the 3 x 3 regions needs "
+            f"{min_views_per_region} views with {min_corners_in_region} board corners in it, and those have "
+            f"{have}; {n} distinct view(s) of the board in all ({min_views} needed); take more photos with the "
+            f"board in those parts of the image, or, for a camera that cannot see them, give --allow-uncovered "
+            f"{','.join(missing)}")
     if n < min_views:
         raise CalibrationViewsError(f"only {n} distinct view(s) of the board (need >= {min_views}; near-repeats "
                                     "are dropped); take ~30 photos with the board over the whole image, tilted "

@@ -50,7 +50,7 @@ def load_camera(path: str | Path, T_B_C=None) -> CameraModel:
 
 
 def save_opencv_yaml(cam: CameraModel, path: str | Path, *, rms: float | None = None, std: dict | None = None,
-                     distortion_model: str | None = None) -> None:
+                     distortion_model: str | None = None, mount_placeholder: bool = False) -> None:
     """Write ``cam`` as OpenCV FileStorage YAML, its mount included.
 
     Parameters
@@ -61,9 +61,13 @@ def save_opencv_yaml(cam: CameraModel, path: str | Path, *, rms: float | None = 
         Parameter name -> standard deviation (``fx fy cx cy`` in pixels, distortion unitless).
     distortion_model : str, optional
         Written as ``distortion_model`` (``plumb_bob`` / ``rational_polynomial``); omitted when None.
+    mount_placeholder : bool, optional
+        ``cam.T_B_C`` is not measured (``fidtrack calibrate`` writes the default mount): a comment above it
+        says so and how to measure it (:data:`fidtrack.vision.io.calibration.PLACEHOLDER_COMMENT`).
     """
     write_opencv_calibration(path, cam.K, cam.dist if cam.dist.size else np.zeros(5), cam.width, cam.height,
-                             name=cam.name, T_B_C=cam.T_B_C, rms=rms, std=std, distortion_model=distortion_model)
+                             name=cam.name, T_B_C=cam.T_B_C, rms=rms, std=std, distortion_model=distortion_model,
+                             mount_placeholder=mount_placeholder)
 
 
 def save_camera_info(cam: CameraModel, path: str | Path, *, rms: float | None = None, std: dict | None = None,

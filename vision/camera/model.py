@@ -45,12 +45,14 @@ def default_mount(height: float = 0.20, forward: float = 0.10) -> np.ndarray:
 
 def mount_text(camera: "CameraModel") -> str:
     """The camera mount ``T_B_C`` in words, and whether it is the default one (no ``T_B_C`` in the
-    calibration), for the line every command that outputs distances and bearings prints."""
+    calibration, or the placeholder ``fidtrack calibrate`` writes), for the line every command that outputs
+    distances and bearings prints."""
     x, y, z = camera.T_B_C[:3, 3]
     default = np.allclose(camera.T_B_C, default_mount())
     return (f"camera mount T_B_C: {x:.3f} m forward, {y:.3f} m left, {z:.3f} m up"
-            + (" (the default mount: the calibration gives no T_B_C, so e12 and alpha12 hold only for a camera "
-               "mounted there; add T_B_C to the calibration file, docs/calibration.md)" if default else ""))
+            + (" (the default mount, not a measured one: the calibration has no T_B_C or the placeholder "
+               "`fidtrack calibrate` writes, so e12 and alpha12 hold only for a camera mounted there; measure "
+               "it with `fidtrack calibrate mount`, docs/calibration.md step 5)" if default else ""))
 
 
 @dataclass(frozen=True)

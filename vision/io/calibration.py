@@ -167,9 +167,18 @@ def _std_order(std: dict | None) -> tuple[list[str], list[float]]:
     return names, [float(std[k]) for k in names]
 
 
+#: the comment above a ``T_B_C`` that is only a placeholder (``fidtrack calibrate`` writes the default mount);
+#: :func:`rewrite_mount` removes it when the measured mount replaces the placeholder
+PLACEHOLDER_COMMENT = (
+    "T_B_C below is a PLACEHOLDER, not measured: the default mount (camera 0.10 m ahead of the robot centre,",
+    "0.20 m up, looking forward). Measure it with `fidtrack calibrate mount` (docs/calibration.md, step 5),",
+    "or replace the 16 numbers (camera-to-body transform, row-major, metres) by your own and delete these lines.",
+)
+
+
 def write_opencv_calibration(path, K, dist, width: int, height: int, *, name: str = "camera", T_B_C=None,
                              rms: float | None = None, std: dict | None = None,
-                             distortion_model: str | None = None) -> None:
+                             distortion_model: str | None = None, mount_placeholder: bool = False) -> None:
     """The one OpenCV FileStorage writer.
 
     Parameters
@@ -184,6 +193,7 @@ def write_opencv_calibration(path, K, dist, width: int, height: int, *, name: st
     std : dict, optional, parameter name -> standard deviation (``fx fy cx cy`` in pixels, distortion unitless).
     distortion_model : str, optional, written as ``distortion_model`` (``plumb_bob`` / ``rational_polynomial``;
         ``fisheye`` for equidistant coefficients, which fidtrack itself cannot load back); omitted when None.
+    mount_placeholder : bool, ``T_B_C`` is not measured: :data:`PLACEHOLDER_COMMENT` is written above it.
     """
     import cv2
 
@@ -197,6 +207,9 @@ def write_opencv_calibration(path, K, dist, width: int, height: int, *, name: st
             fs.write("distortion_model", str(distortion_model))
         fs.write("distortion_coefficients", np.asarray(dist, float).reshape(1, -1))
         if T_B_C is not None:
+            if mount_placeholder:
+                for line in PLACEHOLDER_COMMENT:
+                    fs.writeComment(line)
             fs.write("T_B_C", np.asarray(T_B_C, float))
         if rms is not None:
             fs.write("avg_reprojection_error", float(rms))
@@ -317,6 +330,8 @@ def rewrite_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Pat
         new = yaml.safe_dump(d, sort_keys=False)
     else:
         block = _opencv_matrix_block("T_B_C", T)
+        comment = {f"# {line}" for line in PLACEHOLDER_COMMENT}  # the mount is measured now
+        text = "".join(ln for ln in text.splitlines(keepends=True) if ln.rstrip("\n").rstrip() not in comment)
         pat = re.compile(r"^T_B_C:.*?(?=^\S|\Z)", re.MULTILINE | re.DOTALL)
         if pat.search(text):
             new = pat.sub(lambda _: block, text, count=1)

@@ -42,6 +42,10 @@ def add_arguments(p):
                    help="pinhole: k1 k2 p1 p2 k3; rational: + k4 k5 k6; fisheye: equidistant k1..k4")
     c.add_argument("--report", default=None, metavar="DIR", help="write per-view RMS, coverage and residual plots")
     c.add_argument("--min-views", type=int, default=10, metavar="N", help="refuse fewer views (default 10)")
+    c.add_argument("--allow-uncovered", default=None, metavar="REGION,...",
+                   help="accept these of the 3 x 3 image regions without views, for a camera that cannot see them "
+                        "(top-left, top, top-right, left, centre, right, bottom-left, bottom, bottom-right; "
+                        "default: every region needs views)")
     c.add_argument("--name", default=None, help="camera_name in the output (default: the output file's stem)")
     m = p.add_argument_group("mount (the board on the ground in front of the robot)",
                              "`fidtrack calibrate mount --image PHOTO --calib camera.yaml --board board.yaml "
@@ -109,6 +113,8 @@ def _frames(source):
     elif p.is_file():
         src = CaptureSource(str(p))
         n = src.n if src.n > 0 else None
+    elif not p.exists():
+        raise UsageError(f"--source {source}: no such file or folder")
     else:
         raise UsageError(f"--source {source!r} is neither a folder of images nor a video file")
 
@@ -188,6 +194,9 @@ def run(args) -> int:
     check_output_file(args.out, "--out", "calibrate", accept=("calibration",), force=args.force)
     check_output_file(args.ros, "--ros", "calibrate", accept=("calibration",), force=args.force)
     check_output_dir(args.report, "--report", "calibrate", kind="report", force=args.force)
+    from fidtrack.vision.camera.calibration import parse_regions
+
+    allow = parse_regions(args.allow_uncovered) if args.allow_uncovered else ()
     board = load_board(args.board)
     det = make_detector(board)
     frames, n = _frames(args.source)
@@ -207,7 +216,8 @@ def run(args) -> int:
     if size is None:
         raise UsageError(f"--source {args.source}: no frames")
     try:
-        check_coverage(views, size, min_views=args.min_views)  # on every view found: names the bare regions
+        # on every view found: names the bare regions
+        check_coverage(views, size, min_views=args.min_views, allow_uncovered=allow)
     except CalibrationViewsError:
         if args.report:  # the map of what was covered shows where the missing photos go
             from fidtrack.vision.app.calibrate_report import write_coverage
@@ -217,7 +227,7 @@ def run(args) -> int:
         raise
     keep = select_views(views, size)
     used = [views[i] for i in keep]
-    res = calibrate(used, size, model=args.model, min_views=args.min_views)
+    res = calibrate(used, size, model=args.model, min_views=args.min_views, allow_uncovered=allow)
     out = Path(args.out)
     name = args.name or out.stem
     if args.model == "fisheye":
@@ -229,7 +239,7 @@ def run(args) -> int:
     else:
         cam = res.camera(name=name)
         model = "rational_polynomial" if args.model == "rational" else "plumb_bob"
-        save_opencv_yaml(cam, out, rms=res.rms, std=res.std, distortion_model=model)
+        save_opencv_yaml(cam, out, rms=res.rms, std=res.std, distortion_model=model, mount_placeholder=True)
         if args.ros:
             save_camera_info(cam, args.ros, rms=res.rms, std=res.std)
     files = [str(out)] + ([args.ros] if args.ros else [])
