@@ -439,3 +439,40 @@ def test_the_residual_plot_keeps_its_title_in_the_figure_and_the_rms_off_the_col
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_a_pipe_or_device_as_output_is_written_not_read(tmp_path):
+    """``--out /dev/stdout`` (or a named pipe) is no file to protect, and sniffing it must not read it."""
+    from fidtrack.vision.app.commands.common import check_output_file
+    from fidtrack.vision.io.kinds import sniff
+
+    assert sniff("/dev/null").kind == "special"
+    assert check_output_file("/dev/null", "--out", "live").kind == "special"
+
+
+def test_ctrl_c_in_render_and_sweep_says_how_many_frames_are_done(tmp_path, monkeypatch, capsys):
+    import fidtrack.vision.app.render_run as render_run
+    import fidtrack.vision.app.sweep as sweep
+
+    def render_two_then_interrupt(out, *a, **kw):
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "truth.jsonl").write_text(json.dumps({"image": "a.png"}) + "\n" +
+                                              json.dumps({"image": "b.png"}) + "\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(render_run, "render_to_dir", render_two_then_interrupt)
+    out = tmp_path / "r"
+    assert main(["render", "--out", str(out), "--count", "5"]) == 130
+    assert _err_line(capsys) == (f"fidtrack render: interrupted; 2 frame(s) done in {out}; rerun the same "
+                                 "command to resume")
+
+    def sweep_three_then_interrupt(cfg, out, **kw):
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "frames.jsonl").write_text(json.dumps({"cell": "c1", "frames": [{}, {}, {}]}) + "\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep, "run_sweep", sweep_three_then_interrupt)
+    out = tmp_path / "s"
+    assert main(["sweep", str(ASSETS / "sweeps" / "family_study.yaml"), "--out", str(out)]) == 130
+    assert _err_line(capsys) == (f"fidtrack sweep: interrupted; 3 frame(s) done in {out}; rerun the same "
+                                 "command to resume")

@@ -24,7 +24,7 @@ class FileKind:
     ----------
     kind : str, a short name: ``missing``, ``folder``, ``empty``, ``live``, ``detect``, ``truth``, ``jsonl``,
         ``calibration``, ``board``, ``structure``, ``tum``, ``yaml``, ``json``, ``image``, ``pdf``, ``svg``, ``video``,
-        ``bag``, ``text``, ``binary``.
+        ``bag``, ``text``, ``binary``, ``special`` (a device or a pipe, never read).
     words : str, the kind as a phrase for a message ("a JSON-lines result of `fidtrack live`").
     """
 
@@ -98,6 +98,8 @@ def sniff(path: str | Path) -> FileKind:
             FileKind("folder", "a folder")
     if not p.exists():
         return FileKind("missing", "no such file or folder")
+    if not p.is_file():  # /dev/stdout, a named pipe: never read (reading a terminal would wait for input)
+        return FileKind("special", "a device or a pipe")
     try:
         with p.open("rb") as fh:
             head = fh.read(HEAD_BYTES)

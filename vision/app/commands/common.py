@@ -69,7 +69,7 @@ def check_output_file(path, option: str, command: str, accept=(), force: bool = 
     k = sniff(path)
     if k.kind == "folder":
         raise UsageError(f"{option} {path} is a folder; give a file name")
-    if k.kind in ("missing", "empty") or force:
+    if k.kind in ("missing", "empty", "special") or force:  # writing to /dev/stdout or a pipe loses nothing
         return k
     if k.kind in accept and (marker is None or marker in Path(path).read_bytes()):
         return k
