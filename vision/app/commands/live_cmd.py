@@ -73,7 +73,8 @@ def check_live_outputs(args) -> None:
     from fidtrack.vision.io.kinds import sniff
 
     if args.out is not None and not args.force and sniff(args.out).kind == "live":
-        n = sum(1 for line in open(args.out, "rb") if line.strip())
+        with open(args.out, "rb") as fh:
+            n = sum(1 for line in fh if line.strip())
         raise UsageError(f"--out {args.out} is a `fidtrack live` result of an earlier run ({n} frames): refusing "
                          "to overwrite it, and live does not resume (its filters run over the frames in order, "
                          "from the first); give another --out, or --force to replace it")
