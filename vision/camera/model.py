@@ -45,12 +45,14 @@ def default_mount(height: float = 0.20, forward: float = 0.10) -> np.ndarray:
 
 def mount_text(camera: "CameraModel") -> str:
     """The camera mount ``T_B_C`` in words, and whether it is the default one (no ``T_B_C`` in the
-    calibration), for the line every command that outputs distances and bearings prints."""
+    calibration, or the placeholder ``fidtrack calibrate`` writes), for the line every command that outputs
+    distances and bearings prints."""
     x, y, z = camera.T_B_C[:3, 3]
     default = np.allclose(camera.T_B_C, default_mount())
     return (f"camera mount T_B_C: {x:.3f} m forward, {y:.3f} m left, {z:.3f} m up"
-            + (" (the default mount: the calibration gives no T_B_C, so e12 and alpha12 hold only for a camera "
-               "mounted there; add T_B_C to the calibration file, docs/calibration.md)" if default else ""))
+            + (" (the default mount, not a measured one: the calibration has no T_B_C or the placeholder "
+               "`fidtrack calibrate` writes, so e12 and alpha12 hold only for a camera mounted there; measure "
+               "it with `fidtrack calibrate mount`, docs/calibration.md step 5)" if default else ""))
 
 
 @dataclass(frozen=True)
@@ -204,8 +206,11 @@ class CameraModel:
         T = np.asarray(self.T_B_C, dtype=float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise CameraError("camera mount T_B_C must be a finite 4x4 matrix")
+        if not np.allclose(T[3], [0, 0, 0, 1]):
+            raise CameraError(f"camera mount T_B_C's last row is {np.round(T[3], 6).tolist()}, not [0, 0, 0, 1] "
+                              "(a 4x4 rigid transform: rotation and translation above, 0 0 0 1 below)")
         R = T[:3, :3]
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise CameraError("camera mount T_B_C must be a rigid transform (orthonormal R, det +1)")
         for name, val in (("K", K), ("dist", dist), ("T_B_C", T)):
             val = val.copy()

@@ -23,14 +23,18 @@ def add_arguments(p):
     p.add_argument("--out", default=None, metavar="FILE",
                    help="board: the PDF (board.pdf, plus board.yaml beside it); mount: the calibration with the "
                         "mount set (default: --calib itself); else the calibration YAML")
-    g = p.add_argument_group("board")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out, --ros or --report that is not this command's earlier output "
+                        "(default: refused, nothing written)")
+    g = p.add_argument_group("board", "`fidtrack calibrate board --out board.pdf`: the printable board")
     g.add_argument("--squares", default="7x5", metavar="NxM", help="squares across x down (default 7x5)")
     g.add_argument("--square", type=float, default=0.035, metavar="M", help="square side, metres (default 0.035)")
     g.add_argument("--marker", type=float, default=None, metavar="M",
                    help="marker side, metres (default 0.8 x --square)")
     g.add_argument("--dict", default="DICT_5X5_100", metavar="NAME", help="ArUco dictionary (default DICT_5X5_100)")
-    g.add_argument("--paper", default="a4", choices=["a4", "letter"])
-    c = p.add_argument_group("calibration")
+    g.add_argument("--paper", default="a4", choices=["a4", "letter"], help="paper size of the board PDF")
+    c = p.add_argument_group("calibration", "`fidtrack calibrate --source DIR|VIDEO --board board.yaml --out "
+                                            "camera.yaml`: the camera's intrinsics")
     c.add_argument("--source", default=None, metavar="DIR|VIDEO", help="folder of images or a video file")
     c.add_argument("--board", default=None, metavar="BOARD.yaml", help="the board file from `calibrate board`")
     c.add_argument("--ros", default=None, metavar="camera_info.yaml", help="also write ROS camera_info here")
@@ -38,8 +42,14 @@ def add_arguments(p):
                    help="pinhole: k1 k2 p1 p2 k3; rational: + k4 k5 k6; fisheye: equidistant k1..k4")
     c.add_argument("--report", default=None, metavar="DIR", help="write per-view RMS, coverage and residual plots")
     c.add_argument("--min-views", type=int, default=10, metavar="N", help="refuse fewer views (default 10)")
+    c.add_argument("--allow-uncovered", default=None, metavar="REGION,...",
+                   help="accept these of the 3 x 3 image regions without views, for a camera that cannot see them "
+                        "(top-left, top, top-right, left, centre, right, bottom-left, bottom, bottom-right; "
+                        "default: every region needs views)")
     c.add_argument("--name", default=None, help="camera_name in the output (default: the output file's stem)")
-    m = p.add_argument_group("mount (the board on the ground in front of the robot)")
+    m = p.add_argument_group("mount (the board on the ground in front of the robot)",
+                             "`fidtrack calibrate mount --image PHOTO --calib camera.yaml --board board.yaml "
+                             "--board-x X --board-y Y --board-yaw DEG`: the camera mount T_B_C")
     m.add_argument("--image", default=None, metavar="PHOTO", help="one photo of the board, taken by the mounted camera")
     m.add_argument("--calib", default=None, metavar="CAMERA.yaml", help="the camera's calibration (OpenCV or ROS)")
     m.add_argument("--board-x", type=float, default=None, metavar="M",
@@ -71,6 +81,11 @@ def _board(args) -> int:
     board = BoardSpec(squares_x=sx, squares_y=sy, square_length=args.square, marker_length=marker,
                       dictionary=args.dict)
     yaml_path = out.with_suffix(".yaml")
+    from fidtrack.vision.app.board_pdf import CREATOR
+    from fidtrack.vision.app.commands.common import check_output_file
+
+    check_output_file(out, "--out", "calibrate board", accept=("pdf",), force=args.force, marker=CREATOR.encode())
+    check_output_file(yaml_path, "the board file", "calibrate board", accept=("board",), force=args.force)
     write_board_pdf(board, out, args.paper, yaml_name=yaml_path.name)
     yaml_path.write_text(board.to_yaml())
     W, H = (v * 1000 for v in board.size_m)
@@ -98,6 +113,8 @@ def _frames(source):
     elif p.is_file():
         src = CaptureSource(str(p))
         n = src.n if src.n > 0 else None
+    elif not p.exists():
+        raise UsageError(f"--source {source}: no such file or folder")
     else:
         raise UsageError(f"--source {source!r} is neither a folder of images nor a video file")
 
@@ -129,6 +146,9 @@ def _mount(args) -> int:
                               ("--board-yaw", args.board_yaw)) if v is None]
     if missing:
         raise UsageError(f"`calibrate mount` needs {', '.join(missing)} (docs/calibration.md, step 5)")
+    from fidtrack.vision.app.commands.common import check_output_file
+
+    check_output_file(args.out, "--out", "calibrate mount", accept=("calibration",), force=args.force)
     res, out = mount_from_photo(args.image, args.calib, args.board, args.board_x, args.board_y,
                                 math.radians(args.board_yaw), args.board_height, out=args.out)
     T = res.T_B_C
@@ -169,6 +189,14 @@ def run(args) -> int:
                          "(or `fidtrack calibrate board --out board.pdf` to print a board)")
     if args.min_views < 3:
         raise UsageError(f"--min-views must be >= 3, got {args.min_views}")
+    from fidtrack.vision.app.commands.common import check_output_dir, check_output_file
+
+    check_output_file(args.out, "--out", "calibrate", accept=("calibration",), force=args.force)
+    check_output_file(args.ros, "--ros", "calibrate", accept=("calibration",), force=args.force)
+    check_output_dir(args.report, "--report", "calibrate", kind="report", force=args.force)
+    from fidtrack.vision.camera.calibration import parse_regions
+
+    allow = parse_regions(args.allow_uncovered) if args.allow_uncovered else ()
     board = load_board(args.board)
     det = make_detector(board)
     frames, n = _frames(args.source)
@@ -188,7 +216,8 @@ def run(args) -> int:
     if size is None:
         raise UsageError(f"--source {args.source}: no frames")
     try:
-        check_coverage(views, size, min_views=args.min_views)  # on every view found: names the bare regions
+        # on every view found: names the bare regions
+        check_coverage(views, size, min_views=args.min_views, allow_uncovered=allow)
     except CalibrationViewsError:
         if args.report:  # the map of what was covered shows where the missing photos go
             from fidtrack.vision.app.calibrate_report import write_coverage
@@ -198,7 +227,7 @@ def run(args) -> int:
         raise
     keep = select_views(views, size)
     used = [views[i] for i in keep]
-    res = calibrate(used, size, model=args.model, min_views=args.min_views)
+    res = calibrate(used, size, model=args.model, min_views=args.min_views, allow_uncovered=allow)
     out = Path(args.out)
     name = args.name or out.stem
     if args.model == "fisheye":
@@ -210,7 +239,7 @@ def run(args) -> int:
     else:
         cam = res.camera(name=name)
         model = "rational_polynomial" if args.model == "rational" else "plumb_bob"
-        save_opencv_yaml(cam, out, rms=res.rms, std=res.std, distortion_model=model)
+        save_opencv_yaml(cam, out, rms=res.rms, std=res.std, distortion_model=model, mount_placeholder=True)
         if args.ros:
             save_camera_info(cam, args.ros, rms=res.rms, std=res.std)
     files = [str(out)] + ([args.ros] if args.ros else [])
