@@ -9,6 +9,7 @@ file, the line and the import. Each rule is tested on a planted violation.
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -46,6 +47,8 @@ LEAVES = {"vision.errors": set(), "vision.config": {"vision.errors"},
 NOT_IN_LIBRARY = ("render", "matplotlib", "tqdm", "vision.app", "csv")
 GL = ("pyrender", "OpenGL", "pyglet")
 RENDER_MAY_IMPORT = ("markers", "render", "vision.geometry", "vision.camera", "vision.errors", "vision.io")
+#: the third-party packages vision.io may import (besides the standard library)
+IO_THIRD_PARTY = ("numpy", "cv2", "yaml", "rosbags")
 #: inside the application: the command line (cli, commands) -> the runners (the rest of vision.app) -> the library
 APP_COMMANDS = ("vision.app.cli", "vision.app.commands")
 
@@ -62,9 +65,10 @@ def _repo_name(name: str) -> str:
     return name[len("fidtrack."):] if name.startswith("fidtrack.") else name
 
 
-def _imports_as_written(root: Path, path: Path):
+def _imports_as_written(root: Path, path: Path, mods: set | None = None):
     """``(line, imported module, relative)`` for every import in the file, relative imports resolved to the
-    repository's names."""
+    repository's names. ``from pkg import name`` names the module ``pkg.name`` when that is a module of the
+    tree (``mods``, repository names), else ``pkg``."""
     mod = module_name(root, path)
     pkg = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
@@ -76,16 +80,24 @@ def _imports_as_written(root: Path, path: Path):
             if node.level:
                 up = pkg.split(".")[: len(pkg.split(".")) - (node.level - 1)]
                 base = ".".join(up + ([base] if base else []))
-            yield node.lineno, base, bool(node.level)
-            for a in node.names:  # "from pkg import module" names a module
-                yield node.lineno, f"{base}.{a.name}", bool(node.level)
+            subs = [f"{base}.{a.name}" for a in node.names]
+            subs = [n for n in subs if mods is not None and _repo_name(n) in mods]
+            if len(subs) < len(node.names):  # a name that is not a module: imported from the module base
+                yield node.lineno, base, bool(node.level)
+            for n in subs:
+                yield node.lineno, n, bool(node.level)
 
 
-def imports(root: Path, path: Path):
+def imports(root: Path, path: Path, mods: set | None = None):
     """``(line, imported module)`` for every import in the file, named by the repository's folders
     (``fidtrack.vision.pose`` -> ``vision.pose``); relative imports resolved."""
-    for line, name, _ in _imports_as_written(root, path):
+    for line, name, _ in _imports_as_written(root, path, mods):
         yield line, _repo_name(name)
+
+
+def modules(root: Path) -> set[str]:
+    """Every module and package of the tree, by repository name."""
+    return {module_name(root, p) for p in sources(root)}
 
 
 def sources(root: Path):
@@ -121,16 +133,17 @@ def unlisted(root: Path) -> list[str]:
 
 def violations(root: Path) -> list[str]:
     """Every import that breaks a layering rule, as ``file:line: module imports X (rule)``."""
-    out = unlisted(root)
+    out = unlisted(root) + bare_imports(root)
+    mods = modules(root)
     for path in sources(root):
         mod = module_name(root, path)
         rel = path.relative_to(root)
-        said = set()
-        for line, written, relative in _imports_as_written(root, path):
+        flagged = set()
+        for line, written, relative in _imports_as_written(root, path, mods):
             name = _repo_name(written)
-            if line in said and any(f":{line}: " in v for v in out[-3:]):
-                continue  # one line per import statement ("from a import b" also yields a.b)
-            said.add(line)
+            if line in flagged:
+                continue  # one violation per import statement
+            n_before = len(out)
             where = f"{rel}:{line}: {mod} imports {name}"
             top = name.split(".")[0]
             if not relative and top in OURS and not written.startswith("fidtrack."):
@@ -144,6 +157,10 @@ def violations(root: Path) -> list[str]:
             if _within(mod, "render") and top in ("vision",) and not any(_within(name, p) for p in RENDER_MAY_IMPORT):
                 out.append(f"{where} (render imports only markers, vision.geometry, vision.camera, vision.io and "
                            "vision.errors)")
+            if _within(mod, "vision.io") and top not in OURS and top not in IO_THIRD_PARTY \
+                    and top not in sys.stdlib_module_names:
+                out.append(f"{where} (vision.io imports only the standard library, "
+                           f"{', '.join(IO_THIRD_PARTY)} and fidtrack's leaves)")
             leaf = next((k for k in LEAVES if _within(mod, k)), None)
             if leaf and top in OURS and not _within(name, leaf) and not any(_within(name, k) for k in LEAVES[leaf]):
                 out.append(f"{where} ({leaf} imports nothing of fidtrack but "
@@ -165,6 +182,21 @@ def violations(root: Path) -> list[str]:
                     continue
                 out.append(f"{where} ({part} may import only "
                            f"{', '.join(sorted(LIBRARY[part])) or 'nothing'} of vision)")
+            if len(out) > n_before:
+                flagged.add(line)
+    return out
+
+
+def bare_imports(root: Path) -> list[str]:
+    """Absolute imports of fidtrack's code by a bare folder name (``import vision``) in tests/ and bench/: once
+    installed they fail, and from the repository's root they import a second copy of the package."""
+    out = []
+    for folder in ("tests", "bench"):
+        for path in sorted((root / folder).rglob("*.py")) if (root / folder).is_dir() else []:
+            for line, written, relative in _imports_as_written(root, path):
+                if not relative and written.split(".")[0] in OURS:
+                    out.append(f"{path.relative_to(root)}:{line}: imports {written} (fidtrack's own code is "
+                               f"imported as fidtrack.{written})")
     return out
 
 
@@ -175,7 +207,7 @@ def cycles(root: Path) -> list[list[str]]:
     def edge(m, n):  # a package's __init__ re-exporting its own submodules (the package face) is no cycle
         return n in mods and n != m and not (mods[m].name == "__init__.py" and _within(n, m))
 
-    graph = {m: sorted({n for _, n in imports(root, p) if edge(m, n)}) for m, p in mods.items()}
+    graph = {m: sorted({n for _, n in imports(root, p, set(mods)) if edge(m, n)}) for m, p in mods.items()}
     index, low, stack, on, comps, counter = {}, {}, [], set(), [], [0]
 
     def visit(v):
@@ -258,6 +290,13 @@ def _plant(tmp_path, files: dict) -> Path:
      "vision.pipeline imports vision.app.live (the library never imports vision.app"),
     ({"vision/results.py": "from fidtrack.vision.pipeline import Pipeline\n"},
      "vision.results imports vision.pipeline (vision.results may import only"),
+    ({"vision/io/bad.py": "import scipy.linalg\n"}, "vision.io.bad imports scipy.linalg (vision.io imports only the"),
+    ({"tests/test_bad.py": "from vision.pose.lowe import lowe\n"},
+     "tests/test_bad.py:1: imports vision.pose.lowe (fidtrack's own code is imported as fidtrack."),
+    ({"bench/bad.py": "import markers.registry\n"}, "bench/bad.py:1: imports markers.registry"),
+    ({"vision/detect/bad.py": "from fidtrack.vision import geometry, track\n",
+      "vision/track/__init__.py": "", "vision/geometry/__init__.py": ""},
+     "vision.detect.bad imports vision.track (vision.detect may import only"),
 ])
 def test_the_checker_names_a_planted_violation(tmp_path, files, needle):
     found = violations(_plant(tmp_path, files))
@@ -274,6 +313,10 @@ def test_the_checker_finds_a_planted_cycle(tmp_path):
 
 def test_the_checker_passes_a_clean_tree(tmp_path):
     root = _plant(tmp_path, {"vision/pose/a.py": "from fidtrack.vision.geometry.so3 import exp_so3\nimport numpy\n",
+                             "vision/geometry/so3.py": "import math\n",
+                             "vision/track/t.py": "from fidtrack.vision import io, geometry\n",
+                             "vision/io/__init__.py": "", "vision/io/images.py": "import numpy, cv2, json\n",
+                             "tests/test_x.py": "from fidtrack.vision.pose.a import f\n",
                              "vision/app/x.py": "import matplotlib\nfrom fidtrack.render.renderer import SceneRenderer\n",
                              "vision/app/commands/c.py": "from fidtrack.vision.app.live import run_live\n",
                              "vision/detect/d.py": "from fidtrack.vision.io.images import load_image\n",

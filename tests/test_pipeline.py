@@ -97,3 +97,56 @@ def test_independent_frames_carry_no_pose(spec, frames):
     warm = Pipeline(Registry(spec), cam)
     warm.process(imgs[0])
     assert set(warm.T_prev) == {0}
+
+
+def test_the_frame_result_writes_the_json_line_of_docs_formats(spec, frames):
+    """FrameResult.to_record against docs/formats.md's layout and the objects it reports: the measurement is
+    the pose's, the filter's state the filter's own right after the frame, the counters add up over frames."""
+    import json
+
+    cam, imgs, _ = frames
+    pipe = Pipeline(Registry(spec), cam, filter_name="dukf", roi=True)
+    recs, states = [], []
+    for k, img in enumerate([imgs[0], imgs[1], np.full_like(imgs[0], 200)]):
+        res = pipe.process(img, k / 30)
+        recs.append(json.loads(json.dumps(res.to_record(10 + k, f"f{k}.png", 0.002))))
+        states.append(np.array(pipe.filters[0].x))
+        last = res
+    first, second, blank = recs
+    assert list(first) == ["frame", "t", "name", "ok", "timings_ms", "robots", "roi"]
+    assert (first["frame"], first["t"], first["name"], first["ok"]) == (10, 0.0, "f0.png", True)
+    assert list(first["timings_ms"]) == ["image_decode", "detect", "refine", "group", "pose", "filter"]
+    assert first["timings_ms"]["image_decode"] == 2.0
+    assert list(first["roi"]) == ["mode", "scan", "fallback", "verified", "box_decode"]
+    (r0,) = first["robots"]
+    assert list(r0) == ["robot_id", "faces", "measurement", "filter"]
+    assert r0["filter"]["update"] == "started" and r0["measurement"]["accepted"] is True
+    assert list(r0["filter"]) == ["update", "x", "P", "w", "Pw", "gated"]
+    (r1,) = second["robots"]
+    assert r1["filter"]["update"] == "accepted"
+    for rec, x in zip(recs, states):  # the state the filter had right after that frame
+        assert rec["robots"][0]["filter"]["x"] == x.tolist()
+    (rb,) = blank["robots"]  # the robot out of view: predicted only
+    assert rb["measurement"] is None and rb["faces"] == [] and rb["filter"]["update"] == "no measurement"
+    c = last.counts
+    assert c["failed_solves"] == 0 and c["gated"] == 0 and c["roi"]["roi_frames"] + c["roi"]["full_frames"] == 3
+    assert c["roi"]["full_frames"] >= 1  # the first frame has nothing tracked
+
+
+def test_a_frame_of_another_size_rescales_the_camera_once_or_is_refused(spec, frames):
+    import cv2
+
+    from fidtrack.vision.results import FrameSizeError
+
+    cam, imgs, _ = frames
+    pipe = Pipeline(Registry(spec), cam, rescale_camera=True)
+    assert not pipe.process(imgs[0]).rescaled
+    half = cv2.resize(imgs[1], (320, 240), interpolation=cv2.INTER_AREA)
+    r = pipe.process(half)
+    assert r.rescaled and (r.camera.width, r.camera.height) == (320, 240)
+    np.testing.assert_allclose(r.camera.K[:2], cam.resized(320, 240).K[:2])
+    assert not pipe.process(half).rescaled  # the same size again: nothing new
+    with pytest.raises(FrameSizeError, match="the frame is 300x240 but the calibration is for 640x480"):
+        pipe.process(np.zeros((240, 300, 3), np.uint8))
+    plain = Pipeline(Registry(spec), cam)  # without rescale_camera frames are not checked
+    assert plain.process(half).camera is cam

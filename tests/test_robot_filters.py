@@ -121,3 +121,27 @@ def test_the_motion_prediction_moves_the_last_pose_by_the_filters_motion():
         got = filters.motion_prediction(3, t, u, T_B_C, T_C_B)
         np.testing.assert_allclose(got, inv_T(T_B_C) @ T_from_planar(*x_t), atol=1e-12)
     assert filters.motion_prediction(4, t, u, default_mount(), np.eye(4)) is None  # no filter, no prediction
+
+
+def test_rejections_reset_the_filter_only_in_a_row():
+    """Measurements not accepted outright (gated, or taken by a re-lock) count towards the reset only in a
+    row: one accepted measurement between them starts the count again (the old pipeline's counter, now the
+    filter's ``unaccepted_in_row``)."""
+    R = np.diag([1e-6, 1e-6, 1e-6])
+    far, t = [3.0, 1.0, 1.0], 0.0
+    alternating = RobotFilters("dukf", reset_after_rejections=2)
+    alternating.step(0, t, [1.0, 0.0, 0.0], R)
+    outcomes = []
+    for k in range(10):  # far, near, far, near, ...: never two in a row
+        t += 1 / 30
+        s = alternating.step(0, t, far if k % 2 == 0 else [1.0, 0.0, 0.0], R)
+        outcomes.append("reset" if s.events else s.update.value)
+    assert outcomes == ["gated", "accepted"] * 5, outcomes
+    assert alternating.counts["reset_rejections"] == 0
+    in_a_row = RobotFilters("dukf", reset_after_rejections=2)
+    in_a_row.step(0, 0.0, [1.0, 0.0, 0.0], R)
+    first = in_a_row.step(0, 1 / 30, far, R)
+    second = in_a_row.step(0, 2 / 30, far, R)  # the re-lock takes it, but not outright: the second in a row
+    assert first.update is Update.GATED and second.started and second.events == [
+        "filter reset: 2 measurements in a row rejected by the gate"]
+    assert in_a_row.counts == {**in_a_row.counts, "gated": 1, "relocked": 1, "reset_rejections": 1}

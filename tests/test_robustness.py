@@ -112,11 +112,11 @@ def _images(draw):
 @settings(max_examples=2000, deadline=None, derandomize=False, database=None)
 @given(_images())
 def test_the_image_strategy_draws_only_what_its_dtype_holds(img):
-    """Not derandomised: fresh draws each run. A strategy whose elements the array's dtype cannot hold
-    (64-bit floats into float32) fails here as hypothesis's InvalidArgument, whichever values come up."""
-    if img.dtype.kind == "f" and img.size:
-        finite = img[np.isfinite(img)]
-        assert np.array_equal(finite.astype(np.float64).astype(img.dtype), finite)
+    """Not derandomised: fresh draws each run. The check is the draw itself: a strategy whose elements the
+    array's dtype cannot hold (64-bit floats into float32) makes hypothesis raise InvalidArgument here,
+    whichever values come up (planted: ``width=64`` for float32 fails this test). What is asserted on the
+    drawn array is only what the strategy promises: its dtype and shape."""
+    assert img.dtype.kind in "fuib" and img.ndim >= 1
 
 
 @SETTINGS

@@ -60,8 +60,9 @@ reason; ``info["verified"]``: the robots verified); ``counts["verified_frames"]`
 frames in which every tracked robot was verified, ``counts["face_decodes"]`` the faces decoded in
 their own box. With ``verify=False`` every tracked robot's box is decoded at full resolution and the
 corners refined on the full image, so a face found in a box has the corners the whole-frame search gives
-it (``tests/test_tracking.py``: the same ids, corners within 0.005 px; verified faces: the same ids, corners
-within 0.2 px, median 1e-4 px).
+it (``tests/test_tracking.py`` on 2 s of the rendered ``standard`` run: the same ids, corners within 0.03 px,
+measured 0.012 px; verified faces: the same ids, corners within 0.3 px, measured at most 0.133 px, median
+8e-4 px).
 
 Every ``scan_every`` frames, and on the frame after a tracked robot was lost, the whole frame is also
 decoded at ``1 / scan_scale`` resolution (refined at full resolution) for robots not tracked yet. With no

@@ -16,7 +16,7 @@ out. The rest of the package imports them.
 * :mod:`~fidtrack.vision.io.relations`: relation files (Kuemmerle et al. 2009);
 * :mod:`~fidtrack.vision.io.jsonl`: JSON-lines result files that survive being killed (append, resume).
 
-Every part of the package may import these modules (detect, pose, slam, the application ...), so they import
+Every part of the package but ``markers`` may import these modules (detect, pose, slam, render, the application ...), so they import
 nothing of fidtrack but :mod:`fidtrack.vision.errors` and :mod:`fidtrack.vision.config`, and each other; the
 third-party packages they need (numpy, OpenCV, yaml, rosbags) are imported where used. They return and accept
 plain data (numpy arrays, dicts, the small frozen records defined here); the model-level wrappers

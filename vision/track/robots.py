@@ -84,6 +84,9 @@ class RobotFilters:
         Longest time (s) a filter predicts across, with or without measurements, before it is reset.
     reset_after_rejections : int
         A filter whose measurements were not accepted outright this many times in a row is restarted.
+
+    An unknown ``filter_name`` is refused here, when the bookkeeping (and so the pipeline) is built, not at
+    the first measurement.
     """
 
     def __init__(self, filter_name: str, cfg: FilterConfig | None = None, max_gap_s: float = 1.0,
