@@ -19,6 +19,7 @@ undistort them (:meth:`CameraModel.pixels_to_normalised`) before any pose.
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -66,6 +67,26 @@ class FaceDetection(RawMarker):
                 "unknown": self.unknown, "corners": np.round(self.corners, 4).tolist(), "quality": q,
                 "quality_kind": self.quality_kind, "score": round(self.decode_score, 4), "hamming": self.hamming,
                 "backend": self.backend}
+
+
+class StageTimes(dict):
+    """Seconds spent in each named stage of one frame, each added up over the stage's runs (AprilTag 3's
+    ``timeprofile``): ``with times.stage("decode"): ...``. A stage named at construction starts at 0."""
+
+    def __init__(self, *names: str):
+        super().__init__(dict.fromkeys(names, 0.0))
+
+    @contextmanager
+    def stage(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self[name] = self.get(name, 0.0) + time.perf_counter() - t0
+
+
+#: the stages of :meth:`Detector.detect`, in order
+STAGES = ("convert", "decode", "refine", "reconcile")
 
 
 @dataclass
@@ -135,18 +156,19 @@ class Detector:
             raw = [replace(m, corners=c) for m, c in zip(raw, refined)]
         return raw
 
+    def face(self, m: RawMarker) -> FaceDetection:
+        """``m`` looked up in the registry: its robot and face (None for an id no registered robot carries)."""
+        ref = self.registry.lookup(m.marker_id) if self.registry is not None else None
+        return FaceDetection(m.marker_id, m.corners, m.quality, m.quality_kind, m.hamming, m.backend,
+                             ref.robot_id if ref else None, ref.face_index if ref else None)
+
     def reconcile(self, raw: list[RawMarker]) -> list[FaceDetection]:
         kept: list[RawMarker] = []
         for m in sorted(raw, key=lambda m: -m.decode_score):
             if any(k.marker_id == m.marker_id and _same_place(k, m) for k in kept):
                 continue
             kept.append(m)
-        out = []
-        for m in sorted(kept, key=lambda m: (m.marker_id, float(m.corners[0, 0]))):
-            ref = self.registry.lookup(m.marker_id) if self.registry is not None else None
-            out.append(FaceDetection(m.marker_id, m.corners, m.quality, m.quality_kind, m.hamming, m.backend,
-                                     ref.robot_id if ref else None, ref.face_index if ref else None))
-        return out
+        return [self.face(m) for m in sorted(kept, key=lambda m: (m.marker_id, float(m.corners[0, 0])))]
 
     def decode_regions(self, gray: np.ndarray, regions=None, scale: int = 1) -> list[RawMarker]:
         """Decode the whole image (default), only inside ``regions`` or over the whole image at reduced resolution.
@@ -171,17 +193,18 @@ class Detector:
             out += [replace(m, corners=m.corners + off) for m in self.decode(gray[y0:y1, x0:x1])]
         return out
 
-    def detect(self, image: np.ndarray, regions=None, scale: int = 1) -> Detections:
+    def detect(self, image: np.ndarray, regions=None, scale: int = 1, times: StageTimes | None = None) -> Detections:
         """Detect faces in a grey or colour (BGR), 8- or 16-bit image (``regions``, ``scale``: see
-        :meth:`decode_regions`; the default searches the whole image at full resolution)."""
-        t0 = time.perf_counter()
-        gray = to_gray8(image)
-        t1 = time.perf_counter()
-        raw = self.decode_regions(gray, regions, scale)
-        t2 = time.perf_counter()
-        raw = self.refine_corners(gray, raw)
-        t3 = time.perf_counter()
-        faces = self.reconcile(raw)
-        t4 = time.perf_counter()
-        return Detections(faces, gray.shape[1], gray.shape[0],
-                          {"convert": t1 - t0, "decode": t2 - t1, "refine": t3 - t2, "reconcile": t4 - t3})
+        :meth:`decode_regions`; the default searches the whole image at full resolution). ``times``: the
+        frame's :class:`StageTimes` to add this search's stages to (a search of a frame's boxes, then of the
+        whole frame, is one frame's time); None: this search's own."""
+        times = StageTimes(*STAGES) if times is None else times
+        with times.stage("convert"):
+            gray = to_gray8(image)
+        with times.stage("decode"):
+            raw = self.decode_regions(gray, regions, scale)
+        with times.stage("refine"):
+            raw = self.refine_corners(gray, raw)
+        with times.stage("reconcile"):
+            faces = self.reconcile(raw)
+        return Detections(faces, gray.shape[1], gray.shape[0], times)

@@ -4,13 +4,17 @@
 from frame to frame (``fidtrack live``, the tracker's rendered source, the demo): one call,
 :meth:`TrackingDetector.detect`, takes the frame, its time and the predicted poses of the robots the caller
 can predict (from their filters' motion), and returns the detections, their grouping per robot and how the
-frame was searched, each stage named and timed like the full-frame path (:class:`~fidtrack.vision.detect.detector.Detector`):
-``convert``, ``roi`` (predictions and boxes), ``refine`` and ``verify`` (the verification at the
-prediction), ``decode``, ``reconcile``, ``group``. After the pose stage, :meth:`TrackingDetector.update`
-keeps each robot found (its corners and solved pose) for the next frame's prediction.
+frame was searched. Its stages are named and timed in one
+:class:`~fidtrack.vision.detect.detector.StageTimes` of the frame, like the full-frame path
+(:class:`~fidtrack.vision.detect.detector.Detector`, whose own searches of the boxes, of the whole frame or
+at reduced resolution add their stages to the same record): ``roi`` (predictions and boxes), ``convert``,
+``refine`` and ``verify`` (the verification at the prediction), ``decode``, ``reconcile``, ``group``. After
+the pose stage, :meth:`TrackingDetector.update` keeps each robot found (its corners and solved pose) for the
+next frame's prediction.
 
 **Regions of interest** (:class:`RoiConfig`; on in ``fidtrack live``, the tracker's rendered source and the
-demo, off with ``--no-roi``; ``eval`` and ``detect`` search every frame whole). A robot found in the previous frame is *tracked*: its faces are predicted at the new
+demo, off with ``--no-roi``; ``eval`` and ``detect`` search every frame whole). A robot found in the previous
+frame is *tracked*: its faces are predicted at the new
 frame's time, from its filter's motion where the caller gives it (``predicted``: the relative state propagated
 over dt with the follower's ``u`` and the filter's (v1, w1), applied to the last ``T_cam_robot``:
 :meth:`fidtrack.vision.track.robots.RobotFilters.motion_prediction`); without a
@@ -83,15 +87,14 @@ not found even then is dropped from the tracking (lost).
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from fidtrack.vision.io.images import to_gray8
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect.backends import merge_boxes
-from fidtrack.vision.detect.detector import Detections, Detector, FaceDetection
+from fidtrack.vision.detect.backends import RawMarker, merge_boxes
+from fidtrack.vision.detect.detector import Detections, Detector, StageTimes
 from fidtrack.vision.detect.grouping import RobotObservation, group_faces
 from fidtrack.vision.detect.refine import refine_quads
 from fidtrack.vision.detect.verify import allowed_disagreements, verify_quads
@@ -306,11 +309,12 @@ class TrackingDetector:
         key = why.split(": ", 1)[-1] if why.startswith("robot ") else why
         self.fallback_reasons[key] = self.fallback_reasons.get(key, 0) + 1
 
-    def _verify_tracked(self, gray: np.ndarray, preds: dict, W: int, H: int) -> tuple[dict, dict, list, float, float]:
-        """Verification at the prediction (see the module text): ``(verified, decode, small, t_refine,
-        t_verify)``: ``verified`` the robots whose faces all passed, as {robot id: [FaceDetection]};
-        ``decode`` the others, {robot id: why its box must be decoded}; ``small`` the boxes (x0, y0, x1, y1)
-        of the verified robots' faces too small to verify, to decode; the two stages' times (s)."""
+    def _verify_tracked(self, gray: np.ndarray, preds: dict, W: int, H: int,
+                        times: StageTimes) -> tuple[dict, dict, list]:
+        """The ``refine`` and ``verify`` stages, verification at the prediction (see the module text):
+        ``(verified, decode, small)``: ``verified`` the robots whose faces all passed, as {robot id:
+        [FaceDetection]}; ``decode`` the others, {robot id: why its box must be decoded}; ``small`` the boxes
+        (x0, y0, x1, y1) of the verified robots' faces too small to verify, to decode."""
         cfg, fam = self.roi, self.detector.family
         cells = fam.cells
         decode, tries, small = {}, [], []
@@ -336,28 +340,28 @@ class TrackingDetector:
                 if not any(x[0] == rid for x in tries):
                     decode[rid] = "no face predicted large enough to verify"
         tries = [x for x in tries if x[0] not in decode]  # a robot decoded anyway: its faces are not verified
-        t0 = time.perf_counter()
-        Q = np.stack([x[2] for x in tries]) if tries else np.zeros((0, 4, 2))
-        refined = refine_quads(gray, Q, cells=cells)
-        t1 = time.perf_counter()
-        passed, disagree, _ = verify_quads(gray, refined, [x[1] for x in tries], fam.name)
-        faces: dict[int, list] = {}
-        for (rid, m, q, seen), c, ok, bad in zip(tries, refined, passed, disagree):
-            if rid in decode:
-                continue
-            if np.array_equal(c, q):  # refine_quads keeps the input corners where it fails
-                decode[rid] = "the refinement failed on a predicted face"
-                continue
-            if not ok:
-                decode[rid] = ("a face seen in the last frame failed verification" if seen
-                               else "a new face failed verification")
-                continue
-            ref = self.registry.lookup(m)
-            faces.setdefault(rid, []).append(FaceDetection(m, c, 1.0 - int(bad) / cells ** 2, "confidence", int(bad), "verify",
-                                                           ref.robot_id, ref.face_index))
-        verified = {rid: fs for rid, fs in faces.items() if rid not in decode}
-        small_boxes = [self._box_around(q, W, H, cfg.face_margin) for rid, q in small if rid in verified]
-        return verified, decode, small_boxes, t1 - t0, time.perf_counter() - t1
+        with times.stage("refine"):
+            Q = np.stack([x[2] for x in tries]) if tries else np.zeros((0, 4, 2))
+            refined = refine_quads(gray, Q, cells=cells)
+        with times.stage("verify"):
+            passed, disagree, _ = verify_quads(gray, refined, [x[1] for x in tries], fam.name)
+            faces: dict[int, list] = {}
+            for (rid, m, q, seen), c, ok, bad in zip(tries, refined, passed, disagree):
+                if rid in decode:
+                    continue
+                if np.array_equal(c, q):  # refine_quads keeps the input corners where it fails
+                    decode[rid] = "the refinement failed on a predicted face"
+                    continue
+                if not ok:
+                    decode[rid] = ("a face seen in the last frame failed verification" if seen
+                                   else "a new face failed verification")
+                    continue
+                # quality: the fraction of the code's cells that agree, as a confidence in [0, 1]
+                faces.setdefault(rid, []).append(self.detector.face(
+                    RawMarker(m, c, 1.0 - int(bad) / cells ** 2, "confidence", int(bad), "verify")))
+            verified = {rid: fs for rid, fs in faces.items() if rid not in decode}
+            small_boxes = [self._box_around(q, W, H, cfg.face_margin) for rid, q in small if rid in verified]
+        return verified, decode, small_boxes
 
     def _box_around(self, pts: np.ndarray, W: int, H: int, margin: float | None = None) -> tuple[int, int, int, int]:
         """The box around ``pts`` (N, 2) grown by ``margin`` (default: the config's) of its larger side (at
@@ -386,86 +390,84 @@ class TrackingDetector:
         """
         H, W = image.shape[:2]
         self._frames += 1
-        cfg = self.roi
+        times = StageTimes("convert", "roi", "decode", "refine", "verify", "reconcile", "group")
         info = {"mode": "full", "scan": False, "boxes": [], "fallback": None, "verified": [], "box_decode": {}}
-        t0 = time.perf_counter()
-        predicted = predicted or {}
-        preds = {rid: self._predicted_corners(rid, tr, t, predicted.get(rid)) for rid, tr in self._tracks.items()}
-        robot_boxes, why = self._roi_boxes(preds, W, H) if self._tracks else (None, None)
-        boxes = None if robot_boxes is None else merge_boxes(robot_boxes.values())
-        t_roi = time.perf_counter() - t0
-        scan = boxes is not None and (self._scan_next or (self._frames - 1) % cfg.scan_every == 0)
-        t0 = time.perf_counter()
-        part = _gray_inside(image, boxes) if boxes is not None and not scan else None
-        gray = part if part is not None else to_gray8(image)
-        t_convert = time.perf_counter() - t0
+        with times.stage("roi"):
+            predicted = predicted or {}
+            preds = {rid: self._predicted_corners(rid, tr, t, predicted.get(rid)) for rid, tr in self._tracks.items()}
+            robot_boxes, why = self._roi_boxes(preds, W, H) if self._tracks else (None, None)
+            boxes = None if robot_boxes is None else merge_boxes(robot_boxes.values())
+        scan = boxes is not None and (self._scan_next or (self._frames - 1) % self.roi.scan_every == 0)
+        with times.stage("convert"):
+            part = _gray_inside(image, boxes) if boxes is not None and not scan else None
+            gray = part if part is not None else to_gray8(image)
         if why:
             self._fallback(why)
             info["fallback"] = why
-        t_refine = t_verify = 0.0
         verified = {}
-        if boxes is not None:
-            info.update(mode="roi", boxes=[list(b) for b in boxes])
-            verified, decode, small = {}, {rid: None for rid in self._tracks}, []
-            if cfg.verify and allowed_disagreements(self.detector.family.name) < 0:
-                # the family's codes are too close to tell apart by a few cells (vision/detect/verify.py)
-                decode = {rid: "the family's codes are too close to verify" for rid in self._tracks}
-                for reason in decode.values():
-                    self.counts["box_decodes"] += 1
-                    self.box_decode_reasons[reason] = self.box_decode_reasons.get(reason, 0) + 1
-            elif cfg.verify:
-                verified, decode, small, t_refine, t_verify = self._verify_tracked(gray, preds, W, H)
-                info.update(verified=sorted(verified), box_decode=dict(decode))
-                for reason in decode.values():
-                    self.counts["box_decodes"] += 1
-                    self.box_decode_reasons[reason] = self.box_decode_reasons.get(reason, 0) + 1
-                self.counts["verified_frames"] += not decode
-                self.counts["face_decodes"] += len(small)
-            mine = [f for fs in verified.values() for f in fs]
-            if small and part is not None:  # a face's box may reach past its robot's
-                t0 = time.perf_counter()
-                _convert_more(gray, image, small)
-                t_convert += time.perf_counter() - t0
-            if decode or small:  # the decoder in the boxes of the robots not verified, and of the small faces
-                det = self.detector.detect(gray, regions=merge_boxes([robot_boxes[rid] for rid in decode] + small))
-                have = {f.marker_id for f in mine}
-                det.faces = [f for f in det.faces if f.marker_id not in have] + mine
-            else:
-                det = Detections(mine, W, H, {"convert": 0.0, "decode": 0.0, "refine": 0.0, "reconcile": 0.0})
-            det.faces.sort(key=lambda f: (f.marker_id, float(f.corners[0, 0])))
-            missing = [rid for rid in decode if not any(f.robot_id == rid for f in det.faces)]
-            if missing:  # the prediction failed: the whole frame, at full resolution, this frame
-                why = f"robot {missing[0]}: not found in its region of interest"
-                self._fallback(why)
-                info.update(mode="full", fallback=why)
-                if part is not None:
-                    t0 = time.perf_counter()
-                    gray = to_gray8(image)
-                    t_convert += time.perf_counter() - t0
-                full = self.detector.detect(gray)
-                full.timings = {k: v + full.timings.get(k, 0.0) for k, v in det.timings.items()}
-                det = full
-            elif scan:
-                # the cheap pass for robots not tracked yet: the whole frame at reduced resolution
-                info["scan"] = True
-                self.counts["scan_frames"] += 1
-                scan = self.detector.detect(gray, scale=cfg.scan_scale)
-                have = {f.marker_id for f in det.faces}
-                det.faces = sorted(det.faces + [f for f in scan.faces if f.marker_id not in have],
-                                   key=lambda f: (f.marker_id, float(f.corners[0, 0])))
-                det.timings = {k: v + scan.timings.get(k, 0.0) for k, v in det.timings.items()}
-            self._scan_next = False
+        if boxes is None:  # nothing tracked, or the prediction failed: the whole frame
+            faces = self.detector.detect(gray, times=times).faces
         else:
-            det = self.detector.detect(gray)
+            info.update(mode="roi", boxes=[list(b) for b in boxes])
+            faces, verified = self._search_regions(image, gray, part, preds, robot_boxes, scan, info, times)
+            self._scan_next = False
         self.counts["roi_frames" if info["mode"] == "roi" else "full_frames"] += 1
-        det.timings["convert"] += t_convert
-        det.timings["roi"] = t_roi
-        det.timings["refine"] += t_refine
-        det.timings["verify"] = t_verify
-        t0 = time.perf_counter()
-        groups = self._group_verified(det.faces, verified if info["mode"] == "roi" else {})
-        det.timings["group"] = time.perf_counter() - t0
-        return det, groups, info
+        with times.stage("group"):
+            groups = self._group_verified(faces, verified if info["mode"] == "roi" else {})
+        return Detections(faces, W, H, times), groups, info
+
+    def _count_box_decodes(self, decode: dict) -> None:
+        for reason in decode.values():
+            self.counts["box_decodes"] += 1
+            self.box_decode_reasons[reason] = self.box_decode_reasons.get(reason, 0) + 1
+
+    def _search_regions(self, image, gray, part, preds, robot_boxes, scan, info, times) -> tuple[list, dict]:
+        """A frame with tracked robots (see the module text): verification at the prediction, the decoder in
+        the boxes where it could not stand and for faces too small to verify, then the whole-frame fall-back
+        when a robot was not found, or the reduced-resolution scan for robots not tracked yet. Returns the
+        frame's faces and the verified robots' faces (robot id -> faces)."""
+        cfg = self.roi
+        H, W = gray.shape[:2]
+        verified, decode, small = {}, {rid: None for rid in self._tracks}, []
+        if cfg.verify and allowed_disagreements(self.detector.family.name) < 0:
+            # the family's codes are too close to tell apart by a few cells (vision/detect/verify.py)
+            decode = {rid: "the family's codes are too close to verify" for rid in self._tracks}
+            self._count_box_decodes(decode)
+        elif cfg.verify:
+            verified, decode, small = self._verify_tracked(gray, preds, W, H, times)
+            info.update(verified=sorted(verified), box_decode=dict(decode))
+            self._count_box_decodes(decode)
+            self.counts["verified_frames"] += not decode
+            self.counts["face_decodes"] += len(small)
+        mine = [f for fs in verified.values() for f in fs]
+        if small and part is not None:  # a face's box may reach past its robot's
+            with times.stage("convert"):
+                _convert_more(gray, image, small)
+        faces = mine
+        if decode or small:  # the decoder in the boxes of the robots not verified, and of the small faces
+            found = self.detector.detect(gray, regions=merge_boxes([robot_boxes[rid] for rid in decode] + small),
+                                         times=times).faces
+            have = {f.marker_id for f in mine}
+            faces = [f for f in found if f.marker_id not in have] + mine
+        faces.sort(key=lambda f: (f.marker_id, float(f.corners[0, 0])))
+        missing = [rid for rid in decode if not any(f.robot_id == rid for f in faces)]
+        if missing:  # the prediction failed: the whole frame, at full resolution, this frame
+            why = f"robot {missing[0]}: not found in its region of interest"
+            self._fallback(why)
+            info.update(mode="full", fallback=why)
+            if part is not None:
+                with times.stage("convert"):
+                    gray = to_gray8(image)
+            faces = self.detector.detect(gray, times=times).faces
+        elif scan:
+            # the cheap pass for robots not tracked yet: the whole frame at reduced resolution
+            info["scan"] = True
+            self.counts["scan_frames"] += 1
+            found = self.detector.detect(gray, scale=cfg.scan_scale, times=times).faces
+            have = {f.marker_id for f in faces}
+            faces = sorted(faces + [f for f in found if f.marker_id not in have],
+                           key=lambda f: (f.marker_id, float(f.corners[0, 0])))
+        return faces, verified
 
     def _group_verified(self, faces: list, verified: dict) -> list[RobotObservation]:
         """:func:`~fidtrack.vision.detect.grouping.group_faces`, except for a robot whose faces in the frame are all
