@@ -104,7 +104,9 @@ def test_eval_bins_give_e12_in_percent_and_no_compile_time(serial_eval):
     wls = np.array([float(r["ms"]) for r in rows if r["solver"] == "wls"])
     assert len(wls) and wls.max() < 10 * np.median(wls) + 5, wls
     wls_bins = [float(t["ms_median"]) for t in table if t["solver"] == "wls"]
-    assert max(wls_bins) < 100  # ms; a bin with the compile reported ~1500 ms
+    # ms; a bin with the compile reported ~1500 ms. Relative to the bins' median, not a wall-clock bound: under
+    # load every bin is slower alike (measured: 28-116 ms on a loaded machine, about 10 ms quiet)
+    assert max(wls_bins) < max(10 * float(np.median(wls_bins)), 100), wls_bins
 
 
 def test_eval_local_cluster_of_two_equals_serial(serial_eval, tmp_path):
