@@ -200,3 +200,25 @@ def annotate(image: np.ndarray, markers: list[dict], camera: CameraModel | None 
         if np.all(np.isfinite(anchor)):
             draw_label(out, robot_lines(r), anchor)
     return out
+
+
+def annotate_result(image: np.ndarray, result, structure=None) -> np.ndarray:
+    """The overlay of ``fidtrack live --record`` and of the live view: ``image`` with the faces of a
+    :class:`fidtrack.vision.results.FrameResult` and each solved robot's axes and label (:func:`annotate`
+    over its detections, :func:`frame_robots` and the camera it used).
+
+    Parameters
+    ----------
+    image : (H, W[, C]) array
+        The frame the result is of.
+    result : FrameResult
+    structure : StructureSpec or Registry, optional
+        As for :func:`annotate`.
+
+    Returns
+    -------
+    (H, W, 3) uint8 array
+        A BGR copy of ``image``, drawn on.
+    """
+    return annotate(image, [d.to_dict() for d in result.detections.faces], result.camera,
+                    robots=frame_robots(result), structure=structure)

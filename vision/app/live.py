@@ -59,9 +59,23 @@ NO_ODOMETRY_WARNING = ("live: warning: no --odometry: the follower's own motion 
                        "(give --odometry FILE.csv with columns t, v2, w2)")
 
 
+def run_summary(frames: int, frames_with_robot: int, unreadable: int, counts: dict, elapsed_s: float,
+                retries: int = 0, stopped: bool = False) -> dict:
+    """The run's counters as :func:`run_live` returns them: frames, the rate, the pipeline's ``counts``
+    (:func:`fidtrack.vision.results.zero_counts`) with the resets by reason, retried reads, ``stopped``."""
+    resets = {k[len("reset_"):]: v for k, v in counts.items() if k.startswith("reset_")}
+    return {"frames": frames, "frames_with_robot": frames_with_robot, "unreadable_frames": unreadable,
+            "fps": frames / elapsed_s if elapsed_s > 0 else 0.0,
+            "failed_solves": counts["failed_solves"], "gated": counts["gated"],
+            "relocked": counts["relocked"], "refused_measurements": counts["refused_measurements"],
+            "joseph_fallbacks": counts["joseph_fallbacks"], "resets": resets,
+            "retries": retries, "stopped": stopped, "roi": counts["roi"]}
+
+
 def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry=None, record=None,
              max_frames: int | None = None, record_fps: float = 30.0, log=sys.stderr, stop=None,
-             max_gap_s: float = 1.0, tum=None, roi: bool = True) -> dict:
+             max_gap_s: float = 1.0, tum=None, roi: bool = True, serve=None, serve_info: dict | None = None,
+             pace: float | None = None) -> dict:
     """Run the loop until the source ends (or ``max_frames``, or ``stop()`` is true); return counts and the rate.
 
     ``out``: path of the JSON-lines file (None: no file). ``odometry``: ``(t, u)`` from :func:`load_odometry`.
@@ -71,6 +85,11 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     pose track in TUM format, per robot the measurements and the filter (``robot<id>_measured.tum``,
     ``robot<id>_<filter>.tum``), for evo. ``roi``: search tracked robots in regions of interest
     (:class:`fidtrack.vision.pipeline.RoiConfig`; False: every frame whole, at full resolution).
+    ``serve``: ``(host, port)`` of the live view (:class:`fidtrack.vision.app.view.server.LiveView`; its
+    address is printed on ``log``, a non-loopback host with a warning), ``serve_info`` what its ``/info``
+    adds (the source, the calibration file). ``pace``: play the source at ``pace`` times the rate of its
+    timestamps (a folder or a video replayed for a viewer; None: as fast as the loop goes). Neither changes
+    a result.
 
     Every line carries ``timings_ms``: ``image_decode`` (reading the frame from its source: the image
     file's decode for a folder), ``detect`` (grey conversion, region prediction, marker decoding,
@@ -85,7 +104,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     import cv2
 
     from fidtrack.markers.registry import Registry
-    from fidtrack.vision.app.annotate import annotate, frame_robots
+    from fidtrack.vision.app.annotate import annotate_result
     from fidtrack.vision.camera.model import mount_text
     from fidtrack.vision.pipeline import Pipeline
     from fidtrack.vision.results import unreadable_record, zero_counts
@@ -97,6 +116,11 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     registry = Registry(spec)
     pipe = Pipeline(registry, camera, "lowe", filter_name=filter_name, max_gap_s=max_gap_s, roi=roi,
                     rescale_camera=True)
+    try:
+        view = _open_view(serve, camera, registry, filter_name, roi, serve_info, say) if serve is not None else None
+    except BaseException:
+        source.close()
+        raise
     fh = open(out, "w", buffering=1) if out else None  # line-buffered: every frame reaches the disk
     tw = None
     if tum is not None:
@@ -107,7 +131,9 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     n = seen = unreadable = 0
     warned_rescale = False
     counts = zero_counts(roi=bool(roi))
+    summary = None
     t_start = time.perf_counter()
+    t_first = None
     try:
         while (max_frames is None or n < max_frames) and not (stop is not None and stop()):
             t_read = time.perf_counter()
@@ -117,10 +143,18 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
                 break
             t_read = time.perf_counter() - t_read
             n += 1
+            if pace:
+                t_first = t_first or (time.perf_counter() - t_read, fr.t)
+                wait = t_first[0] + (fr.t - t_first[1]) / pace - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
             if fr.image is None:
                 unreadable += 1
+                rec = unreadable_record(fr.index, fr.t, fr.name, fr.error, t_read) if fh else None
                 if fh:
-                    fh.write(json.dumps(unreadable_record(fr.index, fr.t, fr.name, fr.error, t_read)) + "\n")
+                    fh.write(json.dumps(rec) + "\n")
+                if view is not None:
+                    view.publish(fr, None, t_read, rec, n, seen, unreadable, counts)
                 continue
             try:
                 res = pipe.process(fr.image, fr.t, _u_at(odometry, fr.t))
@@ -133,8 +167,9 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
                     "the same camera at another resolution is assumed (K rescaled); calibrate at this size "
                     "if it is not")
             counts = res.counts
+            rec = res.to_record(fr.index, fr.name, t_read) if fh else None
             if fh:
-                fh.write(json.dumps(res.to_record(fr.index, fr.name, t_read)) + "\n")
+                fh.write(json.dumps(rec) + "\n")
             if tw is not None:
                 for r in res.robots:
                     if r.pose is not None:
@@ -142,13 +177,14 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
                     if r.filter is not None:
                         tw.write(f"robot{r.robot_id}_{filter_name}", fr.t, r.filter.x)
             if record:
-                img = annotate(fr.image, [d.to_dict() for d in res.detections.faces], res.camera,
-                               robots=frame_robots(res), structure=registry)
+                img = annotate_result(fr.image, res, registry)
                 if writer is None:
                     fourcc = cv2.VideoWriter_fourcc(*("MJPG" if str(record).lower().endswith(".avi") else "mp4v"))
                     writer = cv2.VideoWriter(str(record), fourcc, record_fps, (img.shape[1], img.shape[0]))
                 writer.write(img)
             seen += any(r.pose is not None for r in res.robots)
+            if view is not None:
+                view.publish(fr, res, t_read, rec, n, seen, unreadable, counts)
             if log is not None and n % 30 == 0:
                 print(f"live: {n} frames, {n / (time.perf_counter() - t_start):.1f} fps", file=log, flush=True)
     finally:
@@ -159,10 +195,26 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
         if writer is not None:
             writer.release()
         source.close()
-    dt = time.perf_counter() - t_start
-    resets = {k[len("reset_"):]: v for k, v in counts.items() if k.startswith("reset_")}
-    return {"frames": n, "frames_with_robot": seen, "unreadable_frames": unreadable, "fps": n / dt if dt > 0 else 0.0,
-            "failed_solves": counts["failed_solves"], "gated": counts["gated"],
-            "relocked": counts["relocked"], "refused_measurements": counts["refused_measurements"],
-            "joseph_fallbacks": counts["joseph_fallbacks"], "resets": resets,
-            "retries": getattr(source, "retries", 0), "stopped": bool(stop is not None and stop()), "roi": counts["roi"]}
+        dt = time.perf_counter() - t_start
+        summary = run_summary(n, seen, unreadable, counts, dt, getattr(source, "retries", 0),
+                              bool(stop is not None and stop()))
+        if view is not None:
+            view.finish(summary)  # the page gets the summary, then the server stops with the run
+    return summary
+
+
+def _open_view(serve, camera, registry, filter_name, roi, serve_info, say):
+    """The live view's server, bound (or a :class:`fidtrack.vision.errors.UsageError`) and announced."""
+    from fidtrack.vision.app.view.server import LiveView, is_loopback
+    from fidtrack.vision.camera.model import mount_text
+
+    host, port = serve
+    info = {**(serve_info or {}), "filter": filter_name, "roi": bool(roi), "mount": mount_text(camera),
+            "camera": {"width": camera.width, "height": camera.height, "K": camera.K.tolist(),
+                       "dist": camera.dist.tolist(), "T_B_C": camera.T_B_C.tolist()}}
+    view = LiveView(host, port, registry, info, run_summary)
+    if not is_loopback(host):
+        say(f"live: warning: the live view listens on {host}: anyone on that network can watch the run "
+            "(read-only); give --serve 127.0.0.1:PORT to keep it on this machine")
+    say(f"live: the live view is at {view.url} (read-only; it stops with the run)")
+    return view

@@ -29,6 +29,12 @@ def add_arguments(p):
     p.add_argument("--no-roi", action="store_true",
                    help="search every frame whole at full resolution (default: tracked robots in regions of "
                         "interest, with a reduced-resolution scan every 15 frames; see fidtrack.vision.pipeline)")
+    p.add_argument("--serve", default=None, metavar="[HOST:]PORT",
+                   help="serve a read-only live view of the run (the annotated frame, plots, counters) at "
+                        "http://HOST:PORT/ (HOST default 127.0.0.1; PORT 0: a free one, printed); it stops with the run")
+    p.add_argument("--pace", type=float, nargs="?", const=1.0, default=None, metavar="SPEED",
+                   help="play a folder, video or bag at SPEED times the rate of its timestamps (default 1 when "
+                        "given; without --pace: as fast as the loop goes), to watch a replay with --serve")
     p.add_argument("--odometry-topic", default=None, metavar="TOPIC",
                    help="a ROS bag's nav_msgs/Odometry topic for the follower's (v2, w2), instead of --odometry")
 
@@ -69,6 +75,13 @@ def run(args) -> int:
         raise UsageError(f"unknown --filter {args.filter!r}; use dukf, ukf or ekf")
     if args.max_frames is not None and args.max_frames < 1:
         raise UsageError("--max-frames must be >= 1")
+    serve = None
+    if args.serve is not None:
+        from fidtrack.vision.app.view.server import parse_address
+
+        serve = parse_address(args.serve)
+    if args.pace is not None and not args.pace > 0:
+        raise UsageError("--pace must be > 0")
     from fidtrack.vision.camera.files import camera_from_bag
     from fidtrack.vision.io.bags import is_bag, odometry_from_bag
 
@@ -105,7 +118,8 @@ def run(args) -> int:
     try:
         s = run_live(src, cam, spec, args.filter, out=args.out, odometry=odo, record=args.record,
                      max_frames=args.max_frames, log=sys.stderr, stop=stop.is_set, tum=args.tum,
-                     roi=not args.no_roi)
+                     roi=not args.no_roi, serve=serve, pace=args.pace,
+                     serve_info={"source": args.source, "calib": args.calib or "the embedded default camera"})
     except KeyboardInterrupt:  # the second Ctrl-C: run_live has flushed and closed everything on its way out
         s = None
     finally:
