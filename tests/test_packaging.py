@@ -60,7 +60,7 @@ def test_the_wheel_carries_every_source_and_data_file(wheel):
     want = set()
     for folder, pkg in FOLDERS.items():
         for p in (ROOT / folder).rglob("*"):
-            if p.suffix in (".py", ".yaml", ".json") and "__pycache__" not in p.parts:
+            if p.suffix in (".py", ".yaml", ".json", ".html", ".js", ".css") and "__pycache__" not in p.parts:
                 want.add(f"{pkg}/{p.relative_to(ROOT / folder).as_posix()}")
     missing = sorted(want - names)
     assert not missing, f"not in the wheel (add the folder to [tool.setuptools] packages): {missing}"

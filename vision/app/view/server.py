@@ -90,6 +90,9 @@ class _Server(ThreadingHTTPServer):
     daemon_threads = True  # a viewer's connection never keeps the process alive
     allow_reuse_address = False  # a port in use is refused, not shared
 
+    def handle_error(self, request, client_address):
+        """A viewer that went away (reset, timed out) is not the run's error: nothing on its stderr."""
+
 
 class _Server6(_Server):
     address_family = socket.AF_INET6
