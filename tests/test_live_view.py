@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 import urllib.request
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -213,8 +214,6 @@ def rendered_run(tmp_path_factory, renderer, spec):
     from fidtrack.vision.app.rendered_measurements import RenderedMeasurements
     from fidtrack.vision.app.track_run import run_track
     from fidtrack.vision.track.scenarios import load_scenario
-
-    import warnings
 
     base = tmp_path_factory.mktemp("view")
     cam = CameraModel.default()

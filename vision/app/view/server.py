@@ -34,13 +34,19 @@ from fidtrack.vision.errors import UsageError
 RING = 64
 #: a send to a viewer that does not read gives up after this (s): its connection is dropped
 SEND_TIMEOUT_S = 5.0
-#: how often a waiting request looks for a new frame (s)
+#: how often a waiting request looks for a new frame (s); every wake-up takes the interpreter's lock from
+#: the loop for a moment, so the server wakes rarely
 POLL_S = 0.01
+#: how often a stream sends what is new (s): the records of the frames since, in one write
+STREAM_S = 0.05
 #: how long ``/frame.jpg?after=SEQ`` waits for a newer frame before it answers with the latest (s)
 FRAME_WAIT_S = 2.0
 #: at the end, how long the server waits for open streams to send the ``end`` event (s)
 END_WAIT_S = 2.0
 JPEG_QUALITY = 80
+#: the most frames per second the server draws and encodes (for all viewers together): a person watching
+#: needs no more, and the loop's machine keeps its cores (bench/bench_live_view.py)
+MAX_FRAME_RATE = 15.0
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/view.js": ("view.js", "text/javascript; charset=utf-8"), "/view.css": ("view.css", "text/css; charset=utf-8")}
 #: the page may load and fetch only from this server (the browser enforces it)
@@ -144,6 +150,7 @@ class LiveView:
         self._lock = threading.Lock()  # the server's threads only, never the loop
         self._records = collections.OrderedDict()
         self._latest_image = None  # the latest item with an image (an unreadable frame has none)
+        self._t_encoded = -1e9  # when the last frame was encoded (time.monotonic)
         self._jpeg = (None, b"", None)  # (seq, bytes, frame index) of the last encoded frame
         self.frames_shown = 0
         self.frames_skipped = 0
@@ -219,9 +226,12 @@ class LiveView:
         """``(JPEG, seq, frame index)`` of the latest annotated frame (one newer than ``after``, if one comes
         within :data:`FRAME_WAIT_S`); empty bytes before the first frame."""
         t0 = time.monotonic()
-        while (after is not None and self._with_seq() <= after and self._summary is None
-               and time.monotonic() - t0 < FRAME_WAIT_S):
-            time.sleep(POLL_S)
+        if after is not None:
+            rest = self._t_encoded + 1.0 / MAX_FRAME_RATE - t0  # at most MAX_FRAME_RATE frames a second
+            if rest > 0:
+                time.sleep(rest)
+            while self._with_seq() <= after and self._summary is None and time.monotonic() - t0 < FRAME_WAIT_S:
+                time.sleep(POLL_S)
         item = self._latest_image
         if item is None:
             return b"", None, None
@@ -239,6 +249,7 @@ class LiveView:
                     self.frames_skipped += max(0, self._images_between(last, seq))
                 self.frames_shown += 1
                 self._jpeg = (seq, buf.tobytes() if ok else b"", item[1].index)
+                self._t_encoded = time.monotonic()
             return self._jpeg[1], self._jpeg[0], self._jpeg[2]
 
     def _with_seq(self) -> int:
@@ -280,7 +291,7 @@ class LiveView:
                 if time.monotonic() - t_ping > 10.0:
                     write(b": keep-alive\n\n")
                     t_ping = time.monotonic()
-                time.sleep(2 * POLL_S)
+                time.sleep(STREAM_S)
         finally:
             self._streams -= 1
 
