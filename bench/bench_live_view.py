@@ -172,7 +172,8 @@ def screenshot(path: Path, n: int) -> None:
         try:
             c.goto(url)
             c.pump(4.0)
-            png = c.screenshot()
+            h = c.js("document.documentElement.scrollHeight")
+            png = c.screenshot({"x": 0, "y": 0, "width": 1400, "height": h})
         finally:
             c.close()
         p.wait(timeout=120)

@@ -125,6 +125,7 @@ class Chromium:
         params = {"format": "png"}
         if clip:
             params["clip"] = {**clip, "scale": 1}
+            params["captureBeyondViewport"] = True
         return base64.b64decode(self.send("Page.captureScreenshot", session=True, **params)["data"])
 
     def close(self) -> None:

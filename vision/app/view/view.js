@@ -164,9 +164,10 @@ function draw(canvas, pts, label, unit) {
   g.strokeStyle = "#bbb"; g.lineWidth = 1;
   g.strokeRect(L, T, W - L - R, H - T - B);
   g.fillStyle = "#444"; g.font = "18px system-ui, sans-serif";
+  const dec = Math.max(0, Math.min(6, Math.ceil(-Math.log10((hi - lo) / 4)) + 1));  // enough to tell ticks apart
   for (let k = 0; k <= 4; k++) {
     const v = lo + (hi - lo) * k / 4;
-    g.fillText(v.toPrecision(4), 4, Y(v) + 6);
+    g.fillText(v.toFixed(dec), 4, Y(v) + 6);
   }
   g.fillText(`${t0.toFixed(1)}`, L, H - 22);
   g.fillText(`t (s)`, (L + W) / 2 - 16, H - 6);
