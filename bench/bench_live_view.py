@@ -70,7 +70,7 @@ class MemorySource:
     The first read waits for ``go``."""
 
     def __init__(self, frames):
-        self.frames, self.i, self.reads, self.go = frames, 0, [], threading.Event()
+        self.frames, self.i, self.reads, self.cpu, self.go = frames, 0, [], [], threading.Event()
 
     def read(self):
         from fidtrack.vision.app.sources import Frame, SourceEnded
@@ -78,6 +78,7 @@ class MemorySource:
         if self.i == 0:
             self.go.wait(120)
         self.reads.append(time.perf_counter())
+        self.cpu.append(time.thread_time())  # the loop thread's own CPU time: blind to a busy machine's pauses
         if self.i >= len(self.frames):
             raise SourceEnded
         t, img = self.frames[self.i]
@@ -141,7 +142,8 @@ def one_run(frames, kind: str, spec, cam) -> dict:
     src.go.set()
     th.join(600)
     out = {"ended": not th.is_alive(), "wall_s": time.perf_counter() - t0,
-           "loop_ms": 1000 * np.diff(np.array(src.reads[:len(frames)]))}
+           "loop_ms": 1000 * np.diff(np.array(src.reads[:len(frames)])),
+           "cpu_ms": 1000 * np.diff(np.array(src.cpu[:len(frames)]))}
     if viewer is not None:
         got = viewer.communicate(timeout=60)[0].split()
         out["viewer_frames"], out["viewer_records"] = int(got[0]), int(got[1])
@@ -207,6 +209,10 @@ def main(argv=None) -> int:
         for k in (kinds if r % 2 == 0 else kinds[::-1]):
             runs[k].append(one_run(frames, k, spec, cam))
     med = {k: float(np.median(np.concatenate([x["loop_ms"] for x in runs[k]]))) for k in kinds}
+    cpu = {k: float(np.median(np.concatenate([x["cpu_ms"] for x in runs[k]]))) for k in kinds}
+    # each repeat's runs follow one another within seconds: their ratio sees the same machine
+    pair = {k: float(np.median([np.median(x["loop_ms"]) / np.median(p["loop_ms"])
+                                for x, p in zip(runs[k], runs["plain"])])) for k in kinds}
     for k in kinds:
         ended = all(x["ended"] for x in runs[k])
         extra = ""
@@ -215,8 +221,16 @@ def main(argv=None) -> int:
             rec = sum(x["viewer_records"] for x in runs[k])
             extra = (f"; the viewer received {fr} of {a.repeats * len(frames)} frames as JPEG (the rest skipped) "
                      f"and {rec} records")
-        print(f"{k:8s} median per-frame loop time {med[k]:7.2f} ms, ratio to plain {med[k] / med['plain']:.3f}; "
-              f"runs ended: {ended}; wall {np.mean([x['wall_s'] for x in runs[k]]):.2f} s per run{extra}")
+        print(f"{k:8s} median per-frame loop time {med[k]:7.2f} ms, ratio to plain {med[k] / med['plain']:.3f} "
+              f"(median of the repeats' ratios {pair[k]:.3f}); the loop thread's CPU {cpu[k]:.2f} ms a frame, "
+              f"ratio {cpu[k] / cpu['plain']:.3f}; runs ended: {ended}; wall "
+              f"{np.mean([x['wall_s'] for x in runs[k]]):.2f} s per run{extra}")
+    try:
+        load = " ".join(open("/proc/loadavg").read().split()[:3])
+    except OSError:
+        load = "?"
+    print(f"load average {load} on {__import__('os').cpu_count()} cores (a loaded machine: compare the two stalled "
+          "and plain ratios, which differ by noise alone)")
     ok = med["viewer"] / med["plain"] <= 1.05 and all(x["ended"] for k in kinds for x in runs[k])
     print(f"target (viewer / plain <= 1.05, every run ended): {'met' if ok else 'not met'}")
     return 0

@@ -267,7 +267,8 @@ class LiveView:
         """Server-Sent Events to one viewer until the run ends: ``record`` (each new frame's record; a viewer
         more than :data:`RING` frames behind skips the older ones, counted), ``run`` (the counters), and at
         the end ``end`` (the run's summary)."""
-        self._streams += 1
+        with self._lock:
+            self._streams += 1
         try:
             write(b"retry: 1000\n\n")
             last = -1
@@ -293,7 +294,8 @@ class LiveView:
                     t_ping = time.monotonic()
                 time.sleep(STREAM_S)
         finally:
-            self._streams -= 1
+            with self._lock:
+                self._streams -= 1
 
 
 def _handler(view: LiveView):
