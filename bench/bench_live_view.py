@@ -152,6 +152,35 @@ def one_run(frames, kind: str, spec, cam) -> dict:
     return out
 
 
+def costs(frames, spec, cam) -> None:
+    """What the server does for a frame a viewer takes, timed on these frames (median ms): the overlay, the
+    JPEG, and a record's ``to_record`` + ``json.dumps``."""
+    import json
+
+    import cv2
+
+    from fidtrack.markers.registry import Registry
+    from fidtrack.vision.app.annotate import annotate_result
+    from fidtrack.vision.app.view.server import JPEG_QUALITY
+    from fidtrack.vision.pipeline import Pipeline
+
+    reg = Registry(spec)
+    pipe = Pipeline(reg, cam, "lowe", filter_name="dukf", roi=True, rescale_camera=True)
+    t = {"overlay": [], "jpeg": [], "record": []}
+    for k, (ts, img) in enumerate(frames[:60]):
+        res = pipe.process(img, ts)
+        t0 = time.perf_counter()
+        out = annotate_result(img, res, reg)
+        t1 = time.perf_counter()
+        cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        t2 = time.perf_counter()
+        json.dumps(res.to_record(k, str(k), 0.0))
+        t3 = time.perf_counter()
+        for key, v in zip(t, (t1 - t0, t2 - t1, t3 - t2)):
+            t[key].append(1000 * v)
+    print("the server's work, median ms: " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in t.items()))
+
+
 def screenshot(path: Path, n: int) -> None:
     """The page over a paced run of ``n`` rendered frames, 4 s in, as a PNG at ``path``."""
     import cv2
@@ -202,6 +231,7 @@ def main(argv=None) -> int:
     h, w = frames[0][1].shape[:2]
     print(f"{len(frames)} rendered frames of the standard scenario at {w}x{h}, {a.repeats} repeats per kind, "
           "interleaved")
+    costs(frames, spec, cam)
     kinds = ("plain", "viewer", "stalled")
     runs = {k: [] for k in kinds}
     one_run(frames[:20], "plain", spec, cam)  # warm-up (compiled kernels, caches)
