@@ -31,7 +31,8 @@ def add_arguments(p):
                         "interest, with a reduced-resolution scan every 15 frames; see fidtrack.vision.pipeline)")
     p.add_argument("--serve", default=None, metavar="[HOST:]PORT",
                    help="serve a read-only live view of the run (the annotated frame, plots, counters) at "
-                        "http://HOST:PORT/ (HOST default 127.0.0.1; PORT 0: a free one, printed); it stops with the run")
+                        "http://HOST:PORT/ (HOST default 127.0.0.1; PORT 0: a free one, printed); it stops with "
+                        "the run")
     p.add_argument("--pace", type=float, nargs="?", const=1.0, default=None, metavar="SPEED",
                    help="play a folder, video or bag at SPEED times the rate of its timestamps (default 1 when "
                         "given; without --pace: as fast as the loop goes), to watch a replay with --serve")

@@ -48,7 +48,8 @@ JPEG_QUALITY = 80
 #: needs no more, and the loop's machine keeps its cores (bench/bench_live_view.py)
 MAX_FRAME_RATE = 15.0
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
-          "/view.js": ("view.js", "text/javascript; charset=utf-8"), "/view.css": ("view.css", "text/css; charset=utf-8")}
+          "/view.js": ("view.js", "text/javascript; charset=utf-8"),
+          "/view.css": ("view.css", "text/css; charset=utf-8")}
 #: the page may load and fetch only from this server (the browser enforces it)
 CSP = "default-src 'self'; img-src 'self' blob:; connect-src 'self'; base-uri 'none'; form-action 'none'"
 
@@ -347,7 +348,8 @@ def _handler(view: LiveView):
                     if not body:
                         self._json({"error": "no frame yet"}, 503)
                     else:
-                        self._send(200, body, "image/jpeg", {"X-Fidtrack-Seq": str(seq), "X-Fidtrack-Frame": str(index)})
+                        self._send(200, body, "image/jpeg",
+                                   {"X-Fidtrack-Seq": str(seq), "X-Fidtrack-Frame": str(index)})
                 elif u.path == "/info":
                     self._json(view.info)
                 elif u.path == "/run":
