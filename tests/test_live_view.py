@@ -235,9 +235,9 @@ def _frame_png(png: bytes, rect: dict) -> np.ndarray:
 @pytest.mark.skipif(CDP.chromium() is None, reason="no Chromium on this machine (Debian: apt-get install chromium)")
 def test_live_view_in_headless_chromium(rendered_run, tmp_path):
     """The page over a run of rendered frames (played at 0.2x their rate, so the run lasts ~10 s, time for a
-    slow browser start): the frame changes between two screenshots a second apart; the latest e12 it plots and writes is the JSON line's of
-    the frame it names, and ``/state`` is that frame's JSON line; its counters at the end are the summary's;
-    every request it made went to its own server."""
+    slow browser start): the frame changes between two screenshots a second apart; the latest e12 it plots
+    and writes is the JSON line's of the frame it names, and ``/state`` is that frame's JSON line; its
+    counters at the end are the summary's; every request it made went to its own server."""
     out = tmp_path / "live.jsonl"
     p = subprocess.Popen([sys.executable, "-m", "fidtrack.vision.app.cli", "live", "--source", str(rendered_run),
                           "--serve", "127.0.0.1:0", "--pace", "0.2", "--out", str(out)],
