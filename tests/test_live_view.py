@@ -78,13 +78,15 @@ def test_a_port_in_use_and_a_bad_host_are_one_line_exit_2_and_leave_the_output_i
     busy.listen(1)
     try:
         port = busy.getsockname()[1]
-        _one_line_exit_2(["live", "--source", str(src), "--out", str(out), "--serve", f"127.0.0.1:{port}"], capsys,
-                         "the port is in use")
+        # --force: past the check that refuses to overwrite a file live did not write; the port is taken before
+        # the output is opened, so even a forced run leaves it as it was
+        _one_line_exit_2(["live", "--source", str(src), "--out", str(out), "--force", "--serve", f"127.0.0.1:{port}"],
+                         capsys, "the port is in use")
     finally:
         busy.close()
     assert out.read_text() == "earlier results\n"
-    _one_line_exit_2(["live", "--source", str(src), "--out", str(out), "--serve", "no-such-host.invalid:0"], capsys,
-                     "no such host")
+    _one_line_exit_2(["live", "--source", str(src), "--out", str(out), "--force", "--serve",
+                      "no-such-host.invalid:0"], capsys, "no such host")
     _one_line_exit_2(["live", "--source", str(src), "--serve", "127.0.0.1:http"], capsys, "the port must be a number")
     _one_line_exit_2(["live", "--source", str(src), "--serve", "0", "--pace", "0"], capsys, "--pace must be > 0")
     assert out.read_text() == "earlier results\n"
