@@ -14,8 +14,6 @@ import pytest
 rosbags = pytest.importorskip("rosbags", reason="the ROS bag source needs the optional rosbags package "
                               "(pip install -e '.[ros]'; CI installs it)")
 
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
-
 from fidtrack.vision.app.cli import main  # noqa: E402
 from fidtrack.vision.camera.model import CameraModel  # noqa: E402
 
@@ -46,63 +44,17 @@ def run(tmp_path_factory, renderer, spec):
     return d, frames, cam
 
 
-def _stamp(ts, store, ros1):
-    Time = store.types["builtin_interfaces/msg/Time"]
-    Header = store.types["std_msgs/msg/Header"]
-    sec = int(ts)
-    stamp = Time(sec=sec, nanosec=int(round((ts - sec) * 1e9)))
-    return Header(seq=0, stamp=stamp, frame_id="camera") if ros1 else Header(stamp=stamp, frame_id="camera")
-
-
 def write_bag(path: Path, frames, cam: CameraModel, ros1: bool, odometry=None):
-    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    Image, Comp = store.types["sensor_msgs/msg/Image"], store.types["sensor_msgs/msg/CompressedImage"]
-    Info = store.types["sensor_msgs/msg/CameraInfo"]
-    ser = store.serialize_ros1 if ros1 else store.serialize_cdr
-    if ros1:
-        from rosbags.rosbag1 import Writer
-        w = Writer(path)
-    else:
-        from rosbags.rosbag2 import Writer
-        w = Writer(path, version=8)
-    with w:
-        c_raw = w.add_connection("/camera/image_raw", Image.__msgtype__, typestore=store)
-        c_cmp = w.add_connection("/camera/image_raw/compressed", Comp.__msgtype__, typestore=store)
-        c_inf = w.add_connection("/camera/camera_info", Info.__msgtype__, typestore=store)
-        c_odo = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store) if odometry is not None else None
-        RoI = store.types["sensor_msgs/msg/RegionOfInterest"]
-        for k, (ts, img) in enumerate(frames):
-            ns = int(round(ts * 1e9)) + 5_000_000  # received 5 ms after the exposure: the stamp must win
-            h, wd = img.shape[:2]
-            rgb = img[:, :, ::-1] if k % 2 else img  # odd frames as rgb8, even as bgr8
-            w.write(c_raw, ns, ser(Image(header=_stamp(ts, store, ros1), height=h, width=wd,
-                                         encoding="rgb8" if k % 2 else "bgr8", is_bigendian=0, step=wd * 3,
-                                         data=np.ascontiguousarray(rgb).reshape(-1)), Image.__msgtype__))
-            png = np.frombuffer(cv2.imencode(".png", img)[1].tobytes(), np.uint8)
-            w.write(c_cmp, ns, ser(Comp(header=_stamp(ts, store, ros1), format="png", data=png), Comp.__msgtype__))
-            if k == 0:
-                K, D = cam.K.reshape(-1).astype(float), np.zeros(5)
-                R, P = np.eye(3).reshape(-1), np.hstack([cam.K, np.zeros((3, 1))]).reshape(-1)
-                kw = dict(D=D, K=K, R=R, P=P) if ros1 else dict(d=D, k=K, r=R, p=P)
-                w.write(c_inf, ns, ser(Info(header=_stamp(ts, store, ros1), height=h, width=wd,
-                                            distortion_model="plumb_bob", binning_x=0, binning_y=0,
-                                            roi=RoI(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
-                                            **kw), Info.__msgtype__))
-        if odometry is not None:
-            Odo = store.types["nav_msgs/msg/Odometry"]
-            g = store.types
-            for ts, v, om in odometry:
-                pose = g["geometry_msgs/msg/PoseWithCovariance"](
-                    pose=g["geometry_msgs/msg/Pose"](position=g["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
-                                                     orientation=g["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0,
-                                                                                                   w=1.0)),
-                    covariance=np.zeros(36))
-                twist = g["geometry_msgs/msg/TwistWithCovariance"](
-                    twist=g["geometry_msgs/msg/Twist"](linear=g["geometry_msgs/msg/Vector3"](x=v, y=0.0, z=0.0),
-                                                       angular=g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=om)),
-                    covariance=np.zeros(36))
-                w.write(c_odo, int(ts * 1e9), ser(Odo(header=_stamp(ts, store, ros1), child_frame_id="base_link",
-                                                      pose=pose, twist=twist), Odo.__msgtype__))
+    """The frames on ``/camera/image_raw`` (Image) and ``/camera/image_raw/compressed`` (PNG), ``cam`` as the
+    camera_info, received 5 ms after their stamps (the stamp must win), through the package's writer (what
+    ``fidtrack bag`` writes)."""
+    from fidtrack.vision.io.bags import write_image_bag
+    from fidtrack.vision.io.calibration import CameraCalibration
+
+    calib = CameraCalibration(K=cam.K, dist=np.zeros(5), width=cam.width, height=cam.height, T_B_C=None,
+                              name="camera")
+    write_image_bag(path, frames, calib, compressed_topic="/camera/image_raw/compressed", odometry=odometry,
+                    receive_delay_s=0.005, kind="ros1" if ros1 else "ros2")
     return path
 
 
@@ -204,3 +156,95 @@ def test_detect_reads_a_bag_topic_frame_by_frame(run, tmp_path, capsys):
     assert all(r["ok"] and r["markers"] for r in recs)
     assert main(["detect", str(bag), "--topic", "/camera/image_raw/compressed", "--out", str(out)]) == 0
     assert len(lines(out)) == 6 and "6 already" in capsys.readouterr().err  # a rerun resumes
+
+
+# fidtrack bag: a folder of frames as a bag, read back by live
+
+
+@pytest.mark.parametrize("name", ["run.bag", "run_ros2", "run.mcap"])
+def test_fidtrack_bag_writes_what_live_reads_back(run, tmp_path, name, capsys):
+    """``fidtrack bag`` on the folder, then ``live --source`` on the bag: the folder's measurements exactly
+    (lossless frames), the times of the file names, the camera_info of ``--calib`` (no "differ" line)."""
+    from fidtrack.vision.camera.files import save_camera
+    from fidtrack.vision.io.bags import camera_info_from_bag
+
+    d, frames, cam = run
+    save_camera(cam, tmp_path / "calib.yaml")
+    bag = tmp_path / name
+    assert main(["bag", str(d / "frames"), "--out", str(bag), "--calib", str(tmp_path / "calib.yaml")]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    kind = {"run.bag": "ROS 1 bag", "run_ros2": "ROS 2 bag, sqlite3", "run.mcap": "ROS 2 bag, mcap"}[name]
+    assert out == [f"{bag}: {N} frames {cam.width}x{cam.height} on /camera/image_raw over 2.000 s, camera_info on "
+                   f"/camera/camera_info ({kind})"]
+    info = camera_info_from_bag(bag)
+    np.testing.assert_allclose(info.K, cam.K)
+    assert (info.width, info.height) == (cam.width, cam.height)
+    assert main(["live", "--source", str(d / "frames"), "--out", str(tmp_path / "folder.jsonl")]) == 0
+    assert main(["live", "--source", str(bag), "--out", str(tmp_path / "bag.jsonl")]) == 0
+    a, b = lines(tmp_path / "folder.jsonl"), lines(tmp_path / "bag.jsonl")
+    assert len(a) == len(b) == N
+    np.testing.assert_allclose([r["t"] for r in b], [ts for ts, _ in frames], atol=1e-6)
+    np.testing.assert_allclose(zs(b), zs(a), atol=1e-6)
+    err = capsys.readouterr().err
+    assert "no camera_info" not in err and "differ" not in err
+
+
+def test_fidtrack_bag_at_a_rate_and_compressed(run, tmp_path, capsys):
+    """``--rate 10 --start 5``: frame k at 5 + k / 10 s; ``--compressed`` adds the PNG topic; no --calib: no
+    camera_info topic, said so."""
+    d, frames, cam = run
+    few = tmp_path / "few"
+    few.mkdir()
+    for k, name in enumerate(["b.png", "a.png", "c.png"]):  # name order, not creation order
+        cv2.imwrite(str(few / name), frames[k][1])
+    bag = tmp_path / "rate.bag"
+    assert main(["bag", str(few), "--out", str(bag), "--rate", "10", "--start", "5", "--compressed"]) == 0
+    assert "on /camera/image_raw and /camera/image_raw/compressed over 0.200 s, no camera_info (no --calib)" \
+        in capsys.readouterr().out
+    for topic in ("/camera/image_raw", "/camera/image_raw/compressed"):
+        out = tmp_path / f"{topic.count('/')}.jsonl"
+        assert main(["detect", str(bag), "--topic", topic, "--out", str(out)]) == 0
+        recs = lines(out)
+        np.testing.assert_allclose([r["t"] for r in recs], [5.0, 5.1, 5.2], atol=1e-9)
+        assert all(r["ok"] and r["markers"] for r in recs)
+
+
+def test_fidtrack_bag_refuses_with_one_line(run, tmp_path, capsys):
+    d, frames, cam = run
+    bag = tmp_path / "old.bag"
+    bag.write_bytes(b"precious")
+    assert main(["bag", str(d / "frames"), "--out", str(bag)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"fidtrack bag: error: {bag}: exists already; give a new --out (a bag is never overwritten)"]
+    assert bag.read_bytes() == b"precious"
+    named = tmp_path / "named"
+    named.mkdir()
+    cv2.imwrite(str(named / "frame_a.png"), frames[0][1])
+    assert main(["bag", str(named), "--out", str(tmp_path / "x.bag")]) == 2
+    assert "frame_a.png: the file names are not times (1 of 1); give --rate HZ" in capsys.readouterr().err
+    assert not (tmp_path / "x.bag").exists()
+    from fidtrack.vision.camera.files import save_camera
+
+    save_camera(cam.resized(320, 240), tmp_path / "small.yaml")
+    assert main(["bag", str(named), "--out", str(tmp_path / "y.bag"), "--rate", "30",
+                 "--calib", str(tmp_path / "small.yaml")]) == 2
+    assert f"frame_a.png is {cam.width}x{cam.height} px, --calib" in capsys.readouterr().err
+    assert not (tmp_path / "y.bag").exists()  # nothing half-written left
+    assert main(["bag", str(named), "--out", str(tmp_path / "y_ros2"), "--rate", "30",
+                 "--calib", str(tmp_path / "small.yaml")]) == 2
+    assert not (tmp_path / "y_ros2").exists()  # nor a half-written ROS 2 bag folder
+
+
+def test_fidtrack_bag_without_rosbags_says_how_to_install(tmp_path):
+    """rosbags missing (blocked in a subprocess): one line naming the install command, exit 3."""
+    (tmp_path / "f").mkdir()
+    cv2.imwrite(str(tmp_path / "f" / "1.png"), np.zeros((8, 8), np.uint8))
+    code = ("import sys; sys.modules['rosbags'] = None; sys.modules['rosbags.typesys'] = None; "
+            "from fidtrack.vision.app.cli import main; "
+            f"sys.exit(main(['bag', {str(tmp_path / 'f')!r}, '--out', {str(tmp_path / 'o.bag')!r}]))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 3, p.stderr
+    assert p.stderr.strip().splitlines() == [
+        f"fidtrack bag: error: {tmp_path / 'o.bag'}: writing ROS bags needs the rosbags package: "
+        "pip install -e '.[ros]'"]
+    assert not (tmp_path / "o.bag").exists()

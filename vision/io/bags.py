@@ -22,6 +22,12 @@ The messages, as plain data:
 * :func:`odometry_from_bag`: ``(t, u)`` with ``u = (v2, w2)`` from a ``nav_msgs/Odometry`` topic (its twist);
 * :func:`laser_log_from_bag`: ``sensor_msgs/LaserScan`` scans with the ``nav_msgs/Odometry`` pose at each, a
   :class:`~fidtrack.vision.io.scans.LaserLog` (``fidtrack slam run.bag``).
+
+Writing (``fidtrack bag FOLDER --out run.bag``):
+
+* :func:`write_image_bag`: frames as ``sensor_msgs/Image`` messages (or ``CompressedImage`` PNGs), each
+  with a ``sensor_msgs/CameraInfo`` message when a calibration is given; a ROS 1 ``.bag`` or a ROS 2 bag
+  folder (sqlite3, or mcap when the name ends in ``.mcap``).
 """
 
 from __future__ import annotations
@@ -219,5 +225,178 @@ def laser_log_from_bag(path, scan_topic: str | None = None, odom_topic: str | No
     return LaserLog(str(p), scans, [], {"LaserScan": len(raw), "Odometry": len(odo), "skipped": 0}, odo)
 
 
+def bag_kind(path) -> str:
+    """What :func:`write_image_bag` writes at ``path``: ``"ros1"`` for a ``.bag`` name, ``"mcap"`` for a
+    ``.mcap`` name (a ROS 2 bag folder in the mcap storage), ``"ros2"`` otherwise (a ROS 2 bag folder, sqlite3)."""
+    suffix = Path(path).suffix.lower()
+    return "ros1" if suffix == ".bag" else "mcap" if suffix == ".mcap" else "ros2"
+
+
+def _header(store, ros1: bool, t: float, frame_id: str, seq: int):
+    Time, Header = store.types["builtin_interfaces/msg/Time"], store.types["std_msgs/msg/Header"]
+    sec = int(math.floor(t))
+    nsec = min(int(round((t - sec) * 1e9)), 999_999_999)
+    stamp_ = Time(sec=sec, nanosec=nsec)
+    return Header(seq=seq, stamp=stamp_, frame_id=frame_id) if ros1 else Header(stamp=stamp_, frame_id=frame_id)
+
+
+def _image_msg(store, img: np.ndarray, header):
+    """A sensor_msgs/Image of a (H, W) mono8 / mono16 or (H, W, 3) bgr8 / (H, W, 4) bgra8 array."""
+    Image = store.types["sensor_msgs/msg/Image"]
+    a = np.ascontiguousarray(img)
+    if a.dtype not in (np.uint8, np.uint16):
+        raise ImageError(f"frames of {a.dtype} are not written (uint8 or uint16)")
+    ch = 1 if a.ndim == 2 else a.shape[2]
+    enc = {(1, 1): "mono8", (1, 2): "mono16", (3, 1): "bgr8", (4, 1): "bgra8"}.get((ch, a.dtype.itemsize))
+    if enc is None:
+        raise ImageError(f"frames of {ch} channels of {a.dtype} are not written (mono8, mono16, bgr8, bgra8)")
+    a = a.astype(a.dtype.newbyteorder("<"), copy=False)
+    h, w = a.shape[:2]
+    return Image(header=header, height=h, width=w, encoding=enc, is_bigendian=0, step=w * ch * a.dtype.itemsize,
+                 data=np.frombuffer(a.tobytes(), np.uint8))
+
+
+def _info_msg(store, ros1: bool, c: CameraCalibration, header):
+    Info, RoI = store.types["sensor_msgs/msg/CameraInfo"], store.types["sensor_msgs/msg/RegionOfInterest"]
+    K = np.asarray(c.K, float).reshape(3, 3)
+    D = np.asarray(c.dist, float).reshape(-1)
+    R, P = np.eye(3).reshape(-1), np.hstack([K, np.zeros((3, 1))]).reshape(-1)
+    kw = dict(D=D, K=K.reshape(-1), R=R, P=P) if ros1 else dict(d=D, k=K.reshape(-1), r=R, p=P)
+    model = "rational_polynomial" if D.size > 5 else "plumb_bob"
+    return Info(header=header, height=int(c.height), width=int(c.width), distortion_model=model, binning_x=0,
+                binning_y=0, roi=RoI(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **kw)
+
+
+def _odometry_msg(store, header, v: float, w: float):
+    g = store.types
+    V3, Cov = g["geometry_msgs/msg/Vector3"], np.zeros(36)
+    pose = g["geometry_msgs/msg/PoseWithCovariance"](
+        pose=g["geometry_msgs/msg/Pose"](position=g["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                                         orientation=g["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+        covariance=Cov)
+    twist = g["geometry_msgs/msg/TwistWithCovariance"](
+        twist=g["geometry_msgs/msg/Twist"](linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=float(w))),
+        covariance=Cov)
+    return g[ODOM_TYPE](header=header, child_frame_id="base_link", pose=pose, twist=twist)
+
+
+def write_image_bag(path, frames, calibration: CameraCalibration | None = None, *,
+                    topic: str | None = "/camera/image_raw", compressed_topic: str | None = None,
+                    info_topic: str = "/camera/camera_info", frame_id: str = "camera", odometry=None,
+                    odom_topic: str = "/odom", receive_delay_s: float = 0.0, kind: str | None = None) -> int:
+    """Write ``frames`` to a new bag at ``path``; return the number of frames written.
+
+    Parameters
+    ----------
+    path : a ``.bag`` file (ROS 1), a ``.mcap`` name (a ROS 2 bag folder in the mcap storage) or any other
+        name (a ROS 2 bag folder, sqlite3); it must not exist.
+    frames : iterable of ``(t, image)``: ``t`` the frame's time in seconds (>= 0; the header stamp),
+        ``image`` (H, W) uint8 / uint16 grey or (H, W, 3) BGR uint8 (or (H, W, 4) BGRA).
+    calibration : written as a ``sensor_msgs/CameraInfo`` on ``info_topic`` beside every frame (K, the
+        distortion, the image size; R the identity, P = [K | 0]); None: no camera_info topic.
+    topic : the ``sensor_msgs/Image`` topic (None: none).
+    compressed_topic : a ``sensor_msgs/CompressedImage`` topic with each frame as a PNG (lossless); None: none.
+    odometry : iterable of ``(t s, v m/s, w rad/s)``, written as ``nav_msgs/Odometry`` twists on ``odom_topic``
+        (the form :func:`odometry_from_bag` reads); None: none.
+    receive_delay_s : each message's receive time in the bag after its header stamp (a recorder's latency).
+    kind : ``"ros1"``, ``"ros2"`` or ``"mcap"``; default :func:`bag_kind` of ``path``.
+
+    Raises
+    ------
+    PackageError : rosbags is missing (exit 3).
+    BagError : ``path`` exists, a time is negative, or rosbags refuses to write it; nothing is left at ``path``.
+    ImageError : a frame of a type no image message holds.
+    """
+    try:
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise PackageError(f"{path}: writing ROS bags needs the rosbags package: pip install -e '.[ros]'") from None
+    p = Path(path)
+    kind = kind or bag_kind(p)
+    if kind not in ("ros1", "ros2", "mcap"):
+        raise BagError(f"{path}: unknown bag kind {kind!r} (ros1, ros2, mcap)")
+    if p.exists():
+        raise BagError(f"{path}: exists already; give a new name (a bag is never overwritten)")
+    if topic is None and compressed_topic is None:
+        raise BagError(f"{path}: no image topic to write")
+    ros1 = kind == "ros1"
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if ros1:
+        from rosbags.rosbag1 import Writer
+        writer = Writer(p)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        writer = Writer(p, version=8, storage_plugin=StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3)
+    job = _BagJob(store, ros1, frame_id, int(round(receive_delay_s * 1e9)))
+    try:
+        return job.write(writer, p, frames, calibration, topic, compressed_topic, info_topic, odometry, odom_topic)
+    except BaseException:  # nothing half-written is left behind (the path did not exist)
+        _remove(p)
+        raise
+
+
+def _remove(p: Path) -> None:
+    """A file, or a folder with what it holds (a half-written ROS 2 bag)."""
+    if p.is_dir() and not p.is_symlink():
+        for q in sorted(p.rglob("*"), key=lambda q: len(q.parts), reverse=True):
+            q.rmdir() if q.is_dir() and not q.is_symlink() else q.unlink()
+        p.rmdir()
+    elif p.exists() or p.is_symlink():
+        p.unlink()
+
+
+class _BagJob:
+    """One bag being written: the typestore, the serialiser, the header maker."""
+
+    IMAGE, COMPRESSED = "sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"
+
+    def __init__(self, store, ros1: bool, frame_id: str, delay_ns: int):
+        self.store, self.ros1, self.frame_id, self.delay_ns = store, ros1, frame_id, delay_ns
+        self.ser = store.serialize_ros1 if ros1 else store.serialize_cdr
+
+    def header(self, t: float, seq: int, path):
+        t = float(t)
+        if not math.isfinite(t) or t < 0:
+            raise BagError(f"{path}: message {seq} has the time {t!r} s; bag times are >= 0")
+        h = _header(self.store, self.ros1, t, self.frame_id, seq)
+        return h, h.stamp.sec * 1_000_000_000 + h.stamp.nanosec + self.delay_ns
+
+    def write(self, writer, path, frames, calibration, topic, compressed_topic, info_topic, odometry, odom_topic):
+        n = 0
+        try:
+            with writer:
+                add = lambda name, t: writer.add_connection(name, t, typestore=self.store)  # noqa: E731
+                c_img = add(topic, self.IMAGE) if topic is not None else None
+                c_cmp = add(compressed_topic, self.COMPRESSED) if compressed_topic is not None else None
+                c_inf = add(info_topic, INFO_TYPE) if calibration is not None else None
+                c_odo = add(odom_topic, ODOM_TYPE) if odometry is not None else None
+                for t, img in frames:
+                    header, ns = self.header(t, n, path)
+                    if c_img is not None:
+                        writer.write(c_img, ns, self.ser(_image_msg(self.store, img, header), self.IMAGE))
+                    if c_cmp is not None:
+                        import cv2
+
+                        ok, buf = cv2.imencode(".png", img)
+                        if not ok:
+                            raise ImageError(f"frame {n} cannot be encoded as PNG")
+                        msg = self.store.types[self.COMPRESSED](header=header, format="png",
+                                                                data=np.frombuffer(buf.tobytes(), np.uint8))
+                        writer.write(c_cmp, ns, self.ser(msg, self.COMPRESSED))
+                    if c_inf is not None:
+                        writer.write(c_inf, ns, self.ser(_info_msg(self.store, self.ros1, calibration, header),
+                                                         INFO_TYPE))
+                    n += 1
+                for k, (t, v, w) in enumerate(odometry or ()):
+                    header, ns = self.header(t, k, path)
+                    writer.write(c_odo, ns, self.ser(_odometry_msg(self.store, header, v, w), ODOM_TYPE))
+        except (BagError, ImageError):
+            raise
+        except Exception as e:  # noqa: BLE001 - rosbags raises its own errors
+            raise BagError(f"{path}: rosbags could not write the bag ({type(e).__name__}: {e})") from None
+        return n
+
+
 __all__ = ["IMAGE_TYPES", "INFO_TYPE", "ODOM_TYPE", "SCAN_TYPE", "BagError", "camera_info_from_bag", "connections",
-           "image_of", "is_bag", "laser_log_from_bag", "odometry_from_bag", "open_bag", "stamp"]
+           "image_of", "is_bag", "laser_log_from_bag", "odometry_from_bag", "open_bag", "stamp", "bag_kind",
+           "write_image_bag"]
