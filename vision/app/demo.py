@@ -378,6 +378,9 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
     out.mkdir(parents=True, exist_ok=True)
     cam, spec = CameraModel.default(), load_structure()
     t0 = time.perf_counter()
+    from fidtrack.vision.app.warmup import warm_up
+
+    warm_s = warm_up(spec.family, quiet=not progress)  # the kernels' compile (once): before every timed stage
     times, pr = {}, _Progress(progress)
     n_frames = int(round(duration * 30))
     with SceneRenderer(cam) as r:

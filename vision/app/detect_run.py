@@ -212,6 +212,11 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
     todo = [f for f in found.files if os.path.abspath(f) not in done]
     summary.already_done = len(found.files) - len(todo)
     writer = JsonlWriter(out) if out is not None else None
+    if todo or found.bags:  # the kernels' compile (once) in no image's timings and before the bar
+        from fidtrack.vision.app.warmup import warm_up
+
+        fam = opts.family or (opts.registry.family if opts.registry is not None else None)
+        warm_up(fam or "tag36h11")
     bar = None
     if progress and todo:
         from tqdm import tqdm

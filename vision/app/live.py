@@ -107,6 +107,9 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     n = seen = unreadable = 0
     warned_rescale = False
     counts = zero_counts(roi=bool(roi))
+    from fidtrack.vision.app.warmup import warm_up
+
+    warm_up(spec.family, quiet=log is None, file=log)  # the kernels' compile (once) in no frame's timings
     t_start = time.perf_counter()
     try:
         while (max_frames is None or n < max_frames) and not (stop is not None and stop()):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -105,6 +106,9 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
     p = params or SlamParams()
     p.fusion = fusion
     slam = LineSlam(p)
+    from fidtrack.vision.app.warmup import warm_up
+
+    warm_up()  # the WLS kernel's compile (once) in no scan's time and before the bar
     bar = None
     if progress:
         from tqdm import tqdm
@@ -134,10 +138,15 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
         from fidtrack.vision.slam.graph import close_loops, rebuild_map
 
         t0 = time.perf_counter()
+        if progress:  # the back end runs after the bar's 100 %: say so, and when it is done
+            print(f"slam: back end: loop closures and the pose graph over {len(L.scans)} scans, then the map "
+                  "rebuilt ...", file=sys.stderr, flush=True)
         front = est
         est, graph_info = close_loops(L.scans, est, slam, **(graph_options or {}))
         M = rebuild_map(L.scans, est, p).map
         graph_info["seconds"] = time.perf_counter() - t0
+        if progress:
+            print(f"slam: back end done in {graph_info['seconds']:.1f} s", file=sys.stderr, flush=True)
         dts.append(graph_info["seconds"])
         write_tum(out / "trajectory_frontend.tum", times, front)
     write_tum(out / "trajectory.tum", times, est)

@@ -13,6 +13,9 @@ def run_track(sc: Scenario, out_dir, filters=("dukf", "ukf", "ekf"), source=None
               tum=None) -> dict:
     """Simulate ``sc`` with every filter of ``filters`` on the same measurements, write ``steps.csv``,
     ``summary.json`` and the plots to ``out_dir`` (and TUM tracks to ``tum``); return the summary."""
+    from fidtrack.vision.app.warmup import warm_up
+
+    warm_up()  # the kernels' compile (once) in no step's time and before the bar
     bar = None
     if progress:
         from tqdm import tqdm
