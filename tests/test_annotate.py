@@ -31,7 +31,7 @@ def test_label_is_readable_and_inside_the_image():
            "velocity": {"v1": 0.3, "w1": 0.05}}
     lines = robot_lines(rec)
     assert lines == ["robot 3", "e12 1.234 m", "alpha12 +5.7 deg", "theta12 -11.5 deg", "v1 +0.30 m/s",
-                     "w1 +2.9 deg/s"]
+                     "w1 +0.05 rad/s"]  # rad/s, as the JSON lines and the README
     for anchor in ((320, 200), (5, 5), (630, 470), (-50, 900)):  # near and beyond every edge
         x0, y0, x1, y1, _ = label_box(lines, anchor, img.shape)
         assert 0 <= x0 < x1 < 640 and 0 <= y0 < y1 < 480
@@ -149,3 +149,69 @@ def test_detect_annotate_draws_the_robot(renderer, spec, tmp_path):
     assert len(lines) == 4  # no velocities without a filter
     x0, y0, x1, y1, _ = label_box(lines, (0, 0), out.shape)
     assert darker.sum() > 0.6 * (x1 - x0) * (y1 - y0)  # measured 0.86 of the box
+
+
+def test_zeros_are_written_without_a_sign():
+    rec = {"robot_id": 0, "planar": {"e12": 1.0, "alpha12": -1e-4, "theta12": 4e-4},
+           "velocity": {"v1": -0.001, "w1": 0.004}}
+    assert robot_lines(rec)[2:] == ["alpha12 0.0 deg", "theta12 0.0 deg", "v1 0.00 m/s", "w1 0.00 rad/s"]
+    rec["planar"]["alpha12"] = math.radians(-0.06)
+    assert robot_lines(rec)[2] == "alpha12 -0.1 deg"
+
+
+def test_the_label_box_covers_no_face_or_axis_where_there_is_no_room_above():
+    """Faces at the image's top edge: the box goes below them (it used to be pushed down over them)."""
+    from fidtrack.vision.app.annotate import place_label
+
+    img = np.full((480, 640, 3), 128, np.uint8)
+    rec = {"robot_id": 3, "planar": {"e12": 1.2, "alpha12": 0.1, "theta12": -0.2}}
+    corners = [[300, 10], [340, 10], [340, 50], [300, 50]]
+    lines = robot_lines(rec)
+    a = place_label(lines, np.array(corners, float), img.shape, 4)
+    x0, y0, x1, y1, _ = label_box(lines, a, img.shape)
+    assert y0 > 50 and 0 <= x0 < x1 < 640 and y1 < 480  # below the faces, inside the image
+    out = annotate(img, [{"marker_id": 15, "robot_id": 3, "face_index": 0, "corners": corners}], robots=[rec])
+    assert (out[y0:y1, x0:x1] < 60).all(-1).mean() > 0.6  # the dark box is drawn there
+
+
+def _outline_colour(out, corners):
+    """The colour on the middle of a face's left edge."""
+    (u0, v0), (_, v1) = np.asarray(corners)[0], np.asarray(corners)[3]
+    return tuple(int(c) for c in out[int((v0 + v1) / 2), int(u0)])
+
+
+def test_an_id_without_a_structure_is_not_drawn_as_a_distractor():
+    """No structure given: every decoded id is "unknown" for want of a registry, drawn blue; with a structure an
+    unknown id is a distractor, drawn red."""
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.app.annotate import DISTRACTOR, NO_STRUCTURE
+
+    img = np.full((480, 640, 3), 255, np.uint8)
+    corners = [[200, 200], [280, 200], [280, 280], [200, 280]]
+    m = [{"marker_id": 7, "robot_id": None, "face_index": None, "unknown": True, "corners": corners}]
+    near = lambda a, b: max(abs(x - y) for x, y in zip(a, b)) < 40  # noqa: E731 - the outline is antialiased
+    assert near(_outline_colour(annotate(img, m), corners), NO_STRUCTURE)
+    assert near(_outline_colour(annotate(img, m, structure=load_structure()), corners), DISTRACTOR)
+
+
+def test_face_ids_read_against_their_box():
+    """Each face's id is drawn on a box of the outline's colour in black or white: the two colours of the id's
+    box differ in luminance by at least 100 grey levels (the dark green ids on a black halo were hard to read)."""
+    from fidtrack.vision.app.annotate import DISTRACTOR, FLAGGED, KNOWN
+
+    img = np.full((480, 640, 3), 128, np.uint8)
+    corners = [[200, 200], [280, 200], [280, 280], [200, 280]]
+    for flags, col in (({"robot_id": 0, "face_index": 1}, KNOWN), ({"unknown": True}, DISTRACTOR),
+                       ({"robot_id": 0, "face_index": 1, "flagged": True}, FLAGGED)):
+        m = {"marker_id": 1, "corners": corners, "robot_id": None, "face_index": None, **flags}
+        from fidtrack.markers.structure import load_structure
+
+        out = annotate(img, [m], structure=load_structure())
+        inner = out[205:275, 205:275]  # inside the outline: the id's box and its text
+        ys, xs = np.nonzero(np.all(inner == col, axis=-1))
+        assert len(ys) > 200, flags  # the box in the outline's colour
+        box = inner[ys.min():ys.max() + 1, xs.min():xs.max() + 1].reshape(-1, 3).astype(int)
+        lum = box @ [0.114, 0.587, 0.299]
+        on_box = np.all(box == col, axis=1)
+        ink = lum[~on_box & (np.abs(lum - lum[on_box].mean()) > 20)]
+        assert len(ink) > 30 and abs(np.median(ink) - lum[on_box].mean()) >= 100, flags

@@ -2,12 +2,16 @@
 
 One drawing module for ``fidtrack detect --annotate`` (images) and ``fidtrack live --record`` (video):
 
-* every face: its outline (green known, red unknown id, orange flagged), a dot at corner TL, its id;
+* every face: its outline (green known, red an id of no registered robot: a distractor, orange flagged;
+  blue when no structure was given, so no id can be told a robot's or a distractor's), a dot at corner TL,
+  and its id on a box of the outline's colour;
 * every solved robot: the axes of its body frame B1 drawn at the structure's centre (the prism's axis at
   the face-centre height; x forward red, y left green, z up blue), projected through the camera model
   from the solved ``T_cam_robot``; and a label box (dark backing, white text of at least ~14 px at
   640x480, scaled with the image) with ``robot <id>``, e12, alpha12, theta12 and, in ``live``, the
-  filter's v1, w1. The box sits above the robot's faces and is kept inside the image.
+  filter's v1 (m/s) and w1 (rad/s, the unit of the JSON lines). The box sits above the robot's faces and
+  axes, or below or beside them where the image has no room above, and is kept inside the image; a value
+  that rounds to zero is written ``0.0``, never ``-0.0`` or ``+0.0``.
 """
 
 from __future__ import annotations
@@ -31,17 +35,27 @@ def text_scale(shape) -> tuple[float, int]:
     return _FONT_SCALE * k, max(1, round(k))
 
 
+#: BGR colours of the face outlines and their id boxes
+KNOWN, DISTRACTOR, FLAGGED, NO_STRUCTURE = (40, 220, 40), (0, 0, 230), (0, 140, 255), (230, 140, 0)
+
+
+def signed(x: float, decimals: int) -> str:
+    """``x`` with its sign (``+1.5``, ``-0.3``), and ``0.0`` (no sign) where it rounds to zero."""
+    s = f"{x:+.{decimals}f}"
+    return s[1:] if float(s) == 0 else s
+
+
 def robot_lines(robot: dict) -> list[str]:
     """The label lines of one robot record (``robot_id``, ``planar`` {e12 m, alpha12 rad, theta12 rad},
-    optional ``velocity`` {v1 m/s, w1 rad/s}); distances in m, angles in deg."""
+    optional ``velocity`` {v1 m/s, w1 rad/s}); distances in m, angles in deg, w1 in rad/s as the JSON lines."""
     lines = [f"robot {robot['robot_id']}"]
     p = robot.get("planar")
     if p:
-        lines += [f"e12 {p['e12']:.3f} m", f"alpha12 {math.degrees(p['alpha12']):+.1f} deg",
-                  f"theta12 {math.degrees(p['theta12']):+.1f} deg"]
+        lines += [f"e12 {p['e12']:.3f} m", f"alpha12 {signed(math.degrees(p['alpha12']), 1)} deg",
+                  f"theta12 {signed(math.degrees(p['theta12']), 1)} deg"]
     v = robot.get("velocity")
     if v:
-        lines += [f"v1 {v['v1']:+.2f} m/s", f"w1 {math.degrees(v['w1']):+.1f} deg/s"]
+        lines += [f"v1 {signed(v['v1'], 2)} m/s", f"w1 {signed(v['w1'], 2)} rad/s"]
     return lines
 
 
@@ -62,6 +76,24 @@ def label_box(lines: list[str], anchor, shape) -> tuple[int, int, int, int, int]
     x0 = min(max(x0, 0), max(0, W - w - 1))
     y0 = min(max(y0, 0), max(0, H - h - 1))
     return x0, y0, x0 + w, y0 + h, lh
+
+
+def place_label(lines: list[str], pts, shape, gap: float) -> tuple[float, float]:
+    """The anchor (bottom centre) of the label box for ``lines``: above the points ``pts`` (N, 2) px (a
+    robot's face corners and axis tips) where the box fits there, else below them, else right of them, else
+    left; the first place whose box (inside the image, :func:`label_box`) overlaps no point."""
+    pts = np.asarray(pts, float)
+    (u0, v0), (u1, v1) = pts.min(0), pts.max(0)
+    x0, y0, x1, y1, _ = label_box(lines, (0, 0), shape)
+    w, h = x1 - x0, y1 - y0
+    tries = [((u0 + u1) / 2, v0 - gap), ((u0 + u1) / 2, v1 + gap + h), (u1 + gap + w / 2, (v0 + v1 + h) / 2),
+             (u0 - gap - w / 2, (v0 + v1 + h) / 2)]
+    for a in tries:
+        bx0, by0, bx1, by1, _ = label_box(lines, a, shape)
+        inside = (pts[:, 0] >= bx0 - 1) & (pts[:, 0] <= bx1 + 1) & (pts[:, 1] >= by0 - 1) & (pts[:, 1] <= by1 + 1)
+        if not inside.any():
+            return a
+    return tries[0]
 
 
 def draw_label(out: np.ndarray, lines: list[str], anchor) -> tuple[int, int, int, int]:
@@ -162,15 +194,18 @@ def annotate(image: np.ndarray, markers: list[dict], camera: CameraModel | None 
     s, th = text_scale(out.shape)
     for m in markers:
         c = np.asarray(m["corners"], float)
-        col = (0, 0, 230) if m.get("unknown") else ((0, 140, 255) if m.get("flagged") else (0, 190, 0))
+        col = ((NO_STRUCTURE if structure is None else DISTRACTOR) if m.get("unknown")
+               else FLAGGED if m.get("flagged") else KNOWN)
         cv2.polylines(out, [np.rint(c * 16).astype(np.int32)], True, col, th, cv2.LINE_AA, shift=4)
         cv2.circle(out, tuple(np.rint(c[0]).astype(int)), 2 * th, (255, 60, 0), -1, cv2.LINE_AA)
         label = str(m["marker_id"]) if m.get("unknown") else f"{m['marker_id']} r{m['robot_id']}f{m['face_index']}"
         fs = 0.7 * s
         (tw, tht), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, fs, th)
         org = tuple(np.rint(c.mean(0) + [-tw / 2, tht / 2]).astype(int))
-        cv2.putText(out, label, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3 * th, cv2.LINE_AA)
-        cv2.putText(out, label, org, cv2.FONT_HERSHEY_SIMPLEX, fs, col, th, cv2.LINE_AA)
+        pad = max(2, th * 2)  # the id on a box of the outline's colour, in black or white, whichever reads
+        cv2.rectangle(out, (org[0] - pad, org[1] - tht - pad), (org[0] + tw + pad, org[1] + pad), col, -1)
+        ink = (0, 0, 0) if 0.114 * col[0] + 0.587 * col[1] + 0.299 * col[2] > 100 else (255, 255, 255)
+        cv2.putText(out, label, org, cv2.FONT_HERSHEY_SIMPLEX, fs, ink, th, cv2.LINE_AA)
         T = m.get("T_cam_marker")
         if camera is not None and T is not None:
             L = axis_length or 0.5 * float(m.get("marker_size", 0.05))
@@ -196,7 +231,8 @@ def annotate(image: np.ndarray, markers: list[dict], camera: CameraModel | None 
         if not pts:
             continue
         pts = np.concatenate(pts)
-        anchor = (pts[:, 0].mean(), pts[:, 1].min() - 4 * th)  # above the faces and the axes
-        if np.all(np.isfinite(anchor)):
-            draw_label(out, robot_lines(r), anchor)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(pts):  # above the faces and the axes, or where the box covers none of them
+            lines = robot_lines(r)
+            draw_label(out, lines, place_label(lines, pts, out.shape, 4 * th))
     return out
