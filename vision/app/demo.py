@@ -53,6 +53,40 @@ def _fmt_s(x: float) -> str:
     return f"{x:.3g} s"
 
 
+def coinciding_rows(header, rows, skip=("ms",)) -> list[tuple[str, str]]:
+    """The pairs of rows (by their first cell) equal in every column but the first and those whose header
+    contains a word of ``skip`` (timings): rows a reader would take for a copy, each needing its sentence."""
+    keep = [k for k, h in enumerate(header) if k and not any(w in str(h) for w in skip)]
+    pairs = []
+    for i, a in enumerate(rows):
+        for b in rows[i + 1:]:
+            if all(a[k] == b[k] for k in keep):
+                pairs.append((a[0], b[0]))
+    return pairs
+
+
+def _coincide_paras(pairs, why: dict | None = None) -> list:
+    """One paragraph of :func:`coincide_text` sentences for ``pairs`` (none when no rows coincide)."""
+    why = {**_WHY, **(why or {})}
+    text = " ".join(coincide_text(a, b, why.get((a, b), "the two gave the same estimates on these frames."))
+                    for a, b in pairs)
+    return [Para(text)] if pairs else []
+
+
+def coincide_text(a: str, b: str, why: str) -> str:
+    """The sentence a table needs where rows ``a`` and ``b`` coincide (``why``: the reason, one clause)."""
+    return f"Rows {a} and {b} coincide in every error column to the digits shown: {why}"
+
+
+#: why rows of the demo's tables coincide, by the pair of rows
+_WHY = {
+    ("ukf", "ekf"): "the joint UKF and the EKF estimate the same five-state model (e12, alpha12, theta12, v1, w1) "
+                    "with the same noises, the measurement is three of those states exactly (z = H x, H = [I 0], "
+                    "linear), and over one 33 ms step the unicycle motion is so close to linear that the EKF's "
+                    "linearised prediction and the UKF's sigma points agree; they differ in cost (ms / step).",
+}
+
+
 class _Progress:
     """``[k/5] stage ...`` lines and the stage's own bars, on stderr."""
 
@@ -119,6 +153,9 @@ def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progre
         rows.append([name, f"{1000 * r['e']:.2f}", f"{math.degrees(r['alpha']):.4f}", f"{math.degrees(r['theta']):.3f}",
                      f"{r['v1']:.4f}", f"{r['w1']:.4f}", f"{v['nees_mean']:.2f}", str(v["gated"]),
                      f"{v['ms_per_step']:.2f}"])
+    header = ["", "e12 (mm)", "alpha12 (deg)", "theta12 (deg)", "v1 (m/s)", "w1 (rad/s)", "NEES", "gated",
+              "ms / step"]
+    same = coinciding_rows(header, rows)
     return Section(
         "1. Tracking: a rendered leader-follower run",
         "How well each filter follows the leader: the table gives each quantity's error (lower is better, the "
@@ -130,8 +167,8 @@ def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progre
               f"synthetic camera, detected, solved (Lowe) and filtered by the DUKF (dual unscented Kalman filter: "
               f"one UKF for e12, alpha12, theta12, one for v1, w1), a joint UKF and an EKF on the same "
               f"measurements; {src.report()}. " + _speed_text(_roi_speed(out, cam, spec), roi)),
-         Table(["", "e12 (mm)", "alpha12 (deg)", "theta12 (deg)", "v1 (m/s)", "w1 (rad/s)", "NEES", "gated",
-                "ms / step"], rows, f"RMSE after the first {_fmt_s(s['skip_s'])}:"),
+         Table(header, rows, f"RMSE after the first {_fmt_s(s['skip_s'])}:")]
+        + _coincide_paras(same) + [
          Figure("tracking/trajectory.png", "trajectory",
                 "The two robots seen from above: the leader (solid), the follower (dashed) and the leader where "
                 "the DUKF puts it (dots)."),
@@ -156,6 +193,7 @@ def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Se
     reasons: dict = {}  # (solver, why) -> count: failed solves and ci's fallbacks to Lowe
     no_truth = no_leader = 0
     T_prev = None
+    both = []  # per frame where lowe, wls and ci all solved: {solver: (planar, planar_cov)}
     files = sorted((out / "frames").iterdir())[::every]
     bar = None
     if progress:
@@ -174,6 +212,7 @@ def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Se
             no_leader += 1
             continue
         z_true = np.array([float(tr["true_e"]), float(tr["true_alpha"]), float(tr["true_theta"])])
+        solved = {}
         for s in errs:
             t0 = time.perf_counter()
             res = RobotResult.of(obs[0], pipe.camera, s, T_prev=T_prev, sigma_px=pipe.sigma_px)
@@ -187,8 +226,11 @@ def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Se
             ms[s].append(1000 * (time.perf_counter() - t0))
             d = rp.planar - z_true
             errs[s].append([d[0], float(wrap_angle(d[1])), float(wrap_angle(d[2]))])
+            solved[s] = (np.asarray(rp.planar, float), np.asarray(rp.planar_cov, float))
             if s == "lowe":
                 T_prev = rp.pose.T_cam_obj
+        if all(k in solved for k in ("lowe", "wls", "ci")):
+            both.append(solved)
     if bar:
         bar.close()
     rows = []
@@ -203,6 +245,24 @@ def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Se
                      f"{np.median(ms[s]):.2f}"])
     fails = ", ".join(f"{s} {n}" for s, n in failed.items())
     notes = "".join(f" {s}: {n} x {why}." for (s, why), n in sorted(reasons.items()))
+    header = ["solver", "e12 error median / p95 (mm)", "alpha12 (deg)", "theta12 (deg)", "ms / solve (median)"]
+    same = coinciding_rows(header, rows)
+    why = {}
+    if both:
+        from fidtrack.vision.estimation2d.covariance_intersection import ci_pair
+
+        eps = np.eye(3) * 1e-15  # as the ci solver adds
+        zs = np.array([ci_pair(f["lowe"][0], f["lowe"][1] + eps, f["wls"][0], f["wls"][1] + eps, angles=(1, 2))[2]
+                       for f in both])
+        ratio = np.median([np.trace(f["wls"][1]) / np.trace(f["lowe"][1]) for f in both])
+        gap = np.array([np.abs(f["ci"][0] - f["lowe"][0]) for f in both])
+        why[("lowe", "ci")] = (
+            "ci fuses Lowe's and WLS's planar results with the weight z (0 to 1) on Lowe's that minimises the "
+            f"trace of the fused covariance; WLS's covariance is the larger (trace {ratio:.1f}x Lowe's, median over "
+            f"these {len(both)} frames; WLS uses each face's centre and base line only) and the smallest trace "
+            f"lies at the end z = 1 (z >= {zs.min():.4f} in every frame), so the fused estimate is Lowe's "
+            f"(largest difference {1000 * gap[:, 0].max():.2g} mm in e12, {math.degrees(gap[:, 2].max()):.2g} deg "
+            "in theta12).")
     return Section(
         "2. Pose solvers on the same frames",
         "Each pose solver on single frames of the run, without a filter: the median and 95th percentile of its "
@@ -213,20 +273,23 @@ def _solvers(out: Path, cam, spec, every: int = 3, progress: bool = False) -> Se
               "Borges and Aldon from each face's centre and base line; ci: Lowe's and WLS's planar results fused "
               f"by covariance intersection. Failed solves: {fails}; frames without a truth row {no_truth}, frames "
               f"where no face of the leader was found {no_leader}.{notes}"),
-         Table(["solver", "e12 error median / p95 (mm)", "alpha12 (deg)", "theta12 (deg)", "ms / solve (median)"],
-               rows)])
+         Table(header, rows)] + _coincide_paras(same, why))
 
 
 def _curves(out: Path, trials: int, progress: bool) -> Section:
     from fidtrack.vision.app.pra_curves import run_curves
 
-    s = run_curves(out / "pra_curves", trials=trials, pra_iter=2000, progress=progress)
+    cap = PRA_ITER
+    s = run_curves(out / "pra_curves", trials=trials, pra_iter=cap, progress=progress)
     med = s["overall_median_iterations"]
+    stopped = not_converged(out / "pra_curves" / "trials.csv")
     ratios = [med[f"pra/{st}"] / med[f"lowe/{st}"] for st in ("cold", "warm")
               if med.get(f"pra/{st}") and med.get(f"lowe/{st}")]
-    verdict = (f"Here PRA needs {min(ratios):.0f}-{max(ratios):.0f}x Lowe's iterations: the formation paper's "
-               "statement that it needs far more holds." if ratios and min(ratios) > 10 else
-               "The formation paper's statement that PRA needs far more iterations than Lowe is not borne out "
+    bound = " at least" if stopped["pra"]["n"] else ""
+    verdict = (f"Here PRA needs{bound} {min(ratios):.0f}-{max(ratios):.0f}x Lowe's iterations"
+               + (" (its stopped trials count at the cap)" if bound else "")
+               + ": the formation paper's statement that it needs far more holds." if ratios and min(ratios) > 10
+               else "The formation paper's statement that PRA needs far more iterations than Lowe is not borne out "
                "here." if ratios else "")
     figs = [Figure(f"pra_curves/{png.name}", png.stem,
                    f"Pixel noise {png.stem.removeprefix('curves_noise_').removesuffix('px')} px.")
@@ -237,8 +300,49 @@ def _curves(out: Path, trials: int, progress: bool) -> Section:
         "iteration; a curve that drops to its floor early converges fast.",
         [Para(f"Synthetic correspondences (exact projections plus pixel noise), {trials} trials per distance bin "
               "and noise level, PRA (thin lines) beside Lowe (thick), cold start (solid) and warm start from the "
-              "previous frame of a moving leader (dashed). Median iterations to converge: "
-              + ", ".join(f"{k} {v:g}" for k, v in med.items()) + ". " + verdict)] + figs)
+              "previous frame of a moving leader (dashed). Iterations, the median over the cases (distance bin x "
+              "noise level) of each case's median over its trials: "
+              + ", ".join(f"{k} {v:g}" for k, v in med.items())
+              + f". PRA's iteration cap in this demo is {cap} (`fidtrack pra-curves` defaults to "
+              f"{PRA_CURVES_DEFAULT_ITER}); a trial that stops there has not converged and counts at the cap. "
+              + _stopped_text(stopped, cap) + " " + verdict)] + figs)
+
+
+#: the demo's PRA iteration cap (the curves' Monte Carlo; ``fidtrack pra-curves --max-iter``)
+PRA_ITER = 2000
+PRA_CURVES_DEFAULT_ITER = 5000
+
+
+def not_converged(trials_csv) -> dict:
+    """Per solver, the trials of ``trials.csv`` that did not converge: ``{"n", "of", "by_start": {start: (n,
+    of)}, "from_m": the smallest distance (m) among them or None}``."""
+    out: dict = {}
+    for r in csv.DictReader(open(trials_csv, newline="")):
+        d = out.setdefault(r["solver"], {"n": 0, "of": 0, "by_start": {}, "from_m": None})
+        bad = r["converged"] not in ("True", "true", "1")
+        d["of"] += 1
+        n, of = d["by_start"].get(r["start"], (0, 0))
+        d["by_start"][r["start"]] = (n + bad, of + 1)
+        if bad:
+            d["n"] += 1
+            dist = float(r["distance"])
+            d["from_m"] = dist if d["from_m"] is None else min(d["from_m"], dist)
+    return out
+
+
+def _stopped_text(stopped: dict, cap: int) -> str:
+    parts = []
+    for solver, name in (("pra", "PRA"), ("lowe", "Lowe")):
+        d = stopped.get(solver)
+        if not d:
+            continue
+        starts = ", ".join(f"{st} {n} of {of}" for st, (n, of) in sorted(d["by_start"].items()))
+        if d["n"]:
+            parts.append(f"{name} did not converge in {d['n']} of {d['of']} trials ({starts}), all from "
+                         f"{d['from_m']:.2f} m out" + (f" (stopped at the cap of {cap})" if solver == "pra" else ""))
+        else:
+            parts.append(f"{name} converged in all {d['of']} trials")
+    return "; ".join(parts) + "." if parts else ""
 
 
 def _scenes(out: Path, renderer, cam, spec, seed: int, progress: bool):
@@ -419,11 +523,14 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
          Figure("sequence_frames.png", "sequence", "Six frames of the tracking run, in time order."),
          Figure("scene_frames.png", "scenes",
                 "Four envelope scenes (cropped around the leader), then four random scenes (whole frames).")])
-    intro = (f"What fidtrack does on its embedded default, from rendering to filtering, in one run: camera "
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    intro = (f"**Run time: {time.perf_counter() - t0:.0f} s** (" + ", ".join(
+                 [f"kernels compiled or loaded {warm_s:.0f} s"] * bool(round(warm_s))
+                 + [f"{k} {v:.0f} s" for k, v in times.items()]) + f"), finished {stamp}. "
+             f"What fidtrack does on its embedded default, from rendering to filtering, in one run: camera "
              f"{cam.width}x{cam.height} px, fx = {cam.K[0, 0]:g} px, mounted {cam.T_B_C[2, 3]:g} m above the "
              f"ground; structure `{spec.name}` ({spec.faces_per_robot} coded faces, family {spec.family}, code "
-             f"{1000 * spec.code_size:g} mm); detector backend {det.backend_name}. Total "
-             f"{time.perf_counter() - t0:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + "). "
+             f"{1000 * spec.code_size:g} mm); detector backend {det.backend_name}. "
              "Every figure here is computed by this run.")
     rep = Report("fidtrack demo", intro, [track, solvers, curves, scenes, frames_sec])
     return rep.write(out)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fidtrack.vision.app.reports.axes import finish_axes
 from fidtrack.vision.pose.convergence import DIST_BINS, NOISE_PX, Curves
 
 
@@ -82,8 +83,9 @@ def curves_figure(curves, sigma: float):
     ax_rms.set_ylabel("reprojection RMS (px)")
     ax_rot.set_ylabel("rotation error (deg)")
     for ax in axes:
-        ax.set_xlabel("iteration + 1 (count, log scale)")
+        ax.set_xlabel("iteration + 1 (count)")  # finish_axes adds "log scale" where the axis is logarithmic
         ax.grid(True, which="both", alpha=0.3)
+    finish_axes(fig)
     ax_e.xaxis.get_major_locator().set_params(integer=True)
     handles = ([Line2D([], [], color=colour[b], lw=2, label=f"{b} m") for b in bins]
                + [Line2D([], [], color="k", ls="-", label="cold start"), Line2D([], [], color="k", ls="--",

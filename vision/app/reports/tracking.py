@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fidtrack.vision.app.reports.axes import finish_axes
 from fidtrack.vision.geometry.transforms import wrap_angle
 from fidtrack.vision.io.tum import TumWriter
 from fidtrack.vision.track.simulate import VARS, TrackRun
@@ -92,6 +93,7 @@ def plot_track(out: Path, rows, filters) -> None:
         handles, labels = axes[0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="upper center", ncol=len(labels), frameon=False, bbox_to_anchor=(0.5, 1.0))
         axes[-1].set_xlabel("t (s)")
+        finish_axes(fig)
         fig.tight_layout(rect=(0, 0, 1, 0.97))
         fig.savefig(out / f"{kind}.png", dpi=100)
         plt.close(fig)
@@ -110,6 +112,7 @@ def plot_track(out: Path, rows, filters) -> None:
     ax.set_ylabel("Y (m)")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+    finish_axes(fig)
     fig.tight_layout()
     fig.savefig(out / "trajectory.png", dpi=100)
     plt.close(fig)
