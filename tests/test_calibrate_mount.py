@@ -132,3 +132,57 @@ def test_printed_origin_mark_is_the_board_frame_origin(tmp_path):
     np.testing.assert_allclose(c0, o + s * ex + s * ey, atol=0.15)  # measured 0.05 mm
     c1 = view.corners[list(view.ids).index(1)] / k  # corner 1 is one square further along x
     np.testing.assert_allclose(c1 - c0, s * ex, atol=0.3)
+
+
+@pytest.mark.parametrize("paper", ["a4", "letter"])
+def test_the_default_board_prints_upright_with_its_origin_top_left(tmp_path, paper):
+    """As ``--board-x`` is measured ("from its printed top-left chessboard corner", x along the top edge left
+    to right): on the rasterised print, the detector's corner 0 is the top-left corner of the grid and
+    corner 1 lies to its right (the default board used to print turned, its origin top right)."""
+    pdfium = pytest.importorskip("pypdfium2", reason="rasterising the PDF needs pypdfium2 (the test extra)")
+    from fidtrack.vision.app.board_pdf import write_board_pdf
+    from fidtrack.vision.camera.calibration import detect_board
+
+    board = BoardSpec()
+    write_board_pdf(board, tmp_path / "b.pdf", paper=paper)
+    doc = pdfium.PdfDocument(str(tmp_path / "b.pdf"))
+    rgb = np.asarray(doc[0].render(scale=150 / 72).to_numpy())[..., :3].astype(np.uint8)
+    doc.close()
+    view = detect_board(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), board)
+    assert view is not None and len(view.ids) == board.n_corners
+    c = {int(i): p for i, p in zip(view.ids, view.corners)}
+    assert np.argmin(view.corners.sum(1)) == list(view.ids).index(0)  # corner 0: the grid's top left
+    d = c[1] - c[0]
+    assert d[0] > 0 and abs(d[1]) < 0.05 * d[0]  # x: to the right along the top edge
+
+
+def test_the_board_command_of_commands_md_runs_as_written_with_the_defaults(tmp_path):
+    """docs/commands.md's ``fidtrack calibrate board`` line, run as written in a scratch folder: accepted, and the
+    values it spells out are the board's defaults (it showed 0.04 / 0.03, which were neither the defaults nor
+    accepted)."""
+    import re
+    import shlex
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    doc = (REPO / "docs" / "commands.md").read_text()
+    line = next(x for x in doc.splitlines() if x.startswith("fidtrack calibrate board "))
+    args = shlex.split(line.split("#")[0])
+    r = subprocess.run([sys.executable, "-m", "fidtrack.vision.app.cli", *args[1:]], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "board.pdf").stat().st_size > 1000
+    from fidtrack.vision.camera.calibration import load_board
+
+    written = load_board(tmp_path / "board.yaml")
+    d = BoardSpec()
+    val = dict(zip(args[1::2], args[2::2]))
+    assert val["--squares"] == f"{d.squares_x}x{d.squares_y}"
+    assert float(val["--square"]) == pytest.approx(d.square_length)
+    assert float(val["--marker"]) == pytest.approx(d.marker_length)
+    assert (written.squares_x, written.squares_y) == (d.squares_x, d.squares_y)
+    assert written.square_length == pytest.approx(d.square_length)
+    assert written.marker_length == pytest.approx(d.marker_length)
+    assert re.search(r"--paper a4\b", line)

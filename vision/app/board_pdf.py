@@ -22,7 +22,8 @@ from fidtrack.markers.sheet import add_black_path, black_runs
 from fidtrack.vision.camera.calibration import BoardSpec
 
 PAPER = {"a4": (210.0, 297.0), "letter": (215.9, 279.4)}  # mm, portrait
-MARGIN = 8.0  # mm, at least, around the board
+MARGIN = 7.5  # mm, at least, around the board (printers leave 3-5 mm; 7.5 lets the default 245 x 175 mm board
+#              print upright on landscape A4 with its caption band)
 BAND = 20.0  # mm under the board: scale bar and caption
 
 
@@ -56,6 +57,10 @@ def board_rects(board: BoardSpec) -> list[tuple[float, float, float, float]]:
 def layout(board: BoardSpec, paper: str) -> tuple[tuple[float, float], bool, tuple[float, float]]:
     """Page size (w, h) mm, whether the board is turned by 90 degrees, and its top-left on the page (mm).
 
+    The board is printed upright (its frame's origin, the top-left chessboard corner, top left on the
+    page; x to the right, y down) on a portrait page or else a landscape one; turned (origin top right, x
+    down the page) only when it fits neither way upright. The origin and the axes are marked on the print.
+
     Raises
     ------
     UsageError
@@ -64,10 +69,12 @@ def layout(board: BoardSpec, paper: str) -> tuple[tuple[float, float], bool, tup
     if paper not in PAPER:
         raise UsageError(f"unknown paper {paper!r}; use {' or '.join(PAPER)}")
     W, H = (v * 1000 for v in board.size_m)
-    for page in (PAPER[paper], PAPER[paper][::-1]):
-        for turned in (False, True):
+    # the board upright (its origin top left, x to the right, as `calibrate mount --board-x/--board-yaw` are
+    # measured) on a portrait or a landscape page first; turned by 90 degrees only where it fits no other way
+    for turned in (False, True):
+        for page in (PAPER[paper], PAPER[paper][::-1]):
             bw, bh = (H, W) if turned else (W, H)
-            if bw + 2 * MARGIN <= page[0] and bh + 2 * MARGIN + BAND <= page[1]:
+            if bw + 2 * MARGIN <= page[0] + 1e-6 and bh + 2 * MARGIN + BAND <= page[1] + 1e-6:  # 1e-6: float sums
                 x0 = (page[0] - bw) / 2
                 y0 = max(MARGIN, (page[1] - bh - BAND) / 2)
                 return page, turned, (x0, y0)
