@@ -248,3 +248,20 @@ def test_fidtrack_bag_without_rosbags_says_how_to_install(tmp_path):
         f"fidtrack bag: error: {tmp_path / 'o.bag'}: writing ROS bags needs the rosbags package: "
         "pip install -e '.[ros]'"]
     assert not (tmp_path / "o.bag").exists()
+
+
+def test_live_tum_writes_the_files_the_readme_names(run, tmp_path):
+    """``live --tum DIR``: per robot the measured and the filtered track, named as the README's evo hint says
+    (there is no truth track in ``live``); evo reads them."""
+    from tests.conftest import REPO
+
+    d, frames, cam = run
+    assert main(["live", "--source", str(d / "frames"), "--tum", str(tmp_path / "tum"), "--max-frames", "20"]) == 0
+    names = sorted(p.name for p in (tmp_path / "tum").glob("*.tum"))
+    assert names == ["robot0_dukf.tum", "robot0_measured.tum"]
+    readme = (REPO / "README.md").read_text()
+    for n in names:
+        assert f"`{n}`" in readme
+    assert "truth.tum" not in readme.split("--tum DIR")[1].split("`fidtrack track")[0]
+    rows = [x.split() for x in (tmp_path / "tum" / "robot0_dukf.tum").read_text().splitlines() if x[0] != "#"]
+    assert len(rows) == 20 and all(len(r) == 8 for r in rows)  # TUM: t x y z qx qy qz qw
