@@ -51,6 +51,13 @@ def test_real_photo_commands_as_written(tmp_path):
         assert r.returncode == 0, (cmd, r.stderr[-2000:])
         out = r.stdout
     marker_id, tx, tz = out.split()
+    # the values the README states, with their expected ranges
+    m = re.search(r"It prints `(\d+) (\S+) (\S+)`: marker \d+ .*?\(expected (\S+) to (\S+) m\).*?"
+                  r"\(expected (\S+) to (\S+) m\)", README, re.S)
+    assert m, "the README states no expected values for the real-photo step"
+    assert int(marker_id) == int(m.group(1))
+    assert float(m.group(4)) <= float(tx) <= float(m.group(5)), (tx, m.groups())
+    assert float(m.group(6)) <= float(tz) <= float(m.group(7)), (tz, m.groups())
     line = json.loads((work / "pose.jsonl").read_text().splitlines()[0])
     assert line["ok"] and int(marker_id) == line["markers"][0]["marker_id"] and float(tz) > 0
     ref = json.loads((REAL / "reference_apriltag3.jsonl").read_text().splitlines()[0])
@@ -67,3 +74,33 @@ def test_real_photo_commands_as_written(tmp_path):
         uv = cam.project(square @ T[:3, :3].T + T[:3, 3])
         d = np.linalg.norm(uv[:, None] - r_corners[None], axis=2).min(1)  # each corner to its nearest reference
         assert d.max() < 1.5, (m["marker_id"], d)  # measured 0.20-0.86 px over the photo's 5 tags (318 worst)
+
+
+def _repo_state() -> str:
+    r = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all", "--ignored"], cwd=REPO,
+                       capture_output=True, text=True)
+    return r.stdout if r.returncode == 0 else ""
+
+
+@pytest.mark.gl
+def test_build_and_calibrate_steps_as_written(tmp_path):
+    """Steps 2-3 of "Your own robot" with rendered board views, run exactly as the README writes them in an
+    empty folder: every command succeeds, the files they name are there, nothing lands in the repository,
+    and the calibration prints an RMS and an fx inside the ranges the README states."""
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    before = _repo_state()
+    out = ""
+    for cmd in _block("build-and-calibrate"):
+        r = subprocess.run(cmd, shell=True, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, (cmd, r.stderr[-2000:])
+        out = r.stdout + r.stderr
+    for f in ("sheet.pdf", "board.pdf", "board.yaml", "camera.yaml", "calib-report/residuals.png"):
+        assert (tmp_path / f).stat().st_size > 0, f
+    assert _repo_state() == before  # nothing written into the repository
+    rms = float(re.search(r"RMS ([0-9.]+) px", out).group(1))
+    fx = float(re.search(r"fx ([0-9.]+) \+- ", out).group(1))
+    m = re.search(r"prints `RMS [0-9.]+ px` \(expected ([0-9.]+) to ([0-9.]+) px\) and `fx [0-9.]+ \+- [0-9.]+` "
+                  r"\(expected ([0-9.]+) to\s+([0-9.]+) px", README)
+    assert m, "the README states no expected RMS / fx for the calibration step"
+    lo, hi, flo, fhi = map(float, m.groups())
+    assert lo <= rms <= hi and flo <= fx <= fhi, (rms, fx, m.groups())
