@@ -215,3 +215,20 @@ def test_face_ids_read_against_their_box():
         on_box = np.all(box == col, axis=1)
         ink = lum[~on_box & (np.abs(lum - lum[on_box].mean()) > 20)]
         assert len(ink) > 30 and abs(np.median(ink) - lum[on_box].mean()) >= 100, flags
+
+
+def test_the_label_box_goes_where_no_axis_runs_when_nothing_around_is_free():
+    """A tall z axis up to the image's top and a y axis out to the left edge (the demo's tiles): the box goes
+    into a free corner of the image rather than over the z axis."""
+    from fidtrack.vision.app.annotate import place_label
+
+    shape = (360, 480, 3)
+    rec = {"robot_id": 0, "planar": {"e12": 1.0, "alpha12": 0.0, "theta12": 0.3}}
+    lines = robot_lines(rec)
+    o = np.array([240.0, 240.0])
+    f = np.linspace(0, 1, 25)[:, None]
+    pts = np.concatenate([o + f * (np.array([240.0, 2.0]) - o), o + f * (np.array([0.0, 240.0]) - o),
+                          np.array([[150, 180], [330, 180], [330, 330], [150, 330]], float)])
+    a = place_label(lines, pts, shape, 4)
+    x0, y0, x1, y1, _ = label_box(lines, a, shape)
+    assert not ((pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)).any()

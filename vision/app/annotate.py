@@ -80,20 +80,26 @@ def label_box(lines: list[str], anchor, shape) -> tuple[int, int, int, int, int]
 
 def place_label(lines: list[str], pts, shape, gap: float) -> tuple[float, float]:
     """The anchor (bottom centre) of the label box for ``lines``: above the points ``pts`` (N, 2) px (a
-    robot's face corners and axis tips) where the box fits there, else below them, else right of them, else
-    left; the first place whose box (inside the image, :func:`label_box`) overlaps no point."""
+    robot's face corners and points along its drawn axes) where the box fits there, else below them, right
+    of them, left of them, or in one of the image's corners: the first place whose box (inside the image,
+    :func:`label_box`) covers no point; where every place covers some, the one that covers fewest."""
     pts = np.asarray(pts, float)
     (u0, v0), (u1, v1) = pts.min(0), pts.max(0)
     x0, y0, x1, y1, _ = label_box(lines, (0, 0), shape)
     w, h = x1 - x0, y1 - y0
+    H, W = shape[:2]
     tries = [((u0 + u1) / 2, v0 - gap), ((u0 + u1) / 2, v1 + gap + h), (u1 + gap + w / 2, (v0 + v1 + h) / 2),
-             (u0 - gap - w / 2, (v0 + v1 + h) / 2)]
+             (u0 - gap - w / 2, (v0 + v1 + h) / 2), (0, h), (W, h), (0, H), (W, H)]
+    best, fewest = tries[0], None
     for a in tries:
         bx0, by0, bx1, by1, _ = label_box(lines, a, shape)
-        inside = (pts[:, 0] >= bx0 - 1) & (pts[:, 0] <= bx1 + 1) & (pts[:, 1] >= by0 - 1) & (pts[:, 1] <= by1 + 1)
-        if not inside.any():
+        n = int(np.sum((pts[:, 0] >= bx0 - 1) & (pts[:, 0] <= bx1 + 1) & (pts[:, 1] >= by0 - 1)
+                       & (pts[:, 1] <= by1 + 1)))
+        if n == 0:
             return a
-    return tries[0]
+        if fewest is None or n < fewest:
+            best, fewest = a, n
+    return best
 
 
 def draw_label(out: np.ndarray, lines: list[str], anchor) -> tuple[int, int, int, int]:
@@ -201,8 +207,12 @@ def annotate(image: np.ndarray, markers: list[dict], camera: CameraModel | None 
         label = str(m["marker_id"]) if m.get("unknown") else f"{m['marker_id']} r{m['robot_id']}f{m['face_index']}"
         fs = 0.7 * s
         (tw, tht), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, fs, th)
-        org = tuple(np.rint(c.mean(0) + [-tw / 2, tht / 2]).astype(int))
         pad = max(2, th * 2)  # the id on a box of the outline's colour, in black or white, whichever reads
+        # under the face's top edge (the robot's axes cross the faces at their centres' height)
+        top = (c[0] + c[1]) / 2
+        down = (c[3] + c[2]) / 2 - top
+        at = top + down * min(0.5, (tht + 3 * pad) / max(np.linalg.norm(down), 1e-9))
+        org = tuple(np.rint(at + [-tw / 2, tht / 2]).astype(int))
         cv2.rectangle(out, (org[0] - pad, org[1] - tht - pad), (org[0] + tw + pad, org[1] + pad), col, -1)
         ink = (0, 0, 0) if 0.114 * col[0] + 0.587 * col[1] + 0.299 * col[2] > 100 else (255, 255, 255)
         cv2.putText(out, label, org, cv2.FONT_HERSHEY_SIMPLEX, fs, ink, th, cv2.LINE_AA)
@@ -226,8 +236,9 @@ def annotate(image: np.ndarray, markers: list[dict], camera: CameraModel | None 
             L = 1.5 * spec.apothem if spec is not None else (axis_length or 0.1)  # out of the prism
             drawn = draw_axes(out, camera, T, h, L)
         pts = [np.asarray(m["corners"], float) for m in markers if m.get("robot_id") == r["robot_id"]]
-        if drawn is not None:
-            pts.append(drawn)
+        if drawn is not None:  # the axes as drawn: points along each of the three segments
+            f = np.linspace(0.0, 1.0, 25)[:, None]
+            pts += [drawn[0] + f * (drawn[k] - drawn[0]) for k in (1, 2, 3)]
         if not pts:
             continue
         pts = np.concatenate(pts)
