@@ -515,11 +515,13 @@ def run_demo(out_dir, seed: int = 0, duration: float = 5.0, curve_trials: int = 
         "5. Frames",
         "What the detector saw: each tile is a frame, cropped around the robots and enlarged, with every "
         "decoded face outlined and labelled.",
-        [Para("Green outline: a face of a registered robot, labelled `marker id rR fF` (robot R, face F); orange: a "
-              "face decoded but left out of its robot by the consistency checks; red: an id that belongs to no "
-              "robot (a distractor); blue dot: the face's top-left corner (corner order TL, TR, BR, BL). Each "
-              "solved robot has its body axes drawn at the structure's centre (x forward red, y left green, z up "
-              "blue) and a box with its id and its e12, alpha12, theta12 as Lowe solved them in that frame."),
+        [Para("Green outline: a face of a registered robot, labelled `marker id rR fF` (robot R, face F) on a box "
+              "of the outline's colour under its top edge; orange: a face decoded but left out of its robot by the "
+              "consistency checks; red: an id that belongs to no robot (a distractor); blue dot: the face's "
+              "top-left corner (corner order TL, TR, BR, BL). Each solved robot has its body axes drawn at the "
+              "structure's centre (x forward red, y left green, z up blue) and a dark box with its id and its e12, "
+              "alpha12, theta12 as Lowe solved them in that frame, above the robot, or in a free corner of the "
+              "tile where its axes leave no room around it; a value that rounds to zero reads 0.0."),
          Figure("sequence_frames.png", "sequence", "Six frames of the tracking run, in time order."),
          Figure("scene_frames.png", "scenes",
                 "Four envelope scenes (cropped around the leader), then four random scenes (whole frames).")])
