@@ -250,7 +250,8 @@ window.addEventListener('load', () => {
   const r = el ? el.getBoundingClientRect() : null;
   const out = document.createElement('pre'); out.id = 'fidtrack-first';
   out.textContent = JSON.stringify({text: el ? el.textContent : null, top: r && r.top, bottom: r && r.bottom,
-                                    h1_bottom: h1.bottom, line: el ? parseFloat(getComputedStyle(el.parentElement).lineHeight) : null,
+                                    h1_bottom: h1.bottom,
+                                    line: el ? parseFloat(getComputedStyle(el.parentElement).lineHeight) : null,
                                     H: window.innerHeight});
   document.body.appendChild(out);
 });
