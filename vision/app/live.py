@@ -132,6 +132,9 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     warned_rescale = False
     counts = zero_counts(roi=bool(roi))
     summary = None
+    from fidtrack.vision.app.warmup import warm_up
+
+    warm_up(spec.family, quiet=log is None, file=log)  # the kernels' compile (once) in no frame's timings
     t_start = time.perf_counter()
     t_first = None
     try:
