@@ -91,19 +91,9 @@ def save_camera(cam: CameraModel, path: str | Path, fmt: str = "opencv") -> None
 
 
 def write_mount(path: str | Path, T_B_C, out: str | Path | None = None) -> Path:
-    """Set ``T_B_C`` in a calibration file, every other key kept (:func:`fidtrack.vision.io.calibration.rewrite_mount`),
-    once the file's camera with that mount is a valid camera model.
-
-    Parameters
-    ----------
-    path : the calibration to read
-    T_B_C : (4, 4) array, camera to body frame (metres)
-    out : where to write (default: ``path`` itself)
-
-    Returns
-    -------
-    Path written.
-    """
+    """Set ``T_B_C`` (4, 4; camera to body frame, metres) in the calibration file ``path``, every other key
+    kept, once the file's camera with that mount is a valid camera model; written to ``out`` (default:
+    ``path``), which is returned. The file's format is :func:`fidtrack.vision.io.calibration.rewrite_mount`'s."""
     cam = load_camera(path)  # a valid calibration, or its own error
     try:
         cam.with_(T_B_C=T_B_C)
