@@ -208,9 +208,11 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
             from fidtrack.vision.app.annotate import annotate
 
             own = opts.annotate_names.get(extra.get("path", ""))
-            if own is None:  # a bag's frame (BAG::TOPIC#i): the bag's name, the topic and the index
-                own = "".join(c if c.isalnum() or c in "-_." else "_" for c in
-                              name.replace("::", "_").replace("#", "_").replace(os.sep, "_")).strip("._") + ".png"
+            if own is None:  # a bag's frame (BAG::TOPIC#i): the bag's name, the topic and the index; an array
+                # named like an image file: that name as .png
+                safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in
+                               name.replace("::", "_").replace("#", "_").replace(os.sep, "_")).strip("._")
+                own = (Path(safe).stem if Path(safe).suffix.lower() in IMAGE_EXTENSIONS else safe) + ".png"
             target = Path(opts.annotate_dir) / own
             cv2.imwrite(str(target), annotate(img, markers, cam, robots=[r for r in robots if "planar" in r],
                                               structure=opts.registry))
