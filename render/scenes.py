@@ -17,6 +17,8 @@ scenarios of ``fidtrack track --scenario`` are :mod:`fidtrack.vision.track.scena
   distractor markers whose ids belong to no registered robot, occlusions.
 * ``clutter``: no robot at all: boxes and a ground plane (marker-free frames).
 * ``calibration``: a ChArUco board in random poses (:mod:`fidtrack.render.calibration`).
+* ``floor``: the board lying flat on the ground at a given place before the follower, the photo of
+  ``fidtrack calibrate mount`` (:func:`fidtrack.render.calibration.floor_world`).
 
 Every frame is drawn from ``numpy.random.default_rng([seed, i])``: the same
 seed gives the same frames, and frame i does not depend on the frames before
@@ -39,7 +41,7 @@ from .world import Box, LooseMarker, Robot, World
 DIST_EDGES = np.array([0.3, 0.4, 0.55, 0.75, 1.0, 1.4, 2.0])
 HEAD_EDGES = np.radians(np.linspace(-90, 90, 7))
 FAR_EDGES = np.array([2.0, 2.5, 3.0, 3.5, 4.0])
-SCENE_SETS = ("envelope", "side", "far", "random", "clutter", "calibration")  # calibration: render/calibration.py
+SCENE_SETS = ("envelope", "side", "far", "random", "clutter", "calibration", "floor")  # the last two: render/calibration.py
 SIDE_HEADING_DEG = (105.0, 145.0)
 
 
@@ -164,13 +166,14 @@ def clutter_world(i: int, seed: int, camera: CameraModel, spec: StructureSpec) -
 
 _BUILDERS = {"envelope": envelope_world, "side": side_world, "far": far_world, "random": random_world,
              "clutter": clutter_world}
-DEFAULT_COUNT = {"envelope": 144, "side": 144, "far": 96, "random": 50, "clutter": 50, "calibration": 40}
+DEFAULT_COUNT = {"envelope": 144, "side": 144, "far": 96, "random": 50, "clutter": 50, "calibration": 40, "floor": 1}
 
 
 def scene_world(name: str, i: int, seed: int, camera: CameraModel, spec: StructureSpec) -> World:
     """Frame ``i`` of the scene set ``name`` (one of :data:`SCENE_SETS` but ``calibration``)."""
-    if name == "calibration":
-        raise RenderError("the calibration scene set renders a board: use fidtrack.render.calibration.calibration_world")
+    if name in ("calibration", "floor"):
+        raise RenderError(f"the {name} scene set renders a board: use fidtrack.render.calibration "
+                          "calibration_world or floor_world")
     try:
         build = _BUILDERS[name]
     except KeyError:

@@ -186,3 +186,34 @@ def test_the_board_command_of_commands_md_runs_as_written_with_the_defaults(tmp_
     assert written.square_length == pytest.approx(d.square_length)
     assert written.marker_length == pytest.approx(d.marker_length)
     assert re.search(r"--paper a4\b", line)
+
+
+@pytest.mark.gl
+def test_render_floor_scene_is_the_board_at_the_given_place(tmp_path, capsys):
+    """`fidtrack render --scenes floor` puts the board where `calibrate mount`'s options say: its truth is the
+    hand-written placement above seen from the default mount, and the photo it writes is the camera's size."""
+    (tmp_path / "board.yaml").write_text(BoardSpec().to_yaml())
+    out = tmp_path / "floor"
+    assert main(["render", "--out", str(out), "--scenes", "floor", "--board", str(tmp_path / "board.yaml"),
+                 "--board-x", "0.55", "--board-y", "0.12", "--board-yaw", "-90", "--board-height", "0.003"]) == 0
+    assert "rendered 1 frame(s)" in capsys.readouterr().out  # one photo by default
+    lines = (out / "truth.jsonl").read_text().splitlines()
+    assert len(lines) == 1
+    import json
+
+    rec = json.loads(lines[0])
+    assert rec["image"] == "floor_000000.png" and rec["scenes"] == "floor"
+    np.testing.assert_allclose(rec["boards"][0]["T_cam_board"], np.linalg.inv(default_mount()) @ T_B_BOARD, atol=1e-9)
+    img = cv2.imread(str(out / rec["image"]))
+    assert img.shape == (480, 640, 3)
+    assert json.loads((out / "render.json").read_text())["floor"] == {"x": 0.55, "y": 0.12,
+                                                                    "yaw": pytest.approx(-math.pi / 2), "height": 0.003}
+
+
+def test_render_floor_options_refused_where_they_do_nothing(tmp_path, capsys):
+    (tmp_path / "board.yaml").write_text(BoardSpec().to_yaml())
+    assert main(["render", "--out", str(tmp_path / "a"), "--scenes", "floor"]) == 2
+    assert "--scenes floor needs --board" in capsys.readouterr().err
+    assert main(["render", "--out", str(tmp_path / "b"), "--scenes", "envelope", "--board-x", "0.5"]) == 2
+    assert "only used with --scenes floor" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())

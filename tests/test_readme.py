@@ -82,18 +82,25 @@ def _repo_state() -> str:
     return r.stdout if r.returncode == 0 else ""
 
 
-@pytest.mark.gl
-def test_build_and_calibrate_steps_as_written(tmp_path):
-    """Steps 2-3 of "Your own robot" with rendered board views, run exactly as the README writes them in an
-    empty folder: every command succeeds, the files they name are there, nothing lands in the repository,
-    and the calibration prints an RMS and an fx inside the ranges the README states."""
+def _run_block(tag: str, cwd: Path) -> str:
+    """Run the README block ``tag`` line by line in ``cwd`` (each must succeed); the last line's output."""
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    before = _repo_state()
     out = ""
-    for cmd in _block("build-and-calibrate"):
-        r = subprocess.run(cmd, shell=True, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    for cmd in _block(tag):
+        r = subprocess.run(cmd, shell=True, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, (cmd, r.stderr[-2000:])
         out = r.stdout + r.stderr
+    return out
+
+
+@pytest.mark.gl
+def test_build_and_calibrate_steps_as_written(tmp_path):
+    """Steps 2-4 of "Your own robot" with rendered board views, run exactly as the README writes them in an
+    empty folder: every command succeeds, the files they name are there, nothing lands in the repository,
+    the calibration prints an RMS and an fx inside the ranges the README states, and the mount from the
+    rendered floor photo the forward offset, height and pitch it states (the truth: the default mount)."""
+    before = _repo_state()
+    out = _run_block("build-and-calibrate", tmp_path)
     for f in ("sheet.pdf", "board.pdf", "board.yaml", "camera.yaml", "calib-report/residuals.png"):
         assert (tmp_path / f).stat().st_size > 0, f
     assert _repo_state() == before  # nothing written into the repository
@@ -104,3 +111,21 @@ def test_build_and_calibrate_steps_as_written(tmp_path):
     assert m, "the README states no expected RMS / fx for the calibration step"
     lo, hi, flo, fhi = map(float, m.groups())
     assert lo <= rms <= hi and flo <= fx <= fhi, (rms, fx, m.groups())
+
+    # step 4: the mount, from one rendered photo of the board on the floor, into the camera.yaml of step 3
+    out = _run_block("mount", tmp_path)
+    assert _repo_state() == before
+    got = re.search(r"([-0-9.]+) m forward, ([-0-9.]+) m left, ([-0-9.]+) m up; pitch ([-+0-9.]+) deg", out)
+    assert got, out
+    fwd, _, up, pitch = map(float, got.groups())
+    m = re.search(r"It prints `[-0-9.]+ m forward, [-0-9.]+ m left, [-0-9.]+ m up; pitch [-+0-9.]+ deg` "
+                  r"\(expected ([-0-9.]+) to ([-0-9.]+) m forward,\s+([-0-9.]+) to ([-0-9.]+) m up and pitch "
+                  r"([-0-9.]+) to ([-0-9.]+) deg", README)
+    assert m, "the README states no expected mount for step 4"
+    flo, fhi, ulo, uhi, plo, phi = map(float, m.groups())
+    assert flo <= fwd <= fhi and ulo <= up <= uhi and plo <= pitch <= phi, (fwd, up, pitch, m.groups())
+    from fidtrack.vision.camera.files import load_camera
+    from fidtrack.vision.camera.model import default_mount
+
+    T = load_camera(tmp_path / "camera.yaml").T_B_C  # written into step 3's file; the truth: the default mount
+    assert np.linalg.norm(T[:3, 3] - default_mount()[:3, 3]) < 0.005, T

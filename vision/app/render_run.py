@@ -18,7 +18,7 @@ import numpy as np
 
 from fidtrack.vision.errors import UsageError
 from fidtrack.markers.structure import StructureSpec
-from fidtrack.render.calibration import calibration_world
+from fidtrack.render.calibration import calibration_world, floor_world
 from fidtrack.render.effects import Effects, apply_effects
 from fidtrack.render.scenes import DEFAULT_COUNT, scene_world
 from fidtrack.vision.io.jsonl import load_done
@@ -28,7 +28,7 @@ from fidtrack.vision.camera.model import CameraModel
 def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, camera: CameraModel,
                   spec: StructureSpec, effects: Effects | None = None, supersample: int = 2,
                   progress: bool = False, renderer=None, board=None, workers: int = 1,
-                  scheduler: str | None = None) -> dict:
+                  scheduler: str | None = None, floor: tuple | None = None) -> dict:
     """Render ``count`` frames of the scene set ``scenes`` (:data:`fidtrack.render.scenes.SCENE_SETS`) into
     ``out``; returns a summary dict.
 
@@ -36,6 +36,11 @@ def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, ca
     :class:`fidtrack.vision.camera.calibration.BoardSpec`) instead of robots; its truth
     lines add ``dist`` and ``boards`` (``T_cam_board`` and the projected
     charuco corners), and ``render.json`` records the board.
+
+    The ``floor`` scene set renders ``board`` lying on the ground at ``floor = (x, y, yaw, height)`` (m, m,
+    rad, m; as :func:`fidtrack.vision.camera.calibration.board_on_floor`, the placement of ``fidtrack
+    calibrate mount``) before the follower, seen through ``camera`` at its mount ``T_B_C``; every frame shows
+    the same placement (only the effects' noise differs), and ``render.json`` records it.
 
     ``workers`` > 1 or ``scheduler`` render chunks of frames on Dask workers (:mod:`fidtrack.vision.app.cluster`):
     each returns its frames' PNG bytes and truth lines, written here as the chunks finish (``truth.jsonl``
@@ -48,12 +53,15 @@ def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, ca
     if count < 0:
         raise UsageError(f"--count must be >= 0, got {count}")
     effects = effects or Effects()
-    calib = scenes == "calibration"
+    calib = scenes in ("calibration", "floor")
     if calib and board is None:
-        raise UsageError("the calibration scene set needs a board: --board board.yaml "
+        raise UsageError(f"the {scenes} scene set needs a board: --board board.yaml "
                          "(write one with `fidtrack calibrate board --out board.pdf`)")
+    if scenes == "floor" and floor is None:
+        raise UsageError("the floor scene set needs the board's place on the ground: (x, y, yaw, height)")
     ctx = {"scenes": scenes, "seed": int(seed), "camera": camera, "spec": spec, "effects": effects,
-           "supersample": int(supersample), "board": board}
+           "supersample": int(supersample), "board": board,
+           "floor": None if scenes != "floor" else tuple(float(v) for v in floor)}
     truth_path, done = prepare_dir(out, ctx, count)
     todo = [i for i in range(count) if f"{scenes}_{i:06d}.png" not in done]
     if uses_cluster(workers, scheduler) and todo:
@@ -108,9 +116,10 @@ def prepare_dir(out: Path, ctx: dict, count: int) -> tuple[Path, set]:
     """Create ``out``, check or write ``render.json`` (other settings are refused) and return the truth file
     and the image names already in it."""
     out.mkdir(parents=True, exist_ok=True)
-    calib = ctx["scenes"] == "calibration"
+    calib = ctx["scenes"] in ("calibration", "floor")
     settings = {"scenes": ctx["scenes"], "seed": ctx["seed"], "camera": ctx["camera"].to_dict(),
                 **({"board": ctx["board"].to_dict()} if calib else {"structure": ctx["spec"].to_dict()}),
+                **({"floor": dict(zip(("x", "y", "yaw", "height"), ctx["floor"]))} if ctx.get("floor") else {}),
                 "effects": asdict(ctx["effects"]), "supersample": ctx["supersample"]}
     meta = out / "render.json"
     old = json.loads(meta.read_text()) if meta.exists() else {}
@@ -130,6 +139,10 @@ def frame_world(ctx: dict, i: int):
     """What frame ``i`` of the scene set shows (a function of the settings, the seed and ``i`` only)."""
     if ctx["scenes"] == "calibration":
         return calibration_world(i, ctx["seed"], ctx["camera"], ctx["board"])
+    if ctx["scenes"] == "floor":
+        from fidtrack.vision.camera.calibration import board_on_floor
+
+        return floor_world(ctx["board"], board_on_floor(*ctx["floor"]), name=f"floor_{i:06d}")
     return scene_world(ctx["scenes"], i, ctx["seed"], ctx["camera"], ctx["spec"])
 
 

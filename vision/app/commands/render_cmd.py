@@ -9,6 +9,12 @@ import sys
 from fidtrack.vision.app.cluster import add_cluster_arguments
 
 
+#: the board's place of ``--scenes floor`` (x m, y m, yaw deg, height m): a 5x3 board of 50 mm squares
+#: (250 x 150 mm) lies centred and upright, seen whole by the default camera at its default mount (0.20 m up,
+#: 0.10 m forward, looking level: the README's step 4)
+FLOOR_DEFAULT = (0.70, 0.125, -90.0, 0.003)
+
+
 def add_arguments(p):
     p.add_argument("--out", required=True, help="output folder (images + truth.jsonl)")
     p.add_argument("--count", type=int, default=None, help="frames to render (default per scene set)")
@@ -19,9 +25,20 @@ def add_arguments(p):
                    help="OpenCV FileStorage or ROS camera_info YAML (default: assets' 640x480 camera)")
     p.add_argument("--structure", default=None, metavar="SPEC", help="structure spec YAML/JSON")
     p.add_argument("--scenes", default="envelope", metavar="NAME",
-                   help="scene set: envelope | side | far | random | clutter | calibration")
+                   help="scene set: envelope | side | far | random | clutter | calibration | floor (the board on "
+                        "the ground, the photo of `fidtrack calibrate mount`)")
     p.add_argument("--board", default=None, metavar="BOARD.yaml",
-                   help="ChArUco board for --scenes calibration (from `fidtrack calibrate board`)")
+                   help="ChArUco board for --scenes calibration and floor (from `fidtrack calibrate board`)")
+    p.add_argument("--board-x", type=float, default=FLOOR_DEFAULT[0], metavar="M",
+                   help="--scenes floor: board origin (its printed top-left chessboard corner) ahead of the robot "
+                        "centre, m, as `calibrate mount --board-x`")
+    p.add_argument("--board-y", type=float, default=FLOOR_DEFAULT[1], metavar="M",
+                   help="--scenes floor: ... to the left of it, m")
+    p.add_argument("--board-yaw", type=float, default=FLOOR_DEFAULT[2], metavar="DEG",
+                   help="--scenes floor: board x axis from the robot's forward axis, counter-clockwise from above, "
+                        "deg (-90: upright for the camera)")
+    p.add_argument("--board-height", type=float, default=FLOOR_DEFAULT[3], metavar="M",
+                   help="--scenes floor: height of the printed surface above the ground, m")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="Gaussian noise, grey levels")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX", help="Gaussian blur sigma, pixels")
     p.add_argument("--exposure", type=float, default=1.0, metavar="GAIN",
@@ -48,22 +65,28 @@ def run(args) -> int:
     cam = load_camera_arg(args.camera, args.width, args.height)
     spec = load_structure_arg(args.structure)
     board = None
-    if args.scenes == "calibration":
+    if args.scenes in ("calibration", "floor"):
         from fidtrack.vision.camera.calibration import load_board
 
         if args.board is None:
-            raise UsageError("--scenes calibration needs --board board.yaml "
+            raise UsageError(f"--scenes {args.scenes} needs --board board.yaml "
                              "(write one with `fidtrack calibrate board --out board.pdf`)")
         board = load_board(args.board)
     elif args.board is not None:
-        raise UsageError("--board is only used with --scenes calibration")
+        raise UsageError("--board is only used with --scenes calibration or floor")
+    place = (args.board_x, args.board_y, args.board_yaw, args.board_height)
+    if args.scenes != "floor" and place != FLOOR_DEFAULT:
+        raise UsageError("--board-x/--board-y/--board-yaw/--board-height are only used with --scenes floor")
+    import math
+
+    floor = (place[0], place[1], math.radians(place[2]), place[3]) if args.scenes == "floor" else None
     try:
         fx = Effects(noise_sigma=args.noise, blur_sigma=args.blur, exposure=args.exposure, gamma=args.gamma)
     except Exception as e:
         raise UsageError(str(e)) from None
     res = render_to_dir(args.out, args.scenes, args.count, args.seed, cam, spec, fx,
                         supersample=args.supersample, progress=sys.stderr.isatty(), board=board,
-                        workers=args.workers, scheduler=args.scheduler)
+                        workers=args.workers, scheduler=args.scheduler, floor=floor)
     print(f"rendered {res['rendered']} frame(s) ({res['skipped']} already there) -> {res['truth']}")
     return 0
 
