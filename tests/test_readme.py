@@ -129,3 +129,26 @@ def test_build_and_calibrate_steps_as_written(tmp_path):
 
     T = load_camera(tmp_path / "camera.yaml").T_B_C  # written into step 3's file; the truth: the default mount
     assert np.linalg.norm(T[:3, 3] - default_mount()[:3, 3]) < 0.005, T
+
+
+@pytest.mark.gl
+def test_run_on_board_steps_as_written(tmp_path):
+    """Step 5 of "Your own robot" on rendered frames of a leader, as the README writes it, after steps 3 and 4
+    in the same empty folder (the calibration and the mount they leave): track's rendered frames made a bag,
+    `live` over the bag, and the last filtered e12 inside the README's range and within 1 cm of the
+    renderer's truth at that time (track's `true_e`); nothing lands in the repository."""
+    before = _repo_state()
+    _run_block("build-and-calibrate", tmp_path)
+    _run_block("mount", tmp_path)
+    t, e12 = map(float, _run_block("run-on-board", tmp_path).split())
+    assert _repo_state() == before
+    m = re.search(r"It prints `\S+ \S+`: at t = \S+ s the filtered e12 \(expected ([0-9.]+) to ([0-9.]+) m", README)
+    assert m, "the README states no expected e12 for step 5"
+    assert float(m.group(1)) <= e12 <= float(m.group(2)), (e12, m.groups())
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "track" / "steps.csv").open()))
+    truth = next(float(r["true_e"]) for r in rows if abs(float(r["t"]) - t) < 1e-6)
+    assert abs(e12 - truth) < 0.01, (e12, truth)
+    lines = (tmp_path / "run.jsonl").read_text().splitlines()
+    assert len(lines) == len(rows) == 31  # every rendered frame through the bag: 3 s at 10 Hz, both ends
