@@ -103,7 +103,9 @@ def test_calibrate_board_command_writes_a4_pdf_and_yaml(tmp_path, capsys):
     assert cli(["calibrate", "board", "--out", str(out)]) == 0
     pdf = out.read_bytes()
     box = [float(v) for v in re.search(rb"/MediaBox \[ ([\d. ]+) \]", pdf).group(1).split()]
-    np.testing.assert_allclose(box, [0, 0, 210 / 25.4 * 72, 297 / 25.4 * 72], atol=0.01)  # A4 in points
+    # A4 in points, landscape: the default board (245 x 175 mm) does not fit portrait with its margins, and
+    # prints upright on the page turned (tests/test_calibrate_mount.py checks its orientation and origin)
+    np.testing.assert_allclose(box, [0, 0, 297 / 25.4 * 72, 210 / 25.4 * 72], atol=0.01)
     assert load_board(tmp_path / "board.yaml") == BoardSpec()
     # 0.04 m squares (280 x 200 mm) do not fit letter with margins and the caption: refused, the fix named
     code = cli(["calibrate", "board", "--out", str(tmp_path / "big.pdf"), "--square", "0.04", "--paper", "letter"])
