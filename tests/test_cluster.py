@@ -99,10 +99,11 @@ def test_eval_bins_give_e12_in_percent_and_no_compile_time(serial_eval):
     assert float(b["e12_err_pct_median"]) == pytest.approx(want, abs=1e-3)
     summary = json.loads((out / "summary.json").read_text())
     assert float(b["e12_err_pct_median"]) < 5 * 100 * summary["solvers"]["lowe"]["e12_rel_err_p95"] + 1e-3
-    # the WLS kernel's first call in a process (numba compile or cache load: ~940 ms here) is no solve: every
-    # WLS solve is within 10x of the median one (measured: max 11 ms, median 7 ms under load)
+    # the WLS kernel's first call in a process (numba compile or cache load: ~940 ms here) is no solve: no
+    # WLS solve takes compile-like time (measured: max 11 ms, median 7 ms under load; with four test runs on two
+    # cores single solves reach ~60 ms, so the bound is the compile's scale, not the machine's load)
     wls = np.array([float(r["ms"]) for r in rows if r["solver"] == "wls"])
-    assert len(wls) and wls.max() < 10 * np.median(wls) + 5, wls
+    assert len(wls) and wls.max() < max(20 * float(np.median(wls)), 300), wls
     wls_bins = [float(t["ms_median"]) for t in table if t["solver"] == "wls"]
     # ms; a bin with the compile reported ~1500 ms. Relative to the bins' median, not a wall-clock bound: under
     # load every bin is slower alike (measured: 28-116 ms on a loaded machine, about 10 ms quiet)
