@@ -88,15 +88,15 @@ class RobotResult:
                 "x": f.x.tolist(), "P": f.P.tolist(), "w": f.w.tolist(), "Pw": f.Pw.tolist(), "gated": f.gated}}
 
 
-#: the per-stage timings of a JSON line (ms), from the stages' own timings (s)
-STAGES = {"detect": ("convert", "roi", "decode", "verify", "reconcile"), "refine": ("refine",), "group": ("group",),
+#: the per-stage timings of a JSON line (ms), each the sum of the finer stages' own timings (s)
+LINE_STAGES = {"detect": ("convert", "roi", "decode", "verify", "reconcile"), "refine": ("refine",), "group": ("group",),
           "pose": ("pose",), "filter": ("filter",)}
 
 
 def stage_timings_ms(timings: dict, image_decode_s: float = 0.0) -> dict:
     """``{"image_decode", "detect", "refine", "group", "pose", "filter"}`` in ms (a stage not run: 0)."""
     out = {"image_decode": 1000 * image_decode_s}
-    for name, keys in STAGES.items():
+    for name, keys in LINE_STAGES.items():
         out[name] = 1000 * sum(timings.get(k, 0.0) for k in keys)
     return {k: round(v, 4) for k, v in out.items()}
 

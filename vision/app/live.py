@@ -131,7 +131,6 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     n = seen = unreadable = 0
     warned_rescale = False
     counts = zero_counts(roi=bool(roi))
-    summary = None
     from fidtrack.vision.app.warmup import warm_up
 
     warm_up(spec.family, quiet=log is None, file=log)  # the kernels' compile (once) in no frame's timings
