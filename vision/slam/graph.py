@@ -59,9 +59,11 @@ def _residuals_and_jacobians(x, A, B, Z):
     return r, Ja, Jb
 
 
-def optimise(poses, edges, iterations: int = 15, robust=None):
+def optimise(poses, edges, iterations: int = 15, robust=None, return_hessian: bool = False):
     """Gauss-Newton over (N, 3) poses with edges ``(a, b, z (3,), info (3, 3))``; pose 0 fixed. Edges whose
-    index is in the boolean array ``robust`` get Cauchy weights (scale 3 sd). Returns the (N, 3) poses."""
+    index is in the boolean array ``robust`` get Cauchy weights (scale 3 sd). Returns the (N, 3) poses, and
+    with ``return_hessian`` also the sparse (3N - 3, 3N - 3) information matrix of poses 1.. at the last
+    linearisation (its inverse: their covariance)."""
     x = np.array(poses, float)
     N = len(x)
     A = np.array([e[0] for e in edges])
@@ -91,7 +93,7 @@ def optimise(poses, edges, iterations: int = 15, robust=None):
         x[:, 2] = wrap_angle(x[:, 2])
         if np.abs(dx).max() < 1e-7:
             break
-    return x
+    return (x, H) if return_hessian else x
 
 
 def _points(scan, stride: int = 2) -> np.ndarray:

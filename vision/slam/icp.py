@@ -60,8 +60,9 @@ def normals(pts: np.ndarray, radius: float = 0.25, k: int = 7, min_neighbours: i
 
 def icp(ref_pts: np.ndarray, pts: np.ndarray, guess, gate: float = 0.5, final_gate: float = 0.1,
         iterations: int = 20, huber: float = 0.03, sigma: float = 0.01, inlier_tol: float = 0.05,
-        ref_normals=None) -> IcpResult:
-    """Point-to-line ICP of ``pts`` (K, 2) onto ``ref_pts`` (M, 2) from ``guess`` (3,); see the module.
+        ref_normals=None, tol: float = 1e-6) -> IcpResult:
+    """Point-to-line ICP of ``pts`` (K, 2) onto ``ref_pts`` (M, 2) from ``guess`` (3,); see the module. The
+    iteration stops when a step is below ``tol`` (m, rad) with the gate at ``final_gate``.
 
     Raises GeometryError when fewer than 20 points pair or the pairs leave a direction exactly unconstrained.
     Along a single straight wall the normals' noise leaves a small, spurious information: the covariance
@@ -100,7 +101,7 @@ def icp(ref_pts: np.ndarray, pts: np.ndarray, guess, gate: float = 0.5, final_ga
         z = z + step
         z[2] = math.atan2(math.sin(z[2]), math.cos(z[2]))
         g = max(final_gate, 0.7 * g)
-        if np.abs(step).max() < 1e-6 and g <= final_gate:
+        if np.abs(step).max() < tol and g <= final_gate:
             break
     s2 = max(float((w * e**2).sum() / max(w.sum() - 3, 1)), sigma**2)
     c, s = math.cos(z[2]), math.sin(z[2])
