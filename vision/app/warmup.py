@@ -21,7 +21,9 @@ import numpy as np
 KERNELS = (("fidtrack.vision.detect.refine_kernel", "refine_kernel"),
            ("fidtrack.vision.detect.verify_kernel", "verify_kernel"),
            ("fidtrack.vision.estimation2d.wls_kernel", "solve"),
-           ("fidtrack.vision.estimation2d.wls_kernel", "stationary"))
+           ("fidtrack.vision.estimation2d.wls_kernel", "stationary"),
+           ("fidtrack.vision.slam.scanmatch", "_coarse_scores"),
+           ("fidtrack.vision.slam.scanmatch", "_branch_and_bound"))
 
 #: about how long the compile takes, in seconds (51 s on a 2-core machine: ``NUMBA_CACHE_DIR=$(mktemp -d) python -c
 #: "from fidtrack.vision.app.warmup import warm_up; print(warm_up())"`` prints it)
@@ -77,6 +79,10 @@ def _run_kernels(family: str) -> None:
             wls_pose(Features(fg, fl, lines, w, cg, cl), phi_pred=0.0)
         except FidtrackError:
             pass
+    from fidtrack.vision.slam.scanmatch import build_grid, correlative_search
+
+    pts = np.column_stack([np.linspace(0, 2, 30), np.r_[np.zeros(15), np.linspace(0, 1, 15)]])
+    correlative_search(build_grid(pts), pts, np.zeros(3), 0.2, 0.05, 0.01, exclude=(0.1, 0.02))
 
 
 def warm_up(family: str = "tag36h11", quiet: bool = False, file=None) -> float:

@@ -201,6 +201,12 @@ def laser_log_from_bag(path, scan_topic: str | None = None, odom_topic: str | No
             t = stamp(msg, t_ns)
             if conn.msgtype.endswith("LaserScan"):
                 r = np.asarray(msg.ranges, float)
+                stated = int(round((msg.angle_max - msg.angle_min) / msg.angle_increment)) + 1 \
+                    if msg.angle_increment > 0 else len(r)
+                if len(r) < stated:
+                    raise LogError(f"{p}: a LaserScan on {conn.topic} at t = {t:.3f} s has {len(r)} ranges, fewer than "
+                                   f"the {stated} its angles state ({msg.angle_min:.4f} to {msg.angle_max:.4f} rad "
+                                   f"by {msg.angle_increment:.6f})")
                 a = msg.angle_min + np.arange(len(r)) * msg.angle_increment
                 r = np.where(~np.isfinite(r) | (r >= msg.range_max) | (r < max(msg.range_min, 1e-6)), np.nan, r)
                 raw.append((t, r, a, float(msg.range_max)))

@@ -14,6 +14,12 @@ def add_arguments(p):
                    help="output folder: trajectory.tum, map.json, scans.jsonl, summary.json, plots")
     p.add_argument("--reference", default=None, metavar="REF.tum", help="reference trajectory: absolute error")
     p.add_argument("--relations", default=None, metavar="FILE", help="relations (t1 t2 x y z roll pitch yaw)")
+    p.add_argument("--frontend", default="scan", choices=("scan", "lines"),
+                   help="scan: correlative scan-to-map matching with loop closures and a pose graph; lines: the seed's "
+                        "line-feature loop (--fusion, --refine, --joint-compatibility) (default: %(default)s)")
+    p.add_argument("--optimizer", default="gtsam", choices=("gtsam", "gauss-newton"),
+                   help="the scan front end's pose graph: GTSAM (pip install 'fidtrack[slam]') or the package's own "
+                        "Gauss-Newton (default: %(default)s)")
     p.add_argument("--fusion", default="ekf", choices=("ci", "ekf"),
                    help="fuse the map pose with dead reckoning by an EKF update (ekf) or by covariance "
                         "intersection (ci, the seed's eq. 17) (default: %(default)s)")
@@ -36,9 +42,14 @@ def add_arguments(p):
 def run(args) -> int:
     from fidtrack.vision.app.commands.common import check_output_dir
 
+    if args.frontend == "scan" and args.optimizer == "gtsam":
+        from fidtrack.vision.slam.backend import require_gtsam
+
+        require_gtsam()
     check_output_dir(args.out, "--out", "slam", force=args.force)
     from fidtrack.vision.app.slam_run import format_summary, run_log
     from fidtrack.vision.io.laser import read_log
+    from fidtrack.vision.slam.mapper import MapperParams
     from fidtrack.vision.slam.slam import SlamParams
 
     from pathlib import Path
@@ -59,6 +70,7 @@ def run(args) -> int:
         print(f"fidtrack slam: ... {len(log.skipped) - 20} more malformed lines skipped", file=sys.stderr)
     s = run_log(log, args.out, args.reference, args.relations, args.fusion, SlamParams(refine=args.refine,
                                                                          joint_compatibility=args.joint_compatibility),
-                progress=sys.stderr.isatty(), backend=args.backend)
+                progress=sys.stderr.isatty(), backend=args.backend, frontend=args.frontend,
+                mapper=MapperParams(optimizer=args.optimizer))
     print(format_summary(s))
     return 0
