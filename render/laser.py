@@ -114,6 +114,167 @@ def office_world(seed: int = 0, n_clutter: int = 14) -> World:
     return World(S, np.r_[np.ones(n_walls, bool), np.zeros(len(S) - n_walls, bool)])
 
 
+def _runs(mask: np.ndarray) -> list[tuple[int, int, int]]:
+    """(row, first column, last column + 1) of each run of True in each row of a 2-D mask."""
+    out = []
+    for r in range(mask.shape[0]):
+        m = np.r_[False, mask[r], False]
+        d = np.flatnonzero(np.diff(m.astype(np.int8)))
+        out += [(r, a, b) for a, b in zip(d[::2], d[1::2])]
+    return out
+
+
+def raster_world(size, free, closed=(), clutter: int = 0, seed: int = 0, res: float = 0.1,
+                 clutter_size=(0.3, 0.8)) -> World:
+    """A floor plan from rectangles: ``free`` (x0, y0, x1, y1) m are the corridors, rooms, halls and door
+    openings (their union is the free space), ``closed`` rectangles inside it are solid again (pillars,
+    partitions); the walls are the boundary of the free space on a ``res`` m raster, merged into straight
+    segments. ``clutter`` boxes (sides ``clutter_size`` m, turned up to 0.3 rad) stand free inside, away from
+    the rectangles' centre lines (the robot's path), and are not structural walls."""
+    W, H = int(round(size[0] / res)), int(round(size[1] / res))
+    occ = np.ones((H, W), bool)
+    for x0, y0, x1, y1 in free:
+        occ[int(round(y0 / res)):int(round(y1 / res)), int(round(x0 / res)):int(round(x1 / res))] = False
+    for x0, y0, x1, y1 in closed:
+        occ[int(round(y0 / res)):int(round(y1 / res)), int(round(x0 / res)):int(round(x1 / res))] = True
+    pad = np.pad(occ, 1, constant_values=True)
+    segs = []
+    # horizontal boundaries: between row r-1 and r where one is free and the other occupied
+    h = pad[:-1, 1:-1] != pad[1:, 1:-1]                       # (H + 1, W): boundary below row r
+    for r, a, b in _runs(h):
+        segs.append([[a * res, r * res], [b * res, r * res]])
+    v = (pad[1:-1, :-1] != pad[1:-1, 1:]).T                    # (W + 1, H)
+    for c, a, b in _runs(v):
+        segs.append([[c * res, a * res], [c * res, b * res]])
+    segs = np.array(segs, float)
+    n_walls = len(segs)
+    rng = np.random.default_rng(seed)
+    boxes, tries = [], 0
+    fr = np.asarray(free, float)
+    while len(boxes) < clutter and tries < 100 * max(clutter, 1):
+        tries += 1
+        x0, y0, x1, y1 = fr[rng.integers(len(fr))]
+        w, hh = rng.uniform(*clutter_size, 2)
+        if min(x1 - x0, y1 - y0) < 2.0:
+            continue
+        # against a long side of the rectangle, off its centre line
+        if x1 - x0 >= y1 - y0:
+            x = rng.uniform(x0 + 0.5, x1 - 0.5)
+            y = (y0 + 0.05 + hh / 2) if rng.random() < 0.5 else (y1 - 0.05 - hh / 2)
+        else:
+            y = rng.uniform(y0 + 0.5, y1 - 0.5)
+            x = (x0 + 0.05 + w / 2) if rng.random() < 0.5 else (x1 - 0.05 - w / 2)
+        a = rng.uniform(-0.3, 0.3)
+        c = np.array([[-w, -hh], [w, -hh], [w, hh], [-w, hh]]) / 2
+        R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        c = c @ R.T + (x, y)
+        ij = np.floor(c / res).astype(int)
+        if (ij < 0).any() or (ij[:, 0] >= W).any() or (ij[:, 1] >= H).any() or occ[ij[:, 1], ij[:, 0]].any():
+            continue
+        boxes.append(np.stack([c, np.roll(c, -1, axis=0)], axis=1))
+    S = np.concatenate([segs] + boxes) if boxes else segs
+    return World(S, np.r_[np.ones(n_walls, bool), np.zeros(len(S) - n_walls, bool)])
+
+
+def floor_plan(name: str, seed: int = 0):
+    """``(World, corner lists)``: one of :data:`FLOOR_PLANS` and the laps its path drives (each a closed
+    polygon of corners starting at the same corner, heading the same way: see :func:`route_path`).
+
+    * ``office``: :func:`office_world` (32 x 20 m, a corridor ring with doors, rooms, 14 clutter boxes).
+    * ``corridors``: a 70 x 14 m building, two 66 m corridors joined at both ends and in the middle, rooms
+      with doors along them, clutter; laps around the whole ring and around its left half.
+    * ``hall``: an open hall 30 x 24 m with 0.6 m pillars every 6 m and clutter; laps around it.
+    * ``building``: a 40 x 26 m building of corridors and rooms with two loops (a ring and a middle
+      corridor), clutter; laps around the ring and around its left loop (the stand-in for a second building).
+    """
+    if name == "office":
+        return office_world(seed), [((3.7, 3.7), (28.3, 3.7), (28.3, 16.3), (3.7, 16.3))]
+    if name == "corridors":
+        c = 2.4
+        free = [(1, 1, 69, 1 + c), (1, 13 - c, 69, 13), (1, 1, 1 + c, 13), (69 - c, 1, 69, 13),
+                (34 - c / 2, 1, 34 + c / 2, 13)]
+        rooms = []
+        for x in range(4, 64, 7):
+            if abs(x + 3 - 34) < 4:
+                continue
+            rooms += [(x, 1 + c + 0.2, x + 6, 6.3), (x + 2.5, 1 + c - 0.01, x + 3.5, 1 + c + 0.21)]
+            rooms += [(x, 7.7, x + 6, 13 - c - 0.2), (x + 2.5, 13 - c - 0.21, x + 3.5, 13 - c + 0.01)]
+        w = raster_world((70, 14), free + rooms, clutter=20, seed=seed)
+        a, b = 1 + c / 2, 13 - c / 2
+        return w, [((a, a), (69 - c / 2, a), (69 - c / 2, b), (a, b)), ((a, a), (34, a), (34, b), (a, b))]
+    if name == "hall":
+        free = [(1, 1, 31, 25)]
+        closed = [(x - 0.3, y - 0.3, x + 0.3, y + 0.3) for x in range(7, 30, 6) for y in range(7, 24, 6)]
+        w = raster_world((32, 26), free, closed, clutter=16, seed=seed)
+        return w, [((4, 4), (28, 4), (28, 22), (4, 22))]
+    if name == "building":
+        c = 2.4
+        free = [(1, 1, 39, 1 + c), (1, 25 - c, 39, 25), (1, 1, 1 + c, 25), (39 - c, 1, 39, 25),
+                (20 - c / 2, 1, 20 + c / 2, 25)]
+        rooms = []
+        for x0, x1 in ((4, 18.5), (21.5, 36)):
+            for y0, y1, dy0, dy1 in ((1 + c + 0.2, 12.3, 1 + c - 0.01, 1 + c + 0.21),
+                                     (13.7, 25 - c - 0.2, 25 - c - 0.21, 25 - c + 0.01)):
+                xm = (x0 + x1) / 2
+                rooms += [(x0, y0, xm - 0.1, y1), (xm + 0.1, y0, x1, y1),
+                          (x0 + 2, dy0, x0 + 3, dy1), (xm + 2, dy0, xm + 3, dy1)]
+        w = raster_world((40, 26), free + rooms, clutter=16, seed=seed)
+        a, b = 1 + c / 2, 25 - c / 2
+        return w, [((a, a), (39 - c / 2, a), (39 - c / 2, b), (a, b)), ((a, a), (20, a), (20, b), (a, b))]
+    raise ValueError(f"unknown floor plan {name!r}; one of {', '.join(FLOOR_PLANS)}")
+
+
+#: the synthetic floor plans of :func:`floor_plan`
+FLOOR_PLANS = ("office", "corridors", "hall", "building")
+
+
+def route_path(laps, length: float, step: float = 0.5, turn_step: float = math.radians(15),
+               radius: float = 1.0) -> np.ndarray:
+    """(K, 3) poses driving the closed polygons ``laps`` in turn (each once, then again) for ``length`` m;
+    see :func:`loop_path` for the spacing. The laps share their first corner and the first leg's direction."""
+    out, total, k = [], 0.0, 0
+    while total < length:
+        one = _lap(laps[k % len(laps)], step, turn_step, radius)
+        d = float(np.hypot(*np.diff(np.r_[one[:, :2], one[:1, :2]], axis=0).T).sum())
+        if total + d > length:
+            n = np.searchsorted(np.cumsum(np.hypot(*np.diff(one[:, :2], axis=0).T)), length - total) + 1
+            one = one[:n]
+        out.append(one)
+        total += d
+        k += 1
+    return np.concatenate(out)
+
+
+def _lap(corners, step: float, turn_step: float, radius: float) -> np.ndarray:
+    """(K, 3) poses of one lap of the closed polygon ``corners`` (as :func:`loop_path`), starting with the arc
+    at its first corner."""
+    C = np.asarray(corners, float)
+    n = len(C)
+    poses = []
+    for k in range(n):
+        a, b, c = C[k - 1], C[k], C[(k + 1) % n]
+        u0 = (b - a) / np.linalg.norm(b - a)
+        u1 = (c - b) / np.linalg.norm(c - b)
+        h0, h1 = math.atan2(u0[1], u0[0]), math.atan2(u1[1], u1[0])
+        p_in, p_out = b - radius * u0, b + radius * u1
+        dh = wrap_angle(h1 - h0)
+        m = max(int(math.ceil(abs(dh) / turn_step)), 1)
+        ctr = p_in + radius * np.array([-math.sin(h0), math.cos(h0)]) * np.sign(dh)
+        for i in range(m):
+            h = h0 + dh * i / m
+            p = ctr - radius * np.array([-math.sin(h), math.cos(h)]) * np.sign(dh)
+            poses.append((p[0], p[1], wrap_angle(h)))
+        d = C[(k + 2) % n] - c
+        q_in = c - radius * u1
+        L = float(np.linalg.norm(q_in - p_out))
+        m = max(int(round(L / step)), 1)
+        for i in range(m):
+            p = p_out + (q_in - p_out) * i / m
+            poses.append((p[0], p[1], wrap_angle(h1)))
+        del d
+    return np.array(poses)
+
+
 def loop_path(length: float = 200.0, step: float = 0.5, turn_step: float = math.radians(15),
               corners=((3.7, 3.7), (28.3, 3.7), (28.3, 16.3), (3.7, 16.3)), radius: float = 1.0) -> np.ndarray:
     """(K, 3) poses along a closed loop of straight legs and circular corners, repeated up to ``length`` m;
@@ -201,13 +362,17 @@ def ray_cast(segments: np.ndarray, origin: np.ndarray, angles: np.ndarray, max_r
 
 @dataclass
 class OdometryNoise:
-    """Per-step odometry error (see the module text); defaults fitted on the Intel log."""
+    """Per-step odometry error (see the module text); defaults fitted on the Intel log. ``slip_prob``: the
+    probability that a step slips, its measured translation then short by a fraction uniform in
+    ``[0, slip_max]`` (a wheel spinning on the floor)."""
 
     scale: float = 1.02
     sigma_xy: float = 0.04
     drift_per_m: float = -0.065
     rot_scale: float = 0.02
     sigma_yaw: float = math.radians(3.0)
+    slip_prob: float = 0.0
+    slip_max: float = 0.0
 
 
 def odometry_from_path(true_poses, rng, noise: OdometryNoise | None = None) -> np.ndarray:
@@ -221,8 +386,9 @@ def odometry_from_path(true_poses, rng, noise: OdometryNoise | None = None) -> n
         dx, dy = c * (b[0] - a[0]) + s * (b[1] - a[1]), -s * (b[0] - a[0]) + c * (b[1] - a[1])
         dth = wrap_angle(b[2] - a[2])
         d = math.hypot(dx, dy)
-        ox = N.scale * dx + rng.normal(0, N.sigma_xy)
-        oy = dy + rng.normal(0, N.sigma_xy)
+        slip = 1.0 - (rng.uniform(0, N.slip_max) if N.slip_prob > 0 and rng.random() < N.slip_prob else 0.0)
+        ox = slip * N.scale * dx + rng.normal(0, N.sigma_xy)
+        oy = slip * dy + rng.normal(0, N.sigma_xy)
         oth = dth + N.drift_per_m * d + N.rot_scale * dth + rng.normal(0, N.sigma_yaw)
         q = out[-1]
         cq, sq = math.cos(q[2]), math.sin(q[2])
@@ -240,6 +406,20 @@ class SyntheticRun:
     odom: np.ndarray
     ranges: np.ndarray
     times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def simulate_floor(name: str, length: float = 200.0, seed: int = 0, laser: Laser | None = None,
+                   noise: OdometryNoise | None = None, step: float = 0.5, turn_step: float = math.radians(15),
+                   dt: float = 1.0) -> SyntheticRun:
+    """The floor plan ``name`` (:func:`floor_plan`) driven along its laps for ``length`` m, one scan per
+    ``step`` m or ``turn_step`` rad, odometry with ``noise``."""
+    rng = np.random.default_rng(seed)
+    world, laps = floor_plan(name, seed)
+    las = laser or Laser()
+    truth = route_path(laps, length, step, turn_step)
+    odom = odometry_from_path(truth, rng, noise)
+    ranges = np.array([las.cast(world, p, rng) for p in truth])
+    return SyntheticRun(world, las, truth, odom, ranges, np.arange(len(truth)) * dt)
 
 
 def simulate_office(length: float = 200.0, seed: int = 0, laser: Laser | None = None,

@@ -179,6 +179,7 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
     path_len = float(np.hypot(*np.diff(est[:, :2], axis=0).T).sum()) if len(est) > 1 else 0.0
     cnt = m.counts
     closures = {"candidates": cnt["loop_candidates"], "accepted": cnt["loop_accepted"],
+                "partial": cnt["loop_partial"],
                 "rejected": dict(cnt["loop_rejected"])}
     if wrong is not None:
         closures["wrong"] = wrong["n"]
@@ -230,12 +231,17 @@ def check_log(L: LaserLog) -> None:
 
 def wrong_closures(closures, truth, max_xy: float = 0.2, max_yaw: float = math.radians(2.0)) -> dict:
     """The accepted closures whose measured relative pose is off the truth's by more than ``max_xy`` m or
-    ``max_yaw`` rad: ``{"n": count, "pairs": set of (i, j)}``."""
+    ``max_yaw`` rad and, with its own covariance, beyond chi2_3(0.999) (a partial closure, widened along a
+    corridor, is wrong only when it is off where it constrains): ``{"n": count, "pairs": set of (i, j)}``."""
+    from scipy.stats import chi2
+
+    bound = float(chi2.ppf(0.999, 3))
     pairs = set()
     for c in closures:
         if c.accepted:
             e = se2.between(se2.between(truth[c.i], truth[c.j]), np.asarray(c.z))
-            if math.hypot(e[0], e[1]) > max_xy or abs(e[2]) > max_yaw:
+            far = math.hypot(e[0], e[1]) > max_xy or abs(e[2]) > max_yaw
+            if far and (c.cov is None or e @ np.linalg.solve(np.asarray(c.cov), e) > bound):
                 pairs.add((c.i, c.j))
     return {"n": len(pairs), "pairs": pairs}
 

@@ -22,7 +22,11 @@ Per scan k (poses ``x = (x, y, phi)`` in W, the first scan's odometry frame; met
    ``r`` and ``min(th_max, th0 + c_th s)``. Verified (a rejection counted with its reason): the ICP converged
    (``icp failed``), the correlative score ``>= loop_min_score`` (``low score``), the inlier fraction
    ``>= loop_min_inliers`` (``few inliers``), every direction's sd ``<= max_sd`` (``unconstrained``), and the
-   best pose farther than (0.5 m, 10 deg) scores below ``loop_ambiguity`` times the best (``ambiguous``).
+   best pose farther than (0.5 m, 10 deg) scores below ``loop_ambiguity`` times the best (``ambiguous``),
+   unless that second pose lies along the flat axis of the score surface (a corridor): the closure is then
+   *partial*, its covariance widened along that axis (:func:`fidtrack.vision.slam.scanmatch.match`), and it
+   constrains only the across-corridor position and the heading (``loop_partial``; off by default: on the
+   synthetic corridors it let two wrong closures in, docs/slam.md).
    An accepted closure is a Cauchy-robust factor (covariance as in step 2 plus ``loop_floor``).
 4. **Back end** (:mod:`fidtrack.vision.slam.backend`): iSAM2 after every scan, a final Levenberg-Marquardt and
    GTSAM's marginal covariances; or the package's Gauss-Newton.
@@ -68,6 +72,8 @@ class MapperParams:
     win_th_min: float = math.radians(6.0)
     win_th_max: float = math.radians(25.0)
     seq_min_inliers: float = 0.15
+    surface_beta: float = 40.0
+    seq_max_sd: float = 1.0
     max_sd: float = 0.05
     cov_scale: float = 4.0
     seq_floor: tuple = (0.005, math.radians(0.2))
@@ -89,6 +95,7 @@ class MapperParams:
     loop_min_inliers: float = 0.6
     loop_ambiguity: float = 0.9
     loop_floor: tuple = (0.02, math.radians(0.5))
+    loop_partial: bool = False       # accept corridor-ambiguous closures widened along the corridor (measured worse)
     optimizer: str = "gtsam"
 
 
@@ -128,9 +135,12 @@ class Closure:
     second_score: float
     inliers: float
     window: tuple
+    partial: bool = False
+    cov: list | None = None
 
     def as_dict(self) -> dict:
-        return {"i": self.i, "j": self.j, "accepted": self.accepted, "reason": self.reason, "z": self.z,
+        return {"i": self.i, "j": self.j, "accepted": self.accepted, "partial": self.partial,
+                "reason": self.reason, "z": self.z, "cov": self.cov,
                 "score": round(self.score, 4), "second_score": round(self.second_score, 4),
                 "inliers": round(self.inliers, 4), "window_m": round(self.window[0], 3),
                 "window_deg": round(math.degrees(self.window[1]), 2)}
@@ -165,7 +175,7 @@ class ScanMapper:
         self.steps: list[StepInfo] = []
         self.closures: list[Closure] = []
         self.counts = {"scans": 0, "matched": 0, "odometry_steps": 0, "match_failed": 0, "match_refused": 0,
-                       "loop_candidates": 0, "loop_accepted": 0,
+                       "loop_candidates": 0, "loop_accepted": 0, "loop_partial": 0,
                        "loop_rejected": {"icp failed": 0, "low score": 0, "few inliers": 0, "unconstrained": 0,
                                          "ambiguous": 0, "no submap": 0}}
 
@@ -195,13 +205,13 @@ class ScanMapper:
         source, reason, inl, score, x0, factor = "odometry", "", 0.0, 0.0, guess, None
         try:
             grid = self._grid(range(max(0, k - p.submap_scans), k), guess, wxy)
-            m = match(grid, pts, guess, wxy, wth, search_points=p.search_points)
+            m = match(grid, pts, guess, wxy, wth, search_points=p.search_points, beta=p.surface_beta)
             inl, score = m.inliers, m.score
             sd = math.sqrt(max(np.linalg.eigvalsh(m.cov).max(), 0.0))
             if m.inliers < p.seq_min_inliers:
                 reason = f"refused: {m.inliers:.2f} inliers (need {p.seq_min_inliers})"
-            elif sd > p.max_sd:
-                reason = f"refused: sd {sd:.3f} m in its weakest direction (max {p.max_sd})"
+            elif sd > p.seq_max_sd:
+                reason = f"refused: sd {sd:.3f} m in its weakest direction (max {p.seq_max_sd})"
             else:
                 source, x0 = "match", m.pose
                 factor = self._relative(xprev, m.pose, m.cov, p.seq_floor)
@@ -296,7 +306,7 @@ class ScanMapper:
         x = self.graph.x
         self.counts["loop_candidates"] += 1
         lo, hi = max(0, i - p.loop_half), min(len(self.points), i + p.loop_half + 1, j - 1)
-        reason, z, score, second, inl = "", None, 0.0, 0.0, 0.0
+        reason, z, score, second, inl, cov, partial = "", None, 0.0, 0.0, 0.0, None, False
         try:
             grid = self._grid(range(lo, hi), x[j], win_xy, p.loop_res)
         except GeometryError:
@@ -304,20 +314,21 @@ class ScanMapper:
         if not reason:
             try:
                 m = match(grid, self.points[j], x[j], win_xy, win_th, exclude=(0.5, math.radians(10)),
-                          search_points=p.search_points)
+                          search_points=p.search_points, beta=p.surface_beta if p.loop_partial else 0.0)
                 score, second, inl = m.score, m.second_score, m.inliers
-                sd = math.sqrt(max(np.linalg.eigvalsh(m.cov).max(), 0.0))
+                sd = math.sqrt(max(np.linalg.eigvalsh(m.icp.cov).max(), 0.0))
                 if m.score < p.loop_min_score:
                     reason = "low score"
                 elif m.inliers < p.loop_min_inliers:
                     reason = "few inliers"
                 elif sd > p.max_sd:
                     reason = "unconstrained"
-                elif m.second_score > p.loop_ambiguity * m.score:
+                elif m.second_score > p.loop_ambiguity * m.score and not (p.loop_partial and _along_flat_axis(m)):
                     reason = "ambiguous"
                 else:
+                    partial = m.second_score > p.loop_ambiguity * m.score
                     zz, C = self._relative(x[i], m.pose, m.cov, p.loop_floor)
-                    z = zz
+                    z, cov = zz, C
                     self.graph.add_between(i, j, zz, C, robust=True, loop=True)
             except GeometryError:
                 reason = "icp failed"
@@ -325,13 +336,28 @@ class ScanMapper:
             self.counts["loop_rejected"][reason] += 1
         else:
             self.counts["loop_accepted"] += 1
+            self.counts["loop_partial"] += int(partial)
         self.closures.append(Closure(i, j, not reason, reason, None if z is None else [float(v) for v in z],
-                                     score, second, inl, (win_xy, win_th)))
+                                     score, second, inl, (win_xy, win_th), partial,
+                                     None if cov is None else cov.round(12).tolist()))
 
     # -- the end --------------------------------------------------------------------------------------------
     def finish(self):
         """``(poses (N, 3), marginal covariances (N, 3, 3), relative covariances (N - 1, 3, 3))``."""
         return self.graph.finish()
+
+
+def _along_flat_axis(m, max_dth: float = math.radians(1.0), min_cos: float = 0.9) -> bool:
+    """Whether a match's second peak lies along the flat axis of its score surface (same rotation within
+    ``max_dth``, displacement within ``acos(min_cos)`` of the axis along which the covariance was widened):
+    a corridor's ambiguity, which the widened covariance already carries (a partial closure)."""
+    if m.second is None or m.surface is None or np.allclose(m.cov, m.icp.cov):
+        return False
+    d = m.second[:2] - m.search[:2]
+    if abs(m.second[2] - m.search[2]) > max_dth or not np.hypot(*d) > 0:
+        return False
+    w, V = np.linalg.eigh(m.surface[:2, :2])
+    return abs(float(V[:, 1] @ d)) / float(np.hypot(*d)) >= min_cos
 
 
 def run_mapper(scans, params: MapperParams | None = None, progress=None):

@@ -165,13 +165,17 @@ class SearchResult:
     second: np.ndarray | None
     second_score: float
     evaluated: int
+    surface: np.ndarray | None = None
 
 
 def correlative_search(grid: Grid, pts: np.ndarray, guess, win_xy: float, win_th: float, step_th: float,
-                       exclude: tuple | None = None) -> SearchResult:
+                       exclude: tuple | None = None, beta: float = 0.0) -> SearchResult:
     """The exact maximum of the correlative score over ``guess (3,) +- (win_xy, win_xy, win_th)`` (m, rad),
     rotations every ``step_th`` rad, translations every cell (branch and bound, see the module). With
-    ``exclude = (dxy m, dth rad)`` the best pose outside that box around the best one is searched as well."""
+    ``exclude = (dxy m, dth rad)`` the best pose outside that box around the best one is searched as well.
+    With ``beta > 0`` the spread of the score surface around the best pose is returned as ``surface``
+    (3, 3): over the translations of the window at the best rotation, weighted ``(s / s_best)^beta`` (Olson's
+    covariance of the correlative match, translation only; the rotation terms 0)."""
     pts = np.asarray(pts, float)
     if len(pts) == 0:
         raise GeometryError("no scan points")
@@ -193,6 +197,18 @@ def correlative_search(grid: Grid, pts: np.ndarray, guess, win_xy: float, win_th
         return np.array([guess[0] + (b - n) * res, guess[1] + (a - n) * res, phis[r]])
 
     best = pose_of(r, a, b)
+    surface = None
+    if beta > 0 and best_s > 0:
+        # the score surface around the best pose: all translations at its rotation, all rotations at its cell
+        ft = _scores(grid.field, IX[r], IY[r], -n, -n, 2 * n + 1, 2 * n + 1, 1).astype(float)
+        wt = np.clip(ft / best_s, 1e-12, None) ** beta
+        gy, gx = np.mgrid[0:2 * n + 1, 0:2 * n + 1]
+        dx, dy = (gx - b) * res, (gy - a) * res
+        sw = wt.sum()
+        C = np.zeros((3, 3))
+        C[0, 0], C[1, 1] = (wt * dx**2).sum() / sw, (wt * dy**2).sum() / sw
+        C[0, 1] = C[1, 0] = (wt * dx * dy).sum() / sw
+        surface = C
     second, second_s = None, 0.0
     if exclude is not None:
         r2, a2, b2, second_s, ev2 = _branch_and_bound(grid.field, IX, IY, n, BLOCK, order, bounds, nb, r, a, b,
@@ -201,12 +217,13 @@ def correlative_search(grid: Grid, pts: np.ndarray, guess, win_xy: float, win_th
         ev += ev2
         second = pose_of(r2, a2, b2) if r2 >= 0 else None
         second_s = max(second_s, 0.0)
-    return SearchResult(best, float(best_s), second, float(second_s), int(ev))
+    return SearchResult(best, float(best_s), second, float(second_s), int(ev), surface)
 
 
 @dataclass
 class MatchResult:
-    """A scan matched to a grid: ``pose`` (3,) in the grid's frame, ``cov`` (3, 3) (ICP Hessian covariance),
+    """A scan matched to a grid: ``pose`` (3,) in the grid's frame, ``cov`` (3, 3) (the ICP Hessian covariance,
+    widened to the score surface's spread where that is larger, ``beta > 0``),
     ``inliers`` the fraction of points within 5 cm of the reference's lines, ``score`` / ``second_score`` the
     correlative scores of the best and of the best distinct pose, ``search`` the correlative pose."""
 
@@ -217,10 +234,12 @@ class MatchResult:
     second_score: float
     search: np.ndarray
     icp: IcpResult
+    surface: np.ndarray | None = None
+    second: np.ndarray | None = None
 
 
 def match(grid: Grid, pts: np.ndarray, guess, win_xy: float, win_th: float, step_th: float | None = None,
-          exclude: tuple | None = None, search_points: int = 0) -> MatchResult:
+          exclude: tuple | None = None, search_points: int = 0, beta: float = 0.0) -> MatchResult:
     """Correlative search then ICP (see the module): ``pts`` (K, 2) the scan's points (robot frame, m), thinned
     evenly to ``search_points`` for the search (0: all); ``step_th`` defaults to the angle that moves the
     90th-percentile point by one cell. Raises GeometryError when the ICP fails."""
@@ -231,10 +250,25 @@ def match(grid: Grid, pts: np.ndarray, guess, win_xy: float, win_th: float, step
     if step_th is None:
         r90 = float(np.percentile(np.hypot(pts[:, 0], pts[:, 1]), 90)) if len(pts) else 1.0
         step_th = min(math.radians(1.0), max(grid.res / max(r90, 1e-3), math.radians(0.1)))
-    s = correlative_search(grid, pts, np.asarray(guess, float), win_xy, win_th, step_th, exclude)
+    s = correlative_search(grid, pts, np.asarray(guess, float), win_xy, win_th, step_th, exclude, beta)
     r = icp(grid.points, icp_points, s.pose, gate=3 * grid.res + 0.1, final_gate=0.1, ref_normals=grid.normals,
             tol=1e-5)
-    return MatchResult(r.pose, r.cov, r.inliers, s.score, s.second_score, s.pose, r)
+    cov = r.cov if s.surface is None else _upper(r.cov, s.surface)
+    return MatchResult(r.pose, cov, r.inliers, s.score, s.second_score, s.pose, r, s.surface, s.second)
+
+
+def _upper(A, B, ratio: float = 4.0) -> np.ndarray:
+    """The ICP covariance A (3, 3) widened along the score surface's flat direction: when the surface's
+    translation spread B[:2, :2] is anisotropic (largest over smallest eigenvalue above ``ratio``: a corridor,
+    a single wall), the variance along its major axis v becomes at least ``v^T B v`` (the Hessian of ICP is
+    overconfident exactly there, Censi 2007); otherwise A."""
+    w, V = np.linalg.eigh(B[:2, :2])
+    if not np.all(np.isfinite(w)) or w[1] <= ratio * max(w[0], 1e-12):
+        return A
+    v = np.r_[V[:, 1], 0.0]
+    extra = w[1] - v @ A @ v
+    C = A + max(extra, 0.0) * np.outer(v, v)
+    return (C + C.T) / 2
 
 
 __all__ = ["Grid", "MatchResult", "SearchResult", "build_grid", "correlative_search", "match", "cKDTree"]
