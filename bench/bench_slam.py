@@ -1,34 +1,41 @@
-"""Line-feature SLAM (fidtrack slam) on the Intel Research Lab log and on a synthetic office, both fusion
-modes; prints the table of docs/slam.md and computes "met" / "not met" against the issue's targets.
+"""fidtrack slam on the Intel Research Lab log (as recorded and with its odometry degraded), on varied
+synthetic floor plans at several odometry degradations, and on a synthetic stand-in for the project's
+second building; prints the tables of docs/slam.md and "met" / "not met" against issue 29's targets.
 
-    python bench/bench_slam.py [--intel DIR] [--no-intel] [--length 200] [--seeds 5]    # ~20 min on the shared 2-core machine
+    python bench/bench_slam.py [--intel DIR] [--no-intel] [--length 200] [--seeds 3] [--plans office,...]
+    # ~15 min on the shared 2-core machine
 
 Intel: ATE RMSE after SE(2) alignment against intel-corrected.tum, relation error (Kuemmerle et al.) over
-the relations whose both times are scans of the log (split into consecutive scans and revisits more than
-ten scans apart), processing rate on one core (process time). Synthetic office: ATE against the truth,
-the mapped lines against the true walls (median), and the NEES of the extracted lines against the true
-walls seen from the true pose (the extraction covariance on the run's own scans).
+the relations whose both times are scans of the log, the mean NEES of the consecutive relative poses against
+the reference, the rate on one core (process time, the whole run: front end, closures, graph, map). The
+degraded runs add a heading error N(0, s^2) per scan step and a scale error to the odometry increments
+(seeded). Synthetic: ATE against the truth, the closures checked against the truth (wrong ones counted), the
+NEES of the consecutive relative poses, per floor plan and degradation, the worst of the seeds.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-TARGETS = {  # (name, value, unit, comparison)
-    "syn_ate": ("synthetic office ATE RMSE", 0.05, "m"),
-    "syn_rho": ("synthetic mapped lines, median rho error", 0.03, "m"),
-    "syn_theta": ("synthetic mapped lines, median theta error", 0.5, "deg"),
-    "intel_rel_t": ("Intel relation error, translation mean", 0.10, "m"),
-    "intel_rel_r": ("Intel relation error, rotation mean", 1.5, "deg"),
-    "intel_ate": ("Intel ATE RMSE", 0.5, "m"),
-    "intel_rate": ("Intel scans per second (one core)", 50.0, "1/s"),
+#: issue 29's acceptance targets
+TARGETS = {
+    "intel_rel_t": ("Intel relation error, translation mean", 0.030, "m"),
+    "intel_rel_r": ("Intel relation error, rotation mean", 0.8, "deg"),
+    "intel_ate": ("Intel ATE RMSE", 0.15, "m"),
+    "intel_rate": ("Intel scans per second (one core)", 100.0, "1/s"),
+    "intel_noisy": ("Intel relation error with 3 deg/step extra heading noise", 0.05, "m"),
+    "syn_ate": ("synthetic ATE RMSE, every plan and level, worst seed", 0.05, "m"),
+    "syn_wrong": ("wrong closures accepted on the synthetic worlds", 0, ""),
 }
+
+#: the synthetic degradation levels: (name, heading sd per step (deg), slip probability, slip fraction max)
+LEVELS = (("1 deg", 1.0, 0.0, 0.0), ("3 deg", 3.0, 0.0, 0.0), ("5 deg", 5.0, 0.0, 0.0),
+          ("5 deg + slip", 5.0, 0.1, 0.3))
 
 
 def line_nees(run, params) -> tuple[float, float, int]:
@@ -59,192 +66,184 @@ def line_nees(run, params) -> tuple[float, float, int]:
     return float(vals.mean()), float(np.median(vals)), len(vals), (float(lo), float(hi))
 
 
-class _Scan:
-    def __init__(self, r, a, o, t):
-        self.ranges, self.angles, self.odom, self.time, self.laser_offset = r, a, o, t, np.zeros(3)
+def _scans(run):
+    from fidtrack.vision.io.scans import Scan
+
+    return [Scan(r, run.laser.angles, float(t), o, run.laser.max_range) for r, o, t in
+            zip(run.ranges, run.odom, run.times)]
 
 
-def synthetic(length, seed, fusion, refine):
-    """One synthetic run: the front-end's and the graph back-end's results."""
-    from fidtrack.render.laser import simulate_office
-    from fidtrack.vision.slam.graph import close_loops, rebuild_map
-    from fidtrack.vision.slam.metrics import ate_rmse, map_line_errors
-    from fidtrack.vision.slam.slam import LineSlam, SlamParams
+def run_mapper_timed(scans, **kw):
+    """(mapper, poses, relative covariances, process seconds) of the scan front end over ``scans``."""
+    from fidtrack.vision.slam.mapper import MapperParams, run_mapper
 
-    run = simulate_office(length, seed)
-    s = LineSlam(SlamParams(fusion=fusion, refine=refine))
     t0 = time.process_time()
-    res = [s.step(r, run.laser.angles, o, t) for r, o, t in zip(run.ranges, run.odom, run.times)]
-    rate = len(res) / (time.process_time() - t0)
-    est = np.array([r.pose for r in res])
-    path = float(np.hypot(*np.diff(run.truth[:, :2], axis=0).T).sum())
-    me = map_line_errors(s.map.rho, s.map.theta, s.map.ends(), run.world.segments, run.world.is_wall)
-    e = est - run.truth
-    e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
-    P = np.array([r.cov for r in res])
-    nees = float(np.einsum("ni,nij,nj->n", e, np.linalg.inv(P), e).mean())
-    scans = [_Scan(r, run.laser.angles, o, t) for r, o, t in zip(run.ranges, run.odom, run.times)]
-    xg, gi = close_loops(scans, est, s)
-    mg = rebuild_map(scans, xg, s.p).map
-    meg = map_line_errors(mg.rho, mg.theta, mg.ends(), run.world.segments, run.world.is_wall)
-    return {"run": run, "params": s.p, "scans": len(res), "odo_ate": ate_rmse(run.odom, run.truth), "rate": rate,
-            "none": {"ate": ate_rmse(est, run.truth), "rho": me["median_rho"], "theta": math.degrees(me["median_theta"]),
-                     "map": len(s.map), "per_m": len(s.map) / path},
-            "graph": {"ate": ate_rmse(xg, run.truth), "rho": meg["median_rho"],
-                      "theta": math.degrees(meg["median_theta"]), "map": len(mg), "per_m": len(mg) / path},
-            "loops": gi["loops"], "pose_nees": nees, "dr": s.counts["dead_reckoning"]}
+    m, (x, _, rel) = run_mapper(scans, MapperParams(**kw))
+    return m, x, rel, time.process_time() - t0
 
 
-def intel(folder, fusion, refine, backend, graph_options=None):
-    from fidtrack.vision.app.slam_run import run_log
-    from fidtrack.vision.io.carmen import read_carmen
-    from fidtrack.vision.slam.slam import SlamParams
-
-    L = read_carmen(folder / "intel.log")
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.process_time()
-        s = run_log(L, tmp, folder / "intel-corrected.tum", folder / "intel.relations", fusion,
-                    SlamParams(refine=refine), plots=False, backend=backend, graph_options=graph_options)
-        cpu = time.process_time() - t0
-    s["cpu_rate"] = s["scans"] / cpu
-    return s
-
-
-def intel_odometry_stats(folder):
-    """Per-step odometry errors against the corrected reference, and lines per scan (the numbers behind the
-    synthetic odometry model and the prediction noise of docs/slam.md)."""
+def nees(x, ref, rel):
     from fidtrack.vision.slam import se2
-    from fidtrack.vision.slam.lines import extract_lines
-    from fidtrack.vision.io.carmen import read_carmen
+
+    e = [se2.between(se2.between(ref[k - 1], ref[k]), se2.between(x[k - 1], x[k])) for k in range(1, len(x))]
+    return float(np.mean([d @ np.linalg.solve(C, d) for d, C in zip(e, rel)]))
+
+
+def synthetic(plan, level, seed, length, step=0.5, turn_deg=15.0, drift=None):
+    """One synthetic run: a dict of ATE, odometry ATE, wrong closures, closures, NEES, rate."""
+    from fidtrack.render.laser import OdometryNoise, simulate_floor
+    from fidtrack.vision.app.slam_run import wrong_closures
+    from fidtrack.vision.slam.metrics import ate_rmse
+
+    _, hd, sp, sm = level
+    noise = OdometryNoise(sigma_yaw=math.radians(hd), slip_prob=sp, slip_max=sm)
+    if drift is not None:
+        noise.drift_per_m = drift
+    run = simulate_floor(plan, length, seed, noise=noise, step=step, turn_step=math.radians(turn_deg))
+    m, x, rel, dt = run_mapper_timed(_scans(run))
+    return {"ate": ate_rmse(x, run.truth), "odo": ate_rmse(run.odom, run.truth),
+            "wrong": wrong_closures(m.closures, run.truth)["n"], "acc": m.counts["loop_accepted"],
+            "cand": m.counts["loop_candidates"], "nees": nees(x, run.truth, rel), "rate": len(x) / dt,
+            "n": len(x), "odo_steps": m.counts["odometry_steps"],
+            "heading_med": float(np.degrees(np.median(np.abs(_heading_errors(run)))))}
+
+
+def _heading_errors(run):
+    from fidtrack.vision.slam import se2
+
+    a = se2.between(run.odom[:-1], run.odom[1:])
+    b = se2.between(run.truth[:-1], run.truth[1:])
+    return np.angle(np.exp(1j * (a[:, 2] - b[:, 2])))
+
+
+def degrade(scans, heading_deg, scale, seed=0):
+    """The scans with their odometry re-integrated from increments with a heading error N(0, heading^2) per
+    step and the translation scaled by ``scale``."""
+    from dataclasses import replace
+
+    from fidtrack.vision.slam import se2
+
+    rng = np.random.default_rng(seed)
+    odo = np.array([s.odom for s in scans])
+    u = se2.between(odo[:-1], odo[1:])
+    u[:, :2] *= scale
+    u[:, 2] += rng.normal(0, math.radians(heading_deg), len(u)) if heading_deg > 0 else 0.0
+    out = [odo[0]]
+    for d in u:
+        out.append(se2.compose(out[-1], d))
+    return [replace(s, odom=np.asarray(o)) for s, o in zip(scans, out)]
+
+
+def intel_rows(folder):
+    """The Intel rows: (name, ATE, relation dict, NEES, rate, closures, odometry ATE, odometry relation)."""
+    from fidtrack.vision.app.slam_run import relation_summary
+    from fidtrack.vision.io.laser import read_log
+    from fidtrack.vision.io.relations import read_relations
     from fidtrack.vision.io.tum import read_tum
+    from fidtrack.vision.slam.metrics import ate_rmse, match_times
 
-    L = read_carmen(folder / "intel.log")
-    ref = read_tum(folder / "intel-corrected.tum")[:, 1:]
-    od = np.array([s.odom for s in L.scans])
-    ur, uo = se2.between(ref[:-1], ref[1:]), se2.between(od[:-1], od[1:])
-    e = se2.between(ur, uo)
-    d = np.hypot(ur[:, 0], ur[:, 1])
-    coef = np.linalg.lstsq(np.column_stack([d, ur[:, 2], np.ones_like(d)]), e[:, 2], rcond=None)[0]
-    n = [len(extract_lines(s.ranges, s.angles)) for s in L.scans]
-    print(f"Intel odometry against the reference, per step (median {np.median(d):.2f} m, "
-          f"{math.degrees(np.median(np.abs(ur[:, 2]))):.0f} deg): heading error sd "
-          f"{math.degrees(e[:, 2].std()):.2f} deg, drift {coef[0]:.4f} rad per metre driven, {coef[1] * 100:.1f} % "
-          f"of the turn; translation error sd {e[:, 0].std():.3f} m (forward), {e[:, 1].std():.3f} m (lateral). "
-          f"Lines per scan: median {np.median(n):.0f}, 10-90 % {np.percentile(n, 10):.0f}-{np.percentile(n, 90):.0f}\n")
-
-
-def _icp(g):
-    return f"{g['sequential_matched']} ({g['sequential_replaced']})" if g else ""
-
-
-SENSITIVITY = [("no sequential ICP edges (the back-end before)", {"sequential": False}),
-               ("ICP accepted at 30 % inliers", {"seq_inlier": 0.3}),
-               ("ICP accepted at 50 % inliers", {"seq_inlier": 0.5}),
-               ("ICP accepted at 60 % inliers (default: the loop closures' own test)", {}),
-               ("ICP floor doubled (0.02 m, 0.01 rad)", {"seq_floor": (0.02, 0.01)})]
+    L = read_log(folder / "intel.log")
+    ref = read_tum(folder / "intel-corrected.tum")
+    rel = read_relations(folder / "intel.relations")
+    times = np.array([s.time for s in L.scans])
+    idx = match_times(ref[:, 0], times, tol=1e-4)
+    R = ref[idx, 1:4]
+    rows = []
+    variants = [("as recorded, gtsam", {}, 0.0, 1.0), ("as recorded, gauss-newton", {"optimizer": "gauss-newton"}, 0.0, 1.0)]
+    variants += [(f"+{h:g} deg/step heading noise", {}, h, 1.0) for h in (1.0, 3.0, 5.0)]
+    variants += [("scale error +5 %", {}, 0.0, 1.05), ("+3 deg/step and scale +5 %", {}, 3.0, 1.05)]
+    for name, kw, h, sc in variants:
+        scans = L.scans if (h == 0 and sc == 1.0) else degrade(L.scans, h, sc)
+        odo = np.array([s.odom for s in scans])
+        m, x, relc, dt = run_mapper_timed(scans, **kw)
+        r = relation_summary(times, x, rel)
+        ro = relation_summary(times, odo, rel)
+        rows.append((name, ate_rmse(x, R), r, nees(x, R, relc), len(x) / dt,
+                     (m.counts["loop_accepted"], m.counts["loop_candidates"]), ate_rmse(odo, R), ro))
+        print(f"  intel {name}: ATE {rows[-1][1]:.3f} m, relation {r['trans_mean']:.4f} m", flush=True)
+    return rows
 
 
-def sensitivity(folder):
-    """The back-end's sequential ICP edges, varied (EKF, no refinement, graph) on the Intel log."""
-    print("\nSensitivity of the back-end's sequential ICP edges (Intel, ekf, no refine, graph):\n")
-    print("| back-end variant | ATE RMSE | relation error | rotation mean | revisits | ICP steps (replaced) |")
-    print("|---|---|---|---|---|---|")
-    for name, opt in SENSITIVITY:
-        s = intel(folder, "ekf", False, "graph", opt)
-        r = s["relations"]
-        print(f"| {name} | {s['ate']['rmse']:.3f} m | {r['trans_mean']:.3f} m | {r['rot_mean_deg']:.2f} deg | "
-              f"{r['revisit']['trans_mean']:.3f} m | {_icp(s['graph'])} |")
-
-
-def cell(key, value):
+def verdict(key, value):
     name, target, unit = TARGETS[key]
     ok = value <= target if key != "intel_rate" else value >= target
-    return f"{value:.3g} {unit} {'met' if ok else 'NOT MET'}"
-
-
-CONFIGS = [(f, r, b) for f in ("ci", "ekf") for r in (True, False) for b in ("none", "graph")]
-
-
-def _name(f, r, b):
-    return f"{f}, {'refine' if r else 'no refine'}, {b}"
+    return f"{value:.3g} {unit} {'met' if ok else 'NOT MET'}".replace("  ", " ")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--intel", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "real" /
-                                           "intel-lab"))
+                                          "intel-lab"), help="folder of intel.log, intel-corrected.tum, intel.relations")
     ap.add_argument("--no-intel", action="store_true")
-    ap.add_argument("--length", type=float, default=200.0)
-    ap.add_argument("--seeds", type=int, default=5, help="synthetic runs with seeds 0 .. n-1")
+    ap.add_argument("--length", type=float, default=200.0, help="metres driven per synthetic run")
+    ap.add_argument("--seeds", type=int, default=3, help="synthetic runs with seeds 0 .. n-1")
+    ap.add_argument("--plans", default="office,corridors,hall,building")
     a = ap.parse_args(argv)
-    syn = {(seed, f, r): synthetic(a.length, seed, f, r) for seed in range(a.seeds) for f in ("ci", "ekf")
-           for r in (True, False)}
-    r0 = syn[(0, "ci", True)]
-    odo = ", ".join(f"{syn[(k, 'ci', True)]['odo_ate']:.1f}" for k in range(a.seeds))
-    print(f"### Synthetic office ({a.length:g} m, {r0['scans']} scans, seeds 0-{a.seeds - 1}; odometry ATE {odo} m)\n")
-    print("ATE RMSE and the mapped lines' median rho / theta errors against the true walls, without and with the "
-          "graph back-end\n")
-    print("| seed | fusion | refine | ATE | map rho / theta err | lines / m | ATE, graph | map err, graph | "
-          "loops | pose NEES (3 dof) | DR fallbacks | scans/s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for (seed, f, rf), r in syn.items():
-        n, g = r["none"], r["graph"]
-        print(f"| {seed} | {f} | {'on' if rf else 'off'} | {n['ate']:.4f} m | {n['rho']:.4f} m / {n['theta']:.3f} deg | "
-              f"{n['per_m']:.2f} | {g['ate']:.4f} m | {g['rho']:.4f} m / {g['theta']:.3f} deg | {r['loops']} | "
-              f"{r['pose_nees']:.1f} | {r['dr']} | {r['rate']:.0f} |")
-    m, med, n, band = line_nees(r0["run"], r0["params"].lines)
-    print(f"\nExtracted-line NEES against the true walls (seed 0, 2 dof, {n} lines): mean {m:.2f}, median {med:.2f}; "
-          f"99 % band of the mean for a consistent covariance {band[0]:.2f} - {band[1]:.2f}: "
-          f"{'in band' if band[0] <= m <= band[1] else 'OUT of band'}\n")
-    folder = Path(a.intel)
+    import os
+
+    print(f"load: {os.getloadavg()[0]:.1f} (1-min average) on {os.cpu_count()} cores")
     res = {}
-    if not a.no_intel and (folder / "intel.log").is_file():
-        res = {c: intel(folder, *c) for c in CONFIGS}
-        o = res[CONFIGS[0]]
-        print(f"### Intel Research Lab ({o['scans']} scans, {o['relations']['n']} relations: "
-              f"{o['relations']['consecutive']['n']} consecutive, {o['relations']['revisit']['n']} revisits)\n")
-        intel_odometry_stats(folder)
-        print("| trajectory (fusion, refinement, back-end) | ATE RMSE | relation error (mean +- sd) | rotation mean | "
-              "consecutive | revisits | map lines | lines / m | DR fallbacks | loops | ICP steps (replaced) | "
-              "scans/s |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-        ro = o["relations_odometry"]
-        print(f"| raw odometry | {o['ate']['odometry_rmse']:.2f} m | {ro['trans_mean']:.3f} +- {ro['trans_sd']:.3f} m | "
-              f"{ro['rot_mean_deg']:.2f} deg | {ro['consecutive']['trans_mean']:.3f} m | "
-              f"{ro['revisit']['trans_mean']:.3f} m | | | | | | |")
-        for c, s in res.items():
-            r = s["relations"]
-            print(f"| SLAM, {_name(*c)} | {s['ate']['rmse']:.3f} m | {r['trans_mean']:.3f} +- {r['trans_sd']:.3f} m | "
-                  f"{r['rot_mean_deg']:.2f} deg | {r['consecutive']['trans_mean']:.3f} m | "
-                  f"{r['revisit']['trans_mean']:.3f} m | {s['map_lines']} | {s['lines_per_metre']:.2f} | "
-                  f"{s['counts']['dead_reckoning']} | {s['graph']['loops'] if s['graph'] else ''} | "
-                  f"{_icp(s['graph'])} | {s['cpu_rate']:.0f} |")
-        sensitivity(folder)
-    else:
-        print(f"(Intel log not found in {folder}: skipped)\n")
-    print("\n### Acceptance (synthetic: the worst of the seeds)\n")
-    print("| configuration | synthetic ATE <= 0.05 m | map rho err <= 0.03 m | map theta err <= 0.5 deg | "
-          "Intel relation translation <= 0.10 m | Intel relation rotation <= 1.5 deg | Intel ATE <= 0.5 m | "
-          "Intel >= 50 scans/s |")
-    print("|---|---|---|---|---|---|---|---|")
-    met = {}
-    for c in CONFIGS:
-        f, rf, b = c
-        rs = [r[b] for (seed, g, q), r in syn.items() if g == f and q == rf]
-        row = [cell("syn_ate", max(r["ate"] for r in rs)), cell("syn_rho", max(r["rho"] for r in rs)),
-               cell("syn_theta", max(r["theta"] for r in rs))]
-        if c in res:
-            s = res[c]
-            row += [cell("intel_rel_t", s["relations"]["trans_mean"]), cell("intel_rel_r", s["relations"]["rot_mean_deg"]),
-                    cell("intel_ate", s["ate"]["rmse"]), cell("intel_rate", s["cpu_rate"])]
-        print(f"| {_name(*c)} | " + " | ".join(row) + " |")
-        met[c] = (sum(" met" in x for x in row), len(row))
-    print("\n### Both fusion modes: the configuration of each that meets the most targets\n")
-    print("| fusion | configuration | targets met |")
-    print("|---|---|---|")
-    for f in ("ci", "ekf"):
-        c = max((c for c in CONFIGS if c[0] == f), key=lambda c: met[c][0])
-        print(f"| {f} | {_name(*c)} | {met[c][0]} of {met[c][1]}{' (all met)' if met[c][0] == met[c][1] else ''} |")
+    plans = a.plans.split(",")
+    print("### Synthetic floor plans (ATE RMSE against the truth, the worst of the seeds; odometry beside)\n")
+    print("| plan | " + " | ".join(lv[0] for lv in LEVELS) + " | wrong closures | closures accepted | "
+          "relative-pose NEES (median run) | scans/s |")
+    print("|---" * (len(LEVELS) + 5) + "|")
+    worst, wrong_all = 0.0, 0
+    for plan in plans:
+        cells, wrong, acc, cand, nes, rates, odo = [], 0, 0, 0, [], [], []
+        for lv in LEVELS:
+            runs = [synthetic(plan, lv, s, a.length) for s in range(a.seeds)]
+            w = max(r["ate"] for r in runs)
+            worst = max(worst, w)
+            cells.append(f"{w:.4f} m (odometry {max(r['odo'] for r in runs):.1f} m)")
+            wrong += sum(r["wrong"] for r in runs)
+            acc += sum(r["acc"] for r in runs)
+            cand += sum(r["cand"] for r in runs)
+            nes += [r["nees"] for r in runs]
+            rates += [r["rate"] for r in runs]
+        wrong_all += wrong
+        print(f"| {plan} | " + " | ".join(cells) + f" | {wrong} | {acc} of {cand} | {np.median(nes):.2f} | "
+              f"{np.median(rates):.0f} |", flush=True)
+    res["syn_ate"], res["syn_wrong"] = worst, wrong_all
+    print()
+    # the stand-in for the second building: 361 beams over 180 deg, ~0.94 m per scan, heading sd 5.2 deg per step
+    runs = [synthetic("building", ("sick", 5.2, 0.0, 0.0), s, 380.0, step=0.94, turn_deg=25.0, drift=0.0)
+            for s in range(a.seeds)]
+    print("### Stand-in for the second building (synthetic `building`, 361 beams over 180 deg, 380 m, one scan "
+          "per 0.94 m or 25 deg, heading error sd 5.2 deg per step, no drift: a median 3.5 deg)\n")
+    print("| seed | scans | median heading error per step | odometry ATE | SLAM ATE | closures accepted | wrong |")
+    print("|---|---|---|---|---|---|---|")
+    for s, r in enumerate(runs):
+        print(f"| {s} | {r['n']} | {r['heading_med']:.2f} deg | {r['odo']:.2f} m | {r['ate']:.3f} m | "
+              f"{r['acc']} of {r['cand']} | {r['wrong']} |")
+    print()
+    line = line_nees(__import__("fidtrack.render.laser", fromlist=["x"]).simulate_office(a.length, 0),
+                     __import__("fidtrack.vision.slam.lines", fromlist=["x"]).LineParams())
+    print(f"Extracted-line NEES against the true walls (office seed 0, 2 dof, {line[2]} lines): mean {line[0]:.2f}, "
+          f"median {line[1]:.2f}; 99 % band of the mean {line[3][0]:.2f} - {line[3][1]:.2f}: "
+          f"{'in band' if line[3][0] <= line[0] <= line[3][1] else 'OUT OF BAND'}\n")
+    if not a.no_intel:
+        rows = intel_rows(Path(a.intel))
+        print("### Intel Research Lab (910 scans, 90 relations), as recorded and with its odometry degraded\n")
+        print("| odometry | SLAM ATE | SLAM relation error (mean +- sd) | rotation | revisits | odometry ATE | "
+              "odometry relation error | relative-pose NEES | closures accepted | scans/s |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for name, ate, r, ne, rate, (acc, cand), oate, ro in rows:
+            print(f"| {name} | {ate:.3f} m | {r['trans_mean']:.4f} +- {r['trans_sd']:.4f} m | {r['rot_mean_deg']:.3f} deg"
+                  f" | {r['revisit']['trans_mean']:.3f} m | {oate:.2f} m | {ro['trans_mean']:.3f} m | {ne:.1f} | "
+                  f"{acc} of {cand} | {rate:.0f} |")
+        base = rows[0]
+        res.update(intel_rel_t=base[2]["trans_mean"], intel_rel_r=base[2]["rot_mean_deg"], intel_ate=base[1],
+                   intel_rate=base[4], intel_noisy=rows[3][2]["trans_mean"])
+        print()
+    print("### Acceptance\n")
+    print("| target | measured |")
+    print("|---|---|")
+    for k in TARGETS:
+        if k in res:
+            print(f"| {TARGETS[k][0]} <= {TARGETS[k][1]:g} {TARGETS[k][2]} | {verdict(k, res[k])} |"
+                  .replace("<= 100 1/s", ">= 100 1/s"))
+    print(f"\nload at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
