@@ -308,6 +308,9 @@ def test_slam_params_defaults_are_the_commands_defaults():
     sig = inspect.signature(run_log).parameters
     assert (sig["fusion"].default, sig["backend"].default) == (args.fusion, args.backend)
     assert (args.fusion, args.refine, args.joint_compatibility, args.backend) == ("ekf", False, False, "graph")
+    from fidtrack.vision.slam.mapper import MapperParams
+
+    assert (sig["frontend"].default, MapperParams().optimizer) == (args.frontend, args.optimizer) == ("scan", "gtsam")
 
 
 @pytest.mark.parametrize("jobs", ["1", "2"])

@@ -336,11 +336,13 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_slam_io_and_the_laser_import_only_their_short_lists():
-    """vision/slam reads no file: numpy/scipy, vision.geometry, vision.estimation2d, vision.errors and the laser
+    """vision/slam reads no file: numpy/scipy/cv2 (the likelihood field)/numba (the matcher's kernels)/gtsam (the
+    pose graph), vision.geometry, vision.estimation2d, vision.errors and the laser
     records of vision.io.scans (and itself, relatively); vision/io imports only the standard library, numpy,
     cv2, yaml, rosbags, vision.errors, vision.config and itself; render/laser.py imports numpy,
     vision.geometry and markers only."""
-    ok = ("numpy", "scipy", "vision.geometry", "vision.estimation2d", "vision.errors", "vision.io.scans")
+    ok = ("numpy", "scipy", "cv2", "numba", "gtsam", "vision.geometry", "vision.estimation2d", "vision.errors",
+          "vision.io.scans")
     std = {"__future__", "math", "dataclasses", "pathlib", "collections"}
     for f in (ROOT / "vision" / "slam").glob("*.py"):
         bad = {m for m in _imports(f) if m not in std and not m.startswith(ok)}

@@ -271,7 +271,8 @@ def test_cli_on_a_short_synthetic_log_with_a_truncated_line(tmp_path, capsys):
 
     write_tum(ref, run.times + 1000.0, run.truth)
     out = tmp_path / "out"
-    assert main(["slam", str(log), "--out", str(out), "--reference", str(ref), "--fusion", "ekf"]) == 0
+    assert main(["slam", str(log), "--out", str(out), "--reference", str(ref), "--frontend", "lines",
+                 "--fusion", "ekf"]) == 0
     cap = capsys.readouterr()
     assert ":6:" in cap.err and "skipped" in cap.err
     s = json.loads((out / "summary.json").read_text())

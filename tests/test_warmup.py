@@ -77,7 +77,7 @@ def test_slam_says_when_its_back_end_runs_after_the_bar(tmp_path, capsys):
     run = simulate_office(30.0, seed=1, laser=Laser(n_beams=181))
     log = tmp_path / "syn.log"
     _write_carmen(log, run.ranges, 180, run.odom, run.times + 1000.0)
-    s = run_log(log, tmp_path / "out", fusion="ekf", progress=True, plots=False)
+    s = run_log(log, tmp_path / "out", fusion="ekf", progress=True, plots=False, frontend="lines")
     err = capsys.readouterr().err.splitlines()
     start = [k for k, x in enumerate(err) if x.startswith("slam: back end: loop closures and the pose graph over "
                                                           f"{s['scans']} scans")]

@@ -138,9 +138,9 @@ class PoseGraph:
         return optimise(self.x, edges, robust=robust, iterations=20, return_hessian=hessian)
 
     def finish(self):
-        """Final optimisation; returns ``(poses (N, 3), marginal covariances (N, 3, 3), covariances of the
-        consecutive relative poses (N - 1, 3, 3))`` (the latter from the joint marginal of each pair,
-        ``J [[P_aa, P_ab], [P_ba, P_bb]] J^T`` with J the Jacobian of ``x_a^-1 (+) x_b``)."""
+        """Final optimisation; returns ``(poses (N, 3), marginal covariances (N, 3, 3) in W, covariances of the
+        consecutive relative poses (N - 1, 3, 3) in their own frames)`` (the latter from the joint marginal of
+        each pair, ``J [[P_aa, P_ab], [P_ba, P_bb]] J^T`` with J the Jacobian of ``x_a^-1 (+) x_b``)."""
         N = len(self.x)
         if self.optimizer == "gtsam":
             g = self.g
@@ -153,14 +153,16 @@ class PoseGraph:
             self.counts["optimisations"] += 1
             self.x = self._values(vals)
             marg = g.Marginals(graph, vals)
-            cov = np.array([marg.marginalCovariance(k) for k in range(N)])
+            # GTSAM's marginals are in each pose's own frame (x (+) d); written in W: T C T^T, T = R(phi) (+) 1
+            cov = np.array([_rot(self.x[k][2]) @ marg.marginalCovariance(k) @ _rot(self.x[k][2]).T
+                            for k in range(N)])
             rel = np.zeros((max(N - 1, 0), 3, 3))
             for k in range(1, N):
                 kv = g.KeyVector()
                 kv.append(k - 1)
                 kv.append(k)
                 J = marg.jointMarginalCovariance(kv).fullMatrix()
-                rel[k - 1] = _relative_cov(self.x[k - 1], self.x[k], J, local=True)
+                rel[k - 1] = _relative_cov(self.x[k - 1], self.x[k], J)
             return self.x.copy(), cov, rel
         x, H = self._gauss_newton(hessian=True)
         self.x = x
@@ -169,34 +171,32 @@ class PoseGraph:
         full[3:, 3:] = np.linalg.inv(H.toarray())
         full[:3, :3] = np.diag([1e-3, 1e-3, 1e-4]) ** 2
         cov = np.array([full[3 * k:3 * k + 3, 3 * k:3 * k + 3] for k in range(N)])
-        rel = np.array([_relative_cov(x[k - 1], x[k], full[3 * k - 3:3 * k + 3, 3 * k - 3:3 * k + 3], local=False)
-                        for k in range(1, N)]).reshape(-1, 3, 3)
+        rel = []
+        for k in range(1, N):
+            D = np.zeros((6, 6))
+            D[:3, :3], D[3:, 3:] = _rot(x[k - 1][2]).T, _rot(x[k][2]).T     # W -> each pose's own frame
+            rel.append(_relative_cov(x[k - 1], x[k], D @ full[3 * k - 3:3 * k + 3, 3 * k - 3:3 * k + 3] @ D.T))
+        rel = np.array(rel).reshape(-1, 3, 3)
         return x.copy(), cov, rel
 
 
-def _relative_cov(xa, xb, J6, local: bool) -> np.ndarray:
-    """(3, 3) covariance of ``x_a^-1 (+) x_b`` from the (6, 6) joint covariance of (x_a, x_b): in GTSAM's
-    tangent spaces (``local``: each pose perturbed on its right, ``x (+) d``) or in global coordinates."""
+def _rot(phi) -> np.ndarray:
+    """(3, 3) ``R(phi) (+) 1``: a perturbation in a pose's own frame to W."""
+    c, s = np.cos(phi), np.sin(phi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _relative_cov(xa, xb, J6) -> np.ndarray:
+    """(3, 3) covariance of ``z = x_a^-1 (+) x_b`` in z's own frame (the frame of a between-factor's error)
+    from the (6, 6) joint covariance of (x_a, x_b), each perturbed in its own frame (``x (+) d``): to first
+    order ``z' = (-d_a) (+) z (+) d_b``, ``d z' = -Ad(z^-1) d_a + d_b``."""
     z = se2.between(xa, xb)
-    if local:
-        # x_a (+) da, x_b (+) db  ->  z' = (-da) (+) z (+) db: d z' = -Ad(z^-1) da + db (first order)
-        c, s = np.cos(z[2]), np.sin(z[2])
-        Rt = np.array([[c, s], [-s, c]])
-        A = np.zeros((3, 3))
-        A[:2, :2] = -Rt
-        A[:2, 2] = Rt @ np.array([z[1], -z[0]])
-        A[2, 2] = -1.0
-        J = np.hstack([A, np.eye(3)])
-    else:
-        Ja, Jb = se2.compose_jacobians(se2.inverse(xa), xb)
-        Ji = _inverse_jacobian(xa)
-        J = np.hstack([Ja @ Ji, Jb])
+    c, s = np.cos(z[2]), np.sin(z[2])
+    Rt = np.array([[c, s], [-s, c]])
+    A = np.zeros((3, 3))
+    A[:2, :2] = -Rt
+    A[:2, 2] = Rt @ np.array([z[1], -z[0]])
+    A[2, 2] = -1.0
+    J = np.hstack([A, np.eye(3)])
     C = J @ J6 @ J.T
     return (C + C.T) / 2
-
-
-def _inverse_jacobian(a) -> np.ndarray:
-    """(3, 3) Jacobian of :func:`fidtrack.vision.slam.se2.inverse` at a."""
-    c, s = np.cos(a[2]), np.sin(a[2])
-    x, y = a[0], a[1]
-    return np.array([[-c, -s, s * x - c * y], [s, -c, c * x + s * y], [0.0, 0.0, -1.0]])
