@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -84,3 +85,71 @@ def test_slam_says_when_its_back_end_runs_after_the_bar(tmp_path, capsys):
     done = [x for x in err if x.startswith("slam: back end done in ")]
     assert len(start) == 1 and len(done) == 1, err
     assert float(done[0].split()[-2]) == pytest.approx(s["graph"]["seconds"], abs=0.05)
+
+
+PHOTO = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "duckietown" / "test_image.png"
+
+
+@pytest.mark.skipif(not PHOTO.exists(), reason="../shared/data/real/duckietown/test_image.png is absent")
+def test_detect_with_an_empty_cache_does_not_wait_for_the_compile(tmp_path):
+    """``fidtrack detect`` on one photo with an empty numba cache: the compile goes to a background process
+    (said in one line with its pid), the photo is detected at once on the interpreted kernels (2.9 s wall at
+    load 17, 1.5 s at load 4, against 55 s when the compile ran in the command), with the same markers and
+    corners as the compiled kernels give in this process (0.0 px apart), and the record says ``kernels:
+    interpreted``."""
+    import signal
+    import time
+
+    from fidtrack.vision.app.detect_run import DetectOptions, process_image
+    from fidtrack.vision.app import warmup
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "fidtrack.vision.app.cli", "detect", str(PHOTO)], env=env,
+                       capture_output=True, text=True, timeout=600)
+    wall = time.perf_counter() - t0
+    lines = [x for x in r.stderr.splitlines() if x.startswith("building the compiled kernels in the background")]
+    pid = int(lines[0].split("pid ")[1].split(",")[0]) if lines else None
+    try:
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert len(lines) == 1, r.stderr
+        assert wall < 10.0, wall  # a compile in the command: 55 s at load 4
+        rec = json.loads(r.stdout.splitlines()[0])
+        assert rec["ok"] and rec["kernels"] == "interpreted"
+        warmup.warm_up()
+        assert warmup.kernel_mode() == "compiled"
+        ref = process_image(PHOTO, DetectOptions())
+        assert [m["marker_id"] for m in rec["markers"]] == [m["marker_id"] for m in ref["markers"]]
+        for a, b in zip(rec["markers"], ref["markers"]):
+            np.testing.assert_allclose(a["corners"], b["corners"], atol=1e-9)
+    finally:
+        if pid is not None:
+            try:
+                os.killpg(pid, signal.SIGTERM)  # the build this test started (its own session)
+            except ProcessLookupError:
+                pass
+    import tempfile
+
+    for p in Path(tempfile.gettempdir()).glob("fidtrack-kernels-*.lock"):  # the killed build's lock
+        if p.read_text().strip() == str(pid):
+            p.unlink()
+
+
+def test_refresh_swaps_the_compiled_kernels_in_when_the_build_is_done():
+    """An interpreted process whose background build has exited: :func:`refresh` reloads the kernels compiled
+    (numba dispatchers again, from the cache) and the mode says so; while the build runs it waits."""
+    from fidtrack.vision.app import warmup
+
+    warmup._READY = False
+    warmup.warm_up()
+    warmup._reload_kernels(True)
+    warmup._INTERPRETED = True
+    assert not hasattr(sys.modules["fidtrack.vision.detect.refine_kernel"].refine_kernel, "signatures")
+    warmup._BUILDER = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        assert warmup.refresh() is False and warmup.kernel_mode() == "interpreted"
+    finally:
+        warmup._BUILDER.kill()
+        warmup._BUILDER.wait()
+    assert warmup.refresh() is True and warmup.kernel_mode() == "compiled"
+    assert hasattr(sys.modules["fidtrack.vision.detect.refine_kernel"].refine_kernel, "signatures")

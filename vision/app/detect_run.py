@@ -264,11 +264,13 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
     todo = [f for f in found.files if os.path.abspath(f) not in done]
     summary.already_done = len(found.files) - len(todo)
     writer = JsonlWriter(out) if out is not None else None
-    if todo or found.bags:  # the kernels' compile (once) in no image's timings and before the bar
-        from fidtrack.vision.app.warmup import warm_up
+    from fidtrack.vision.app import warmup
 
+    if todo or found.bags:  # the kernels' compile (once) in no image's timings and before the bar
         fam = opts.family or (opts.registry.family if opts.registry is not None else None)
-        warm_up(fam or "tag36h11")
+        # one process: a due compile goes to the background, this run starts at once on the interpreted
+        # kernels (a few hundred ms per photo) and takes the compiled ones when the build is done
+        warmup.warm_up(fam or "tag36h11", background=jobs <= 1 or len(todo) <= 1)
     bar = None
     if progress and todo:
         from tqdm import tqdm
@@ -276,6 +278,8 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
         bar = tqdm(total=len(todo), unit="img", desc="detect")
 
     def emit(rec):
+        if warmup.kernel_mode() != "compiled":  # this image's timings are of the interpreted kernels
+            rec["kernels"] = warmup.kernel_mode()
         if writer is not None:
             writer.write(rec)
         else:
@@ -311,6 +315,7 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
         if jobs <= 1 or len(todo) <= 1:
             det = _make_detector(opts) if todo else None
             for f in todo:
+                warmup.refresh()
                 emit(process_image(f, opts, det))
         else:
             with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker, initargs=(opts,)) as pool:
