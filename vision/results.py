@@ -101,6 +101,86 @@ def stage_timings_ms(timings: dict, image_decode_s: float = 0.0) -> dict:
     return {k: round(v, 4) for k, v in out.items()}
 
 
+#: the loop's stages (image decode apart), the ones ``StageStats.loop`` adds up
+LOOP_STAGES = tuple(LINE_STAGES)
+
+
+class StageStats:
+    """Per-stage medians and percentiles of a run's frames in constant memory: log-spaced histograms.
+
+    Each stage of :func:`stage_timings_ms` (and ``loop``, the sum of :data:`LOOP_STAGES`: the per-frame loop,
+    image decode apart) counts its frames in ``BINS`` bins spaced evenly in log(ms) from 1 us to 100 s, so a
+    run of any length costs the same memory (a list of 100,000 frames' timings would grow with the run);
+    a percentile is read at its bin's geometric centre, within ``RESOLUTION`` (relative) of the exact one.
+    Stages that never ran (0 ms in every frame) are left out of :meth:`summary`.
+    """
+
+    BINS = 600
+    LO_MS, HI_MS = 1e-3, 1e5
+    #: the relative half-width of a bin: a percentile read here is within this of the sample's
+    RESOLUTION = (HI_MS / LO_MS) ** (0.5 / BINS) - 1
+
+    def __init__(self):
+        self.counts: dict[str, np.ndarray] = {}
+        self.frames = 0
+        self._scale = self.BINS / np.log(self.HI_MS / self.LO_MS)
+
+    def _bin(self, ms: float) -> int:
+        if not ms > self.LO_MS:
+            return 0
+        return min(int(np.log(ms / self.LO_MS) * self._scale), self.BINS - 1)
+
+    def add(self, stages_ms: dict) -> None:
+        """One frame's ``{stage: ms}`` (as :func:`stage_timings_ms` gives it)."""
+        self.frames += 1
+        loop = 0.0
+        for k, v in stages_ms.items():
+            c = self.counts.get(k)
+            if c is None:
+                c = self.counts[k] = np.zeros(self.BINS, np.int64)
+            c[self._bin(v)] += 1
+            loop += v if k in LOOP_STAGES else 0.0
+        c = self.counts.get("loop")
+        if c is None:
+            c = self.counts["loop"] = np.zeros(self.BINS, np.int64)
+        c[self._bin(loop)] += 1
+
+    def percentile(self, stage: str, q: float) -> float:
+        """The ``q``-th percentile (0-100) of ``stage`` in ms (its bin's geometric centre; 0 for frames at
+        or under 1 us); nan when the stage has no frames."""
+        c = self.counts.get(stage)
+        if c is None or not c.sum():
+            return float("nan")
+        k = int(np.searchsorted(np.cumsum(c), q / 100 * c.sum(), side="left"))
+        k = min(k, self.BINS - 1)
+        return 0.0 if k == 0 else float(self.LO_MS * np.exp((k + 0.5) / self._scale))
+
+    def summary(self) -> dict:
+        """``{stage: {"p50": ms, "p99": ms}}`` for every stage that took time, ``loop`` last; ``frames``."""
+        out = {}
+        for k, c in self.counts.items():
+            if k != "loop" and c[1:].sum():
+                out[k] = {"p50": round(self.percentile(k, 50), 4), "p99": round(self.percentile(k, 99), 4)}
+        if self.frames:
+            out["loop"] = {"p50": round(self.percentile("loop", 50), 4), "p99": round(self.percentile("loop", 99), 4)}
+        return {"frames": self.frames, "stages_ms": out}
+
+
+def stages_text(summary: dict) -> str:
+    """One line of :meth:`StageStats.summary`: ``per frame (median ms): detect 0.61, refine 0.22, ...; the loop
+    1.93 ms (518 frames/s), p99 4.10 ms``."""
+    st = summary.get("stages_ms") or {}
+    if not st:
+        return "no frame timed"
+    parts = [f"{k.replace('_', ' ')} {v['p50']:.3g}" for k, v in st.items() if k != "loop"]
+    loop = st.get("loop")
+    tail = ""
+    if loop:
+        rate = f" ({1000 / loop['p50']:.0f} frames/s)" if loop["p50"] > 0 else ""
+        tail = f"; the loop {loop['p50']:.3g} ms{rate}, p99 {loop['p99']:.3g} ms (image decode apart)"
+    return "per frame (median ms): " + ", ".join(parts) + tail
+
+
 def zero_counts(roi: bool = False) -> dict:
     """The run's counters before its first frame: failed solves, the filters' counters
     (:data:`fidtrack.vision.track.robots.COUNT_KEYS`) and, in ROI mode, the search's (``roi``:

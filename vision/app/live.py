@@ -60,16 +60,19 @@ NO_ODOMETRY_WARNING = ("live: warning: no --odometry: the follower's own motion 
 
 
 def run_summary(frames: int, frames_with_robot: int, unreadable: int, counts: dict, elapsed_s: float,
-                retries: int = 0, stopped: bool = False) -> dict:
+                retries: int = 0, stopped: bool = False, stages=None) -> dict:
     """The run's counters as :func:`run_live` returns them: frames, the rate, the pipeline's ``counts``
-    (:func:`fidtrack.vision.results.zero_counts`) with the resets by reason, retried reads, ``stopped``."""
+    (:func:`fidtrack.vision.results.zero_counts`) with the resets by reason, retried reads, ``stopped``;
+    ``stages_ms``: per stage (and ``loop``, the per-frame loop without the image decode) the median and p99
+    over the run's frames (``stages``, a :class:`fidtrack.vision.results.StageStats`; empty without)."""
     resets = {k[len("reset_"):]: v for k, v in counts.items() if k.startswith("reset_")}
     return {"frames": frames, "frames_with_robot": frames_with_robot, "unreadable_frames": unreadable,
             "fps": frames / elapsed_s if elapsed_s > 0 else 0.0,
             "failed_solves": counts["failed_solves"], "gated": counts["gated"],
             "relocked": counts["relocked"], "refused_measurements": counts["refused_measurements"],
             "joseph_fallbacks": counts["joseph_fallbacks"], "resets": resets,
-            "retries": retries, "stopped": stopped, "roi": counts["roi"]}
+            "retries": retries, "stopped": stopped, "roi": counts["roi"],
+            "stages_ms": stages.summary()["stages_ms"] if stages is not None else {}}
 
 
 def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry=None, record=None,
@@ -107,7 +110,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     from fidtrack.vision.app.annotate import annotate_result
     from fidtrack.vision.camera.model import mount_text
     from fidtrack.vision.pipeline import Pipeline
-    from fidtrack.vision.results import unreadable_record, zero_counts
+    from fidtrack.vision.results import StageStats, stage_timings_ms, unreadable_record, zero_counts
 
     say = (lambda msg: print(msg, file=log, flush=True)) if log is not None else (lambda msg: None)
     say("live: " + mount_text(camera))
@@ -131,6 +134,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
     n = seen = unreadable = 0
     warned_rescale = False
     counts = zero_counts(roi=bool(roi))
+    stages = StageStats()  # per-stage medians and p99 of the run, in constant memory
     from fidtrack.vision.app.warmup import warm_up
 
     warm_up(spec.family, quiet=log is None, file=log)  # the kernels' compile (once) in no frame's timings
@@ -169,6 +173,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
                     "the same camera at another resolution is assumed (K rescaled); calibrate at this size "
                     "if it is not")
             counts = res.counts
+            stages.add(stage_timings_ms(res.timings, t_read))
             rec = res.to_record(fr.index, fr.name, t_read) if fh else None
             if fh:
                 fh.write(json.dumps(rec) + "\n")
@@ -199,7 +204,7 @@ def run_live(source, camera, spec, filter_name: str = "dukf", out=None, odometry
         source.close()
         dt = time.perf_counter() - t_start
         summary = run_summary(n, seen, unreadable, counts, dt, getattr(source, "retries", 0),
-                              bool(stop is not None and stop()))
+                              bool(stop is not None and stop()), stages)
         if view is not None:
             view.finish(summary)  # the page gets the summary, then the server stops with the run
     return summary

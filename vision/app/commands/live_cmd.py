@@ -155,11 +155,14 @@ def run(args) -> int:
         print(f"live: interrupted; results so far in {args.out}" if args.out else "live: interrupted",
               file=sys.stderr)
         return 0
+    from fidtrack.vision.results import stages_text
+
     resets = ", ".join(f"{n} after {k.replace('_', ' ')}" for k, n in s["resets"].items() if n) or "none"
     print(f"live: {s['frames']} frames ({s['frames_with_robot']} with a robot, {s['unreadable_frames']} unreadable), "
           f"{s['fps']:.1f} fps, {s['retries']} retried reads, {s['failed_solves']} failed solves, {s['gated']} gated "
           f"and {s['relocked']} re-locked measurements, {s['refused_measurements']} refused, "
           f"{s['joseph_fallbacks']} Joseph-form updates, filter resets: {resets}"
           + (f"; {roi_text(s['roi'])}" if s.get("roi") else "; regions of interest off")
+          + (f"; {stages_text(s)}" if s.get("stages_ms") else "")
           + (f"; wrote {args.out}" if args.out else ""))
     return 0
