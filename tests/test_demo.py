@@ -65,6 +65,10 @@ def test_demo_writes_a_complete_report(demo):
     assert "leader found in 61 of 61 frames" in report
     assert "RMSE after the first 0.667 s" in report  # not "1.66667 s"
     assert re.search(r"ms per frame with regions of interest and [0-9.]+ ms with the whole frame", report)
+    # where a frame's time goes, per stage, in both modes (the medians of StageStats)
+    for mode in ("with regions of interest", "with the whole frame"):
+        assert re.search(mode + r": per frame \(median ms\): detect [0-9.]+, refine [0-9.]+, group [0-9.]+, "
+                         r"pose [0-9.]+; the loop [0-9.]+ ms", report), mode
     for term in ("**e12**", "**alpha12**", "**theta12**", "**NEES**", "**gated**"):  # defined on first use
         assert term in report
 

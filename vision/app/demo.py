@@ -113,26 +113,33 @@ def _roi_speed(out: Path, cam, spec) -> dict:
 
     from fidtrack.markers.registry import Registry
     from fidtrack.vision.pipeline import Pipeline
+    from fidtrack.vision.results import StageStats, stage_timings_ms
 
     frames = [(float(p.stem), cv2.imread(str(p))) for p in sorted((out / "frames").iterdir())]
-    ms, ids = {}, {}
+    ms, ids, stages = {}, {}, {}
     for mode in (True, False):
         pipe = Pipeline(Registry(spec), cam, robots={0}, roi=mode)
-        ms[mode], ids[mode] = [], []
+        ms[mode], ids[mode], stages[mode] = [], [], StageStats()
         for t, img in frames:
             fr = pipe.process(img, t)
             ms[mode].append(1000 * sum(fr.timings.values()))
             ids[mode].append(sorted(f.marker_id for f in fr.detections.known))
+            stages[mode].add({k: v for k, v in stage_timings_ms(fr.timings).items() if k != "image_decode"})
     return {"roi_ms": float(np.mean(ms[True])), "full_ms": float(np.mean(ms[False])), "frames": len(frames),
-            "same_ids": sum(a == b for a, b in zip(ids[True], ids[False]))}
+            "same_ids": sum(a == b for a, b in zip(ids[True], ids[False])),
+            "stages_roi": stages[True].summary(), "stages_full": stages[False].summary()}
 
 
 def _speed_text(sp: dict, roi: bool) -> str:
+    from fidtrack.vision.results import stages_text
+
     return (f"The run used {'regions of interest' if roi else 'the whole frame (--no-roi)'}; on its {sp['frames']} "
             f"frames the pipeline (detection, refinement, grouping, pose; image decode excluded) takes "
             f"{sp['roi_ms']:.2f} ms per frame with regions of interest and {sp['full_ms']:.2f} ms with the whole "
             f"frame ({sp['full_ms'] / sp['roi_ms']:.1f}x; same face ids in {sp['same_ids']} of {sp['frames']} "
-            "frames; one process, timings under whatever else the machine runs).")
+            "frames; one process, timings under whatever else the machine runs). Where a frame's time goes, "
+            f"with regions of interest: {stages_text(sp['stages_roi'])}; with the whole frame: "
+            f"{stages_text(sp['stages_full'])}.")
 
 
 def _tracking(out: Path, renderer, cam, spec, seed: int, duration: float, progress: bool,
