@@ -250,3 +250,37 @@ def test_crlb_with_a_corner_covariance(spec):
         errs.append(pose_error(r.T_cam_obj, T))
     ratio = np.std(errs, axis=0) / bound
     assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio  # 400 trials: the sd of an sd is ~3.5 %
+
+
+def test_planar_jacobian_in_closed_form_matches_central_differences_and_a_monte_carlo_spread():
+    """docs/methods.md, eq. PM-J: against the central-difference Jacobian (step 1e-6) on 200 random poses and
+    mounts (largest difference 6.7e-10 relative to the largest entry: the differences' own truncation), and
+    P = J C J^T against the spread of z over 20,000 poses drawn from C (standard deviations within 4 %, measured 0.5, 0.9 and 1.1 %)."""
+    import cv2
+
+    from fidtrack.vision.geometry.se3 import apply_update
+    from fidtrack.vision.geometry.transforms import planar_from_T, planar_residual
+    from fidtrack.vision.pose.measurement import planar_jacobian, planar_jacobian_numerical, planar_measurement
+
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for _ in range(200):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = cv2.Rodrigues(rng.normal(0, 1, 3))[0], rng.normal(0, 1, 3) + [0, 0, 2]
+        B = np.eye(4)
+        B[:3, :3], B[:3, 3] = cv2.Rodrigues(rng.normal(0, 1, 3))[0], rng.normal(0, 0.2, 3)
+        Jn = planar_jacobian_numerical(T, B)
+        worst = max(worst, float(np.abs(planar_jacobian(T, B) - Jn).max() / max(1.0, np.abs(Jn).max())))
+    assert worst < 3e-9, worst
+    from fidtrack.vision.camera.model import CameraModel
+
+    B = CameraModel.default().T_B_C
+    T = np.linalg.inv(B) @ np.array([[np.cos(0.3), -np.sin(0.3), 0, 1.2], [np.sin(0.3), np.cos(0.3), 0, -0.2],
+                                     [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    L = rng.normal(0, 1, (6, 6)) * np.array([2e-3] * 3 + [4e-3] * 3)
+    C = L @ L.T / 6
+    z0, P = planar_measurement(T, B, C)
+    steps = rng.multivariate_normal(np.zeros(6), C, 20_000)
+    dz = np.array([planar_residual(np.array(planar_from_T(B @ apply_update(T, s))), z0) for s in steps])
+    S = np.cov(dz.T)
+    np.testing.assert_allclose(np.sqrt(np.diag(P)), np.sqrt(np.diag(S)), rtol=0.04)
