@@ -101,3 +101,24 @@ def test_an_unwritable_output_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["markers", "--out", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("fidtrack markers: error:") and str(bad) in err[0]
+
+
+def test_each_command_loads_what_it_uses():
+    """Lazy imports: ``fidtrack --help`` and ``markers --help`` load neither OpenCV, numba nor SciPy (0.93 s
+    against 1.9-2.1 s for --help when cv2 came first, at load 30), ``import fidtrack.vision.errors`` not even
+    numpy; ``from fidtrack.vision import CameraModel`` still works."""
+    code = ("import sys\n"
+            "import fidtrack.vision.errors\n"
+            "assert 'numpy' not in sys.modules and 'cv2' not in sys.modules, 'errors'\n"
+            "from fidtrack.vision.app.cli import main\n"
+            "for argv in (['--help'], ['markers', '--help']):\n"
+            "    try:\n"
+            "        main(argv)\n"
+            "    except SystemExit as e:\n"
+            "        assert e.code == 0\n"
+            "heavy = [m for m in ('cv2', 'numba', 'scipy') if m in sys.modules]\n"
+            "assert not heavy, heavy\n"
+            "from fidtrack.vision import CameraModel\n"
+            "assert CameraModel.default().width > 0\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -153,3 +153,17 @@ def test_refresh_swaps_the_compiled_kernels_in_when_the_build_is_done():
         warmup._BUILDER.wait()
     assert warmup.refresh() is True and warmup.kernel_mode() == "compiled"
     assert hasattr(sys.modules["fidtrack.vision.detect.refine_kernel"].refine_kernel, "signatures")
+
+
+def test_a_warm_up_without_wls_leaves_the_wls_kernels_unloaded_until_asked():
+    """``warm_up(wls=False)`` (``fidtrack detect`` without ``--solver wls|ci``): the refinement kernel is loaded,
+    the WLS ones are not (no signature yet); a later ``warm_up()`` loads them."""
+    code = ("from fidtrack.vision.app import warmup\n"
+            "from fidtrack.vision.detect import refine_kernel\n"
+            "from fidtrack.vision.estimation2d import wls_kernel\n"
+            "warmup.warm_up(quiet=True, wls=False)\n"
+            "assert refine_kernel.refine_kernel.signatures and not wls_kernel.solve.signatures\n"
+            "assert warmup.warm_up(quiet=True) > 0 and wls_kernel.solve.signatures\n"
+            "assert warmup.warm_up(quiet=True) == 0.0\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]

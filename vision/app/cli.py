@@ -121,9 +121,9 @@ def subparsers(parser) -> dict:
 def quiet_opencv() -> None:
     """OpenCV's own log lines (``[ WARN:0@...]``) off the terminal: its failures reach the user as our errors."""
     os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")  # read when cv2 is first imported
-    import cv2
-
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    cv2 = sys.modules.get("cv2")  # already imported (main called in a process that uses it): set it there;
+    if cv2 is not None:  # otherwise the variable does it, and a command that needs no OpenCV never loads it
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
 
 
 def main(argv=None) -> int:

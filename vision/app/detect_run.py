@@ -270,7 +270,8 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
         fam = opts.family or (opts.registry.family if opts.registry is not None else None)
         # one process: a due compile goes to the background, this run starts at once on the interpreted
         # kernels (a few hundred ms per photo) and takes the compiled ones when the build is done
-        warmup.warm_up(fam or "tag36h11", background=jobs <= 1 or len(todo) <= 1)
+        warmup.warm_up(fam or "tag36h11", background=jobs <= 1 or len(todo) <= 1,
+                       wls=opts.solver in ("wls", "ci") and opts.camera is not None)
     bar = None
     if progress and todo:
         from tqdm import tqdm

@@ -49,6 +49,7 @@ BACKGROUND_MESSAGE = ("building the compiled kernels in the background (once, ~{
                       "until it is done this run uses their interpreted versions: same results, slower")
 
 _READY = False
+_WLS_READY = False
 _INTERPRETED = False
 _BUILDER: subprocess.Popen | None = None
 
@@ -148,7 +149,7 @@ def _square_image() -> tuple[np.ndarray, np.ndarray]:
     return img, np.array([[[15.5, 15.5], [47.5, 15.5], [47.5, 47.5], [15.5, 47.5]]])
 
 
-def _run_kernels(family: str) -> None:
+def _run_kernels(family: str, wls: bool = True) -> None:
     from fidtrack.vision.detect.refine import refine_quads
     from fidtrack.vision.detect.verify import verify_quads
     from fidtrack.vision.estimation2d.wls import Features, wls_pose
@@ -163,6 +164,8 @@ def _run_kernels(family: str) -> None:
             verify_quads(gray, refined, [0], family)
         except FidtrackError:
             pass
+    if not wls:
+        return
     fg = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [2.0, 0.5]])
     fl = fg + [0.1, -0.05]
     lines = np.array([False, True, False, True])
@@ -175,7 +178,8 @@ def _run_kernels(family: str) -> None:
             pass
 
 
-def warm_up(family: str = "tag36h11", quiet: bool = False, file=None, background: bool = False) -> float:
+def warm_up(family: str = "tag36h11", quiet: bool = False, file=None, background: bool = False,
+            wls: bool = True) -> float:
     """Compile (or load from the cache) every kernel before a timed loop; return the seconds it took.
 
     Parameters
@@ -185,13 +189,20 @@ def warm_up(family: str = "tag36h11", quiet: bool = False, file=None, background
     file : where the line goes (default ``sys.stderr``).
     background : when a compile is due, start it in another process (:func:`build_in_background`) and run
         this one on the interpreted kernels (:func:`refresh` swaps the compiled ones in), instead of waiting.
+    wls : load the WLS kernels too (False: a command that solves no WLS, e.g. ``fidtrack detect`` without
+        ``--solver wls|ci``, skips their ~0.4 s load; a later call with ``wls=True`` loads them).
 
     The line, printed only when a compile is due: ``compiling the compiled kernels (once, ~50 s; later runs
     load them from numba's cache)``. A second call in the same process does nothing.
     """
-    global _READY, _INTERPRETED
-    if _READY:
+    global _READY, _INTERPRETED, _WLS_READY
+    if _READY and (_WLS_READY or not wls or _INTERPRETED):
         return 0.0
+    if _READY:  # the detection kernels are loaded: the WLS ones now
+        t0 = time.perf_counter()
+        _run_kernels(family, wls=True)
+        _WLS_READY = True
+        return time.perf_counter() - t0
     t0 = time.perf_counter()
     cached = compiled_kernels_cached()
     if background and not cached:
@@ -202,8 +213,8 @@ def warm_up(family: str = "tag36h11", quiet: bool = False, file=None, background
     if not quiet and not cached:
         print(f"compiling the compiled kernels (once, ~{COMPILE_S} s; later runs load them from numba's cache)",
               file=file or sys.stderr, flush=True)
-    _run_kernels(family)
-    _READY = True
+    _run_kernels(family, wls=wls)
+    _READY, _WLS_READY = True, wls
     return time.perf_counter() - t0
 
 
