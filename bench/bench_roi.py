@@ -405,12 +405,18 @@ def main() -> None:
                         ("ROI (verify) 640x480: DUKF RMSE / full frame's (worst of e, alpha, theta)",
                          float(np.max(ratio)), "<= 1.05", float(np.max(ratio)) <= 1.05)]
             # the whole per-frame loop in ROI (verify) mode (best of the repeats per frame), the image decode apart
+            from fidtrack.vision.results import StageStats, stage_timings_ms, stages_text
+
             best_loop = np.full(len(frames), np.inf)
-            for _ in range(a.repeats):
+            stages = StageStats()  # where a frame's time goes, per stage (medians of the first repeat)
+            for rep in range(a.repeats):
                 m = ours[2]
                 m.reset()
                 for i, fr in enumerate(frames):
-                    best_loop[i] = min(best_loop[i], m.step(fr)[2].loop_s)
+                    res = m.step(fr)[2]
+                    best_loop[i] = min(best_loop[i], res.loop_s)
+                    if rep == 0:
+                        stages.add({k: v for k, v in stage_timings_ms(res.timings).items() if k != "image_decode"})
             pngs = [cv2.imencode(".png", fr["img"])[1] for fr in frames[::10]]
             t0 = time.perf_counter()
             for p in pngs:
@@ -420,6 +426,7 @@ def main() -> None:
             loop = {"fps": fps, "ms": 1000 * float(np.mean(best_loop)), "decode_ms": dec}
             print(f"whole per-frame loop in ROI (verify) mode (detect, refine, group, pose, filter): {loop['ms']:.3f} "
                   f"ms, {fps:.0f} frames/s; image decode (PNG, apart): {dec:.3f} ms/frame")
+            print(f"  by stage, {stages_text(stages.summary())}")
             targets.append(("ROI (verify) 640x480: whole per-frame loop (frames/s, decode excluded)", fps, ">= 300",
                             fps >= 300))
             demo = frames[:151]
