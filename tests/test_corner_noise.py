@@ -124,3 +124,17 @@ def test_gate_flags_one_gross_face_and_no_good_one(spec):
     assert rp.faces == [1, 2]
     _, e = _planar_nees(rp, zt)
     assert np.all(np.abs(e) < 4 * np.sqrt(np.diag(rp.planar_cov))), e
+
+
+def test_one_face_s_geometry_in_scalars_equals_the_array_version():
+    """The scalar path of ``face_geometry`` (one (4, 2) face, the pose path's) against the array path on 2000
+    random faces, some degenerate (two corners equal): side and cos within 1 ulp (measured 2.2e-16 relative)."""
+    from fidtrack.vision.pose.corner_noise import face_geometry
+
+    rng = np.random.default_rng(0)
+    C = rng.uniform(0, 640, (2000, 4, 2))
+    C[::7, 2] = C[::7, 1]
+    side, cos_v = face_geometry(C)
+    one = np.array([face_geometry(c) for c in C]).T
+    np.testing.assert_allclose(one[0], side, rtol=4.5e-16, atol=0)
+    np.testing.assert_allclose(one[1], cos_v, rtol=4.5e-16, atol=0)

@@ -32,6 +32,8 @@ independent corners of each face's sigma.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fidtrack.vision.detect.grouping import RobotObservation
@@ -76,8 +78,18 @@ TEMPLATES = np.array([  # faces per bin: 661, 371, 171
 
 
 def face_geometry(corners) -> tuple:
-    """(side px, cos of the view angle) of one face from its (4, 2) corners TL TR BR BL; arrays for (N, 4, 2)."""
+    """(side px, cos of the view angle) of one face from its (4, 2) corners TL TR BR BL; arrays for (N, 4, 2).
+
+    One face is computed in scalars (the per-frame pose path asks for it several times per face: the numpy
+    version's fancy indexing cost ~10x more), with the same operations in the same order as the arrays' (equal to them within 1 ulp)."""
     c = np.asarray(corners, float)
+    if c.shape == (4, 2):
+        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = c.tolist()
+        e0, e1 = math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2), math.sqrt((x2 - x1) ** 2 + (y2 - y1) ** 2)
+        e2, e3 = math.sqrt((x3 - x2) ** 2 + (y3 - y2) ** 2), math.sqrt((x0 - x3) ** 2 + (y0 - y3) ** 2)
+        a, b = (e0 + e2) / 2, (e1 + e3) / 2
+        long, short = max(a, b), min(a, b)
+        return np.float64(long), np.float64(min(max(short / max(long, 1e-9), 1e-3), 1.0))
     d = c[..., [1, 2, 3, 0], :] - c
     e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)                       # edges TL-TR, TR-BR, BR-BL, BL-TL
     a, b = (e[..., 0] + e[..., 2]) / 2, (e[..., 1] + e[..., 3]) / 2
