@@ -167,3 +167,30 @@ def test_a_warm_up_without_wls_leaves_the_wls_kernels_unloaded_until_asked():
             "assert warmup.warm_up(quiet=True) == 0.0\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_a_failed_background_build_is_said_once_and_not_retried(capsys, monkeypatch):
+    """A build that exited without filling the cache: one line naming its log, the run stays interpreted, and
+    later images do not reload the kernels again (the refresh is then free)."""
+    from fidtrack.vision.app import warmup
+
+    warmup._READY = False
+    warmup.warm_up()
+    monkeypatch.setattr(warmup, "compiled_kernels_cached", lambda: False)  # the build left no cache
+    warmup._reload_kernels(True)
+    warmup._INTERPRETED, warmup._BUILD_FAILED = True, False
+    warmup._BUILDER = subprocess.Popen([sys.executable, "-c", "raise SystemExit(1)"])
+    warmup._BUILDER.wait()
+    reloads = []
+    real = warmup._reload_kernels
+    monkeypatch.setattr(warmup, "_reload_kernels", lambda d: (reloads.append(d), real(d)))
+    capsys.readouterr()
+    assert warmup.refresh() is False and warmup.refresh() is False
+    err = capsys.readouterr().err
+    assert err.count("the background build of the compiled kernels failed (log ") == 1, err
+    assert reloads == [False, True] and warmup.kernel_mode() == "interpreted"
+    monkeypatch.undo()
+    warmup._BUILD_FAILED = False
+    warmup._BUILDER = None
+    warmup._INTERPRETED = True
+    assert warmup.refresh() is True and warmup.kernel_mode() == "compiled"  # the cache is whole here

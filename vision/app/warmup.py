@@ -51,6 +51,7 @@ BACKGROUND_MESSAGE = ("building the compiled kernels in the background (once, ~{
 _READY = False
 _WLS_READY = False
 _INTERPRETED = False
+_BUILD_FAILED = False
 _BUILDER: subprocess.Popen | None = None
 
 
@@ -125,9 +126,11 @@ def build_in_background(file=None) -> subprocess.Popen | None:
 def refresh() -> bool:
     """While interpreted: the compiled kernels swapped in once the cache holds them (the background build
     finished); True when this process runs compiled kernels. Cheap (a poll) while the build runs."""
-    global _INTERPRETED, _BUILDER
+    global _INTERPRETED, _BUILDER, _BUILD_FAILED
     if not _INTERPRETED:
         return True
+    if _BUILD_FAILED:
+        return False
     if _BUILDER is not None and _BUILDER.poll() is None:
         return False
     if _BUILDER is None and _lock_path().exists():
@@ -138,7 +141,10 @@ def refresh() -> bool:
         _INTERPRETED = False
         _run_kernels("tag36h11")  # load each from the cache now, not in an image's time
         return True
-    _reload_kernels(True)  # the build failed (its log says why): stay interpreted
+    _reload_kernels(True)  # the build failed (its log says why): stay interpreted, and say so once
+    _BUILD_FAILED = True
+    print(f"the background build of the compiled kernels failed (log {_lock_path().with_suffix('.log')}); this "
+          "run stays on their interpreted versions", file=sys.stderr, flush=True)
     return False
 
 
