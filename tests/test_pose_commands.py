@@ -36,10 +36,20 @@ def test_pra_curves_writes_curves_and_summary(tmp_path, capsys):
     assert "median iterations" in capsys.readouterr().out
 
 
-def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path):
+def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path, capsys):
     out = tmp_path / "ev"
     assert main(["eval", "--out", str(out), "--count", "36", "--side-count", "36"]) == 0
     s = json.loads((out / "summary.json").read_text())
+    # where a frame's time goes: the summary's stage medians are frames.csv's (each frame once; pose per solver),
+    # and the command prints them
+    every = list(csv.DictReader((out / "frames.csv").open()))
+    once = {(r["sweep"], r["image"]): r for r in every}
+    for k in ("detect", "refine", "group"):
+        assert s["stages_ms"][k] == pytest.approx(np.median([float(r[f"{k}_ms"]) for r in once.values()]))
+    assert s["stages_ms"]["pose_lowe"] == pytest.approx(
+        np.median([float(r["ms"]) for r in every if r["solver"] == "lowe" and r.get("ms")]))
+    printed = [x for x in capsys.readouterr().out.splitlines() if x.startswith("eval: per frame (median ms): ")]
+    assert len(printed) == 1 and "; pose, per solver: lowe " in printed[0], printed
     for name in ("lowe", "pra", "wls", "sqpnp", "iterative"):
         v = s["solvers"][name]
         side = v["single_face"]["side"]

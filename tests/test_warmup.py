@@ -94,7 +94,8 @@ PHOTO = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "duck
 def test_detect_with_an_empty_cache_does_not_wait_for_the_compile(tmp_path):
     """``fidtrack detect`` on one photo with an empty numba cache: the compile goes to a background process
     (said in one line with its pid), the photo is detected at once on the interpreted kernels (2.9 s wall at
-    load 17, 1.5 s at load 4, against 55 s when the compile ran in the command), with the same markers and
+    load 17, 1.5 s at load 4, against 55 s when the compile ran in the command: the command ends while the
+    build still runs, whatever the machine's load), with the same markers and
     corners as the compiled kernels give in this process (0.0 px apart), and the record says ``kernels:
     interpreted``."""
     import signal
@@ -113,7 +114,8 @@ def test_detect_with_an_empty_cache_does_not_wait_for_the_compile(tmp_path):
     try:
         assert r.returncode == 0, r.stderr[-2000:]
         assert len(lines) == 1, r.stderr
-        assert wall < 10.0, wall  # a compile in the command: 55 s at load 4
+        os.kill(pid, 0)  # the build still runs when the command is done: it did not wait for the compile
+        print(f"detect with an empty cache: {wall:.1f} s wall")
         rec = json.loads(r.stdout.splitlines()[0])
         assert rec["ok"] and rec["kernels"] == "interpreted"
         warmup.warm_up()

@@ -26,6 +26,7 @@ from fidtrack.vision.app.reports.evaluation import write_eval
 from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.pose.corner_noise import face_covariance
 from fidtrack.vision.geometry.transforms import wrap_angle
+from fidtrack.vision.results import stage_timings_ms
 from fidtrack.vision.pipeline import Pipeline, RobotResult
 from fidtrack.vision.pose.crlb import crlb, pose_error
 from fidtrack.vision.pose.measurement import planar_measurement
@@ -72,6 +73,7 @@ def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur:
     sigma = float(np.sqrt(np.mean(d**2))) if len(d) else float("nan")
     summary, table = summarise(rows, solvers, sigma, count, side_count)
     summary["corners"] = corner_summary(corner_errs)
+    summary["stages_ms"] = stage_medians(rows, solvers)
     write_eval(out, rows, summary, table, solvers, corner_errs)
     return summary
 
@@ -149,8 +151,10 @@ def score_frame(rec: dict, img: np.ndarray | None, sweep: str, spec, pipe: Pipel
                                 "span_px": m.get("span_px"), "dxy": dxy.tolist(),
                                 "rms_axis_px": float(np.sqrt(np.mean(dxy**2)))})
     obs = [o for o in groups if o.robot_id == tr["robot_id"] and o.faces]
+    st = stage_timings_ms(det.timings)  # where the frame's detection time went (the pose is each row's "ms")
     base = {"sweep": sweep, "image": rec["image"], "distance": d_cam, "theta12_true": tp["theta12"],
-            "e12_true": tp["e12"], "visible_faces": len(tr["faces"])}
+            "e12_true": tp["e12"], "visible_faces": len(tr["faces"]), "detect_ms": st["detect"],
+            "refine_ms": st["refine"], "group_ms": st["group"]}
     if not obs:
         if tr["faces"]:  # no face visible: not a detection failure
             rows += [{**base, "solver": s, "detected": False} for s in solvers]
@@ -247,6 +251,18 @@ def _eval_on_cluster(out: Path, sweeps, seed, cam, spec, effects, solvers, corne
             for _, r, c in sorted(got, key=lambda g: g[0]):
                 rows += r
                 corner_errs += c
+
+
+def stage_medians(rows, solvers) -> dict:
+    """Per frame, where the time went: the medians (ms) over the frames of the detection stages (``detect``,
+    ``refine``, ``group``: each frame once) and of each solver's solve (``pose_<solver>``: its rows' ``ms``)."""
+    frames = {(r["sweep"], r["image"]): r for r in rows if "detect_ms" in r}
+    out = {k: float(np.median([r[f"{k}_ms"] for r in frames.values()])) if frames else float("nan")
+           for k in ("detect", "refine", "group")}
+    for s in solvers:
+        ms = [r["ms"] for r in rows if r["solver"] == s and "ms" in r]
+        out[f"pose_{s}"] = float(np.median(ms)) if ms else float("nan")
+    return out
 
 
 def _stats(v):

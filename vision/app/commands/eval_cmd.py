@@ -50,6 +50,11 @@ def run(args) -> int:
         if sf["frames"]:
             print(f"{'':10s} single-face frames {sf['frames']}: theta12 error <= 10 deg in "
                   f"{100 * sf['theta_within_10deg']:.1f} %")
+    st = s.get("stages_ms") or {}
+    if st:
+        poses = ", ".join(f"{k[len('pose_'):]} {v:.3g}" for k, v in st.items() if k.startswith("pose_"))
+        print(f"eval: per frame (median ms): detect {st['detect']:.3g}, refine {st['refine']:.3g}, group "
+              f"{st['group']:.3g}; pose, per solver: {poses}")
     if s.get("empty_bins"):
         print(f"eval: warning: {empty_bins_text(s)}", file=sys.stderr)
     print(f"eval: wrote {Path(args.out) / 'table.md'}, table.csv, frames.csv, summary.json, errors_vs_distance.png")
