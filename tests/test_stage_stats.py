@@ -61,8 +61,8 @@ def composed_frames(tmp_path_factory):
 
 def test_live_prints_the_loop_s_stages_and_they_are_the_lines_medians(composed_frames, tmp_path, capsys):
     """``fidtrack live``: exit 0, one line on stdout, naming every stage's median and the loop's; the loop's
-    median is the median over the JSON lines of detect + refine + group + pose + filter (to the line's 3
-    digits and the histogram's 1.55 %)."""
+    median is the median (inverted CDF) over the JSON lines of detect + refine + group + pose + filter (to the
+    line's 3 digits and the histogram's 1.55 %)."""
     from fidtrack.vision.app.cli import main
 
     out = tmp_path / "live.jsonl"
@@ -73,7 +73,9 @@ def test_live_prints_the_loop_s_stages_and_they_are_the_lines_medians(composed_f
     for stage in ("detect", "refine", "group", "pose", "filter"):
         assert re.search(rf"\b{stage} [\d.]+", line), (stage, line)
     recs = [json.loads(x) for x in out.read_text().splitlines()]
-    loop = np.median([sum(r["timings_ms"][k] for k in LOOP_STAGES) for r in recs])
+    # the percentile of StageStats is the inverted-CDF one (the k-th smallest frame, k = ceil(q N / 100)): over
+    # 40 frames not the mean of the two middle ones, which under load can lie 5 % apart (126 against 132 ms)
+    loop = np.percentile([sum(r["timings_ms"][k] for k in LOOP_STAGES) for r in recs], 50, method="inverted_cdf")
     m = re.search(r"the loop ([\d.]+) ms \((\d+) frames/s\)", line)
     assert m, line
     assert float(m.group(1)) == pytest.approx(loop, rel=2 * StageStats.RESOLUTION + 5e-3)

@@ -111,7 +111,9 @@ class StageStats:
     Each stage of :func:`stage_timings_ms` (and ``loop``, the sum of :data:`LOOP_STAGES`: the per-frame loop,
     image decode apart) counts its frames in ``BINS`` bins spaced evenly in log(ms) from 1 us to 100 s, so a
     run of any length costs the same memory (a list of 100,000 frames' timings would grow with the run);
-    a percentile is read at its bin's geometric centre, within ``RESOLUTION`` (relative) of the exact one.
+    a percentile is the inverted-CDF one (the k-th smallest frame, ``k = ceil(q N / 100)``: for a median of an
+    even count the lower middle frame, not the mean of the two) read at its bin's geometric centre, within
+    ``RESOLUTION`` (relative) of the exact one.
     Stages that never ran (0 ms in every frame) are left out of :meth:`summary`.
     """
 
