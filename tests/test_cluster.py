@@ -25,7 +25,7 @@ from fidtrack.vision.app.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
-#: frames.csv's timing column: wall-clock, differs between any two runs; every other column must be equal
+#: frames.csv's timing columns: wall-clock, differ between any two runs; every other column must be equal
 TIMING = {"ms", "detect_ms", "refine_ms", "group_ms"}  # the timing columns of frames.csv (a solve, the detection stages)
 EVAL = ["--count", "8", "--side-count", "2"]
 
