@@ -2,8 +2,10 @@
 
 Same 12-point structure problems (3 faces of the default structure across the
 envelope, sigma 0.5 px), one process. Lowe is timed whole, with its default
-start (``fidtrack.vision.pose.solvers.lowe_start``: SQPnP) and with the planar IPPE start of
-one face; ITERATIVE is timed as OpenCV runs it by default (no extra refinement).
+start (``fidtrack.vision.pose.solvers.lowe_start``: SQPnP), with the planar IPPE start of
+one face, and warm (``live``'s case: from the tracked pose one 30 Hz frame earlier, no start solve; its
+iterations and its optimum against the cold solve's); ITERATIVE is timed as OpenCV runs it by default (no
+extra refinement).
 
     python bench/bench_pose.py [--problems 300]
 """
@@ -41,11 +43,18 @@ def main():
         P = np.concatenate([spec.code_corners(f) for f in (1, 2, 3)])
         uv = cam.project(apply_T(T, P)) + rng.normal(0, 0.5, (12, 2))
         probs.append((P, uv, cam.pixels_to_normalised(uv)))
+    # the tracked prediction as a live run has it: the pose one 30 Hz frame earlier of a leader at 0.3 m/s and
+    # 0.5 rad/s (1 cm along its heading, 17 mrad of yaw), from which the warm start begins (no SQPnP)
+    warm = []
+    for P, uv, xy in probs:
+        T0 = lowe(P, xy, lowe_start(P, xy, A), A=A, check=False).T_cam_obj
+        warm.append(T0 @ planar_T(-0.01, 0.0, -0.5 / 30))
 
     solvers = {
         "lowe": lambda P, uv, xy: lowe(P, xy, lowe_start(P, xy, A), A=A, check=False),
         "start": lambda P, uv, xy: lowe_start(P, xy, A),
         "lowe_ippe": lambda P, uv, xy: lowe(P, xy, lowe_start(P, xy, A, "ippe"), A=A, check=False),
+        "lowe_warm": lambda P, uv, xy, i=None: lowe(P, xy, warm[i], A=A, check=False),
         "iterative": lambda P, uv, xy: cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_ITERATIVE),
         "sqpnp": lambda P, uv, xy: cv2.solvePnP(P, uv, K, None, flags=cv2.SOLVEPNP_SQPNP),
     }
@@ -56,7 +65,7 @@ def main():
         for i, p in enumerate(probs):
             for k, fn in solvers.items():
                 t0 = time.perf_counter()
-                fn(*p)
+                fn(*p, i=i) if k == "lowe_warm" else fn(*p)
                 times[k][i, rep] = time.perf_counter() - t0
     med = {k: 1e6 * float(np.median(v.min(axis=1))) for k, v in times.items()}
     t_lowe, t_it, t_sq = med["lowe"], med["iterative"], med["sqpnp"]
@@ -73,6 +82,14 @@ def main():
     print(f"  of which the GN iterations   : {t_lowe_only:8.1f} us")
     print(f"Lowe (ours, IPPE face start)   : {med['lowe_ippe']:8.1f} us   ratio to ITERATIVE "
           f"{med['lowe_ippe'] / t_it:5.2f}")
+    cold = [lowe(P, xy, lowe_start(P, xy, A), A=A, check=False) for P, uv, xy in probs]
+    hot = [lowe(P, xy, warm[i], A=A, check=False) for i, (P, uv, xy) in enumerate(probs)]
+    d = max(max(float(np.abs(c.T_cam_obj - h.T_cam_obj).max()) for c, h in zip(cold, hot)), 0.0)
+    it_c, it_h = np.mean([c.iterations for c in cold]), np.mean([h.iterations for h in hot])
+    print(f"Lowe warm (the tracked pose)   : {med['lowe_warm']:8.1f} us   ratio to ITERATIVE "
+          f"{med['lowe_warm'] / t_it:5.2f}, to the cold solve {med['lowe_warm'] / t_lowe:5.2f}; iterations "
+          f"{it_h:.2f} against {it_c:.2f} cold; the same optimum: largest difference {d:.1e} "
+          f"({'met' if d <= 1e-6 else 'NOT met'} at 1e-6)")
     print(f"solvePnP ITERATIVE             : {t_it:8.1f} us")
     print(f"solvePnP SQPNP                 : {t_sq:8.1f} us   ratio Lowe / SQPNP {t_lowe / t_sq:5.2f}")
     print(f"PRA, per iteration             : {t_pra:8.1f} us")
