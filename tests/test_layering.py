@@ -30,6 +30,7 @@ LIBRARY = {
     "vision.pose": {"vision.geometry", "vision.camera", "vision.detect", "vision.estimation2d"},
     "vision.track": {"vision.geometry", "vision.estimation2d"},
     "vision.slam": {"vision.geometry", "vision.estimation2d"},
+    "vision.formation": {"vision.geometry", "vision.track"},  # the formation: model, graph, control, simulation
     "vision.results": {"vision.geometry", "vision.camera", "vision.detect", "vision.pose", "vision.track",
                        "vision.estimation2d"},
     "vision.pipeline": {"vision.geometry", "vision.camera", "vision.detect", "vision.pose", "vision.track",

@@ -20,6 +20,8 @@ COMMANDS = {
     "eval": ("eval_cmd", "render-and-detect evaluation of every pose solver over the envelope"),
     "sweep": ("sweep_cmd", "a design study: every combination of a config's axes rendered, detected and scored"),
     "track": ("track_cmd", "leader-follower tracking: DUKF, joint UKF and EKF on the same measurements"),
+    "formation": ("formation_cmd", "a formation of N robots from vision alone: every follower renders, detects, "
+                  "filters and steers"),
     "live": ("live_cmd", "detect, solve and track on a camera, a video, an image folder or the renderer"),
     "demo": ("demo_cmd", "run the main job on the embedded default and write a report"),
     "calibrate": ("calibrate_cmd", "print a ChArUco board, or calibrate a camera from photos or a video of it"),

@@ -86,6 +86,7 @@ OUTPUT_FOLDERS = {
     "pra-curves": (("curves.csv", "trials.csv"), ()),
     "slam": (("scans.jsonl", "map.json"), ()),
     "demo": (("report.md", "report.html"), ()),
+    "formation": (("formation.json",), ()),
     "report": (("calibration.json", "coverage.png"), ("*.png", "calibration.json")),
     "annotate": ((), ("*.png",)),
     "tum": ((), ("*.tum",)),

@@ -1,0 +1,206 @@
+"""``fidtrack formation``: a formation run in every mode, the modes on this process or on Dask, then the report.
+
+Each mode (``vision``, ``truth``, ``raw``: :mod:`fidtrack.vision.formation.simulate`) is one task of the
+engine (:class:`fidtrack.vision.app.cluster.Engine`): with ``--workers 2`` the rendered modes run side by
+side. A task's result depends only on the formation and its mode (frame ``k`` of follower ``f`` in mode ``m``
+drawn from ``default_rng([seed, m, k, f])``), so a Dask run writes the same ``summary.json`` as a serial one
+but for its ``timings``.
+
+The vision sensor (:class:`RenderedFormationSensor`): per step and follower, the follower's camera frame is
+rendered from its own pose with every other robot in the scene (robots hide one another; a follower sees
+robots that are not its leader), and the frame goes through its own
+:class:`fidtrack.vision.pipeline.Pipeline` (the code path of real frames: detection, grouping by robot id,
+pose) with a DUKF per leader (``max_gap_s = hold_s``: a leader unmeasured for longer is dropped as lost).
+The raw mode uses the same sensor without a filter.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fidtrack.vision.errors import UsageError
+
+MODE_INDEX = {"vision": 0, "truth": 1, "raw": 2}
+#: the pipeline's counters a formation summary keeps, per follower (filter resets and losses, failed solves)
+KEPT_COUNTS = ("failed_solves", "gated", "relocked", "refused_measurements", "reset_filter_failed",
+               "reset_rejections", "reset_time_gap", "reset_lost")
+
+
+def formation_context(form) -> dict:
+    """What every mode of ``form`` shares: the structure with the formation's robot ids registered, the
+    camera (its mount is every follower's), the frame effects, the body radius and the half field of view."""
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.vision.camera.files import load_camera
+    from fidtrack.vision.camera.model import CameraModel
+
+    spec = load_structure(None if form.structure == "default" else form.base / form.structure)
+    try:
+        spec = spec.with_(robot_ids=tuple(sorted(form.ids)))
+    except UsageError as e:
+        raise UsageError(f"formation {form.name}: the robot ids do not fit the structure's family ({e})") from None
+    cam = CameraModel.default() if form.camera == "default" else load_camera(form.base / form.camera)
+    K = cam.K
+    half = min(math.atan((K[0, 2] + 0.5) / K[0, 0]), math.atan((cam.width - K[0, 2] - 0.5) / K[0, 0]))
+    radius = spec.face_width / (2 * math.sin(math.pi / spec.sides))  # the prism's circumradius
+    return {"spec": spec, "camera": cam, "effects": form.effects, "radius": radius, "half_fov": half}
+
+
+class RenderedFormationSensor:
+    """``observe(t, poses, follower, leaders, u) -> {leader: Seen}`` from rendered frames (see the module text).
+
+    Parameters
+    ----------
+    renderer : fidtrack.render.renderer.SceneRenderer
+    ctx : dict
+        :func:`formation_context`.
+    form : Formation
+    mode : str
+        ``vision`` (a DUKF per leader) or ``raw`` (no filter).
+    """
+
+    def __init__(self, renderer, ctx: dict, form, mode: str):
+        from fidtrack.markers.registry import Registry
+        from fidtrack.render.effects import CAMERA_LIKE, Effects
+        from fidtrack.vision.pipeline import Pipeline
+
+        self.r, self.ctx, self.form, self.mode = renderer, ctx, form, mode
+        self.fx = CAMERA_LIKE if ctx["effects"] == "camera-like" else Effects(noise_sigma=0.0, blur_sigma=0.0)
+        reg = Registry(ctx["spec"])
+        self.pipes = {rid: Pipeline(reg, ctx["camera"], robots=set(form.robot(rid).follows),
+                                    filter_name="dukf" if mode == "vision" else None, max_gap_s=form.hold_s,
+                                    roi=True)
+                      for rid in form.followers}
+        self.seconds = dict.fromkeys(("render", "detect", "pose", "filter"), 0.0)
+        self.frames = 0
+        self.last_frame = {}
+
+    def observe(self, t, poses, follower, leaders, u):
+        from fidtrack.render.effects import apply_effects
+        from fidtrack.render.world import Robot, World
+        from fidtrack.vision.formation.simulate import Seen
+        from fidtrack.vision.geometry.transforms import planar_T
+
+        spec = self.ctx["spec"]
+        k = int(round(t * self.form.rate))
+        rng = np.random.default_rng([self.form.seed, MODE_INDEX[self.mode], k, follower])
+        t0 = time.perf_counter()
+        world = World(robots=tuple(Robot(rid, planar_T(*p), spec) for rid, p in sorted(poses.items())
+                                   if rid != follower), T_W_follower=planar_T(*poses[follower]))
+        color, _ = self.r.render_scene(self.r.build_scene(world))
+        img = apply_effects(self.r.finish(color), self.fx, rng)
+        img = np.ascontiguousarray(img[:, :, ::-1])
+        self.seconds["render"] += time.perf_counter() - t0
+        self.last_frame[follower] = img
+        fr = self.pipes[follower].process(img, t, u)
+        tm = fr.timings
+        self.seconds["pose"] += tm.get("pose", 0.0)
+        self.seconds["filter"] += tm.get("filter", 0.0)
+        self.seconds["detect"] += sum(v for key, v in tm.items() if key not in ("pose", "filter"))
+        self.frames += 1
+        out = {}
+        for lead in leaders:
+            res = fr.robot(lead)
+            if res is None:
+                out[lead] = Seen(outcome="no measurement" if self.mode == "raw" else "none")
+                continue
+            s = Seen(z=res.z, R=res.R, events=list(res.events) + ([f"solve failed: {res.error}"] if res.error else []))
+            if self.mode == "vision":
+                s.outcome = "started" if res.started else (res.update.value if res.update is not None else "none")
+                if res.filter is not None:
+                    s.x, s.w = res.filter.x, res.filter.w
+            out[lead] = s
+        return out
+
+    def counts(self) -> dict:
+        """Per follower: the pipeline's counters (:data:`KEPT_COUNTS`) and its ROI counters."""
+        out = {}
+        for rid, p in self.pipes.items():
+            c = p.counts()
+            out[str(rid)] = {**{k: c.get(k, 0) for k in KEPT_COUNTS}, "roi": c.get("roi")}
+        return out
+
+
+def run_mode(form, mode: str) -> dict:
+    """One mode of ``form`` (an engine task): its rows, summary, the pipelines' counters and the timings."""
+    from fidtrack.vision.formation.simulate import simulate_formation
+
+    ctx = formation_context(form)
+    sensor = None
+    t0 = time.perf_counter()
+    if mode != "truth":
+        from fidtrack.render.renderer import SceneRenderer
+        from fidtrack.vision.app.cluster import worker_cached
+
+        cam = ctx["camera"]
+        r = worker_cached(("formation-renderer", str(cam.to_dict())), lambda: SceneRenderer(cam))
+        sensor = RenderedFormationSensor(r, ctx, form, mode)
+    run = simulate_formation(form, mode, sensor, radius=ctx["radius"], half_fov=ctx["half_fov"],
+                             T_B_C=ctx["camera"].T_B_C)
+    wall = time.perf_counter() - t0
+    timings = {"wall_s": wall, "steps": len(run.rows)}
+    if sensor is not None:
+        timings.update({f"{k}_s": v for k, v in sensor.seconds.items()}, frames=sensor.frames)
+    return {"mode": mode, "rows": run.rows, "summary": run.summary,
+            "counts": sensor.counts() if sensor is not None else {}, "timings": timings}
+
+
+def _mode_task(form, mode):
+    return run_mode(form, mode)
+
+
+def compare(form, modes: dict) -> dict:
+    """Per follower, each mode's error RMS over the truth baseline's (``vision / truth``, ``raw / truth``)."""
+    if "truth" not in modes:
+        return {}
+    out = {}
+    for rid in form.followers:
+        key = str(rid)
+        tr = modes["truth"]["followers"][key]
+        c = {}
+        for m in ("vision", "raw"):
+            if m not in modes:
+                continue
+            s = modes[m]["followers"][key]
+            c[m] = {"separation": s["separation_rmse_m"] / max(tr["separation_rmse_m"], 1e-12)}
+            if "bearing_rmse_deg" in s:
+                c[m]["bearing"] = s["bearing_rmse_deg"] / max(tr["bearing_rmse_deg"], 1e-12)
+        out[key] = c
+    return out
+
+
+def run_formation(form, out_dir, workers: int = 1, scheduler: str | None = None, progress: bool = False) -> dict:
+    """Run every mode of ``form`` and write the outputs (docs/formats.md, "formation"); returns the summary
+    and the paths written."""
+    from fidtrack.vision.app.cluster import Engine
+    from fidtrack.vision.app.reports.formation import write_formation
+
+    formation_context(form)  # a structure or camera refused here leaves no output folder behind
+    out = Path(out_dir)
+    got = {}
+    t0 = time.perf_counter()
+    with Engine(workers, scheduler) as eng:
+        if progress:
+            import sys
+
+            print(f"formation {form.name}: {len(form.ids)} robots, {form.steps + 1} steps, modes "
+                  f"{', '.join(form.modes)} on {eng.n_workers} worker(s)", file=sys.stderr)
+        for mode, res in eng.map(_mode_task, list(form.modes), form):
+            got[mode] = res
+            if progress:
+                print(f"formation {form.name}: mode {mode} done ({res['timings']['wall_s']:.0f} s)", file=sys.stderr)
+    results = [got[m] for m in form.modes]
+    modes = {r["mode"]: r["summary"] for r in results}
+    summary = {"formation": form.name, "robots": form.ids, "followers": form.followers,
+               "graph": {str(r.id): list(r.follows) for r in form.robots}, "duration_s": form.duration,
+               "rate_hz": form.rate, "seed": form.seed, "hold_s": form.hold_s, "skip_s": form.skip_s,
+               "modes": modes, "over_truth": compare(form, modes),
+               "counts": {r["mode"]: r["counts"] for r in results},
+               "timings": {**{r["mode"]: r["timings"] for r in results}, "total_wall_s": time.perf_counter() - t0,
+                           "workers": workers if scheduler is None else scheduler}}
+    out.mkdir(parents=True, exist_ok=True)
+    paths = write_formation(out, form, results, summary)
+    return {"summary": summary, **paths}

@@ -1,0 +1,318 @@
+"""One formation run: every robot moved step by step, every follower fed by its sensor (docs/formation.md).
+
+Per step ``k`` (``t = k / rate``), robots taken leaders first (:func:`fidtrack.vision.formation.graph.order`):
+
+* a lead robot takes its motion profile's ``(v, w)`` at ``t``;
+* a follower observes its leader(s) from its own pose at ``t``, with its own last command ``u = (v2, w2)``
+  (the motion since its last frame), in one of three **modes**:
+
+  - ``vision``: the sensor's per-frame pipeline and filter (the application renders the follower's camera
+    with every other robot in the scene and runs :class:`fidtrack.vision.pipeline.Pipeline` with a DUKF per
+    leader); the controller takes the filter's state ``(e, alpha, theta)`` and its leader-velocity estimate
+    ``(v1, w1)`` (feed-forward);
+  - ``truth``: the true relative state and the leader's true command (the baseline with perfect sensing);
+  - ``raw``: the sensor's measurement ``z`` without a filter, and ``v1`` from consecutive measurements,
+    ``v1 = (de/dt + v2 cos alpha) / cos(theta - alpha)`` (``de/dt`` a finite difference; the last value
+    when a frame has no measurement);
+
+  with no measurement of a leader in a step, a follower **predicts** (vision: its filter's prediction; raw:
+  the last measurement held); once a leader has gone unmeasured for longer than ``hold_s`` (vision: its
+  filter is dropped as lost, after the same ``hold_s``) the follower **stops**: it slows at ``stop_decel``
+  m/s^2 without turning (:func:`fidtrack.vision.formation.control.slow_down`), and starts again from the
+  leader's next measurement. Each stop is an event of the step, with its reason, and is counted;
+* every robot then moves over ``1 / rate`` s with its command (exact unicycle arcs).
+
+:func:`simulate_formation` returns the rows (one dict per step: every robot's pose and, per follower, the
+truth, measurement, estimate, update outcome, status, control, formation error and line of sight) and
+:func:`summarise` the numbers of one mode. No I/O.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fidtrack.vision.formation.control import separation_bearing, separation_separation, slow_down, V_MAX
+from fidtrack.vision.formation.model import Formation
+from fidtrack.vision.formation.occlusion import camera_xy_yaw, sight
+from fidtrack.vision.geometry.transforms import wrap_angle
+from fidtrack.vision.track.kinematics import relative_state, unicycle_step
+
+#: a leader counts as wholly hidden from this fraction of its angular interval on
+WHOLLY = 0.999
+
+
+@dataclass
+class Seen:
+    """What a follower's sensor gives for one leader in one step: the measurement ``z`` (3,) (e12 m, alpha12
+    rad, theta12 rad) and its covariance ``R`` (3, 3) or None; the filter's state ``x`` (3,) and the leader's
+    velocity estimate ``w`` (2,) (m/s, rad/s) or None (no filter now); the update's outcome (a word:
+    ``accepted``, ``relocked``, ``gated``, ``no measurement``, ``started``, ``none``) and the step's events (filter
+    resets, failed solves, with their reasons)."""
+
+    z: np.ndarray | None = None
+    R: np.ndarray | None = None
+    x: np.ndarray | None = None
+    w: np.ndarray | None = None
+    outcome: str = "none"
+    events: list = field(default_factory=list)
+
+
+@dataclass
+class FormationRun:
+    """One mode's run: ``rows`` (one per step) and ``summary`` (:func:`summarise`)."""
+
+    mode: str
+    rows: list
+    summary: dict
+
+
+def _lst(a, nd=6):
+    return None if a is None else [round(float(v), nd) for v in np.ravel(a)]
+
+
+def true_errors(form: Formation, rid: int, poses: dict) -> dict:
+    """The formation error of follower ``rid`` from the true poses: ``separation`` (m) and ``bearing`` (rad)
+    against its desired ones (one leader), or ``distances`` (m, two values) of its control point to its
+    leaders against the desired ones (two leaders)."""
+    r = form.robot(rid)
+    if len(r.follows) == 1:
+        x = relative_state(poses[r.follows[0]], poses[rid])
+        return {"separation": float(x[0] - r.separation), "bearing": float(wrap_angle(x[1] - r.bearing))}
+    X, Y, yaw = poses[rid]
+    P = np.array([X + r.offset * math.cos(yaw), Y + r.offset * math.sin(yaw)])
+    return {"distances": [float(np.hypot(*(np.asarray(poses[lead][:2]) - P)) - d)
+                          for lead, d in zip(r.follows, r.distances)]}
+
+
+def simulate_formation(form: Formation, mode: str, sensor=None, *, radius: float, half_fov: float,
+                       T_B_C: np.ndarray, on_step=None) -> FormationRun:
+    """Run ``form`` in ``mode`` (``vision``, ``truth`` or ``raw``; see the module text).
+
+    Parameters
+    ----------
+    sensor : object, optional
+        For ``vision`` and ``raw``: ``sensor.observe(t, poses, follower, leaders, u) -> {leader: Seen}``;
+        ``poses`` maps every robot id to its world pose (X, Y, yaw) (3,).
+    radius : the robots' body radius (m): the line-of-sight discs and the closest approach's reference.
+    half_fov : the cameras' horizontal half field of view (rad).
+    T_B_C : (4, 4) the followers' camera mount.
+    on_step : called after every step (a progress bar).
+    """
+    if mode not in ("vision", "truth", "raw"):
+        raise ValueError(f"unknown mode {mode!r}")
+    if mode != "truth" and sensor is None:
+        raise ValueError(f"mode {mode} needs a sensor")
+    dt = 1.0 / form.rate
+    poses = form.start_poses()
+    order = form.order
+    cmd = {rid: (0.0, 0.0) for rid in order}
+    last_z: dict = {}  # (follower, leader) -> (t, z) of the last measurement (raw mode)
+    v1_fd: dict = {}  # (follower, leader) -> v1 from consecutive measurements (raw mode)
+    last_seen = {(rid, lead): 0.0 for rid in form.followers for lead in form.robot(rid).follows}
+    stopped = {rid: False for rid in form.followers}
+    rows = []
+    for k in range(form.steps + 1):
+        t = k * dt
+        new = {}
+        row = {"k": k, "t": round(t, 9), "poses": {str(r): _lst(poses[r]) for r in order}, "followers": {}}
+        for rid in order:
+            r = form.robot(rid)
+            if not r.follows:
+                new[rid] = tuple(float(v) for v in r.motion.vw(t))
+                continue
+            cam = camera_xy_yaw(poses[rid], T_B_C)
+            fr = {"leaders": list(r.follows), "truth": {}, "meas": {}, "est": {}, "outcome": {}, "sight": {},
+                  "events": []}
+            est = {}
+            seen = sensor.observe(t, poses, rid, r.follows, cmd[rid]) if mode != "truth" else {}
+            for lead in r.follows:
+                x_true = relative_state(poses[lead], poses[rid])
+                others = {o: poses[o] for o in order if o not in (rid, lead)}
+                s = sight(cam, poses[lead], others, radius, half_fov)
+                fr["truth"][str(lead)] = _lst(x_true)
+                fr["sight"][str(lead)] = {"hidden": round(s.hidden, 4), "out_of_view": round(s.out_of_view, 4),
+                                          "visible": round(s.visible, 4), "occluders": list(s.occluders)}
+                if mode == "truth":
+                    est[lead] = (x_true, np.array(new[lead]))
+                    fr["meas"][str(lead)] = None
+                    fr["outcome"][str(lead)] = "truth"
+                    last_seen[(rid, lead)] = t
+                    continue
+                sn = seen.get(lead) or Seen()
+                fr["meas"][str(lead)] = _lst(sn.z)
+                fr["events"] += [f"robot {lead}: {e}" for e in sn.events]
+                if sn.z is not None:
+                    last_seen[(rid, lead)] = t
+                if mode == "vision":
+                    fr["outcome"][str(lead)] = sn.outcome
+                    if sn.x is not None:
+                        est[lead] = (np.asarray(sn.x, float), np.asarray(sn.w, float))
+                else:
+                    fr["outcome"][str(lead)] = "measured" if sn.z is not None else "no measurement"
+                    key = (rid, lead)
+                    if sn.z is not None:
+                        z = np.asarray(sn.z, float)
+                        if key in last_z and abs(last_z[key][0] - (t - dt)) < 1e-9:
+                            de = (z[0] - last_z[key][1][0]) / dt
+                            c = math.cos(z[2] - z[1])
+                            v1_fd[key] = float(np.clip((de + cmd[rid][0] * math.cos(z[1])) / max(c, 0.2),
+                                                       -V_MAX, V_MAX))
+                        last_z[key] = (t, z)
+                    if key in last_z:
+                        est[lead] = (last_z[key][1], np.array([v1_fd.get(key, 0.0), 0.0]))
+                fr["est"][str(lead)] = None if lead not in est else {"x": _lst(est[lead][0]),
+                                                                     "w": _lst(est[lead][1])}
+            gaps = [t - last_seen[(rid, lead)] for lead in r.follows]
+            lost = [lead for lead, g in zip(r.follows, gaps) if g > form.hold_s + 1e-9 or lead not in est]
+            if lost:
+                if not stopped[rid]:
+                    why = "; ".join(f"robot {lead} not measured for {t - last_seen[(rid, lead)]:.3g} s (limit "
+                                    f"{form.hold_s:g} s)" if lead in est or t > 0 else f"robot {lead} not seen yet"
+                                    for lead in lost)
+                    fr["events"].append(f"stopping: {why}")
+                stopped[rid] = True
+                status = "stopped"
+                v2, w2 = slow_down(cmd[rid][0], form.stop_decel, dt)
+            else:
+                if stopped[rid]:
+                    fr["events"].append("resuming: the leader is measured again")
+                stopped[rid] = False
+                status = "tracking" if max(gaps) <= 1e-9 else "predicting"
+                if len(r.follows) == 1:
+                    x, w = est[r.follows[0]]
+                    v2, w2 = separation_bearing(x, w, r.separation, r.bearing)
+                else:
+                    (x1, w1), (x2, w2_) = est[r.follows[0]], est[r.follows[1]]
+                    v2, w2 = separation_separation(x1, w1, x2, w2_, r.distances, r.offset)
+            new[rid] = (float(v2), float(w2))
+            fr["status"] = status
+            fr["control"] = _lst(new[rid])
+            fr["error"] = {k_: (round(v, 6) if not isinstance(v, list) else _lst(v))
+                           for k_, v in true_errors(form, rid, poses).items()}
+            row["followers"][str(rid)] = fr
+        rows.append(row)
+        for rid in order:
+            poses[rid] = unicycle_step(poses[rid], *new[rid], dt)
+        cmd = new
+        if on_step is not None:
+            on_step()
+    return FormationRun(mode, rows, summarise(form, rows, mode, radius))
+
+
+#: the outcomes that took a measurement of the leader (vision: the filter's update; raw; truth)
+_TAKEN = ("accepted", "relocked", "started", "measured", "truth")
+
+
+def _runs(mask):
+    """(start, end) index pairs of the maximal runs of True in ``mask`` (end exclusive)."""
+    out, start = [], None
+    for i, m in enumerate(mask):
+        if m and start is None:
+            start = i
+        if not m and start is not None:
+            out.append((start, i))
+            start = None
+    if start is not None:
+        out.append((start, len(mask)))
+    return out
+
+
+def _rms(x):
+    x = np.asarray(x, float)
+    return float(np.sqrt(np.mean(x**2))) if x.size else float("nan")
+
+
+def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
+    """One mode's numbers (docs/formats.md, "formation summary"): per follower the formation error RMS after
+    ``skip_s`` (separation m and bearing deg, or the two distances' m), the frames its leader was measured,
+    the longest time without a measurement, the occlusions of its leader (geometric, :mod:`.occlusion`:
+    intervals with part of it hidden, and wholly hidden) with the re-lock after each wholly hidden one, its
+    stops; the closest approach of any two robots against the body diameter; and, for each link whose
+    leader itself follows, the error RMS against its leader's (string stability)."""
+    dt = 1.0 / form.rate
+    ts = np.array([r["t"] for r in rows])
+    late = ts > form.skip_s
+    out = {"mode": mode, "followers": {}}
+    for rid in form.followers:
+        r = form.robot(rid)
+        fr = [row["followers"][str(rid)] for row in rows]
+        s = {"leaders": list(r.follows), "control": r.control, "depth": form.depth[rid]}
+        if len(r.follows) == 1:
+            sep = np.array([f["error"]["separation"] for f in fr])
+            brg = np.array([f["error"]["bearing"] for f in fr])
+            s["separation_rmse_m"] = _rms(sep[late])
+            s["bearing_rmse_deg"] = math.degrees(_rms(brg[late]))
+            s["separation_max_m"] = float(np.max(np.abs(sep[late])))
+        else:
+            dd = np.array([f["error"]["distances"] for f in fr])
+            s["distance_rmse_m"] = _rms(dd[late])
+            s["separation_rmse_m"] = s["distance_rmse_m"]
+        lead_stats = {}
+        for lead in r.follows:
+            key = str(lead)
+            meas = np.array([f["outcome"][key] in _TAKEN for f in fr])
+            gaps = [(b - a) for a, b in _runs(~meas)]
+            hidden = np.array([f["sight"][key]["hidden"] for f in fr])
+            visible = np.array([f["sight"][key]["visible"] for f in fr])
+            occl = []
+            for a, b in _runs(hidden > 0):
+                occl.append({"t0": float(ts[a]), "t1": float(ts[b - 1]), "duration_s": float((b - a) * dt),
+                             "max_hidden": float(hidden[a:b].max()),
+                             "occluders": sorted({o for f in fr[a:b] for o in f["sight"][key]["occluders"]})})
+            wholly = []
+            for a, b in _runs(hidden >= WHOLLY):
+                back = next((i for i in range(b, len(fr)) if visible[i] >= WHOLLY), None)
+                relock = None
+                if back is not None and mode != "truth":
+                    got = next((i for i in range(a, len(fr)) if meas[i] and i >= b), None)
+                    relock = None if got is None else max(0, got - back)
+                wholly.append({"t0": float(ts[a]), "t1": float(ts[b - 1]), "duration_s": float((b - a) * dt),
+                               "back_in_view_t": None if back is None else float(ts[back]),
+                               "relock_frames": relock})
+            lead_stats[key] = {"frames": len(fr), "measured_frames": int(meas.sum()),
+                               "longest_gap_s": float(max(gaps, default=0) * dt),
+                               "occlusions": len(occl), "wholly_hidden": len(wholly),
+                               "occlusion_events": occl, "hidden_events": wholly}
+        s["leaders_seen"] = lead_stats
+        s["longest_gap_s"] = max(v["longest_gap_s"] for v in lead_stats.values())
+        s["occlusions"] = sum(v["occlusions"] for v in lead_stats.values())
+        s["wholly_hidden"] = sum(v["wholly_hidden"] for v in lead_stats.values())
+        status = [f["status"] for f in fr]
+        s["status_frames"] = {k: status.count(k) for k in ("tracking", "predicting", "stopped")}
+        s["stops"] = [{"t": float(ts[i]), "reason": e} for i, f in enumerate(fr) for e in f["events"]
+                      if e.startswith("stopping")]
+        s["events"] = sum(len(f["events"]) for f in fr)
+        out["followers"][str(rid)] = s
+    # the closest approach of any two robots
+    ids = form.order
+    P = np.array([[row["poses"][str(r)][:2] for r in ids] for row in rows])  # (steps, N, 2)
+    best = (math.inf, None, None)
+    for i in range(len(ids)):
+        for j in range(i + 1, len(ids)):
+            d = np.hypot(*(P[:, i] - P[:, j]).T)
+            m = int(np.argmin(d))
+            if d[m] < best[0]:
+                best = (float(d[m]), [ids[i], ids[j]], float(ts[m]))
+    out["closest_approach"] = {"distance_m": best[0], "robots": best[1], "t": best[2], "body_diameter_m": 2 * radius,
+                               "clear": bool(best[0] > 2 * radius)}
+    # string stability: each link's error RMS against its leader's link (followers of one leader that follows)
+    links = []
+    for rid in form.followers:
+        r = form.robot(rid)
+        if len(r.follows) == 1 and form.robot(r.follows[0]).follows:
+            a, b = out["followers"][str(rid)], out["followers"][str(r.follows[0])]
+            links.append({"follower": rid, "leader": r.follows[0],
+                          "separation_ratio": a["separation_rmse_m"] / max(b["separation_rmse_m"], 1e-12),
+                          "bearing_ratio": (a.get("bearing_rmse_deg", math.nan)
+                                            / max(b.get("bearing_rmse_deg", math.nan), 1e-12))})
+    out["string_stability"] = links
+    return out
+
+
+def run_timer():
+    """A monotonic clock for the runner's timings (kept out of the summary's numbers)."""
+    return time.perf_counter()
