@@ -102,12 +102,14 @@ class RenderedFormationSensor:
         self.seconds["detect"] += sum(v for key, v in tm.items() if key not in ("pose", "filter"))
         self.frames += 1
         out = {}
+        in_frame = tuple(sorted({f.robot_id for f in fr.detections.faces if f.robot_id is not None}))
         for lead in leaders:
             res = fr.robot(lead)
             if res is None:
-                out[lead] = Seen(outcome="no measurement" if self.mode == "raw" else "none")
+                out[lead] = Seen(outcome="no measurement" if self.mode == "raw" else "none", in_frame=in_frame)
                 continue
-            s = Seen(z=res.z, R=res.R, events=list(res.events) + ([f"solve failed: {res.error}"] if res.error else []))
+            s = Seen(z=res.z, R=res.R, events=list(res.events) + ([f"solve failed: {res.error}"] if res.error else []),
+                     in_frame=in_frame)
             if self.mode == "vision":
                 s.outcome = "started" if res.started else (res.update.value if res.update is not None else "none")
                 if res.filter is not None:
@@ -124,8 +126,9 @@ class RenderedFormationSensor:
         return out
 
 
-def run_mode(form, mode: str) -> dict:
-    """One mode of ``form`` (an engine task): its rows, summary, the pipelines' counters and the timings."""
+def run_mode(form, mode: str, progress: bool = False) -> dict:
+    """One mode of ``form`` (an engine task): its rows, summary, the pipelines' counters and the timings.
+    ``progress``: a line on stderr at every tenth of the steps."""
     from fidtrack.vision.formation.simulate import simulate_formation
 
     ctx = formation_context(form)
@@ -136,10 +139,24 @@ def run_mode(form, mode: str) -> dict:
         from fidtrack.vision.app.cluster import worker_cached
 
         cam = ctx["camera"]
-        r = worker_cached(("formation-renderer", str(cam.to_dict())), lambda: SceneRenderer(cam))
+        r = worker_cached(("formation-renderer", str(cam.to_dict()), form.supersample),
+                          lambda: SceneRenderer(cam, supersample=form.supersample))
         sensor = RenderedFormationSensor(r, ctx, form, mode)
+    on_step = None
+    if progress:
+        import sys
+
+        count = [0]
+        tenth = max(1, (form.steps + 1) // 10)
+
+        def on_step():
+            count[0] += 1
+            if count[0] % tenth == 0:
+                print(f"formation {form.name}, {mode}: step {count[0]} of {form.steps + 1} "
+                      f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+
     run = simulate_formation(form, mode, sensor, radius=ctx["radius"], half_fov=ctx["half_fov"],
-                             T_B_C=ctx["camera"].T_B_C)
+                             T_B_C=ctx["camera"].T_B_C, on_step=on_step)
     wall = time.perf_counter() - t0
     timings = {"wall_s": wall, "steps": len(run.rows)}
     if sensor is not None:
@@ -148,8 +165,8 @@ def run_mode(form, mode: str) -> dict:
             "counts": sensor.counts() if sensor is not None else {}, "timings": timings}
 
 
-def _mode_task(form, mode):
-    return run_mode(form, mode)
+def _mode_task(form, progress, mode):
+    return run_mode(form, mode, progress)
 
 
 def compare(form, modes: dict) -> dict:
@@ -188,7 +205,7 @@ def run_formation(form, out_dir, workers: int = 1, scheduler: str | None = None,
 
             print(f"formation {form.name}: {len(form.ids)} robots, {form.steps + 1} steps, modes "
                   f"{', '.join(form.modes)} on {eng.n_workers} worker(s)", file=sys.stderr)
-        for mode, res in eng.map(_mode_task, list(form.modes), form):
+        for mode, res in eng.map(_mode_task, list(form.modes), form, progress):
             got[mode] = res
             if progress:
                 print(f"formation {form.name}: mode {mode} done ({res['timings']['wall_s']:.0f} s)", file=sys.stderr)

@@ -10,6 +10,7 @@ One YAML file describes a formation (docs/formation.md, docs/formats.md "formati
                             # with its own robot id (the structure's robot_ids become the formation's ids)
     camera: default         # a calibration file (its T_B_C is every follower's camera mount) or default
     effects: camera-like    # camera-like | clean (noise and blur of the rendered frames)
+    supersample: 1          # render this many times larger and average down (the renderer's antialiasing)
     hold_s: 1.0             # a follower predicts across a hidden leader this long, then slows and stops
     stop_decel: 0.5         # m/s^2, the slowing down
     skip_s: 3.0             # error RMS counted after this time (the start-up transient)
@@ -48,8 +49,8 @@ import numpy as np
 from fidtrack.vision.errors import UsageError
 from fidtrack.vision.formation.graph import check_graph, depth, order
 
-KEYS = ("name", "duration", "rate", "seed", "structure", "camera", "effects", "hold_s", "stop_decel", "skip_s",
-        "modes", "lead", "shape", "robots", "speed_scale")
+KEYS = ("name", "duration", "rate", "seed", "structure", "camera", "effects", "supersample", "hold_s", "stop_decel",
+        "skip_s", "modes", "lead", "shape", "robots", "speed_scale")
 ROBOT_KEYS = ("id", "start", "motion", "follows", "separation", "bearing_deg", "distances", "offset")
 MOTION_KEYS = ("profile", "speed", "radius", "offset", "at", "duration", "pieces")
 SHAPE_KEYS = ("kind", "robots", "separation", "bearing_deg", "first_id")
@@ -140,6 +141,7 @@ class Formation:
     structure: str = "default"
     camera: str = "default"
     effects: str = "camera-like"
+    supersample: int = 1
     hold_s: float = 1.0
     stop_decel: float = 0.5
     skip_s: float = 3.0
@@ -383,11 +385,13 @@ def load_formation(path: str | Path) -> Formation:
     f = Formation(robots=tuple(robots), name=str(d.get("name", p.stem)), duration=_num(d, "duration", where, 60.0),
                   rate=_num(d, "rate", where, 30.0), seed=_num(d, "seed", where, 0, int),
                   structure=str(d.get("structure", "default")), camera=str(d.get("camera", "default")),
-                  effects=str(d.get("effects", "camera-like")), hold_s=_num(d, "hold_s", where, 1.0),
+                  effects=str(d.get("effects", "camera-like")), supersample=_num(d, "supersample", where, 1, int),
+                  hold_s=_num(d, "hold_s", where, 1.0),
                   stop_decel=_num(d, "stop_decel", where, 0.5), skip_s=_num(d, "skip_s", where, 3.0),
                   modes=tuple(modes), base=p.parent.resolve())
-    if not (f.duration > 0 and f.rate > 0 and f.hold_s > 0 and f.stop_decel > 0 and f.skip_s >= 0):
-        raise UsageError(f"{where}: duration, rate, hold_s and stop_decel must be > 0, skip_s >= 0")
+    if not (f.duration > 0 and f.rate > 0 and f.hold_s > 0 and f.stop_decel > 0 and f.skip_s >= 0
+            and f.supersample >= 1):
+        raise UsageError(f"{where}: duration, rate, hold_s and stop_decel must be > 0, skip_s >= 0, supersample >= 1")
     if f.skip_s >= f.duration:
         raise UsageError(f"{where}: skip_s ({f.skip_s:g} s) must be shorter than the duration ({f.duration:g} s)")
     f.start_poses()  # a two-leader follower with no place is refused here

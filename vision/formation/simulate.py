@@ -51,7 +51,8 @@ class Seen:
     rad, theta12 rad) and its covariance ``R`` (3, 3) or None; the filter's state ``x`` (3,) and the leader's
     velocity estimate ``w`` (2,) (m/s, rad/s) or None (no filter now); the update's outcome (a word:
     ``accepted``, ``relocked``, ``gated``, ``no measurement``, ``started``, ``none``) and the step's events (filter
-    resets, failed solves, with their reasons)."""
+    resets, failed solves, with their reasons); ``in_frame``: every robot id the frame's faces were grouped
+    into (the leader and any other robot in view)."""
 
     z: np.ndarray | None = None
     R: np.ndarray | None = None
@@ -59,6 +60,7 @@ class Seen:
     w: np.ndarray | None = None
     outcome: str = "none"
     events: list = field(default_factory=list)
+    in_frame: tuple = ()
 
 
 @dataclass
@@ -143,6 +145,7 @@ def simulate_formation(form: Formation, mode: str, sensor=None, *, radius: float
                     last_seen[(rid, lead)] = t
                     continue
                 sn = seen.get(lead) or Seen()
+                fr["in_frame"] = sorted(set(fr.get("in_frame", [])) | set(sn.in_frame))
                 fr["meas"][str(lead)] = _lst(sn.z)
                 fr["events"] += [f"robot {lead}: {e}" for e in sn.events]
                 if sn.z is not None:
@@ -230,7 +233,9 @@ def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
     """One mode's numbers (docs/formats.md, "formation summary"): per follower the formation error RMS after
     ``skip_s`` (separation m and bearing deg, or the two distances' m), the frames its leader was measured,
     the longest time without a measurement, the occlusions of its leader (geometric, :mod:`.occlusion`:
-    intervals with part of it hidden, and wholly hidden) with the re-lock after each wholly hidden one, its
+    intervals with part of it hidden, and wholly hidden) with, for each wholly hidden one, the re-lock (frames
+    from the leader's return to full view to the next measurement taken) and the separation error's RMS from
+    its start to that return over the steady one (after ``skip_s`` with every leader in clear view), its
     stops; the closest approach of any two robots against the body diameter; and, for each link whose
     leader itself follows, the error RMS against its leader's (string stability)."""
     dt = 1.0 / form.rate
@@ -251,6 +256,10 @@ def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
             dd = np.array([f["error"]["distances"] for f in fr])
             s["distance_rmse_m"] = _rms(dd[late])
             s["separation_rmse_m"] = s["distance_rmse_m"]
+        sep_err = (np.array([f["error"]["separation"] for f in fr]) if len(r.follows) == 1 else
+                   np.array([np.sqrt(np.mean(np.square(f["error"]["distances"]))) for f in fr]))
+        clear = late & np.array([all(v["hidden"] == 0 for v in f["sight"].values()) for f in fr])
+        s["steady_separation_rms_m"] = _rms(sep_err[clear])  # after skip_s, every leader in clear view
         lead_stats = {}
         for lead in r.follows:
             key = str(lead)
@@ -270,9 +279,13 @@ def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
                 if back is not None and mode != "truth":
                     got = next((i for i in range(a, len(fr)) if meas[i] and i >= b), None)
                     relock = None if got is None else max(0, got - back)
+                end = len(fr) if back is None else back
+                during = _rms(sep_err[a:end])
                 wholly.append({"t0": float(ts[a]), "t1": float(ts[b - 1]), "duration_s": float((b - a) * dt),
                                "back_in_view_t": None if back is None else float(ts[back]),
-                               "relock_frames": relock})
+                               "relock_frames": relock, "separation_rms_m": during,
+                               "separation_over_steady": during / max(s["steady_separation_rms_m"], 1e-12),
+                               "stopped": any(f["status"] == "stopped" for f in fr[a:end])})
             lead_stats[key] = {"frames": len(fr), "measured_frames": int(meas.sum()),
                                "longest_gap_s": float(max(gaps, default=0) * dt),
                                "occlusions": len(occl), "wholly_hidden": len(wholly),

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import sys
 
 from fidtrack.vision.app.cluster import add_cluster_arguments
 from fidtrack.vision.app.commands.common import add_force_argument
@@ -18,6 +17,7 @@ def add_arguments(p):
                         "report.html")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (overrides the file's)")
     p.add_argument("--seed", type=int, default=None, help="random seed (overrides the file's)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--modes", default=None, metavar="LIST",
                    help="comma-separated modes among vision, truth, raw (overrides the file's)")
     add_cluster_arguments(p)
@@ -54,7 +54,7 @@ def run(args) -> int:
 
     uses_cluster(args.workers, args.scheduler)
     form = load(args)
-    res = run_formation(form, args.out, workers=args.workers, scheduler=args.scheduler, progress=sys.stderr.isatty())
+    res = run_formation(form, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
     s = res["summary"]
     for line in summary_lines(form, s):
         print(line)
