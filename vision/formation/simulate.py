@@ -43,6 +43,9 @@ from fidtrack.vision.track.kinematics import relative_state, unicycle_step
 
 #: a leader counts as wholly hidden from this fraction of its angular interval on
 WHOLLY = 0.999
+#: after being wholly hidden, a leader is back in view once this fraction of it is (at least one of the three
+#: coded faces a follower sees from behind whole again)
+BACK = 0.5
 
 
 @dataclass
@@ -234,9 +237,9 @@ def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
     ``skip_s`` (separation m and bearing deg, or the two distances' m), the frames its leader was measured,
     the longest time without a measurement, the occlusions of its leader (geometric, :mod:`.occlusion`:
     intervals with part of it hidden, and wholly hidden) with, for each wholly hidden one, the re-lock (frames
-    from the leader's return to full view to the next measurement taken) and the separation error's RMS from
-    its start to that return over the steady one (after ``skip_s`` with every leader in clear view), its
-    stops; the closest approach of any two robots against the body diameter; and, for each link whose
+    from the leader's return to view, half of it unhidden (:data:`BACK`), to the next measurement taken; 0 when
+    taken before) and the separation error's RMS from its start to that return over the steady one (after
+    ``skip_s``, before any leader is first hidden), its stops; the closest approach of any two robots against the body diameter; and, for each link whose
     leader itself follows, the error RMS against its leader's (string stability)."""
     dt = 1.0 / form.rate
     ts = np.array([r["t"] for r in rows])
@@ -258,8 +261,10 @@ def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
             s["separation_rmse_m"] = s["distance_rmse_m"]
         sep_err = (np.array([f["error"]["separation"] for f in fr]) if len(r.follows) == 1 else
                    np.array([np.sqrt(np.mean(np.square(f["error"]["distances"]))) for f in fr]))
-        clear = late & np.array([all(v["hidden"] == 0 for v in f["sight"].values()) for f in fr])
-        s["steady_separation_rms_m"] = _rms(sep_err[clear])  # after skip_s, every leader in clear view
+        hid_any = np.array([any(v["hidden"] > 0 for v in f["sight"].values()) for f in fr])
+        first = int(np.argmax(hid_any)) if hid_any.any() else len(fr)
+        steady = late & (np.arange(len(fr)) < first)  # after skip_s, before any leader is first (part) hidden
+        s["steady_separation_rms_m"] = _rms(sep_err[steady]) if steady.any() else _rms(sep_err[late & ~hid_any])
         lead_stats = {}
         for lead in r.follows:
             key = str(lead)
@@ -274,7 +279,7 @@ def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
                              "occluders": sorted({o for f in fr[a:b] for o in f["sight"][key]["occluders"]})})
             wholly = []
             for a, b in _runs(hidden >= WHOLLY):
-                back = next((i for i in range(b, len(fr)) if visible[i] >= WHOLLY), None)
+                back = next((i for i in range(b, len(fr)) if visible[i] >= BACK), None)
                 relock = None
                 if back is not None and mode != "truth":
                     got = next((i for i in range(a, len(fr)) if meas[i] and i >= b), None)

@@ -1,0 +1,120 @@
+"""fidtrack formation end to end, rendered: a follower whose leader a crossing robot hides for 2 s bridges
+the gap on prediction and re-locks (checked against a hand-built line-of-sight geometry), stops when the
+hiding outlasts hold_s, sees robots that are not its leader; the outputs; and the same summary.json on one
+process and on two Dask workers (a LocalCluster, as tests/test_cluster.py starts it)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from fidtrack.vision.app.cli import main
+
+R = 0.1 / (2 * math.sin(math.pi / 8))  # the prism's circumradius (m)
+V_LAT = 0.086  # the crosser's sideways speed (m/s) relative to the pair: robot 0 wholly hidden 2.0 s
+Y0 = 0.458  # its start, left of the line of sight (m): it crosses it at Y0 / V_LAT = 5.3 s
+AHEAD = 0.3  # its centre ahead of the follower's camera (m)
+
+
+def _crossing(tmp_path, hold_s: float, duration: float, name="cross.yaml"):
+    """Robot 1 follows robot 0 at 1.0 m, both along +X at 0.2 m/s; robot 2 drives AHEAD m ahead of robot 1's
+    camera at the same forward speed, drifting right at V_LAT from Y0."""
+    yaw, v = math.atan2(-V_LAT, 0.2), math.hypot(V_LAT, 0.2)
+    p = tmp_path / name
+    p.write_text(f"name: cross\nduration: {duration}\nrate: 30\nhold_s: {hold_s}\nskip_s: 1.0\nmodes: [vision]\n"
+                 "robots:\n  - {id: 0, start: [1.0, 0, 0], motion: {profile: straight, speed: 0.2}}\n"
+                 "  - {id: 1, start: [0, 0, 0], follows: 0, separation: 1.0}\n"
+                 f"  - {{id: 2, start: [{0.1 + AHEAD}, {Y0}, {yaw!r}], motion: {{profile: straight, speed: {v!r}}}}}\n")
+    return p
+
+
+def _hand_built_hidden_window():
+    """When robot 2 wholly hides robot 0 from robot 1's camera, by hand: the camera 0.1 m ahead of robot 1's
+    centre sees robot 0 at 0.9 m (half-angle asin(R/0.9)) and robot 2's centre AHEAD m ahead at y(t) = Y0 -
+    V_LAT t (half-angle asin(R/d)); robot 0 is wholly hidden while robot 2's interval holds robot 0's."""
+    ts = np.arange(0, 10, 1 / 30)
+    y = Y0 - V_LAT * ts
+    d = np.hypot(AHEAD, y)
+    inside = np.abs(np.arctan2(y, AHEAD)) + math.asin(R / 0.9) <= np.arcsin(R / d)
+    k = np.flatnonzero(inside)
+    return ts[k[0]], ts[k[-1]]
+
+
+def _steps(out):
+    return [json.loads(x) for x in (out / "steps.jsonl").read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def bridged(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bridge")
+    out = tmp / "out"
+    rc = main(["formation", str(_crossing(tmp, hold_s=3.0, duration=8.5)), "--out", str(out), "--quiet"])
+    assert rc == 0
+    return out
+
+
+def test_hidden_leader_bridged_by_prediction_and_relocked(bridged):
+    s = json.loads((bridged / "summary.json").read_text())
+    f = s["modes"]["vision"]["followers"]["1"]
+    ev = f["leaders_seen"]["0"]["hidden_events"]
+    assert len(ev) == 1
+    t0, t1 = _hand_built_hidden_window()
+    assert t1 - t0 == pytest.approx(2.0, abs=0.1)  # the geometry hides it for 2 s
+    # within 3 frames: the follower's true place drifts a few mm from the hand-built one under vision control
+    assert ev[0]["t0"] == pytest.approx(t0, abs=0.1) and ev[0]["t1"] == pytest.approx(t1, abs=0.1)
+    rows = [r["followers"]["1"] for r in _steps(bridged)]
+    ts = np.array([r["t"] for r in _steps(bridged)])
+    hidden = (ts >= t0) & (ts <= t1)
+    # no measurement of robot 0 while it is wholly hidden; the follower predicts, never stops
+    assert all(rows[i]["meas"]["0"] is None for i in np.flatnonzero(hidden))
+    assert {rows[i]["status"] for i in np.flatnonzero(hidden)} == {"predicting"}
+    assert f["stops"] == [] and f["status_frames"]["stopped"] == 0
+    assert ev[0]["relock_frames"] is not None and ev[0]["relock_frames"] <= 3
+    # measured: ~1.3 (the filter's velocity estimate carries the pair straight on)
+    assert ev[0]["separation_over_steady"] < 2.0
+    # the measurement, when there is one, is robot 0's (not robot 2's, also in view): within 2 cm of the truth
+    m = [(r["meas"]["0"], r["truth"]["0"]) for r in rows if r["meas"]["0"] is not None]
+    assert len(m) > 100
+    assert max(abs(z[0] - x[0]) for z, x in m) < 0.02
+    assert any(2 in r["in_frame"] for r in rows)  # robot 2 was decoded too, and left out by its id
+    for name in ("summary.json", "steps.jsonl", "formation.json", "topview.png", "errors.png", "occlusions.png",
+                 "report.html", "report.md"):
+        assert (bridged / name).is_file(), name
+
+
+def test_hidden_longer_than_hold_stops_and_says_so(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["formation", str(_crossing(tmp_path, hold_s=1.0, duration=6.0)), "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    s = json.loads((out / "summary.json").read_text())
+    f = s["modes"]["vision"]["followers"]["1"]
+    t0, _ = _hand_built_hidden_window()
+    assert len(f["stops"]) == 1
+    # the stop comes hold_s after the last measurement, itself at or before the leader was wholly hidden
+    assert t0 + 1.0 - 0.5 <= f["stops"][0]["t"] <= t0 + 1.0 + 0.1
+    assert "not measured for" in f["stops"][0]["reason"] and "(limit 1 s)" in f["stops"][0]["reason"]
+    rows = [r["followers"]["1"] for r in _steps(out)]
+    assert any(r["status"] == "stopped" for r in rows)
+    assert any(e.startswith("stopping: robot 0 not measured") for r in rows for e in r["events"])
+    assert "stops 1" in printed
+
+
+def test_same_summary_on_one_process_and_two_dask_workers(tmp_path):
+    pytest.importorskip("distributed", reason="the cluster test needs dask[distributed] (the test extra)")
+    p = tmp_path / "pair.yaml"
+    p.write_text("name: pair\nduration: 1.2\nskip_s: 0.2\nmodes: [vision, truth, raw]\nrobots:\n"
+                 "  - {id: 0, start: [1.0, 0.1, 0.2], motion: {profile: lane-change, speed: 0.2, at: 0.2, "
+                 "duration: 1.0, offset: 0.05}}\n  - {id: 1, follows: 0, separation: 1.0, start: [0, 0, 0]}\n")
+    outs = []
+    for w in ("1", "2"):
+        outs.append(tmp_path / f"w{w}")
+        assert main(["formation", str(p), "--out", str(outs[-1]), "--workers", w, "--quiet"]) == 0
+    a, b = (json.loads((o / "summary.json").read_text()) for o in outs)
+    assert a["timings"]["workers"] == 1 and b["timings"]["workers"] == 2
+    a.pop("timings"), b.pop("timings")
+    assert a == b
+    assert (outs[0] / "steps.jsonl").read_bytes() == (outs[1] / "steps.jsonl").read_bytes()
