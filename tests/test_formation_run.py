@@ -118,3 +118,33 @@ def test_same_summary_on_one_process_and_two_dask_workers(tmp_path):
     a.pop("timings"), b.pop("timings")
     assert a == b
     assert (outs[0] / "steps.jsonl").read_bytes() == (outs[1] / "steps.jsonl").read_bytes()
+
+
+def test_formation_sweep_same_on_dask_and_cells_by_definition(tmp_path, capsys):
+    """A formation sweep (truth mode: no rendering) over seeds, sizes and speeds: one cell per combination,
+    each with the robots its size asks for, the error growing with the lead's speed; the same summary.json
+    on one process and on two Dask workers."""
+    pytest.importorskip("distributed", reason="the cluster test needs dask[distributed] (the test extra)")
+    from pathlib import Path
+
+    wedge = Path(__file__).resolve().parents[1] / "assets" / "formations" / "wedge5.yaml"
+    cfg = tmp_path / "sweep.yaml"
+    cfg.write_text(f"name: fs\nformation: {wedge}\nduration: 8\nmodes: [truth]\nseed: [0, 1]\nrobots: [3, 5]\n"
+                   "speed: [0.5, 1.0]\n")
+    outs = []
+    for w in ("1", "2"):
+        outs.append(tmp_path / f"w{w}")
+        assert main(["sweep", str(cfg), "--out", str(outs[-1]), "--workers", w]) == 0
+    assert "8 formation cells, 8 runs" in capsys.readouterr().out
+    a, b = (json.loads((o / "summary.json").read_text()) for o in outs)
+    a.pop("timings"), b.pop("timings")
+    assert a == b
+    cells = a["cells"]
+    assert len(cells) == 8
+    for c in cells:
+        assert len(c["modes"]["truth"]["followers"]) == c["values"]["robots"] - 1
+    slow = [c for c in cells if c["values"]["speed"] == 0.5]
+    fast = [c for c in cells if c["values"]["speed"] == 1.0]
+    rms = lambda c: max(f["separation_rmse_m"] for f in c["modes"]["truth"]["followers"].values())  # noqa: E731
+    assert min(map(rms, fast)) > max(map(rms, slow))  # measured: 0.28 mm against 0.08 mm
+    assert (outs[0] / "table.md").is_file() and (outs[0] / "table.csv").is_file()

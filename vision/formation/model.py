@@ -344,11 +344,17 @@ def parse_robot(d, where: str) -> RobotSpec:
 
 def load_formation(path: str | Path) -> Formation:
     """Read and check a formation file (see the module text); bad input raises one-line :class:`UsageError`."""
-    from fidtrack.vision.config import check_keys, read_mapping
+    from fidtrack.vision.config import read_mapping
 
     p = Path(path)
-    where = f"formation {p}"
-    d = read_mapping(p, "formation file")
+    return formation_from_dict(read_mapping(p, "formation file"), p.parent.resolve(), f"formation {p}", p.stem)
+
+
+def formation_from_dict(d: dict, base: Path, where: str, stem: str = "formation") -> Formation:
+    """A formation from the mapping of a formation file (:func:`load_formation`); ``base``: the folder its
+    relative paths are read from; ``where`` names it in the messages."""
+    from fidtrack.vision.config import check_keys
+
     check_keys(sorted(d), KEYS, where)
     if ("shape" in d) == ("robots" in d):
         raise UsageError(f"{where}: give either shape (a column, wedge or diamond) or robots (a list), one of them")
@@ -382,13 +388,13 @@ def load_formation(path: str | Path) -> Formation:
         raise UsageError(f"{where}: modes must be a list of distinct {', '.join(MODES)}, got {d.get('modes')!r}")
     if d.get("effects", "camera-like") not in EFFECTS:
         raise UsageError(f"{where}: effects must be one of {', '.join(EFFECTS)}, got {d['effects']!r}")
-    f = Formation(robots=tuple(robots), name=str(d.get("name", p.stem)), duration=_num(d, "duration", where, 60.0),
+    f = Formation(robots=tuple(robots), name=str(d.get("name", stem)), duration=_num(d, "duration", where, 60.0),
                   rate=_num(d, "rate", where, 30.0), seed=_num(d, "seed", where, 0, int),
                   structure=str(d.get("structure", "default")), camera=str(d.get("camera", "default")),
                   effects=str(d.get("effects", "camera-like")), supersample=_num(d, "supersample", where, 1, int),
                   hold_s=_num(d, "hold_s", where, 1.0),
                   stop_decel=_num(d, "stop_decel", where, 0.5), skip_s=_num(d, "skip_s", where, 3.0),
-                  modes=tuple(modes), base=p.parent.resolve())
+                  modes=tuple(modes), base=Path(base))
     if not (f.duration > 0 and f.rate > 0 and f.hold_s > 0 and f.stop_decel > 0 and f.skip_s >= 0
             and f.supersample >= 1):
         raise UsageError(f"{where}: duration, rate, hold_s and stop_decel must be > 0, skip_s >= 0, supersample >= 1")

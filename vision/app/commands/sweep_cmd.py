@@ -1,5 +1,7 @@
 """``fidtrack sweep``: a design study over the axes of a config (structures, families, code sizes, cameras,
-resolutions, noise, blur, scene sets, solvers), every cell rendered, detected, solved and scored; resumable."""
+resolutions, noise, blur, scene sets, solvers), every cell rendered, detected, solved and scored; resumable.
+A config with a ``formation`` key is a formation sweep (:mod:`fidtrack.vision.app.formation_sweep`): a
+formation file across seeds, sizes, speeds and camera profiles."""
 
 from __future__ import annotations
 
@@ -22,6 +24,10 @@ def run(args) -> int:
     from fidtrack.vision.app.commands.common import check_output_dir
 
     check_output_dir(args.out, "--out", "sweep", force=args.force)
+    from fidtrack.vision.app.formation_sweep import is_formation_sweep
+
+    if is_formation_sweep(args.config):
+        return _formation_sweep(args)
     from fidtrack.vision.app.sweep import load_sweep, run_sweep
 
     cfg = load_sweep(args.config)
@@ -29,6 +35,19 @@ def run(args) -> int:
     print(f"sweep {cfg.name}: {s['cells']} cells ({s['complete_before']} complete before this run), "
           f"{s['frames_computed']} frames computed in {s['chunks_computed']} chunks")
     print(f"sweep: wrote {s['table']}, {s['csv']}, {s['bins']}" + "".join(f", {p}" for p in s["plots"]))
+    return 0
+
+
+def _formation_sweep(args) -> int:
+    """A formation sweep (a config with a ``formation`` key: :mod:`fidtrack.vision.app.formation_sweep`)."""
+    from fidtrack.vision.app.cluster import uses_cluster
+    from fidtrack.vision.app.formation_sweep import load_formation_sweep, run_formation_sweep
+
+    uses_cluster(args.workers, args.scheduler)
+    cfg = load_formation_sweep(args.config)
+    s = run_formation_sweep(cfg, args.out, workers=args.workers, scheduler=args.scheduler)
+    print(f"sweep {cfg['name']}: {s['cells']} formation cells, {s['tasks']} runs (cell x mode)")
+    print(f"sweep: wrote {s['summary']}, {s['table']}, {s['csv']}")
     return 0
 
 
