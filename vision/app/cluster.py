@@ -125,10 +125,16 @@ class Engine:
         return self
 
     def __exit__(self, *exc) -> None:
-        if self.client is not None:
-            self.client.close()
-        if self._local is not None:
-            self._local.close()
+        try:
+            if self.client is not None:
+                self.client.close()
+            if self._local is not None:
+                self._local.close()
+        except (TimeoutError, OSError) as e:  # every result is in hand: a slow shutdown does not fail the run
+            import sys
+
+            print(f"fidtrack: the local Dask cluster was slow to shut down ({type(e).__name__}); its worker "
+                  "processes were killed", file=sys.stderr)
         self.client = self._local = None
 
     @property
