@@ -199,8 +199,8 @@ def formation_report(out: Path, form, summary: dict, plots: list) -> Report:
                             "stops", "frames predicting", "frames stopped"], occ),
                      Terms([("occlusion", "a time interval in which a robot nearer the camera covers part of the "
                              "leader's angular interval"),
-                            ("re-lock", "frames from the leader's return to full view to the filter's next "
-                             "measurement taken")]),
+                            ("re-lock", "frames from the leader's return to view (half of it unhidden) to the "
+                             "filter's next measurement taken (0: taken before)")]),
                      Para(f"Closest approach of any two robots: {ca['distance_m']:.3f} m (robots "
                           f"{ca['robots']}, t = {_f(ca['t'])} s) against a body diameter of "
                           f"{ca['body_diameter_m']:.3f} m: {'clear' if ca['clear'] else '**closer than a body**'}."),
