@@ -30,7 +30,6 @@ truth, measurement, estimate, update outcome, status, control, formation error a
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -329,8 +328,3 @@ def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
                                             / max(b.get("bearing_rmse_deg", math.nan), 1e-12))})
     out["string_stability"] = links
     return out
-
-
-def run_timer():
-    """A monotonic clock for the runner's timings (kept out of the summary's numbers)."""
-    return time.perf_counter()
