@@ -74,9 +74,10 @@ def test_hidden_leader_bridged_by_prediction_and_relocked(bridged):
     assert {rows[i]["status"] for i in np.flatnonzero(hidden)} == {"predicting"}
     assert f["stops"] == [] and f["status_frames"]["stopped"] == 0
     assert ev[0]["relock_frames"] is not None and ev[0]["relock_frames"] <= 3
-    # the separation error while it is hidden: measured 12.4 mm RMS on the shipped occlusion.yaml, 11x its 1.1 mm
-    # steady error (the prediction drifts with the filter's v1 error); issue 28 asks for 2x, not met
-    assert ev[0]["separation_rms_m"] < 0.03
+    # the separation error while it is hidden: measured 8.4 mm RMS here (1.9x a steady 4.5 mm that still holds the
+    # start-up transient); 12.4 mm on the shipped occlusion.yaml, 11x its 1.1 mm steady error (the prediction
+    # drifts with the filter's v1 error): issue 28's 2x is not met there
+    assert ev[0]["separation_rms_m"] < 0.02
     assert ev[0]["separation_over_steady"] == pytest.approx(ev[0]["separation_rms_m"] / f["steady_separation_rms_m"])
     # the measurement, when there is one, is robot 0's (not robot 2's, also in view): within 2 cm of the truth
     m = [(r["meas"]["0"], r["truth"]["0"]) for r in rows if r["meas"]["0"] is not None]
