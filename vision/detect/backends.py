@@ -18,7 +18,7 @@ and nowhere else.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import KW_ONLY, dataclass, replace
 from typing import ClassVar
 
 import numpy as np
@@ -61,7 +61,12 @@ class RawMarker:
     ``quality`` is backend-specific: OpenCV's confidence in [0, 1]
     (``quality_kind = "confidence"``) or AprilTag 3's decision margin
     (``"decision_margin"``); ``decode_score`` is both on one scale (:func:`quality_score`);
-    ``hamming`` is the number of corrected bits where the backend reports it.
+    ``hamming`` is the number of corrected bits where the backend reports it. Set by the detector's later
+    stages: ``refine`` (``"refined"``, ``"failed"``, ``"ran away"``: see
+    :func:`fidtrack.vision.detect.refine.refine_quads_status`; ``"off"`` unrefined by choice), ``edge_rms_px``
+    (the edge points' scatter about the fitted sides, px; NaN unrefined), ``cut`` (the quad touches or
+    crosses the image border: its code cells are inside, its outer edge is not all seen) and ``rescued`` (read
+    only on an enhanced crop: :meth:`HybridBackend.detect`).
     """
 
     marker_id: int
@@ -70,6 +75,11 @@ class RawMarker:
     quality_kind: str
     hamming: int | None
     backend: str
+    _: KW_ONLY  # set by the detector's stages, never positional
+    refine: str = "off"
+    edge_rms_px: float = float("nan")
+    cut: bool = False
+    rescued: bool = False
 
     @property
     def decode_score(self) -> float:
@@ -245,13 +255,111 @@ class HybridBackend:
         self.family = family
         self._cv = OpenCVBackend(family, **{**self.OPENCV_WINDOWS, **(opencv or {})})
         self._at = AprilTag3Backend(family, **(apriltag3 or {}))
+        self.last_dropped: list[tuple[int, str]] = []  # the last frame's markers dropped by mark_cut
+
+    #: a crop is degraded, and an enhanced copy of it is decoded again (:func:`enhance_crop`), when its 99th
+    #: percentile gradient (grey levels / px) is under this share of its 1-99 % grey range (blurred: sharp edges
+    #: measure 0.44 on the rendered envelope, Gaussian defocus sigma 1.2 px 0.27, sigma 1.8 px 0.21, a 9 px motion
+    #: blur 0.20-0.39), or when that range is under :attr:`LOW_RANGE` grey levels (low contrast or over-exposed:
+    #: 221 clean, 123-161 at +2 stops, 56 at a quarter of the contrast). Measured by ``bench/bench_robustness.py``'s
+    #: frames; clean crops are not enhanced, so a clean frame costs what it did.
+    BLUR_SHARPNESS = 0.35
+    LOW_RANGE = 170.0
+    #: the image is padded by this many white pixels before OpenCV's quad search, so a code whose black border
+    #: touches or crosses the image's edge gets a closed outline (OpenCV also refuses candidates within 3 px of
+    #: the border); such a face is decoded when all its code cells are inside, and flagged ``cut``
+    PAD_PX = 4
 
     def detect(self, gray: np.ndarray) -> list[RawMarker]:
-        found, rejected = self._cv.detect_with_rejected(gray)
-        for x0, y0, x1, y1 in _boxes_for(rejected, gray.shape, found, min_side=0.8 * self.family.cells,
+        """Decoded markers of ``gray`` (H, W) uint8: OpenCV's, then AprilTag 3 on crops of OpenCV's rejected
+        candidates (module text), then AprilTag 3 again on an enhanced copy of each degraded crop that held no
+        code (``rescued``); corners in ``gray``'s pixels, faces touching the border flagged ``cut``."""
+        p = self.PAD_PX
+        padded = np.pad(gray, p, mode="constant", constant_values=255) if p else gray
+        found, rejected = self._cv.detect_with_rejected(padded)
+        if p:  # the padding's own outline (the whole image as one dark quad) is no candidate
+            H, W = gray.shape
+            rejected = [r for r in rejected if np.ptp(r[:, 0]) < 0.9 * W and np.ptp(r[:, 1]) < 0.9 * H]
+        for x0, y0, x1, y1 in _boxes_for(rejected, padded.shape, found, min_side=0.8 * self.family.cells,
                                          max_short_side=self.RETRY_BELOW_PX_PER_CELL * self.family.cells):
-            found += [replace(m, backend=self.name) for m in self._at.detect(gray[y0:y1, x0:x1], offset=(x0, y0))]
+            found += [replace(m, backend=self.name) for m in self._at.detect(padded[y0:y1, x0:x1], offset=(x0, y0))]
+        for x0, y0, x1, y1 in _boxes_for(rejected, padded.shape, found, min_side=0.8 * self.family.cells):
+            crop = padded[y0:y1, x0:x1]
+            better = enhance_crop(crop, self.BLUR_SHARPNESS, self.LOW_RANGE)
+            if better is not None:
+                found += [replace(m, backend=self.name, rescued=True)
+                          for m in self._at.detect(better, offset=(x0, y0))]
+        if p:
+            found = [replace(m, corners=m.corners - p) for m in found]
+        found, self.last_dropped = mark_cut(found, gray.shape, self.family.cells)
         return found
+
+
+def crop_degradation(crop: np.ndarray) -> tuple[float, float]:
+    """(grey range, sharpness) of a grey crop: the 1-99 % range of its grey levels and its 99th percentile
+    gradient magnitude (Sobel / 8, grey levels per px) over that range (1 / px; a sharp step of the renderer's
+    0.5 px blur measures 0.44, Gaussian blur of sigma s about 1 / (2.5 s) below that)."""
+    import cv2
+
+    f = crop.astype(np.float32)
+    lo, hi = np.percentile(f, (1, 99))
+    rng = float(hi - lo)
+    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3)
+    g99 = float(np.percentile(np.sqrt(gx * gx + gy * gy), 99)) / 8.0
+    return rng, g99 / max(rng, 1.0)
+
+
+def enhance_crop(crop: np.ndarray, blur_sharpness: float = 0.35, low_range: float = 170.0) -> np.ndarray | None:
+    """An enhanced copy of a degraded crop (uint8), or None when the crop is neither blurred nor flat
+    (:func:`crop_degradation` against the two limits).
+
+    Enhanced: an unsharp mask ``v + 1.5 (v - G_1.5 * v)`` (G_s a Gaussian of s px: it restores the code cells'
+    contrast a blur of up to ~2 px took) and then the crop's own 1-99 % grey range stretched to 0-255 (local
+    contrast normalisation: grey black cells of an over-exposed or low-contrast code back to black). The
+    corners found on it are refined on the original image.
+    """
+    import cv2
+
+    if crop.size == 0 or min(crop.shape) < 8:
+        return None
+    rng, sharp = crop_degradation(crop)
+    if sharp >= blur_sharpness and rng >= low_range:
+        return None
+    f = crop.astype(np.float32)
+    f = f + 1.5 * (f - cv2.GaussianBlur(f, (0, 0), 1.5))
+    lo, hi = np.percentile(f, (1, 99))
+    return np.clip((f - lo) * (255.0 / max(float(hi - lo), 1.0)), 0, 255).astype(np.uint8)
+
+
+def mark_cut(found: list[RawMarker], shape, cells: int) -> tuple[list[RawMarker], list[tuple[int, str]]]:
+    """(kept, dropped): ``found`` with each marker whose quad touches or crosses the border of an image of ``shape`` flagged
+    ``cut``, and each whose code cells are not all inside the image dropped (its code was read from pixels
+    that are not there: the white padding; ``dropped`` says so, as ``(marker_id, reason)``).
+
+    Cells: the quad's ``cells`` x ``cells`` grid (black border included); the data cells are the inner
+    ``cells - 2``; their outer corners are mapped through the quad's homography. Touching: a corner within
+    1 px of the border (pixel centres 0 ... W - 1)."""
+    if not found:
+        return found, []
+    import cv2
+
+    H, W = shape[:2]
+    out, dropped = [], []
+    unit = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float64)
+    inner = unit * (cells - 2) / cells + 1.0 / cells
+    for m in found:
+        c = m.corners
+        if c.min() > 1.0 and c[:, 0].max() < W - 2.0 and c[:, 1].max() < H - 2.0:
+            out.append(m)
+            continue
+        Hm = cv2.getPerspectiveTransform(unit.astype(np.float32), c.astype(np.float32))
+        d = cv2.perspectiveTransform(inner.reshape(1, 4, 2), Hm).reshape(4, 2)
+        if d.min() >= -0.5 and d[:, 0].max() <= W - 0.5 and d[:, 1].max() <= H - 0.5:
+            out.append(replace(m, cut=True))
+        else:
+            dropped.append((m.marker_id, "code cells outside the image"))
+    return out, dropped
 
 
 def make_backend(name: str, family: MarkerFamily, **options):

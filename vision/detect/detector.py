@@ -29,7 +29,7 @@ from fidtrack.markers.families import MarkerFamily, get_family
 from fidtrack.markers.registry import Registry
 from fidtrack.vision.io.images import to_gray8
 from fidtrack.vision.detect.backends import RawMarker, default_backend, make_backend
-from fidtrack.vision.detect.refine import refine_quads
+from fidtrack.vision.detect.refine import refine_quads_status
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +50,15 @@ class FaceDetection(RawMarker):
     hamming : int or None
         Corrected bit errors, where the backend reports them.
     backend : str
+    refine : str
+        ``"refined"``; ``"failed"`` or ``"ran away"`` (the decoder's corners kept: flagged, counted in
+        :attr:`Detections.counts`, and the corner-noise model gives them the unrefined corners' noise); ``"off"``.
+    edge_rms_px : float
+        The edge points' RMS scatter about the fitted sides (px; NaN unrefined): blur and noise raise it.
+    cut : bool
+        The quad touches or crosses the image border (code cells all inside; the outer edge is not all seen).
+    rescued : bool
+        Read only on an enhanced (sharpened, contrast-stretched) crop.
     robot_id, face_index : int or None
         From the registry; ``None`` for an id no registered robot carries.
     """
@@ -66,7 +75,9 @@ class FaceDetection(RawMarker):
         return {"marker_id": self.marker_id, "robot_id": self.robot_id, "face_index": self.face_index,
                 "unknown": self.unknown, "corners": np.round(self.corners, 4).tolist(), "quality": q,
                 "quality_kind": self.quality_kind, "score": round(self.decode_score, 4), "hamming": self.hamming,
-                "backend": self.backend}
+                "backend": self.backend, "refine": self.refine,
+                "edge_rms_px": None if not np.isfinite(self.edge_rms_px) else round(float(self.edge_rms_px), 4),
+                "cut": self.cut, "rescued": self.rescued}
 
 
 class StageTimes(dict):
@@ -89,14 +100,34 @@ class StageTimes(dict):
 STAGES = ("convert", "decode", "refine", "reconcile")
 
 
+#: the per-frame counters of :attr:`Detections.counts`
+COUNT_KEYS = ("refine_failed", "refine_ran_away", "faces_cut", "faces_rescued", "cut_dropped")
+
+
+def face_counts(faces) -> dict:
+    """:data:`COUNT_KEYS` over ``faces`` (decoded faces): refinements that failed or ran away (the decoder's
+    corners kept), faces cut by the image border, faces read only on an enhanced crop."""
+    return {"refine_failed": sum(f.refine == "failed" for f in faces),
+            "refine_ran_away": sum(f.refine == "ran away" for f in faces),
+            "faces_cut": sum(bool(f.cut) for f in faces), "faces_rescued": sum(bool(f.rescued) for f in faces)}
+
+
 @dataclass
 class Detections:
-    """What :meth:`Detector.detect` returns: every decoded marker and per-stage timings (s)."""
+    """What :meth:`Detector.detect` returns: every decoded marker and per-stage timings (s).
+
+    ``dropped``: decodes not kept, ``(marker_id, reason)`` (a code whose cells are not all inside the image).
+    ``counts`` (property): the faces' flags counted (:func:`face_counts`) and ``cut_dropped``, the dropped."""
 
     faces: list[FaceDetection]
     width: int
     height: int
     timings: dict = field(default_factory=dict)
+    dropped: list = field(default_factory=list)
+
+    @property
+    def counts(self) -> dict:
+        return {**face_counts(self.faces), "cut_dropped": len(self.dropped)}
 
     @property
     def known(self) -> list[FaceDetection]:
@@ -145,22 +176,30 @@ class Detector:
         self.backend_name = default_backend(fam) if backend == "auto" else backend
         self._backend = make_backend(self.backend_name, fam, **(backend_options or {}))
         self.refine = refine
+        self.dropped: list = []  # the current search's decodes dropped by the backend (see decode)
 
     # ---- stages ---------------------------------------------------------
     def decode(self, gray: np.ndarray) -> list[RawMarker]:
-        return self._backend.detect(gray)
+        """The backend's markers in ``gray``; those it dropped (a code cut by the border) are added to
+        ``self.dropped``, the current search's list."""
+        out = self._backend.detect(gray)
+        self.dropped += list(getattr(self._backend, "last_dropped", []))
+        return out
 
     def refine_corners(self, gray: np.ndarray, raw: list[RawMarker]) -> list[RawMarker]:
         if self.refine and raw:
-            refined = refine_quads(gray, np.stack([m.corners for m in raw]), cells=self.family.cells)
-            raw = [replace(m, corners=c) for m, c in zip(raw, refined)]
+            refined, status, scatter = refine_quads_status(gray, np.stack([m.corners for m in raw]),
+                                                           cells=self.family.cells)
+            raw = [replace(m, corners=c, refine=st, edge_rms_px=float(e))
+                   for m, c, st, e in zip(raw, refined, status, scatter)]
         return raw
 
     def face(self, m: RawMarker) -> FaceDetection:
         """``m`` looked up in the registry: its robot and face (None for an id no registered robot carries)."""
         ref = self.registry.lookup(m.marker_id) if self.registry is not None else None
         return FaceDetection(m.marker_id, m.corners, m.quality, m.quality_kind, m.hamming, m.backend,
-                             ref.robot_id if ref else None, ref.face_index if ref else None)
+                             ref.robot_id if ref else None, ref.face_index if ref else None, refine=m.refine,
+                             edge_rms_px=m.edge_rms_px, cut=m.cut, rescued=m.rescued)
 
     def reconcile(self, raw: list[RawMarker]) -> list[FaceDetection]:
         kept: list[RawMarker] = []
@@ -188,9 +227,13 @@ class Detector:
             small = cv2.resize(gray, (W // scale, H // scale), interpolation=cv2.INTER_AREA)
             return [replace(m, corners=m.corners * scale + (scale - 1) / 2) for m in self.decode(small)]
         out = []
+        H, W = gray.shape[:2]
         for x0, y0, x1, y1 in regions:
             off = np.array([x0, y0], float)
-            out += [replace(m, corners=m.corners + off) for m in self.decode(gray[y0:y1, x0:x1])]
+            for m in self.decode(gray[y0:y1, x0:x1]):
+                c = m.corners + off  # cut: by the image's border, not the region's
+                out.append(replace(m, corners=c, cut=m.cut and not (c.min() > 1.0 and c[:, 0].max() < W - 2.0 and
+                                                                   c[:, 1].max() < H - 2.0)))
         return out
 
     def detect(self, image: np.ndarray, regions=None, scale: int = 1, times: StageTimes | None = None) -> Detections:
@@ -202,9 +245,11 @@ class Detector:
         with times.stage("convert"):
             gray = to_gray8(image)
         with times.stage("decode"):
+            self.dropped = []
             raw = self.decode_regions(gray, regions, scale)
+            dropped, self.dropped = self.dropped, []
         with times.stage("refine"):
             raw = self.refine_corners(gray, raw)
         with times.stage("reconcile"):
             faces = self.reconcile(raw)
-        return Detections(faces, gray.shape[1], gray.shape[0], times)
+        return Detections(faces, gray.shape[1], gray.shape[0], times, dropped)

@@ -177,6 +177,10 @@ def refine_quad_edges(gray: np.ndarray, quad, cells: int | None = None, passes: 
     return refine_quads(gray, q[None], cells or 8, passes)[0]
 
 
+#: what :func:`refine_quads_status` says of each quad, by the kernel's status code
+REFINE_STATUS = ("refined", "failed", "ran away")
+
+
 def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np.ndarray:
     """Refine the corners of several dark quads on a light surround at once (compiled).
 
@@ -196,13 +200,33 @@ def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np
     Returns
     -------
     (M, 4, 2) float64. A quad keeps its input corners where a side has too
-    few edge points or the result moved more than a quarter of its shortest side.
+    few edge points or the result moved more than a quarter of its shortest side
+    (:func:`refine_quads_status` says which).
     """
-    from fidtrack.vision.detect.refine_kernel import refine_kernel
+    return refine_quads_status(gray, quads, cells, passes)[0]
+
+
+def refine_quads_status(gray: np.ndarray, quads, cells: int = 8, passes: int = 3):
+    """:func:`refine_quads` with what happened to each quad.
+
+    Returns
+    -------
+    corners : (M, 4, 2) float64
+        As :func:`refine_quads`.
+    status : list of M str
+        ``"refined"``; ``"failed"`` (no pass succeeded: a side under 4 px, under 4 edge points on a side,
+        parallel sides; the input corners kept); ``"ran away"`` (the refined corners moved more than a quarter of
+        the shortest side from the input: the input corners kept). :data:`REFINE_STATUS`.
+    scatter : (M,) float64
+        RMS distance (px) of the edge points from their fitted side lines in the last pass, over the four
+        sides; NaN for a quad not refined. Noise and blur raise it: it is the per-face quality the corner-noise
+        model reads (:func:`fidtrack.vision.pose.corner_noise.face_sigma`).
+    """
+    from fidtrack.vision.detect.refine_kernel import refine_kernel_status
 
     q0 = np.ascontiguousarray(np.asarray(quads, np.float64).reshape(-1, 4, 2))
     if q0.size == 0:
-        return q0.copy()
+        return q0.copy(), [], np.empty(0)
     if not np.all(np.isfinite(q0)):
         raise GeometryError("quad corners must be finite")
     img = np.asarray(gray)
@@ -211,6 +235,7 @@ def refine_quads(gray: np.ndarray, quads, cells: int = 8, passes: int = 3) -> np
     if img.dtype not in (np.uint8, np.uint16, np.float32, np.float64) or not img.flags.c_contiguous:
         img = np.ascontiguousarray(img, np.float32)  # the kernel reads uint8 / uint16 / float directly
     out = np.empty_like(q0)
-    refine_kernel(img, q0, int(cells), int(passes), _SETTLED_PX, _FRAC, _U, _R_CELLS, _END, _FLAT, out,
-                  np.empty(len(q0), np.int64))
-    return out
+    status, scatter = np.empty(len(q0), np.int64), np.empty(len(q0))
+    refine_kernel_status(img, q0, int(cells), int(passes), _SETTLED_PX, _FRAC, _U, _R_CELLS, _END, _FLAT, out,
+                         np.empty(len(q0), np.int64), status, scatter)
+    return out, [REFINE_STATUS[k] for k in status], scatter

@@ -143,8 +143,37 @@ def _side(img, x0, y0, x1, y1, r, frac, u, nend, flat_share, ex, ey, w, res, pro
 
 
 @njit(**_JIT)
+def _rms_about(ex, ey, w, n, cx, cy, ux, uy):
+    """Root mean square distance (px) of the weighted points from the line (cx, cy) + t (ux, uy); NaN with none."""
+    ss = 0.0
+    cnt = 0
+    for j in range(n):
+        if w[j] > 0.0:
+            d = (ex[j] - cx) * (-uy) + (ey[j] - cy) * ux
+            ss += d * d
+            cnt += 1
+    return math.sqrt(ss / cnt) if cnt > 0 else math.nan
+
+
+#: refinement status codes of :func:`refine_kernel_status` (``status[m]``)
+REFINED, FAILED, RAN_AWAY = 0, 1, 2
+
+
+@njit(**_JIT)
 def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, flat_share, out, used):
-    """Refine (M, 4, 2) quads ``q0`` on float image ``img`` into ``out``; ``used[m]``: passes spent on quad m.
+    """:func:`refine_kernel_status` without its status and scatter outputs."""
+    M = q0.shape[0]
+    refine_kernel_status(img, q0, cells, passes, settle, frac, u, r_cells, nend, flat_share, out, used,
+                         np.empty(M, np.int64), np.empty(M))
+
+
+@njit(**_JIT)
+def refine_kernel_status(img, q0, cells, passes, settle, frac, u, r_cells, nend, flat_share, out, used, status,
+                         scatter):
+    """Refine (M, 4, 2) quads ``q0`` on float image ``img`` into ``out``; ``used[m]``: passes spent on quad m;
+    ``status[m]``: :data:`REFINED`, :data:`FAILED` (no pass succeeded: the input kept) or :data:`RAN_AWAY` (moved
+    more than a quarter of the shortest side: the input kept); ``scatter[m]``: the RMS distance (px) of the edge
+    points used from their fitted lines in the last successful pass, all four sides together (NaN unrefined).
 
     Per pass and side: ``frac.size`` profiles across the side at fractions ``frac`` of its length, each of
     ``u.size`` samples at offsets ``u * r`` along the normal, ``r = max(r_cells * (mean length of the two
@@ -172,6 +201,8 @@ def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, flat_s
         for k in range(4):
             side0 = min(side0, math.hypot(q0[m, (k + 1) % 4, 0] - q0[m, k, 0], q0[m, (k + 1) % 4, 1] - q0[m, k, 1]))
         used[m] = 0
+        done = 0
+        ss = 0.0
         for _ in range(max(1, passes)):
             used[m] += 1
             Lmin = math.inf
@@ -180,6 +211,7 @@ def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, flat_s
             if not Lmin >= 4.0:
                 break
             ok = True
+            ss_pass = 0.0
             for k in range(4):
                 la = math.hypot(q[k, 0] - q[(k + 3) % 4, 0], q[k, 1] - q[(k + 3) % 4, 1])
                 lb = math.hypot(q[(k + 2) % 4, 0] - q[(k + 1) % 4, 0], q[(k + 2) % 4, 1] - q[(k + 1) % 4, 1])
@@ -191,6 +223,8 @@ def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, flat_s
                 lines[k, 2] = dx
                 lines[k, 3] = dy
                 ok = ok and cnt >= 4
+                if cnt >= 4:
+                    ss_pass += _rms_about(ex, ey, w, frac.shape[0], cx, cy, dx, dy) ** 2
             if not ok:
                 break
             step = 0.0
@@ -215,12 +249,16 @@ def refine_kernel(img, q0, cells, passes, settle, frac, u, r_cells, nend, flat_s
             for k in range(4):
                 q[k, 0] = new[k, 0]
                 q[k, 1] = new[k, 1]
+            done += 1
+            ss = ss_pass
             if step < settle:
                 break
         moved = 0.0
         for k in range(4):
             moved = max(moved, math.hypot(q[k, 0] - q0[m, k, 0], q[k, 1] - q0[m, k, 1]))
         ran_away = moved > 0.25 * side0
+        status[m] = FAILED if done == 0 else (RAN_AWAY if ran_away else REFINED)
+        scatter[m] = math.sqrt(ss / 4.0) if status[m] == REFINED else math.nan
         for k in range(4):
             out[m, k, 0] = q0[m, k, 0] if ran_away else q[k, 0]
             out[m, k, 1] = q0[m, k, 1] if ran_away else q[k, 1]

@@ -96,7 +96,7 @@ from fidtrack.vision.camera.model import CameraModel
 from fidtrack.vision.detect.backends import RawMarker, merge_boxes
 from fidtrack.vision.detect.detector import Detections, Detector, StageTimes
 from fidtrack.vision.detect.grouping import RobotObservation, group_faces
-from fidtrack.vision.detect.refine import refine_quads
+from fidtrack.vision.detect.refine import refine_quads_status
 from fidtrack.vision.detect.verify import allowed_disagreements, verify_quads
 from fidtrack.vision.errors import UsageError
 from fidtrack.vision.geometry.so3 import exp_so3, log_so3
@@ -342,15 +342,15 @@ class TrackingDetector:
         tries = [x for x in tries if x[0] not in decode]  # a robot decoded anyway: its faces are not verified
         with times.stage("refine"):
             Q = np.stack([x[2] for x in tries]) if tries else np.zeros((0, 4, 2))
-            refined = refine_quads(gray, Q, cells=cells)
+            refined, status, scatter = refine_quads_status(gray, Q, cells=cells)
         with times.stage("verify"):
             passed, disagree, _ = verify_quads(gray, refined, [x[1] for x in tries], fam.name)
             faces: dict[int, list] = {}
-            for (rid, m, q, seen), c, ok, bad in zip(tries, refined, passed, disagree):
+            for (rid, m, q, seen), c, ok, bad, st, e in zip(tries, refined, passed, disagree, status, scatter):
                 if rid in decode:
                     continue
-                if np.array_equal(c, q):  # refine_quads keeps the input corners where it fails
-                    decode[rid] = "the refinement failed on a predicted face"
+                if st != "refined":  # the input corners kept (failed, or ran away): the robot is decoded
+                    decode[rid] = f"the refinement {'failed' if st == 'failed' else 'ran away'} on a predicted face"
                     continue
                 if not ok:
                     decode[rid] = ("a face seen in the last frame failed verification" if seen
@@ -358,7 +358,8 @@ class TrackingDetector:
                     continue
                 # quality: the fraction of the code's cells that agree, as a confidence in [0, 1]
                 faces.setdefault(rid, []).append(self.detector.face(
-                    RawMarker(m, c, 1.0 - int(bad) / cells ** 2, "confidence", int(bad), "verify")))
+                    RawMarker(m, c, 1.0 - int(bad) / cells ** 2, "confidence", int(bad), "verify", refine=st,
+                              edge_rms_px=float(e))))
             verified = {rid: fs for rid, fs in faces.items() if rid not in decode}
             small_boxes = [self._box_around(q, W, H, cfg.face_margin) for rid, q in small if rid in verified]
         return verified, decode, small_boxes
