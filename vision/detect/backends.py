@@ -269,6 +269,12 @@ class HybridBackend:
     #: touches or crosses the image's edge gets a closed outline (OpenCV also refuses candidates within 3 px of
     #: the border); such a face is decoded when all its code cells are inside, and flagged ``cut``
     PAD_PX = 4
+    #: the false-id guard of the AprilTag 3 retries (:meth:`_guarded`): a read whose decision margin is under
+    #: this share of half its crop's grey range is dropped. Measured (``bench/bench_robustness.py``'s harsh
+    #: levels): every retried or rescued face of the degraded envelope read at 0.27 or more (margins 34.8 grey
+    #: levels and up; 13.5 on the 56 grey-level range of a quarter of the contrast: 0.48); the false reads on the
+    #: shared field photos (tag16h5) had margins of 0.6-3.3 grey levels, all dropped
+    MIN_REL_MARGIN = 0.15
 
     def detect(self, gray: np.ndarray) -> list[RawMarker]:
         """Decoded markers of ``gray`` (H, W) uint8: OpenCV's, then AprilTag 3 on crops of OpenCV's rejected
@@ -280,19 +286,39 @@ class HybridBackend:
         if p:  # the padding's own outline (the whole image as one dark quad) is no candidate
             H, W = gray.shape
             rejected = [r for r in rejected if np.ptp(r[:, 0]) < 0.9 * W and np.ptp(r[:, 1]) < 0.9 * H]
+        weak = []
         for x0, y0, x1, y1 in _boxes_for(rejected, padded.shape, found, min_side=0.8 * self.family.cells,
                                          max_short_side=self.RETRY_BELOW_PX_PER_CELL * self.family.cells):
-            found += [replace(m, backend=self.name) for m in self._at.detect(padded[y0:y1, x0:x1], offset=(x0, y0))]
+            crop = padded[y0:y1, x0:x1]
+            found += self._guarded(crop, self._at.detect(crop, offset=(x0, y0)), weak)
         for x0, y0, x1, y1 in _boxes_for(rejected, padded.shape, found, min_side=0.8 * self.family.cells):
             crop = padded[y0:y1, x0:x1]
             better = enhance_crop(crop, self.BLUR_SHARPNESS, self.LOW_RANGE)
             if better is not None:
-                found += [replace(m, backend=self.name, rescued=True)
-                          for m in self._at.detect(better, offset=(x0, y0))]
+                found += [replace(m, rescued=True) for m in
+                          self._guarded(better, self._at.detect(better, offset=(x0, y0)), weak)]
         if p:
             found = [replace(m, corners=m.corners - p) for m in found]
-        found, self.last_dropped = mark_cut(found, gray.shape, self.family.cells)
+        found, cut = mark_cut(found, gray.shape, self.family.cells)
+        self.last_dropped = weak + cut
         return found
+
+    def _guarded(self, crop: np.ndarray, decoded: list[RawMarker], dropped: list) -> list[RawMarker]:
+        """AprilTag 3's reads of ``crop`` that pass the false-id guard, as this backend's; the others appended
+        to ``dropped`` with the reason. Guard: the decision margin (grey levels) at least :attr:`MIN_REL_MARGIN`
+        of half the crop's 1-99 % grey range, so the margin is judged against the contrast the code has."""
+        if not decoded:
+            return []
+        lo, hi = np.percentile(crop, (1, 99))
+        half = max(0.5 * float(hi - lo), 1.0)
+        out = []
+        for m in decoded:
+            if m.quality >= self.MIN_REL_MARGIN * half:
+                out.append(replace(m, backend=self.name))
+            else:
+                dropped.append((m.marker_id, f"decision margin {m.quality:.1f} under {self.MIN_REL_MARGIN:g} of the "
+                                             f"crop's half grey range {half:.0f}"))
+        return out
 
 
 def crop_degradation(crop: np.ndarray) -> tuple[float, float]:

@@ -101,7 +101,7 @@ STAGES = ("convert", "decode", "refine", "reconcile")
 
 
 #: the per-frame counters of :attr:`Detections.counts`
-COUNT_KEYS = ("refine_failed", "refine_ran_away", "faces_cut", "faces_rescued", "cut_dropped")
+COUNT_KEYS = ("refine_failed", "refine_ran_away", "faces_cut", "faces_rescued", "decodes_dropped")
 
 
 def face_counts(faces) -> dict:
@@ -116,8 +116,9 @@ def face_counts(faces) -> dict:
 class Detections:
     """What :meth:`Detector.detect` returns: every decoded marker and per-stage timings (s).
 
-    ``dropped``: decodes not kept, ``(marker_id, reason)`` (a code whose cells are not all inside the image).
-    ``counts`` (property): the faces' flags counted (:func:`face_counts`) and ``cut_dropped``, the dropped."""
+    ``dropped``: decodes not kept, ``(marker_id, reason)`` (a code whose cells are not all inside the image, a
+    retried read under the false-id guard). ``counts`` (property): the faces' flags counted
+    (:func:`face_counts`) and ``decodes_dropped``, the dropped."""
 
     faces: list[FaceDetection]
     width: int
@@ -127,7 +128,7 @@ class Detections:
 
     @property
     def counts(self) -> dict:
-        return {**face_counts(self.faces), "cut_dropped": len(self.dropped)}
+        return {**face_counts(self.faces), "decodes_dropped": len(self.dropped)}
 
     @property
     def known(self) -> list[FaceDetection]:
