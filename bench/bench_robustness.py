@@ -20,7 +20,8 @@ the tag found in each of the 7 photos). Verdicts computed.
 
     python bench/bench_robustness.py [--frames 144] [--clutter 2000] [--plots DIR] [--quick]
 
-``--quick`` (for the tests): 12 frames, 40 clutter frames, no plots. ``--json FILE``: every figure printed.
+``--quick`` (for the tests): 12 frames, 40 clutter frames. ``--no-real``: without the real photos. ``--json
+FILE``: every figure printed.
 """
 
 from __future__ import annotations
@@ -215,15 +216,17 @@ def plot(results: dict, folder: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=144, help="rendered envelope frames")
-    ap.add_argument("--clutter", type=int, default=2000, help="rendered clutter frames for the false-id count")
+    ap.add_argument("--frames", type=int, default=None, help="rendered envelope frames (default 144; --quick 12)")
+    ap.add_argument("--clutter", type=int, default=None,
+                    help="rendered clutter frames for the false-id count (default 2000; --quick 40)")
+    ap.add_argument("--no-real", action="store_true", help="leave the shared real photos out")
     ap.add_argument("--plots", type=Path, default=None, help="a folder for one plot per effect")
     ap.add_argument("--cache", type=Path, default=None, help="keep / reuse the rendered envelope here")
     ap.add_argument("--json", type=Path, default=None, help="write every figure here")
     ap.add_argument("--quick", action="store_true", help="12 frames, 40 clutter frames (for the tests)")
     args = ap.parse_args(argv)
-    if args.quick:
-        args.frames, args.clutter = 12, 40
+    args.frames = args.frames or (12 if args.quick else 144)
+    args.clutter = args.clutter if args.clutter is not None else (40 if args.quick else 2000)
     import bench_roi
 
     frames = bench_roi.envelope_frames(args.frames, args.cache)
@@ -271,7 +274,7 @@ def main(argv=None) -> int:
     n, false = clutter_ids(args.clutter, dets[FIDTRACK])
     print(f"\nclutter: {n} rendered frames, each at one harsh effect in turn: {false} ids read by fidtrack (all false)")
     out["clutter"] = {"frames": n, "false_ids": false}
-    real = real_sets(detectors("tag16h5"), dets)
+    real = {} if args.no_real else real_sets(detectors("tag16h5"), dets)
     out["real"] = real
     if "field" in real:
         print("\nfield-2023 (tag16h5, 5 photos): real codes found / 15, false ids")

@@ -32,6 +32,7 @@ from fidtrack.vision.detect.grouping import RobotObservation, group_faces
 from fidtrack.vision.detect.tracking import RoiConfig, TrackingDetector
 from fidtrack.vision.errors import FidtrackError, UsageError
 from fidtrack.vision.pose.robot import STRUCTURE_SOLVERS
+from fidtrack.vision.detect.detector import COUNT_KEYS as DETECT_COUNT_KEYS
 from fidtrack.vision.results import FrameResult, FrameSizeError, RobotResult, zero_counts
 from fidtrack.vision.track.filters import FilterConfig
 from fidtrack.vision.track.robots import RobotFilters
@@ -89,6 +90,8 @@ class Pipeline:
         self.tracking = None if roi is None else TrackingDetector(self.detector, registry, camera, roi, robots)
         self.T_prev: dict[int, np.ndarray] = {}
         self.failed_solves = 0
+        self.pose_fallbacks = 0
+        self.face_counts = dict.fromkeys(DETECT_COUNT_KEYS, 0)  # the detector's face counters, over the run
 
     def detect(self, image: np.ndarray) -> tuple[Detections, list[RobotObservation]]:
         """Decoded faces and their grouping per registered robot (a robot whose faces were all flagged has
@@ -132,6 +135,8 @@ class Pipeline:
         """The run's counters so far (:func:`fidtrack.vision.results.zero_counts`)."""
         out = zero_counts()
         out["failed_solves"] = self.failed_solves
+        out["pose_fallbacks"] = self.pose_fallbacks
+        out.update(self.face_counts)
         out["roi"] = None if self.tracking is None else self.tracking.summary()
         if self.filters is not None:
             out.update(self.filters.counts)
@@ -146,6 +151,8 @@ class Pipeline:
         else:
             det, groups, roi = self.tracking.detect(image, t, self._motion_predictions(t, u))
         timings = dict(det.timings)
+        for k, v in det.counts.items():
+            self.face_counts[k] += v
         robots = []
         t0 = time.perf_counter()
         for obs in groups:
@@ -157,6 +164,7 @@ class Pipeline:
             res = RobotResult.of(obs, self.camera, self.solver, sigma_px=self.sigma_px,
                                  T_prev=self.T_prev.get(obs.robot_id) if self.warm_start else None)
             self.failed_solves += res.error is not None
+            self.pose_fallbacks += bool(res.pose is not None and res.pose.pose.fallback)
             if res.pose is not None and self.warm_start:
                 self.T_prev[obs.robot_id] = res.pose.pose.T_cam_obj
             robots.append(res)

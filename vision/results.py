@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fidtrack.vision.camera.model import CameraModel
-from fidtrack.vision.detect.detector import Detections
+from fidtrack.vision.detect.detector import COUNT_KEYS as DETECT_COUNT_KEYS, Detections
 from fidtrack.vision.detect.grouping import RobotObservation
 from fidtrack.vision.detect.tracking import zero_summary
 from fidtrack.vision.errors import FidtrackError, UsageError
@@ -102,10 +102,14 @@ def stage_timings_ms(timings: dict, image_decode_s: float = 0.0) -> dict:
 
 
 def zero_counts(roi: bool = False) -> dict:
-    """The run's counters before its first frame: failed solves, the filters' counters
-    (:data:`fidtrack.vision.track.robots.COUNT_KEYS`) and, in ROI mode, the search's (``roi``:
-    :meth:`fidtrack.vision.detect.tracking.TrackingDetector.summary`; None without ROIs)."""
-    return {"failed_solves": 0, **dict.fromkeys(COUNT_KEYS, 0), "roi": zero_summary() if roi else None}
+    """The run's counters before its first frame: failed solves, pose fall-backs (``pose_fallbacks``: a solve
+    that answered by its fall-back, the pose's ``fallback`` says which), the detector's face counters
+    (:data:`fidtrack.vision.detect.detector.COUNT_KEYS`: refinements failed or run away, faces cut by the border,
+    rescued faces, dropped decodes), the filters' counters (:data:`fidtrack.vision.track.robots.COUNT_KEYS`)
+    and, in ROI mode, the search's (``roi``: :meth:`fidtrack.vision.detect.tracking.TrackingDetector.summary`;
+    None without ROIs)."""
+    return {"failed_solves": 0, "pose_fallbacks": 0, **dict.fromkeys(DETECT_COUNT_KEYS, 0),
+            **dict.fromkeys(COUNT_KEYS, 0), "roi": zero_summary() if roi else None}
 
 
 @dataclass(eq=False)

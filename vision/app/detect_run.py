@@ -201,7 +201,7 @@ def process_frame(img, name: str, opts: DetectOptions, detector=None, t0: float 
                     m["T_cam_marker_alt"] = np.round(cands[1].T_cam_obj, 9).tolist()
                     m["reprojection_rms_px_alt"] = round(cands[1].rms_px, 4)
         rec.update(ok=True, family=detector.family.name, backend=detector.backend_name, markers=markers,
-                   robots=robots, timings_ms={k: round(v * 1000, 3) for k, v in timings.items()})
+                   robots=robots, dropped=[{"marker_id": i, "reason": why} for i, why in det.dropped], timings_ms={k: round(v * 1000, 3) for k, v in timings.items()})
         if opts.annotate_dir is not None:
             import cv2
 
@@ -235,11 +235,37 @@ def _work(path: Path) -> dict:
 
 @dataclass
 class RunSummary:
+    """A run's counts: images processed, failed (unreadable, an error) and already done; pose failures (a robot
+    with ``pose_error``, a marker with ``pose_error``), each with the image and reason in ``pose_failures_list``;
+    the detector's flags over the run's faces (``faces``: refinements failed or run away, faces cut by the
+    border, rescued faces, decodes dropped)."""
+
     processed: int = 0
     failed: int = 0
     already_done: int = 0
     skipped_non_images: int = 0
     failures: list = field(default_factory=list)
+    robot_pose_failures: int = 0
+    marker_pose_failures: int = 0
+    pose_failures_list: list = field(default_factory=list)
+    faces: dict = field(default_factory=lambda: {"refine_failed": 0, "refine_ran_away": 0, "faces_cut": 0,
+                                                 "faces_rescued": 0, "decodes_dropped": 0})
+
+    def count(self, rec: dict) -> None:
+        """Add one record's pose failures and face flags."""
+        for r in rec.get("robots", []):
+            if "pose_error" in r:
+                self.robot_pose_failures += 1
+                self.pose_failures_list.append((rec["image"], f"robot {r.get('robot_id')}: {r['pose_error']}"))
+        for m in rec.get("markers", []):
+            if "pose_error" in m:
+                self.marker_pose_failures += 1
+                self.pose_failures_list.append((rec["image"], f"marker {m.get('marker_id')}: {m['pose_error']}"))
+            self.faces["refine_failed"] += m.get("refine") == "failed"
+            self.faces["refine_ran_away"] += m.get("refine") == "ran away"
+            self.faces["faces_cut"] += bool(m.get("cut"))
+            self.faces["faces_rescued"] += bool(m.get("rescued"))
+        self.faces["decodes_dropped"] += len(rec.get("dropped", []))
 
 
 def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: bool = False, jobs: int = 1,
@@ -284,6 +310,7 @@ def detect_paths(paths, out: str | Path | None, opts: DetectOptions, recursive: 
             stream.write(json.dumps(rec) + "\n")
             stream.flush()
         summary.processed += 1
+        summary.count(rec)
         if not rec["ok"]:
             summary.failed += 1
             summary.failures.append((rec["image"], rec.get("error")))

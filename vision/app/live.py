@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fidtrack.vision.detect.detector import COUNT_KEYS as DETECT_COUNT_KEYS
 from fidtrack.vision.errors import UsageError
 from fidtrack.vision.app.sources import SourceEnded
 from fidtrack.vision.results import FrameSizeError
@@ -68,7 +69,8 @@ def run_summary(frames: int, frames_with_robot: int, unreadable: int, counts: di
             "fps": frames / elapsed_s if elapsed_s > 0 else 0.0,
             "failed_solves": counts["failed_solves"], "gated": counts["gated"],
             "relocked": counts["relocked"], "refused_measurements": counts["refused_measurements"],
-            "joseph_fallbacks": counts["joseph_fallbacks"], "resets": resets,
+            "joseph_fallbacks": counts["joseph_fallbacks"], "pose_fallbacks": counts["pose_fallbacks"],
+            "faces": {k: counts[k] for k in DETECT_COUNT_KEYS}, "resets": resets,
             "retries": retries, "stopped": stopped, "roi": counts["roi"]}
 
 

@@ -405,9 +405,10 @@ class TrackingDetector:
         if why:
             self._fallback(why)
             info["fallback"] = why
-        verified = {}
+        verified, dropped = {}, []
         if boxes is None:  # nothing tracked, or the prediction failed: the whole frame
-            faces = self.detector.detect(gray, times=times).faces
+            whole = self.detector.detect(gray, times=times)
+            faces, dropped = whole.faces, whole.dropped
         else:
             info.update(mode="roi", boxes=[list(b) for b in boxes])
             faces, verified = self._search_regions(image, gray, part, preds, robot_boxes, scan, info, times)
@@ -415,7 +416,7 @@ class TrackingDetector:
         self.counts["roi_frames" if info["mode"] == "roi" else "full_frames"] += 1
         with times.stage("group"):
             groups = self._group_verified(faces, verified if info["mode"] == "roi" else {})
-        return Detections(faces, W, H, times), groups, info
+        return Detections(faces, W, H, times, dropped), groups, info
 
     def _count_box_decodes(self, decode: dict) -> None:
         for reason in decode.values():

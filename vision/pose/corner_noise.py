@@ -40,6 +40,16 @@ from fidtrack.vision.detect.grouping import RobotObservation
 S0_PX, K_PX2, CAP_PX, COS_POWER = 0.0322, 0.0812, 0.451, 4.64
 #: a face whose predicted sigma exceeds this many times the least of its robot's faces is left out
 DROP_RATIO = 10.0
+#: per-axis corner error (px) of a face whose refinement failed or ran away (the decoder's corners): RMS on the
+#: rendered envelope's faces decoded without refinement (``python bench/corner_quality_fit.py``)
+UNREFINED_SIGMA_PX = 0.49
+#: the per-face quality term: a refined face whose edge points scatter about its fitted sides by ``e`` px RMS
+#: (:func:`fidtrack.vision.detect.refine.refine_quads_status`) gets
+#: ``sigma^2 = sigma_model^2 + EDGE_GAIN^2 max(e^2 - EDGE_RMS0_PX^2, 0)``; EDGE_RMS0_PX is the 95th percentile of
+#: ``e`` on the clean envelope (so a clean face keeps the model's sigma) and EDGE_GAIN the maximum-likelihood fit
+#: on the envelope degraded by every effect of ``bench/degrade.py`` at every severity
+#: (``python bench/corner_quality_fit.py``)
+EDGE_RMS0_PX, EDGE_GAIN = 0.0365, 6.27
 
 #: view-angle bin edges (deg, from the corners' cos v) of the correlation templates
 TEMPLATE_BINS_DEG = (40.0, 65.0)
@@ -93,10 +103,26 @@ def predicted_sigma(side_px, cos_v, s0: float = S0_PX, k: float = K_PX2, cap: fl
     return np.sqrt(s0**2 + g * cap**2 / (g + cap**2))
 
 
-def face_sigma(corners) -> float:
-    """Predicted per-axis corner error (px) of one decoded face."""
+def face_sigma(corners, refine: str = "refined", edge_rms_px: float = float("nan")) -> float:
+    """Predicted per-axis corner error (px) of one decoded face with (4, 2) ``corners``.
+
+    ``refine``, ``edge_rms_px``: what the detector says of the face (``FaceDetection.refine``,
+    ``.edge_rms_px``). ``"failed"`` or ``"ran away"``: the decoder's corners, :data:`UNREFINED_SIGMA_PX`; refined:
+    the geometric model (module text) with the edge-scatter term (:data:`EDGE_GAIN`) added in quadrature."""
+    if refine in ("failed", "ran away"):
+        return UNREFINED_SIGMA_PX
     side, cos_v = face_geometry(corners)
-    return float(predicted_sigma(side, cos_v))
+    s = float(predicted_sigma(side, cos_v))
+    e = float(edge_rms_px)
+    if np.isfinite(e) and e > EDGE_RMS0_PX:
+        s = float(np.sqrt(s * s + EDGE_GAIN**2 * (e * e - EDGE_RMS0_PX**2)))
+    return s
+
+
+def detection_sigma(face) -> float:
+    """:func:`face_sigma` of a decoded face (anything with ``corners``; ``refine`` and ``edge_rms_px`` read when
+    present: a face built by hand is taken as refined)."""
+    return face_sigma(face.corners, getattr(face, "refine", "refined"), getattr(face, "edge_rms_px", float("nan")))
 
 
 def _edge_frame(corners) -> np.ndarray:
@@ -131,12 +157,13 @@ def symmetrised(C: np.ndarray) -> np.ndarray:
     return out / 4
 
 
-def face_covariance(corners, sigma: float | None = None) -> np.ndarray:
+def face_covariance(corners, sigma: float | None = None, model_sigma: float | None = None) -> np.ndarray:
     """(8, 8) covariance (px^2) of one face's corners (4, 2) TL TR BR BL, flattened (x0, y0, x1, ...).
 
     ``sigma`` (px, per axis) given: independent corners, ``sigma^2 I`` (what a Monte Carlo with independent
     noise needs). None: the model, ``sigma_model^2 ((1 - l) T_b + l tr(T_b)/8 I)`` rotated from the face's
-    edge frame into the image axes (module text).
+    edge frame into the image axes (module text); ``model_sigma`` (px) replaces ``sigma_model`` (the face's
+    :func:`detection_sigma`, which knows its refinement and edge quality).
     """
     if sigma is not None:
         return np.eye(8) * float(sigma) ** 2
@@ -145,7 +172,8 @@ def face_covariance(corners, sigma: float | None = None) -> np.ndarray:
     C = (1 - TEMPLATE_IID) * T + TEMPLATE_IID * np.trace(T) / 8 * np.eye(8)
     E = _edge_frame(corners)
     C = np.einsum("ab,ibjd,cd->iajc", E, C.reshape(4, 2, 4, 2), E).reshape(8, 8)   # each corner's 2x2 rotated
-    return float(predicted_sigma(side, cos_v)) ** 2 * C
+    s = float(predicted_sigma(side, cos_v)) if model_sigma is None else float(model_sigma)
+    return s ** 2 * C
 
 
 def fit(side_px, cos_v, mean_sq_err) -> tuple:
@@ -165,12 +193,12 @@ def fit(side_px, cos_v, mean_sq_err) -> tuple:
 
 def weigh_faces(obs, sigma_px: float | None = None):
     """(observation, per-face sigma list): each face's predicted corner sigma (px, per axis) from
-    this model when ``sigma_px`` is None, else ``sigma_px`` for every face. A face
+    this model (:func:`detection_sigma`: the face's refinement and edge quality included) when ``sigma_px`` is None, else ``sigma_px`` for every face. A face
     whose predicted sigma exceeds :data:`DROP_RATIO` times the least of the
     robot's faces is moved to ``flagged`` (its error would dwarf the others')."""
     if sigma_px is not None:
         return obs, [float(sigma_px)] * len(obs.faces)
-    sig = [face_sigma(f.corners) for f in obs.faces]
+    sig = [detection_sigma(f) for f in obs.faces]
     if len(sig) < 2:
         return obs, sig
     lo = min(sig)

@@ -58,7 +58,8 @@ def _gate(obs: RobotObservation, camera: CameraModel, sigma_px=None, T_prev=None
     if len(obs_w.faces) < 3:
         return obs, None
     corr = sigma_px is None and correlated
-    S = [face_covariance(f.corners) if corr else np.eye(8) * s**2 for f, s in zip(obs_w.faces, face_sig)]
+    S = [face_covariance(f.corners, model_sigma=s) if corr else np.eye(8) * s**2
+         for f, s in zip(obs_w.faces, face_sig)]
     if corr:
         kw = {**kw, "corner_cov": np.array(S)}
     rp = _solve_robot(obs_w, camera, "lowe", T_prev=T_prev, sigma_px=sigma_px, correlated=correlated, **kw)
@@ -162,7 +163,7 @@ def _solve_robot(obs: RobotObservation, camera: CameraModel, solver: str = DEFAU
     # Lowe weighs each corner by its own sigma, and with the corner-noise model each face's corners by their
     # correlated 8x8 covariance (vision/pose/corner_noise.py); the other solvers take one sigma (the RMS)
     if solver == "lowe" and model and correlated and "corner_cov" not in kw:
-        kw["corner_cov"] = np.array([face_covariance(f.corners) for f in obs.faces])
+        kw["corner_cov"] = np.array([face_covariance(f.corners, model_sigma=s) for f, s in zip(obs.faces, face_sig)])
     sigma_px = sig_pts if solver == "lowe" else float(np.sqrt(np.mean(sig_pts**2)))
     spec = obs.spec
     P = np.concatenate([spec.code_corners(f.face_index) for f in obs.faces])

@@ -136,19 +136,21 @@ def _face_candidates(P, corners, xy, camera, A, S, refine: bool = True):
     """The face's planar (IPPE) pose candidates, each refined by Lowe's method weighted by the face's corner
     covariance ``S`` (8, 8): the estimate whose covariance ``(J^T S^-1 J)^-1`` the features then carry (an
     unweighted refinement under correlated corners has a larger one: WLS NEES 3.50 -> see docs/methods.md).
-    ``refine=False``: IPPE's candidates unrefined."""
+    ``refine=False``: IPPE's candidates unrefined. Returns (candidates, reasons): ``reasons`` one line per
+    candidate kept unrefined because Lowe's refinement of it failed (the fall-back is counted by the caller)."""
     cands = planar_pose_candidates(P, corners, camera)
     if not refine:
-        return cands
-    out = []
+        return cands, []
+    out, failed = [], []
     for c in cands:
         try:
             r = lowe(P, xy, c.T_cam_obj, A=A, check=False, corner_cov=S[None])
-        except GeometryError:
+        except GeometryError as e:
             out.append(c)
+            failed.append(str(e))
             continue
         out.append(PoseCandidate(r.T_cam_obj, r.rms_px))
-    return out
+    return out, failed
 
 
 def _solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | None = None, correlated: bool = True,
@@ -167,14 +169,17 @@ def _solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | No
     correlated = sigma_px is None and correlated
     obs, face_sig = weigh_faces(obs, sigma_px)
     # each face's corner covariance (8, 8): the model's correlated one, or independent corners of its sigma
-    face_S = [face_covariance(f.corners) if correlated else np.eye(8) * s**2 for f, s in zip(obs.faces, face_sig)]
-    per_face = []
+    face_S = [face_covariance(f.corners, model_sigma=s) if correlated else np.eye(8) * s**2
+              for f, s in zip(obs.faces, face_sig)]
+    per_face, unrefined = [], []
     for f, sig in zip(obs.faces, face_S):
         P = spec.code_corners(f.face_index)
         xy = normalised(camera, f.corners)
         centre, normal = P.mean(0), spec.face_normal(f.face_index)
         opts = []
-        for cand in _face_candidates(P, f.corners, xy, camera, A, sig, options.refine_faces):
+        cands, failed = _face_candidates(P, f.corners, xy, camera, A, sig, options.refine_faces)
+        unrefined += [f"face {f.face_index}: {why}" for why in failed]
+        for cand in cands:
             _, J = residuals_and_jacobian(cand.T_cam_obj, P, xy, A)
             opts.append((cand, _face_features(cand.T_cam_obj, covariance(J, sig), T_B2_C, centre, normal)))
         if not opts:
@@ -241,5 +246,7 @@ def _solve_robot_wls(obs, camera: CameraModel, T_prev=None, sigma_px: float | No
     r = residuals(T_C_B1, Pall, xy, A)
     rms = float(np.sqrt(r @ r / len(Pall))) if r is not None else float("nan")
     pose = PoseResult(T_cam_obj=T_C_B1, solver="wls", iterations=best_res.iterations, converged=True,
-                      reason="closed form", rms_px=rms, ambiguous=ambiguous or best_res.ambiguous)
+                      reason="closed form", rms_px=rms, ambiguous=ambiguous or best_res.ambiguous,
+                      fallback="" if not unrefined else
+                      f"wls: {len(unrefined)} face candidate(s) unrefined, Lowe failed ({'; '.join(unrefined)})")
     return RobotPose(obs.robot_id, [f.face_index for f in obs.faces], pose, T_B2_B1, z, Pz)

@@ -71,10 +71,12 @@ def run(args) -> int:
     s = detect_paths(args.paths, args.out, opts, recursive=args.recursive, jobs=args.jobs,
                      progress=sys.stderr.isatty(), stream=sys.stdout, topic=args.topic)
     print(f"fidtrack detect: {s.processed} image(s) processed, {s.failed} failed, {s.already_done} already in "
-          f"{args.out or 'output'}, {s.skipped_non_images} non-image file(s) skipped", file=sys.stderr)
-    for name, err in s.failures[:20]:
+          f"{args.out or 'output'}, {s.skipped_non_images} non-image file(s) skipped, "
+          f"{s.robot_pose_failures} robot and {s.marker_pose_failures} marker pose failure(s); faces: "
+          + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in s.faces.items()), file=sys.stderr)
+    for name, err in (s.failures + s.pose_failures_list)[:20]:
         print(f"  {name}: {err}", file=sys.stderr)
-    return 1 if s.failed else 0
+    return 1 if s.failed or s.robot_pose_failures or s.marker_pose_failures else 0
 
 
 def interrupted(args) -> str | None:
