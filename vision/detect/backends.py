@@ -249,7 +249,7 @@ class HybridBackend:
     #: real tags, 13 alone a real tag and small ones. ``bench/bench_roi.py`` prints the markers found with two
     #: and with three.
     OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 13,
-                                      "adaptiveThreshWinSizeStep": 10}
+                                      "adaptiveThreshWinSizeStep": 10, "minDistanceToBorder": 0}
 
     def __init__(self, family: MarkerFamily, opencv: dict | None = None, apriltag3: dict | None = None):
         self.family = family
@@ -268,7 +268,12 @@ class HybridBackend:
     #: the image is padded by this many white pixels before OpenCV's quad search, so a code whose black border
     #: touches or crosses the image's edge gets a closed outline (OpenCV also refuses candidates within 3 px of
     #: the border); such a face is decoded when all its code cells are inside, and flagged ``cut``
-    PAD_PX = 4
+    PAD_PX = 0
+    #: a rejected candidate is retried only when its box's longer side is under this share of the image's shorter
+    #: side: the padding also closes the floor and the background into large quads (crops of up to 432 x 648 px on
+    #: the envelope, 25 ms each); without the padding the largest candidate retried on the envelope spanned
+    #: about 180 px of 480 (a crop of 255 x 129 px), and a code that large is read by OpenCV itself
+    MAX_CANDIDATE_SHARE = 0.4
     #: the false-id guard of the AprilTag 3 retries (:meth:`_guarded`): a read whose decision margin is under
     #: this share of half its crop's grey range is dropped. Measured (``bench/bench_robustness.py``'s harsh
     #: levels): every retried or rescued face of the degraded envelope read at 0.27 or more (margins 34.8 grey
@@ -280,25 +285,19 @@ class HybridBackend:
         """Decoded markers of ``gray`` (H, W) uint8: OpenCV's, then AprilTag 3 on crops of OpenCV's rejected
         candidates (module text), then AprilTag 3 again on an enhanced copy of each degraded crop that held no
         code (``rescued``); corners in ``gray``'s pixels, faces touching the border flagged ``cut``."""
-        p = self.PAD_PX
-        padded = np.pad(gray, p, mode="constant", constant_values=255) if p else gray
-        found, rejected = self._cv.detect_with_rejected(padded)
-        if p:  # the padding's own outline (the whole image as one dark quad) is no candidate
-            H, W = gray.shape
-            rejected = [r for r in rejected if np.ptp(r[:, 0]) < 0.9 * W and np.ptp(r[:, 1]) < 0.9 * H]
+        H, W = gray.shape
+        found, rejected = self._cv.detect_with_rejected(gray)
         weak = []
-        for x0, y0, x1, y1 in _boxes_for(rejected, padded.shape, found, min_side=0.8 * self.family.cells,
+        for x0, y0, x1, y1 in _boxes_for(rejected, gray.shape, found, min_side=0.8 * self.family.cells,
                                          max_short_side=self.RETRY_BELOW_PX_PER_CELL * self.family.cells):
-            crop = padded[y0:y1, x0:x1]
-            found += self._guarded(crop, self._at.detect(crop, offset=(x0, y0)), weak)
-        for x0, y0, x1, y1 in _boxes_for(rejected, padded.shape, found, min_side=0.8 * self.family.cells):
-            crop = padded[y0:y1, x0:x1]
-            better = enhance_crop(crop, self.BLUR_SHARPNESS, self.LOW_RANGE)
-            if better is not None:
-                found += [replace(m, rescued=True) for m in
-                          self._guarded(better, self._at.detect(better, offset=(x0, y0)), weak)]
-        if p:
-            found = [replace(m, corners=m.corners - p) for m in found]
+            crop, off = _padded_crop(gray, (x0, y0, x1, y1), self.PAD_PX)
+            read = self._guarded(crop, self._at.detect(crop, offset=off), weak)
+            if not read:  # nothing read: a degraded crop is read again enhanced
+                better = enhance_crop(crop, self.BLUR_SHARPNESS, self.LOW_RANGE)
+                if better is not None:
+                    read = [replace(m, rescued=True) for m in
+                            self._guarded(better, self._at.detect(better, offset=off), weak)]
+            found += read
         found, cut = mark_cut(found, gray.shape, self.family.cells)
         self.last_dropped = weak + cut
         return found
@@ -319,6 +318,18 @@ class HybridBackend:
                 dropped.append((m.marker_id, f"decision margin {m.quality:.1f} under {self.MIN_REL_MARGIN:g} of the "
                                              f"crop's half grey range {half:.0f}"))
         return out
+
+
+def _padded_crop(gray: np.ndarray, box, pad: int):
+    """(crop, offset): ``gray[y0:y1, x0:x1]`` with ``pad`` white (255) pixels added on each side where the box
+    meets the image's border, and the offset (x, y) of the crop's pixel (0, 0) in ``gray``."""
+    x0, y0, x1, y1 = box
+    H, W = gray.shape[:2]
+    crop = gray[y0:y1, x0:x1]
+    if pad <= 0 or (x0 > 0 and y0 > 0 and x1 < W and y1 < H):
+        return crop, (x0, y0)
+    l, t, r, b = (pad if x0 == 0 else 0), (pad if y0 == 0 else 0), (pad if x1 == W else 0), (pad if y1 == H else 0)
+    return np.pad(crop, ((t, b), (l, r)), mode="constant", constant_values=255), (x0 - l, y0 - t)
 
 
 def crop_degradation(crop: np.ndarray) -> tuple[float, float]:
@@ -358,6 +369,14 @@ def enhance_crop(crop: np.ndarray, blur_sharpness: float = 0.35, low_range: floa
     return np.clip((f - lo) * (255.0 / max(float(hi - lo), 1.0)), 0, 255).astype(np.uint8)
 
 
+def _touches(corners: np.ndarray, shape, margin: float = 1.0) -> bool:
+    """Whether a (4, 2) quad (pixels) touches or crosses the border of an image of ``shape`` (a corner within
+    ``margin`` px of the outermost pixel centres 0 and W - 1, H - 1, or beyond)."""
+    H, W = shape[:2]
+    return bool(corners.min() <= margin or corners[:, 0].max() >= W - 1 - margin or
+                corners[:, 1].max() >= H - 1 - margin)
+
+
 def mark_cut(found: list[RawMarker], shape, cells: int) -> tuple[list[RawMarker], list[tuple[int, str]]]:
     """(kept, dropped): ``found`` with each marker whose quad touches or crosses the border of an image of ``shape`` flagged
     ``cut``, and each whose code cells are not all inside the image dropped (its code was read from pixels
@@ -376,7 +395,7 @@ def mark_cut(found: list[RawMarker], shape, cells: int) -> tuple[list[RawMarker]
     inner = unit * (cells - 2) / cells + 1.0 / cells
     for m in found:
         c = m.corners
-        if c.min() > 1.0 and c[:, 0].max() < W - 2.0 and c[:, 1].max() < H - 2.0:
+        if not _touches(c, shape):
             out.append(m)
             continue
         Hm = cv2.getPerspectiveTransform(unit.astype(np.float32), c.astype(np.float32))
