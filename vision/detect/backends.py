@@ -308,8 +308,8 @@ class HybridBackend:
         of half the crop's 1-99 % grey range, so the margin is judged against the contrast the code has."""
         if not decoded:
             return []
-        lo, hi = np.percentile(crop, (1, 99))
-        half = max(0.5 * float(hi - lo), 1.0)
+        lo, hi = _percentiles_u8(crop, (1, 99))
+        half = max(0.5 * (hi - lo), 1.0)
         out = []
         for m in decoded:
             if m.quality >= self.MIN_REL_MARGIN * half:
@@ -332,19 +332,26 @@ def _padded_crop(gray: np.ndarray, box, pad: int):
     return np.pad(crop, ((t, b), (l, r)), mode="constant", constant_values=255), (x0 - l, y0 - t)
 
 
+def _percentiles_u8(values: np.ndarray, qs) -> list[float]:
+    """Percentiles ``qs`` (0-100) of integer grey values 0-255, by their histogram (the lower value at each
+    rank: np.percentile's "lower" method, at a fraction of its cost on large crops)."""
+    h = np.cumsum(np.bincount(values.ravel(), minlength=256))
+    return [float(np.searchsorted(h, q / 100.0 * (h[-1] - 1) + 1)) for q in qs]
+
+
 def crop_degradation(crop: np.ndarray) -> tuple[float, float]:
-    """(grey range, sharpness) of a grey crop: the 1-99 % range of its grey levels and its 99th percentile
-    gradient magnitude (Sobel / 8, grey levels per px) over that range (1 / px; a sharp step of the renderer's
-    0.5 px blur measures 0.44, Gaussian blur of sigma s about 1 / (2.5 s) below that)."""
+    """(grey range, sharpness) of a grey uint8 crop: the 1-99 % range of its grey levels and its 99th percentile
+    gradient magnitude (Sobel / 8, grey levels per px, rounded) over that range (1 / px; a sharp step of the
+    renderer's 0.5 px blur measures 0.44, Gaussian blur of sigma s about 1 / (2.5 s) below that)."""
     import cv2
 
-    f = crop.astype(np.float32)
-    lo, hi = np.percentile(f, (1, 99))
-    rng = float(hi - lo)
-    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3)
-    g99 = float(np.percentile(np.sqrt(gx * gx + gy * gy), 99)) / 8.0
-    return rng, g99 / max(rng, 1.0)
+    c = np.ascontiguousarray(crop, np.uint8)
+    lo, hi = _percentiles_u8(c, (1, 99))
+    rng = hi - lo
+    gx = cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.clip(np.rint(cv2.magnitude(gx, gy) / 8.0), 0, 255).astype(np.uint8)
+    return rng, _percentiles_u8(mag, (99,))[0] / max(rng, 1.0)
 
 
 def enhance_crop(crop: np.ndarray, blur_sharpness: float = 0.35, low_range: float = 170.0) -> np.ndarray | None:

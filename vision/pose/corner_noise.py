@@ -120,8 +120,12 @@ def face_sigma(corners, refine: str = "refined", edge_rms_px: float = float("nan
 
 
 def detection_sigma(face) -> float:
-    """:func:`face_sigma` of a decoded face (anything with ``corners``; ``refine`` and ``edge_rms_px`` read when
-    present: a face built by hand is taken as refined)."""
+    """:func:`face_sigma` of a decoded face (anything with ``corners``; ``refine``, ``edge_rms_px`` and ``cut``
+    read when present: a face built by hand is taken as refined). A face cut by the image border
+    (``cut``) has a side whose edge is not all seen: :data:`UNREFINED_SIGMA_PX` (its corners away from the cut
+    are within 0.55 px of the truth and more, tests/test_detect_robust.py)."""
+    if getattr(face, "cut", False):
+        return UNREFINED_SIGMA_PX
     return face_sigma(face.corners, getattr(face, "refine", "refined"), getattr(face, "edge_rms_px", float("nan")))
 
 
