@@ -18,7 +18,11 @@ and the ids fidtrack reads there (all false); the shared real photos (field-2023
 of its README and the false ids; Duckietown: recall and corner agreement with AprilTag 3; the turntable:
 the tag found in each of the 7 photos). Verdicts computed.
 
-    python bench/bench_robustness.py [--frames 144] [--clutter 2000] [--plots DIR] [--quick]
+    python bench/bench_robustness.py [--frames 48] [--clutter 300] [--plots DIR] [--quick]
+
+The default run costs about 3 minutes of one core (each effect and severity: ~40 ms of the five detectors per
+frame; a clutter frame ~0.2 s, mostly rendering); issue 27's acceptance counts 2000 clutter frames
+(``--clutter 2000``, about 7 minutes more).
 
 ``--quick`` (for the tests): 12 frames, 40 clutter frames. ``--no-real``: without the real photos. ``--json
 FILE``: every figure printed.
@@ -216,17 +220,18 @@ def plot(results: dict, folder: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=None, help="rendered envelope frames (default 144; --quick 12)")
+    ap.add_argument("--frames", type=int, default=None, help="rendered envelope frames (default 48; --quick 12)")
     ap.add_argument("--clutter", type=int, default=None,
-                    help="rendered clutter frames for the false-id count (default 2000; --quick 40)")
+                    help="rendered clutter frames for the false-id count (default 300; --quick 40; issue 27's "
+                         "acceptance: 2000)")
     ap.add_argument("--no-real", action="store_true", help="leave the shared real photos out")
     ap.add_argument("--plots", type=Path, default=None, help="a folder for one plot per effect")
     ap.add_argument("--cache", type=Path, default=None, help="keep / reuse the rendered envelope here")
     ap.add_argument("--json", type=Path, default=None, help="write every figure here")
     ap.add_argument("--quick", action="store_true", help="12 frames, 40 clutter frames (for the tests)")
     args = ap.parse_args(argv)
-    args.frames = args.frames or (12 if args.quick else 144)
-    args.clutter = args.clutter if args.clutter is not None else (40 if args.quick else 2000)
+    args.frames = args.frames or (12 if args.quick else 48)
+    args.clutter = args.clutter if args.clutter is not None else (40 if args.quick else 300)
     import bench_roi
 
     frames = bench_roi.envelope_frames(args.frames, args.cache)
