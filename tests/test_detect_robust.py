@@ -152,7 +152,7 @@ def test_a_face_in_the_middle_is_not_cut(env, det):
 
 # ---- blur, contrast, over-exposure: against the truth and AprilTag 3 on the same frames -----------------
 @pytest.mark.parametrize("effect,severity,as_peer", [("defocus", 1.8, True), ("contrast", 0.15, True),
-                                                     ("overexposure", 2.0, False)])
+                                                     ("overexposure", 2.0, True)])
 def test_degraded_codes_are_read_as_well_as_apriltag3(env, det, effect, severity, as_peer):
     degrade = _bench("degrade")
     from fidtrack.vision.detect.backends import APRILTAG_TO_FIDTRACK, _safe_apriltag_detector
@@ -169,8 +169,8 @@ def test_degraded_codes_are_read_as_well_as_apriltag3(env, det, effect, severity
         theirs += len(ref & set(f["markers"]))
     assert list(APRILTAG_TO_FIDTRACK)  # the peer's corners are not compared here (bench_robustness does)
     # measured on these 29 frames (fidtrack vs AprilTag 3 quad_decimate 1): defocus 0.857 vs 0.757, contrast 1.0
-    # vs 1.0, over-exposure 2 stops 0.886 vs 0.900 (62 vs 63 of 70: AprilTag 3 reads one large frontal face the
-    # rescue does not retry); a hard shadow at 30 % light is not here: 0.971 vs 0.986 (issue 27 stays open there)
+    # vs 1.0, over-exposure 2 stops 0.914 vs 0.900 (0.886 without the large clipped candidates' rescue); a hard
+    # shadow at 30 % light is not here: 0.971 vs 0.986 (issue 27 stays open there)
     assert ours >= 0.8 * visible, (ours, theirs, visible)
     if as_peer:
         assert ours >= theirs, (ours, theirs, visible)

@@ -284,7 +284,9 @@ class HybridBackend:
     def detect(self, gray: np.ndarray) -> list[RawMarker]:
         """Decoded markers of ``gray`` (H, W) uint8: OpenCV's, then AprilTag 3 on crops of OpenCV's rejected
         candidates (module text), then AprilTag 3 again on an enhanced copy of each degraded crop that held no
-        code (``rescued``); corners in ``gray``'s pixels, faces touching the border flagged ``cut``."""
+        code and of each large over-exposed candidate (:meth:`_large_clipped`), those faces flagged ``rescued``;
+        corners in ``gray``'s pixels, faces touching the border flagged ``cut``, reads under the false-id guard
+        and codes cut into their data cells dropped (``last_dropped``, with the reasons)."""
         H, W = gray.shape
         found, rejected = self._cv.detect_with_rejected(gray)
         weak = []
@@ -298,9 +300,39 @@ class HybridBackend:
                     read = [replace(m, rescued=True) for m in
                             self._guarded(better, self._at.detect(better, offset=off), weak)]
             found += read
+        for x0, y0, x1, y1 in self._large_clipped(rejected, gray, found):
+            crop, off = _padded_crop(gray, (x0, y0, x1, y1), self.PAD_PX)
+            better = enhance_crop(crop, self.BLUR_SHARPNESS, self.LOW_RANGE)
+            if better is not None:
+                found += [replace(m, rescued=True) for m in
+                          self._guarded(better, self._at.detect(better, offset=off), weak)]
         found, cut = mark_cut(found, gray.shape, self.family.cells)
         self.last_dropped = weak + cut
         return found
+
+    def _large_clipped(self, rejected, gray: np.ndarray, found) -> list[tuple[int, int, int, int]]:
+        """Boxes (40 % margin) of the large near-frontal rejected candidates (those the retry leaves to OpenCV)
+        whose inside has clipped whites (99th percentile >= 250: over-exposed) and holds no decoded marker's
+        centre: over-exposure greys the black cells of a code of any size, and OpenCV then rejects it."""
+        lim = self.RETRY_BELOW_PX_PER_CELL * self.family.cells
+        H, W = gray.shape
+        centres = np.array([m.corners.mean(0) for m in found]) if found else np.zeros((0, 2))
+        out = []
+        for q in rejected:
+            d = q[[1, 2, 3, 0]] - q
+            sides = np.sqrt((d * d).sum(1))
+            if not (sides.min() >= lim and sides.max() <= 2.0 * sides.min()):
+                continue  # retried already
+            lo, hi = q.min(0), q.max(0)
+            if len(centres) and np.any(np.all((centres >= lo) & (centres <= hi), axis=1)):
+                continue
+            inner = gray[max(int(lo[1]), 0):int(hi[1]) + 1:2, max(int(lo[0]), 0):int(hi[0]) + 1:2]  # every 2nd px
+            if inner.size == 0 or _percentiles_u8(inner, (99,))[0] < 250:
+                continue
+            m = 0.4 * float((hi - lo).max()) + 4
+            out.append((max(0, int(lo[0] - m)), max(0, int(lo[1] - m)), min(W, int(hi[0] + m) + 1),
+                        min(H, int(hi[1] + m) + 1)))
+        return merge_boxes(out)
 
     def _guarded(self, crop: np.ndarray, decoded: list[RawMarker], dropped: list) -> list[RawMarker]:
         """AprilTag 3's reads of ``crop`` that pass the false-id guard, as this backend's; the others appended
