@@ -18,7 +18,7 @@ and nowhere else.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import KW_ONLY, dataclass, replace
 from typing import ClassVar
 
 import numpy as np
@@ -61,7 +61,12 @@ class RawMarker:
     ``quality`` is backend-specific: OpenCV's confidence in [0, 1]
     (``quality_kind = "confidence"``) or AprilTag 3's decision margin
     (``"decision_margin"``); ``decode_score`` is both on one scale (:func:`quality_score`);
-    ``hamming`` is the number of corrected bits where the backend reports it.
+    ``hamming`` is the number of corrected bits where the backend reports it. Set by the detector's later
+    stages: ``refine`` (``"refined"``, ``"failed"``, ``"ran away"``: see
+    :func:`fidtrack.vision.detect.refine.refine_quads_status`; ``"off"`` unrefined by choice), ``edge_rms_px``
+    (the edge points' scatter about the fitted sides, px; NaN unrefined), ``cut`` (the quad touches or
+    crosses the image border: its code cells are inside, its outer edge is not all seen) and ``rescued`` (read
+    only on an enhanced crop: :meth:`HybridBackend.detect`).
     """
 
     marker_id: int
@@ -70,6 +75,11 @@ class RawMarker:
     quality_kind: str
     hamming: int | None
     backend: str
+    _: KW_ONLY  # set by the detector's stages, never positional
+    refine: str = "off"
+    edge_rms_px: float = float("nan")
+    cut: bool = False
+    rescued: bool = False
 
     @property
     def decode_score(self) -> float:
@@ -239,19 +249,201 @@ class HybridBackend:
     #: real tags, 13 alone a real tag and small ones. ``bench/bench_roi.py`` prints the markers found with two
     #: and with three.
     OPENCV_WINDOWS: ClassVar[dict] = {"adaptiveThreshWinSizeMin": 3, "adaptiveThreshWinSizeMax": 13,
-                                      "adaptiveThreshWinSizeStep": 10}
+                                      "adaptiveThreshWinSizeStep": 10, "minDistanceToBorder": 0}
 
     def __init__(self, family: MarkerFamily, opencv: dict | None = None, apriltag3: dict | None = None):
         self.family = family
         self._cv = OpenCVBackend(family, **{**self.OPENCV_WINDOWS, **(opencv or {})})
         self._at = AprilTag3Backend(family, **(apriltag3 or {}))
+        self.last_dropped: list[tuple[int, str]] = []  # the last frame's markers dropped by mark_cut
+
+    #: a crop is degraded, and an enhanced copy of it is decoded again (:func:`enhance_crop`), when its 99th
+    #: percentile gradient (grey levels / px) is under this share of its 1-99 % grey range (blurred: sharp edges
+    #: measure 0.44 on the rendered envelope, Gaussian defocus sigma 1.2 px 0.27, sigma 1.8 px 0.21, a 9 px motion
+    #: blur 0.20-0.39), or when that range is under :attr:`LOW_RANGE` grey levels (low contrast or over-exposed:
+    #: 221 clean, 123-161 at +2 stops, 56 at a quarter of the contrast). Measured by ``bench/bench_robustness.py``'s
+    #: frames; clean crops are not enhanced, so a clean frame costs what it did.
+    BLUR_SHARPNESS = 0.35
+    LOW_RANGE = 170.0
+    #: the image is padded by this many white pixels before OpenCV's quad search, so a code whose black border
+    #: touches or crosses the image's edge gets a closed outline (OpenCV also refuses candidates within 3 px of
+    #: the border); such a face is decoded when all its code cells are inside, and flagged ``cut``
+    PAD_PX = 0
+    #: a rejected candidate is retried only when its box's longer side is under this share of the image's shorter
+    #: side: the padding also closes the floor and the background into large quads (crops of up to 432 x 648 px on
+    #: the envelope, 25 ms each); without the padding the largest candidate retried on the envelope spanned
+    #: about 180 px of 480 (a crop of 255 x 129 px), and a code that large is read by OpenCV itself
+    MAX_CANDIDATE_SHARE = 0.4
+    #: the false-id guard of the AprilTag 3 retries (:meth:`_guarded`): a read whose decision margin is under
+    #: this share of half its crop's grey range is dropped. Measured (``bench/bench_robustness.py``'s harsh
+    #: levels): every retried or rescued face of the degraded envelope read at 0.27 or more (margins 34.8 grey
+    #: levels and up; 13.5 on the 56 grey-level range of a quarter of the contrast: 0.48); the false reads on the
+    #: shared field photos (tag16h5) had margins of 0.6-3.3 grey levels, all dropped
+    MIN_REL_MARGIN = 0.15
 
     def detect(self, gray: np.ndarray) -> list[RawMarker]:
+        """Decoded markers of ``gray`` (H, W) uint8: OpenCV's, then AprilTag 3 on crops of OpenCV's rejected
+        candidates (module text), then AprilTag 3 again on an enhanced copy of each degraded crop that held no
+        code and of each large over-exposed candidate (:meth:`_large_clipped`), those faces flagged ``rescued``;
+        corners in ``gray``'s pixels, faces touching the border flagged ``cut``, reads under the false-id guard
+        and codes cut into their data cells dropped (``last_dropped``, with the reasons)."""
+        H, W = gray.shape
         found, rejected = self._cv.detect_with_rejected(gray)
+        weak = []
         for x0, y0, x1, y1 in _boxes_for(rejected, gray.shape, found, min_side=0.8 * self.family.cells,
                                          max_short_side=self.RETRY_BELOW_PX_PER_CELL * self.family.cells):
-            found += [replace(m, backend=self.name) for m in self._at.detect(gray[y0:y1, x0:x1], offset=(x0, y0))]
+            crop, off = _padded_crop(gray, (x0, y0, x1, y1), self.PAD_PX)
+            read = self._guarded(crop, self._at.detect(crop, offset=off), weak)
+            if not read:  # nothing read: a degraded crop is read again enhanced
+                better = enhance_crop(crop, self.BLUR_SHARPNESS, self.LOW_RANGE)
+                if better is not None:
+                    read = [replace(m, rescued=True) for m in
+                            self._guarded(better, self._at.detect(better, offset=off), weak)]
+            found += read
+        for x0, y0, x1, y1 in self._large_clipped(rejected, gray, found):
+            crop, off = _padded_crop(gray, (x0, y0, x1, y1), self.PAD_PX)
+            better = enhance_crop(crop, self.BLUR_SHARPNESS, self.LOW_RANGE)
+            if better is not None:
+                found += [replace(m, rescued=True) for m in
+                          self._guarded(better, self._at.detect(better, offset=off), weak)]
+        found, cut = mark_cut(found, gray.shape, self.family.cells)
+        self.last_dropped = weak + cut
         return found
+
+    def _large_clipped(self, rejected, gray: np.ndarray, found) -> list[tuple[int, int, int, int]]:
+        """Boxes (40 % margin) of the large near-frontal rejected candidates (those the retry leaves to OpenCV)
+        whose inside has clipped whites (99th percentile >= 250: over-exposed) and holds no decoded marker's
+        centre: over-exposure greys the black cells of a code of any size, and OpenCV then rejects it."""
+        lim = self.RETRY_BELOW_PX_PER_CELL * self.family.cells
+        H, W = gray.shape
+        centres = np.array([m.corners.mean(0) for m in found]) if found else np.zeros((0, 2))
+        out = []
+        for q in rejected:
+            d = q[[1, 2, 3, 0]] - q
+            sides = np.sqrt((d * d).sum(1))
+            if not (sides.min() >= lim and sides.max() <= 2.0 * sides.min()):
+                continue  # retried already
+            lo, hi = q.min(0), q.max(0)
+            if len(centres) and np.any(np.all((centres >= lo) & (centres <= hi), axis=1)):
+                continue
+            inner = gray[max(int(lo[1]), 0):int(hi[1]) + 1:2, max(int(lo[0]), 0):int(hi[0]) + 1:2]  # every 2nd px
+            if inner.size == 0 or _percentiles_u8(inner, (99,))[0] < 250:
+                continue
+            m = 0.4 * float((hi - lo).max()) + 4
+            out.append((max(0, int(lo[0] - m)), max(0, int(lo[1] - m)), min(W, int(hi[0] + m) + 1),
+                        min(H, int(hi[1] + m) + 1)))
+        return merge_boxes(out)
+
+    def _guarded(self, crop: np.ndarray, decoded: list[RawMarker], dropped: list) -> list[RawMarker]:
+        """AprilTag 3's reads of ``crop`` that pass the false-id guard, as this backend's; the others appended
+        to ``dropped`` with the reason. Guard: the decision margin (grey levels) at least :attr:`MIN_REL_MARGIN`
+        of half the crop's 1-99 % grey range, so the margin is judged against the contrast the code has."""
+        if not decoded:
+            return []
+        lo, hi = _percentiles_u8(crop, (1, 99))
+        half = max(0.5 * (hi - lo), 1.0)
+        out = []
+        for m in decoded:
+            if m.quality >= self.MIN_REL_MARGIN * half:
+                out.append(replace(m, backend=self.name))
+            else:
+                dropped.append((m.marker_id, f"decision margin {m.quality:.1f} under {self.MIN_REL_MARGIN:g} of the "
+                                             f"crop's half grey range {half:.0f}"))
+        return out
+
+
+def _padded_crop(gray: np.ndarray, box, pad: int):
+    """(crop, offset): ``gray[y0:y1, x0:x1]`` with ``pad`` white (255) pixels added on each side where the box
+    meets the image's border, and the offset (x, y) of the crop's pixel (0, 0) in ``gray``."""
+    x0, y0, x1, y1 = box
+    H, W = gray.shape[:2]
+    crop = gray[y0:y1, x0:x1]
+    if pad <= 0 or (x0 > 0 and y0 > 0 and x1 < W and y1 < H):
+        return crop, (x0, y0)
+    l, t, r, b = (pad if x0 == 0 else 0), (pad if y0 == 0 else 0), (pad if x1 == W else 0), (pad if y1 == H else 0)
+    return np.pad(crop, ((t, b), (l, r)), mode="constant", constant_values=255), (x0 - l, y0 - t)
+
+
+def _percentiles_u8(values: np.ndarray, qs) -> list[float]:
+    """Percentiles ``qs`` (0-100) of integer grey values 0-255, by their histogram (the lower value at each
+    rank: np.percentile's "lower" method, at a fraction of its cost on large crops)."""
+    h = np.cumsum(np.bincount(values.ravel(), minlength=256))
+    return [float(np.searchsorted(h, q / 100.0 * (h[-1] - 1) + 1)) for q in qs]
+
+
+def crop_degradation(crop: np.ndarray) -> tuple[float, float]:
+    """(grey range, sharpness) of a grey uint8 crop: the 1-99 % range of its grey levels and its 99th percentile
+    gradient magnitude (Sobel / 8, grey levels per px, rounded) over that range (1 / px; a sharp step of the
+    renderer's 0.5 px blur measures 0.44, Gaussian blur of sigma s about 1 / (2.5 s) below that)."""
+    import cv2
+
+    c = np.ascontiguousarray(crop, np.uint8)
+    lo, hi = _percentiles_u8(c, (1, 99))
+    rng = hi - lo
+    gx = cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.clip(np.rint(cv2.magnitude(gx, gy) / 8.0), 0, 255).astype(np.uint8)
+    return rng, _percentiles_u8(mag, (99,))[0] / max(rng, 1.0)
+
+
+def enhance_crop(crop: np.ndarray, blur_sharpness: float = 0.35, low_range: float = 170.0) -> np.ndarray | None:
+    """An enhanced copy of a degraded crop (uint8), or None when the crop is neither blurred nor flat
+    (:func:`crop_degradation` against the two limits).
+
+    Enhanced: an unsharp mask ``v + 1.5 (v - G_1.5 * v)`` (G_s a Gaussian of s px: it restores the code cells'
+    contrast a blur of up to ~2 px took) and then the crop's own 1-99 % grey range stretched to 0-255 (local
+    contrast normalisation: grey black cells of an over-exposed or low-contrast code back to black). The
+    corners found on it are refined on the original image.
+    """
+    import cv2
+
+    if crop.size == 0 or min(crop.shape) < 8:
+        return None
+    rng, sharp = crop_degradation(crop)
+    if sharp >= blur_sharpness and rng >= low_range:
+        return None
+    f = crop.astype(np.float32)
+    f = f + 1.5 * (f - cv2.GaussianBlur(f, (0, 0), 1.5))
+    lo, hi = np.percentile(f, (1, 99))
+    return np.clip((f - lo) * (255.0 / max(float(hi - lo), 1.0)), 0, 255).astype(np.uint8)
+
+
+def _touches(corners: np.ndarray, shape, margin: float = 1.0) -> bool:
+    """Whether a (4, 2) quad (pixels) touches or crosses the border of an image of ``shape`` (a corner within
+    ``margin`` px of the outermost pixel centres 0 and W - 1, H - 1, or beyond)."""
+    H, W = shape[:2]
+    return bool(corners.min() <= margin or corners[:, 0].max() >= W - 1 - margin or
+                corners[:, 1].max() >= H - 1 - margin)
+
+
+def mark_cut(found: list[RawMarker], shape, cells: int) -> tuple[list[RawMarker], list[tuple[int, str]]]:
+    """(kept, dropped): ``found`` with each marker whose quad touches or crosses the border of an image of ``shape`` flagged
+    ``cut``, and each whose code cells are not all inside the image dropped (its code was read from pixels
+    that are not there: the white padding; ``dropped`` says so, as ``(marker_id, reason)``).
+
+    Cells: the quad's ``cells`` x ``cells`` grid (black border included); the data cells are the inner
+    ``cells - 2``; their outer corners are mapped through the quad's homography. Touching: a corner within
+    1 px of the border (pixel centres 0 ... W - 1)."""
+    if not found:
+        return found, []
+    import cv2
+
+    H, W = shape[:2]
+    out, dropped = [], []
+    unit = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float64)
+    inner = unit * (cells - 2) / cells + 1.0 / cells
+    for m in found:
+        c = m.corners
+        if not _touches(c, shape):
+            out.append(m)
+            continue
+        Hm = cv2.getPerspectiveTransform(unit.astype(np.float32), c.astype(np.float32))
+        d = cv2.perspectiveTransform(inner.reshape(1, 4, 2), Hm).reshape(4, 2)
+        if d.min() >= -0.5 and d[:, 0].max() <= W - 0.5 and d[:, 1].max() <= H - 0.5:
+            out.append(replace(m, cut=True))
+        else:
+            dropped.append((m.marker_id, "code cells outside the image"))
+    return out, dropped
 
 
 def make_backend(name: str, family: MarkerFamily, **options):
