@@ -1,0 +1,280 @@
+"""The figure pages rendered from ``bench/results/*.json`` alone, and the checks that keep them true.
+
+The pages (``PAGES``) are their own templates: a figure is quoted between markers, and rendering replaces
+what is between them with the results file's text, so a page differs from its rendering exactly when a
+number in it was edited by hand or its results moved.
+
+- a table: ``<!-- results NAME:TABLE -->`` on its own line, the table, ``<!-- /results -->``;
+- a figure inline: ``<!--=NAME:KEY-->0.33<!--/-->`` (the figure as printed); ``NAME:KEY.verdict`` (met /
+  missed), ``.target``, ``.unit``; ``NAME:@command``, ``@date``, ``@load`` (the load average at the start),
+  ``@runtime`` (seconds).
+
+Commands::
+
+    python bench/report.py                  # render every page from the results (writes the pages)
+    python bench/report.py --diff           # exit 1 when a page differs from its rendering (writes nothing)
+    python bench/report.py --stale          # the results older than a change to the sources they measure
+    python bench/report.py --rerun stale    # rerun those benches (each one's runtime printed), then render
+    python bench/report.py --rerun all      # or every bench; or --rerun quick; or --rerun bench_faults ...
+    python bench/report.py --check quick    # rerun the benches under a minute into a temporary folder: exit 1
+                                            # when a deterministic figure moved, or a timing ratio beyond its
+                                            # noise (the results and the pages are left as they are)
+
+A new bench adopts it as ``bench/record.py``'s docstring says.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps.md", "docs/calibration.md")
+QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
+
+BLOCK = re.compile(r"^(<!-- results (?P<ref>[\w.-]+:[\w.-]+) -->\n)(?P<body>.*?)(^<!-- /results -->$)",
+                   re.M | re.S)
+INLINE = re.compile(r"(<!--=(?P<ref>[\w.-]+:[@\w.-]+)-->)(?P<body>.*?)(<!--/-->)", re.S)
+
+
+class ReportError(Exception):
+    """A page quotes what no results file holds."""
+
+
+def load_results(folder: Path = RESULTS) -> dict[str, dict]:
+    """Every results file in ``folder``, by bench name."""
+    return {p.stem: json.loads(p.read_text()) for p in sorted(Path(folder).glob("*.json"))}
+
+
+def markdown_table(t: dict) -> str:
+    """A recorded table as GitHub markdown (header, rule, rows), newline-terminated."""
+    lines = ["| " + " | ".join(t["header"]) + " |", "|" + "---|" * len(t["header"])]
+    lines += ["| " + " | ".join(r) + " |" for r in t["rows"]]
+    return "\n".join(lines) + "\n"
+
+
+def _lookup(ref: str, results: dict, page: str) -> str:
+    name, key = ref.split(":", 1)
+    if name not in results:
+        raise ReportError(f"{page}: {ref}: no results file bench/results/{name}.json")
+    doc = results[name]
+    if key.startswith("@"):
+        meta = {"@command": doc["command"], "@date": doc["date"][:10], "@runtime": f"{doc['runtime_s']:.0f}",
+                "@load": ", ".join(f"{x:.2f}" for x in (doc["machine"].get("load_start") or []))}
+        if key not in meta:
+            raise ReportError(f"{page}: {ref}: unknown field {key} (one of {', '.join(meta)})")
+        return meta[key]
+    key, _, attr = key.partition(".")
+    fig = doc["figures"].get(key)
+    if fig is None:
+        raise ReportError(f"{page}: {ref}: {name} records no figure {key!r}")
+    if not attr:
+        return fig["text"]
+    if attr == "target":
+        return fig["fmt"].format(fig["target"]) if "target" in fig else _missing(page, ref)
+    if attr in ("verdict", "unit", "label", "op"):
+        return str(fig.get(attr)) if fig.get(attr) is not None else _missing(page, ref)
+    raise ReportError(f"{page}: {ref}: unknown attribute .{attr}")
+
+
+def _missing(page: str, ref: str) -> str:
+    raise ReportError(f"{page}: {ref}: the figure has no target")
+
+
+def render(text: str, results: dict, page: str = "page") -> str:
+    """``text`` with every marked table and figure replaced by the results' (raises ReportError on a
+    reference no results file holds)."""
+
+    def block(m):
+        name, key = m["ref"].split(":", 1)
+        if name not in results:
+            raise ReportError(f"{page}: {m['ref']}: no results file bench/results/{name}.json")
+        t = results[name]["tables"].get(key)
+        if t is None:
+            raise ReportError(f"{page}: {m['ref']}: {name} records no table {key!r}")
+        return m.group(1) + markdown_table(t) + m.group(4)
+
+    text = BLOCK.sub(block, text)
+    return INLINE.sub(lambda m: m.group(1) + _lookup(m["ref"], results, page) + m.group(4), text)
+
+
+def page_diffs(root: Path = ROOT, results: dict | None = None) -> list[str]:
+    """One line per page that differs from its rendering: the page and its first differing line."""
+    results = load_results(root / "bench" / "results") if results is None else results
+    out = []
+    for page in PAGES:
+        text = (root / page).read_text()
+        new = render(text, results, page)
+        if new != text:
+            a, b = text.splitlines(), new.splitlines()
+            i = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+            out.append(f"{page}:{i + 1}: differs from its rendering (page: {a[i] if i < len(a) else ''!r}; "
+                       f"results: {b[i] if i < len(b) else ''!r}); `python bench/report.py` renders it")
+    return out
+
+
+def stale(root: Path = ROOT, results: dict | None = None) -> list[tuple[str, list[str], str]]:
+    """The results older than their sources: ``(bench, changed files, the command that refreshes it)``."""
+    results = load_results(root / "bench" / "results") if results is None else results
+    out = []
+    for name, doc in results.items():
+        changed = []
+        for f, h in doc["sources"].items():
+            p = root / f
+            if not p.is_file():
+                changed.append(f + " (gone)")
+            elif _sha(p) != h:
+                changed.append(f)
+        if changed:
+            out.append((name, changed, doc["command"]))
+    return out
+
+
+def _sha(p: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def select(which: list[str], results: dict, root: Path = ROOT) -> list[str]:
+    """Bench names for ``stale``, ``quick``, ``all`` or names."""
+    names = set()
+    for w in which:
+        if w == "all":
+            names |= set(results)
+        elif w == "stale":
+            names |= {s[0] for s in stale(root, results)}
+        elif w == "quick":
+            names |= {n for n, d in results.items() if d["runtime_s"] < QUICK_S}
+        elif w in results:
+            names.add(w)
+        else:
+            raise ReportError(f"no results file bench/results/{w}.json (known: {', '.join(sorted(results))})")
+    return sorted(names, key=lambda n: results[n]["runtime_s"])
+
+
+def rerun(doc: dict, out_dir: Path | None = None, root: Path = ROOT) -> tuple[int, float, str]:
+    """Run a results file's command again (into ``out_dir`` when given); ``(exit code, seconds, stderr tail)``."""
+    env = dict(os.environ)
+    if out_dir is not None:
+        env["FIDTRACK_BENCH_RESULTS"] = str(out_dir)
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, *doc["argv"]], cwd=root, env=env, capture_output=True, text=True)
+    return p.returncode, time.perf_counter() - t0, (p.stderr.strip().splitlines() or [""])[-1]
+
+
+def compare(old: dict, new: dict) -> list[str]:
+    """What moved between two runs of one bench: deterministic figures (1e-9 relative) and exact tables
+    exactly, timing ratios beyond their stated noise; absolute timings are not compared."""
+    out = []
+    for key, f in old["figures"].items():
+        g = new["figures"].get(key)
+        if g is None:
+            out.append(f"{key}: no longer recorded")
+            continue
+        a, b = f["value"], g["value"]
+        if f["kind"] == "exact":
+            num = isinstance(a, (int, float)) and isinstance(b, (int, float))
+            same = (math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12) or (a != a and b != b)) if num else a == b
+            if not same:
+                out.append(f"{key} ({f['label']}): {f['text']} -> {g['text']} (deterministic)")
+        elif f["kind"] == "ratio":
+            if not (b == b and a and abs(b / a - 1) <= f["noise"]):
+                out.append(f"{key} ({f['label']}): {f['text']} -> {g['text']}, beyond its noise "
+                           f"{100 * f['noise']:.0f} %")
+    for key, t in old["tables"].items():
+        if t.get("exact") and new["tables"].get(key, {}).get("rows") != t["rows"]:
+            out.append(f"table {key}: its rows changed (deterministic)")
+    return out
+
+
+def check(names: list[str], results: dict, root: Path = ROOT) -> int:
+    """Rerun ``names`` into a temporary folder and compare; prints one line per bench; 0 when none moved."""
+    bad = 0
+    with tempfile.TemporaryDirectory(prefix="fidtrack-check-") as tmp:
+        for n in names:
+            code, dt, err = rerun(results[n], Path(tmp), root)
+            path = Path(tmp) / f"{n}.json"
+            if code != 0 or not path.exists():
+                print(f"{n}: FAILED, exit {code} after {dt:.1f} s: {err}")
+                bad += 1
+                continue
+            moved = compare(results[n], json.loads(path.read_text()))
+            print(f"{n}: {'MOVED' if moved else 'same'} ({dt:.1f} s, recorded {results[n]['runtime_s']:.1f} s)")
+            for m in moved:
+                print(f"  {m}")
+            bad += bool(moved)
+    return 1 if bad else 0
+
+
+def write_pages(root: Path = ROOT, results: dict | None = None) -> list[str]:
+    """Render every page in place; returns the pages that changed."""
+    results = load_results(root / "bench" / "results") if results is None else results
+    changed = []
+    for page in PAGES:
+        p = root / page
+        text = p.read_text()
+        new = render(text, results, page)
+        if new != text:
+            p.write_text(new)
+            changed.append(page)
+    return changed
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--diff", action="store_true", help="exit 1 when a page differs from its rendering")
+    g.add_argument("--stale", action="store_true", help="list the results older than their sources")
+    g.add_argument("--rerun", nargs="+", metavar="WHICH", help="stale, quick, all or bench names")
+    g.add_argument("--check", nargs="+", metavar="WHICH", help="quick (or names): rerun and compare")
+    ap.add_argument("--root", type=Path, default=ROOT, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    root = a.root
+    try:
+        results = load_results(root / "bench" / "results")
+        if a.diff:
+            d = page_diffs(root, results)
+            print("\n".join(d) if d else "every page matches its rendering")
+            return 1 if d else 0
+        if a.stale:
+            s = stale(root, results)
+            for name, files, cmd in s:
+                print(f"{name}: stale ({', '.join(files[:4])}{' ...' if len(files) > 4 else ''} changed); "
+                      f"refresh: {cmd}")
+            print(f"{len(s)} of {len(results)} results stale" + ("; `python bench/report.py --rerun stale` "
+                                                                  "refreshes them" if s else ""))
+            return 1 if s else 0
+        if a.check:
+            names = select(a.check, results, root)
+            print(f"rerunning {len(names)} bench(es): {', '.join(names)}")
+            return check(names, results, root)
+        if a.rerun:
+            names = select(a.rerun, results, root)
+            total = time.perf_counter()
+            for n in names:
+                code, dt, err = rerun(results[n], None, root)
+                print(f"{n}: exit {code}, {dt:.1f} s ({results[n]['command']})" + (f": {err}" if code else ""))
+                if code:
+                    return 1
+            print(f"{len(names)} bench(es) rerun in {time.perf_counter() - total:.0f} s")
+            results = load_results(root / "bench" / "results")
+        changed = write_pages(root, results)
+        print(f"rendered {len(PAGES)} pages from {len(results)} results files; changed: {', '.join(changed) or 'none'}")
+        return 0
+    except ReportError as e:
+        print(f"report: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

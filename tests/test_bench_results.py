@@ -1,0 +1,151 @@
+"""The figure pages against the bench results they are rendered from (``bench/report.py``,
+``bench/record.py``): a page edited by hand fails, results older than a change to a source they measure
+fail (naming them and the command that refreshes them), and the quick rerun's comparison fails on a
+moved figure. The planted edits are made in temporary copies, never in the repository."""
+
+import importlib.util
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "bench" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+report = _load("report")
+record = _load("record")
+
+
+def test_every_page_matches_its_rendering():
+    diffs = report.page_diffs(ROOT)
+    assert not diffs, "\n".join(diffs)
+
+
+def test_no_results_older_than_the_sources_they_measure():
+    s = report.stale(ROOT)
+    assert not s, "stale bench results:\n" + "\n".join(
+        f"  bench/results/{n}.json: {', '.join(files[:5])} changed; refresh: {cmd}" for n, files, cmd in s) + (
+        "\n(all of them: python bench/report.py --rerun stale)")
+
+
+def test_every_results_file_is_quoted_and_well_formed():
+    results = report.load_results()
+    assert results, "no bench results"
+    text = "".join((ROOT / p).read_text() for p in report.PAGES)
+    for name, doc in results.items():
+        assert doc["bench"] == name and doc["command"].startswith("python bench/"), name
+        assert doc["sources"] and all((ROOT / f).is_file() for f in doc["sources"]), name
+        assert f"{name}:" in text, f"bench/results/{name}.json is quoted on no page"
+        for key, f in doc["figures"].items():
+            assert f["kind"] in record.KINDS, (name, key)
+            if "target" in f:  # the verdict is the one computed from the value
+                assert f["verdict"] == record.verdict(f["value"], f["target"], f["op"]), (name, key)
+
+
+def _copy(tmp_path):
+    """The pages, bench/ and the measured sources in a temporary root."""
+    for d in ("bench", "docs"):
+        shutil.copytree(ROOT / d, tmp_path / d, ignore=shutil.ignore_patterns("__pycache__"))
+    for doc in report.load_results().values():
+        for f in doc["sources"]:
+            (tmp_path / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(ROOT / f, tmp_path / f)
+    return tmp_path
+
+
+def test_a_hand_edited_figure_fails_the_page_check(tmp_path):
+    root = _copy(tmp_path)
+    page = root / "docs" / "benchmarks.md"
+    text = page.read_text()
+    i = text.index("<!--=bench_faults:synthetic_ekf-->")
+    j = text.index("<!--/-->", i)
+    page.write_text(text[:i] + "<!--=bench_faults:synthetic_ekf-->17" + text[j:])
+    diffs = report.page_diffs(root)
+    assert len(diffs) == 1 and diffs[0].startswith("docs/benchmarks.md:") and "17" in diffs[0]
+    # and the command fails the same way, exit 1, the page named
+    p = subprocess.run([sys.executable, str(ROOT / "bench" / "report.py"), "--diff", "--root", str(root)],
+                       capture_output=True, text=True)
+    assert p.returncode == 1 and "docs/benchmarks.md" in p.stdout
+    # rendering puts the recorded figure back
+    assert report.main(["--root", str(root)]) == 0 and report.page_diffs(root) == []
+
+
+def test_a_changed_measured_source_makes_its_results_stale(tmp_path):
+    root = _copy(tmp_path)
+    assert report.stale(root) == []
+    src = root / "vision" / "track" / "filters" / "ekf.py"
+    assert "vision/track/filters/ekf.py" in report.load_results()["bench_faults"]["sources"]
+    src.write_text(src.read_text() + "\n# a planted edit\n")
+    s = report.stale(root)
+    names = {n for n, _, _ in s}
+    assert "bench_faults" in names
+    n, files, cmd = next(x for x in s if x[0] == "bench_faults")
+    assert files == ["vision/track/filters/ekf.py"] and cmd == "python bench/bench_faults.py"
+    p = subprocess.run([sys.executable, str(ROOT / "bench" / "report.py"), "--stale", "--root", str(root)],
+                       capture_output=True, text=True)
+    assert p.returncode == 1 and "bench_faults: stale (vision/track/filters/ekf.py changed); refresh: python " \
+        "bench/bench_faults.py" in p.stdout
+    # a source no bench imports changes nothing
+    other = root / "bench" / "report.py"
+    other.write_text(other.read_text() + "\n# another\n")
+    assert {x[0] for x in report.stale(root)} == names
+
+
+def test_the_comparison_fails_on_a_moved_deterministic_figure_and_a_ratio_beyond_its_noise():
+    old = {"figures": {"n": {"value": 0, "text": "0", "label": "failures", "kind": "exact"},
+                       "r": {"value": 1.27, "text": "1.27", "label": "ratio", "kind": "ratio", "noise": 0.25},
+                       "t": {"value": 0.33, "text": "0.33", "label": "ms", "kind": "timing"}},
+           "tables": {}}
+    same = json.loads(json.dumps(old))
+    same["figures"]["r"]["value"] = 1.27 * 1.2  # within its 25 %
+    same["figures"]["t"]["value"] = 3.3  # an absolute timing: load, not compared
+    assert report.compare(old, same) == []
+    moved = json.loads(json.dumps(same))
+    moved["figures"]["n"].update(value=2, text="2")
+    moved["figures"]["r"]["value"] = 1.27 * 1.3
+    out = report.compare(old, moved)
+    assert len(out) == 2 and out[0].startswith("n (failures): 0 -> 2") and "beyond its noise 25 %" in out[1]
+
+
+def test_check_quick_reruns_and_fails_on_a_planted_change(tmp_path):
+    """The real rerun of one quick bench (bench_faults, ~5 s) against its results file with one figure
+    planted: exit 1, the figure named; against the true file: exit 0."""
+    root = _copy(tmp_path)
+    path = root / "bench" / "results" / "bench_faults.json"
+    doc = json.loads(path.read_text())
+    assert doc["runtime_s"] < report.QUICK_S
+    cmd = [sys.executable, str(root / "bench" / "report.py"), "--check", "bench_faults", "--root", str(root)]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    assert p.returncode == 0 and "bench_faults: same" in p.stdout, p.stdout + p.stderr
+    doc["figures"]["synthetic_ekf"].update(value=17, text="17")
+    path.write_text(json.dumps(doc))
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    assert p.returncode == 1 and "bench_faults: MOVED" in p.stdout and "synthetic_ekf" in p.stdout, p.stdout
+    assert json.loads(path.read_text())["figures"]["synthetic_ekf"]["value"] == 17  # results left as they were
+
+
+def test_verdicts_on_the_pages_come_from_results():
+    """Every "met" / "missed" / "not met" on a figure page is inside a marker that renders it."""
+    import re
+
+    for page in report.PAGES:
+        text = report.INLINE.sub("", report.BLOCK.sub("", (ROOT / page).read_text()))
+        hits = [ln for ln in text.splitlines() if re.search(r"\b(met|missed)\b", ln)]
+        assert not hits, f"{page}: a verdict not from a results file:\n" + "\n".join(hits[:5])
+
+
+def test_a_reference_no_results_file_holds_is_refused():
+    with pytest.raises(report.ReportError, match="no results file bench/results/nope.json"):
+        report.render("x <!--=nope:a-->1<!--/--> y", {}, "p.md")
+    with pytest.raises(report.ReportError, match="records no figure 'b'"):
+        report.render("<!--=r:b-->1<!--/-->", {"r": {"figures": {}, "tables": {}}}, "p.md")
