@@ -45,7 +45,7 @@ TERMS = {
             "estimate against the truth with its own covariance P: about 3 (the number of quantities) when the "
             "covariance describes the errors, above when the filter is overconfident.",
     "gated": "a measurement the filter refused because its chi-square distance from the prediction exceeded "
-             "its 99.9 % quantile (counted, never dropped in silence); on the third rejection in a row the filter takes the measurement as a manoeuvre (a re-lock).",
+             "its 99.9 % quantile (counted, never dropped in silence); on the second rejection in a row the filter takes the measurement as a manoeuvre (a re-lock).",
 }
 
 

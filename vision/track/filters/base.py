@@ -40,14 +40,13 @@ class Update(str, enum.Enum):
 class FilterConfig:
     """Noise settings. ``q_x``: state random-walk densities (m, rad, rad per sqrt(s));
     ``q_w``: leader-velocity random-walk densities (m/s, rad/s per sqrt(s)); ``gate_p``:
-    chi-square gate probability (3 dof); on the ``max_rejected_in_row``-th rejection in a row the
-    leader manoeuvred (isolated outliers do not come in runs): ``w_relock_std``^2 is added to the
+    chi-square gate probability (3 dof); on the ``max_rejected_in_row``-th rejection in a row (the 2nd)
+    the leader manoeuvred (isolated outliers do not come in runs): ``w_relock_std``^2 is added to the
     leader-velocity covariance (and, with ``relock_x``, the innovation's square to the state's) and the
-    measurement is accepted. ``alpha, beta, kappa``: Van der Merwe's
-    sigma-point parameters. Tuned on the rendered ``standard`` and ``steps`` runs with R the pose stage's
-    planar covariance (``python bench/tracking_table.py``): the re-lock on the 2nd rejection with the state
-    covariance opened took the DUKF's filtered / raw theta12 on ``steps`` from 3.7 to 1.3 and its NEES from
-    5.1 to 1.7; q_x halved with the honest R floor put the ``standard`` NEES at 2.3 (1.0 before)."""
+    measurement is accepted (docs/methods.md, "Gating and re-lock"). ``alpha, beta, kappa``: Van der
+    Merwe's sigma-point parameters. Tuned on the rendered ``standard`` and ``steps`` runs with R the pose
+    stage's planar covariance; what these settings give now is in ``bench/results/bench_tracking.json``
+    (``python bench/bench_tracking.py``; docs/benchmarks.md, "Tracking")."""
 
     q_x: tuple = (0.001, 0.00025, 0.002)
     q_w: tuple = (0.1, 0.1)
