@@ -124,22 +124,40 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=1000)
     ap.add_argument("--hostile", type=int, default=1000, metavar="N", help="hostile sequences of 16 steps")
     ap.add_argument("--rendered", type=int, default=0, metavar="N")
+    from record import Results  # here, not at the top: the tests load this script's helpers
+
     a = ap.parse_args()
+    res = Results(__file__, "bench_faults" + (f"_rendered" if a.rendered else ""))
     s = synthetic(a.poses)
     print(f"synthetic: {a.poses} independent envelope poses, numerical failures (each a reset): "
           + ", ".join(f"{k} {v}" for k, v in s.items()))
+    res.figure("poses", a.poses, "independent envelope poses", fmt="{:,}")
+    for k, v in s.items():
+        res.figure(f"synthetic_{k}", v, f"{k}: numerical failures on the synthetic poses", fmt="{:d}")
     if a.hostile:
         h = hostile(a.hostile)
         print(f"hostile: {a.hostile} sequences of 16 steps, how many break each filter (this processor and BLAS; "
               f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', 'unset')}): "
               + ", ".join(f"{k} {v['broken']}" for k, v in h.items()))
+        res.figure("hostile", a.hostile, "hostile sequences of 16 steps", fmt="{:,}")
+        for k, v in h.items():
+            res.figure(f"hostile_{k}", v["broken"], f"{k}: hostile sequences that break it", fmt="{:d}")
     if a.rendered:
+        res.measures("fidtrack.vision.app.live", "fidtrack.vision.app.commands.live_cmd", "fidtrack.vision.pipeline")
         for name, r in rendered(a.rendered).items():
             ok = r["exit"] == 0 and r["lines"] == r["files"]
+            tag = "plain" if name == "as rendered" else "mixed"
+            res.figure(f"{tag}_files", r["files"], f"{name}: files", fmt="{:d}")
+            res.figure(f"{tag}_lines", r["lines"], f"{name}: lines written", fmt="{:d}")
+            res.figure(f"{tag}_unreadable", r["unreadable_lines"], f"{name}: unreadable lines", fmt="{:d}")
+            res.figure(f"{tag}_resets", r["resets_on_lines"], f"{name}: resets on the lines", fmt="{:d}")
+            res.figure(f"{tag}_one_line_per_file", int(ok), f"{name}: one line per file and exit 0", fmt="{:d}",
+                       target=1, op="==")
             print(f"rendered, {name}: {r['files']} files ({r['unreadable_lines']} unreadable lines), exit {r['exit']}, "
                   f"{r['lines']} lines, {r['resets_on_lines']} resets on the lines; one line per file and exit 0: "
                   f"{'met' if ok else 'NOT met'}")
             print(f"  live: {r['summary']}")
+    res.write()
 
 if __name__ == "__main__":
     main()

@@ -61,6 +61,9 @@ def main() -> int:
     if not DATA.is_dir():
         print(f"no turntable photos at {DATA}", file=sys.stderr)
         return 2
+    from record import Results  # here, not at the top: the tests load this script's helpers
+
+    res = Results(__file__)
     s = run()
     print("| photo | truth (deg) | IPPE alone | fidtrack (IPPE + Lowe) | AprilTag 3 corners + Lowe | AprilTag 3 |")
     print("|---|---|---|---|---|---|")
@@ -84,6 +87,24 @@ def main() -> int:
     signed = {k: float(np.mean([r[k] for r in s["rows"]])) for k in ("fidtrack", "apriltag3")}
     print(f"mean signed error: fidtrack {signed['fidtrack']:+.2f}, AprilTag 3 {signed['apriltag3']:+.2f} deg "
           "(both share it: it comes from the scene or its truth, not from one detector)")
+    res.figure("photos", len(s["rows"]), "turntable photos", fmt="{:d}")
+    for k, label in (("ippe", "IPPE alone"), ("fidtrack", "fidtrack (IPPE + Lowe)"),
+                     ("at3_corners_refined", "AprilTag 3's corners + Lowe"), ("apriltag3", "AprilTag 3")):
+        res.figure(f"mae_{k}", m[k], f"heading MAE, {label}", unit="deg", fmt="{:.3f}",
+                   **({"target": m["apriltag3"], "op": "<="} if k == "fidtrack" else {}))
+    res.figure("diff", m["fidtrack"] - m["apriltag3"], "fidtrack's MAE minus AprilTag 3's", unit="deg", fmt="{:+.3f}")
+    res.figure("closer", int((d < 0).sum()), "photos where fidtrack is closer", fmt="{:d}")
+    res.figure("boot_lo", lo, "paired bootstrap 95 % interval, low", unit="deg", fmt="{:+.2f}")
+    res.figure("boot_hi", hi, "paired bootstrap 95 % interval, high", unit="deg", fmt="{:+.2f}")
+    res.figure("signed_fidtrack", signed["fidtrack"], "mean signed error, fidtrack", unit="deg", fmt="{:+.1f}")
+    res.figure("signed_apriltag3", signed["apriltag3"], "mean signed error, AprilTag 3", unit="deg", fmt="{:+.1f}")
+    res.table("photos", ["photo", "truth (deg)", "IPPE alone", "fidtrack (IPPE + Lowe)", "AprilTag 3 corners + Lowe",
+                         "AprilTag 3"],
+              [[r["photo"], r["truth_deg"], f"{r['ippe']:+.2f}", f"{r['fidtrack']:+.2f}",
+                f"{r['at3_corners_refined']:+.2f}", f"{r['apriltag3']:+.2f}"] for r in s["rows"]]
+              + [["mean abs error", "", f"{m['ippe']:.3f}", f"{m['fidtrack']:.3f}", f"{m['at3_corners_refined']:.3f}",
+                  f"{m['apriltag3']:.3f}"]], exact=True)
+    res.write()
     return 0
 
 

@@ -17,7 +17,8 @@ results and the command that refreshes them; ``python bench/report.py --rerun st
 
 How a bench adopts it (two calls; the script keeps printing what it printed)::
 
-    from record import Results              # bench/ is on sys.path when a bench script runs
+    from record import Results              # bench/ is on sys.path when a bench script runs (a script
+                                            # whose helpers the tests load imports it inside main())
 
     res = Results(__file__)                 # at the start of main(): the clock and the command line
     ...

@@ -134,9 +134,22 @@ def test_opencv_warnings_do_not_reach_the_terminal(tmp_path):
                                              "VideoCapture"]
 
 
-def test_joseph_form_updates_are_counted_and_keep_the_covariance_positive_definite():
-    """On the hostile sequences the UKFs' P - K S K^T loses positive definiteness now and then; those updates
-    are redone in Joseph form and counted (measured: dozens over 300 sequences)."""
+def test_joseph_form_updates_are_counted_and_keep_the_covariance_positive_definite(monkeypatch):
+    """On hostile sequences filterpy's ``P - K S K^T`` loses positive definiteness now and then. Counted on the
+    covariance as filterpy left it, before ``sane_covariance`` (which floors rounding or raises), by its own
+    eigenvalues: every such update is redone in Joseph form and counted as one, and the covariance after every
+    update is positive definite (measured over these 60 sequences: 33 updates lost it, 33 Joseph fallbacks; `-s` prints it)."""
+    from fidtrack.vision.track.filters import base, joint_ukf
+
+    in_update, lost = [False], [0]
+
+    def recording(P, *args, **kw):
+        w = np.linalg.eigvalsh((P + P.T) / 2)
+        if in_update[0] and w.min() < -max(1e-6 * w.max(), 1e-12):  # indefinite beyond rounding
+            lost[0] += 1
+        return base.sane_covariance(P, *args, **kw)
+
+    monkeypatch.setattr(joint_ukf, "sane_covariance", recording)
     rng = np.random.default_rng(0)
     total = not_pd = 0
     for _ in range(60):
@@ -144,15 +157,19 @@ def test_joseph_form_updates_are_counted_and_keep_the_covariance_positive_defini
         for u, dt, z, R in _hostile_steps(rng):
             try:
                 f.predict(u, dt)
+                in_update[0] = True
                 f.update(z, R)
             except FilterError:
                 break  # the documented failure (the pipeline resets); the covariance is not used after it
+            finally:
+                in_update[0] = False
             try:
                 np.linalg.cholesky(f.P)  # positive definite after every update, Joseph or not
             except np.linalg.LinAlgError:
                 not_pd += 1
         total += f.joseph_fallbacks
     assert not_pd == 0
-    assert total > 0
+    print(f"updates that lost positive definiteness {lost[0]}, Joseph fallbacks {total}")
+    assert lost[0] > 0 and total == lost[0], (lost[0], total)
 
 
