@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from record import Results
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "duckietown"
 
@@ -65,6 +66,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=144)
     a = ap.parse_args()
+    res = Results(__file__)
     sets = {"rendered envelope (noise 2, blur 0.5)": rendered(a.frames)}
     if REAL.is_dir():
         sets["real Duckietown photos (56 tags)"] = real()
@@ -74,7 +76,8 @@ def main():
         ("apriltag3", True, {}), ("apriltag3", False, {}),
         ("hybrid", True, {}),
     ]
-    for name, frames in sets.items():
+    for (name, frames), tag in zip(sets.items(), ("rendered", "real")):
+        rows = []
         print(f"\n{name}, family tag36h11\n")
         print("| backend | corner refinement | recall | corner error median (px) | p95 (px) | ms / frame |")
         print("|---|---|---|---|---|---|")
@@ -84,6 +87,18 @@ def main():
             how = "fidtrack edge fit" if refine else ("SUBPIX" if opts else ("refine_edges" if backend == "apriltag3"
                                                                              else "none"))
             print(f"| {backend} | {how} | {rec:.3f} | {med:.3f} | {p95:.3f} | {ms:.1f} |")
+            rows.append([f"**{backend}**" if backend == "hybrid" else backend, how, f"{rec:.3f}", f"{med:.3f}",
+                         f"{p95:.3f}", f"{ms:.1f}"])
+            key = f"{tag}_{backend}_{how.replace(' ', '_').lower()}"
+            res.figure(f"{key}_recall", rec, f"{name}: {backend}, {how}: recall", fmt="{:.3f}")
+            res.figure(f"{key}_median_px", med, f"{name}: {backend}, {how}: corner error median", unit="px",
+                       fmt="{:.3f}")
+            res.figure(f"{key}_ms", ms, f"{name}: {backend}, {how}: per frame", unit="ms", fmt="{:.1f}",
+                       kind="timing")
+        res.figure(f"{tag}_frames", len(frames), f"{name}: frames", fmt="{:d}")
+        res.table(tag, ["backend", "corner refinement", "recall", "corner error median (px)", "p95 (px)",
+                        "ms / frame"], rows)
+    res.write()
 
 
 if __name__ == "__main__":

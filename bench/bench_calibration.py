@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from record import Results
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -85,6 +86,7 @@ def main(argv=None) -> int:
     ap.add_argument("--supersample", type=int, default=2)
     ap.add_argument("--out", default=None, help="render here (kept; a rerun reuses the frames)")
     args = ap.parse_args(argv)
+    rec = Results(__file__)
     from fidtrack.markers.structure import load_structure
     from fidtrack.vision.app.render_run import render_to_dir
 
@@ -105,6 +107,7 @@ def main(argv=None) -> int:
               f"render {m['render_s']:.0f} s, detect+calibrate {m['calib_s']:.1f} s")
     print(f"\n{'figure':<16}{'target':>10}" + "".join(f"{'seed ' + str(r['seed']):>12}" for r in rows) + "   verdict")
     all_met = True
+    table = []
     for key, target in TARGETS.items():
         vals = [r[key] for r in rows]
         met = all(v <= target for v in vals)
@@ -112,6 +115,16 @@ def main(argv=None) -> int:
         unit = {"fx_rel_pct": "%", "fy_rel_pct": "%", "k1_rel_pct": "%", "cx_px": "px", "cy_px": "px"}.get(key, "x")
         print(f"{key:<16}{'<= ' + str(target) + unit:>10}" + "".join(f"{v:>12.4f}" for v in vals)
               + f"   {'met' if met else 'NOT MET'}")
+        f = rec.figure(f"{key}_worst", max(vals), f"{key}, the worst seed", unit=unit, fmt="{:.4f}", target=target)
+        table.append([key, f"<= {target}{unit}", *(f"{v:.4f}" for v in vals), f["verdict"]])
+    rec.table("targets", ["figure", "target", *(f"seed {r['seed']}" for r in rows), "verdict (worst seed)"], table,
+              exact=True)
+    rec.figure("seeds", len(rows), "seeds", fmt="{:d}")
+    rec.figure("views", ", ".join(str(r["views"]) for r in rows), "views kept per seed")
+    rec.figure("noise_rms_px", max(r["noise_rms_px"] for r in rows), "corner noise RMS, the largest seed's",
+               unit="px", fmt="{:.3f}")
+    rec.figure("all_met", "met" if all_met else "missed", "every target on every seed")
+    rec.write()
     print(f"{'rms_px':<16}{'':>10}" + "".join(f"{r['rms_px']:>12.4f}" for r in rows))
     print(f"{'noise_rms_px':<16}{'':>10}" + "".join(f"{r['noise_rms_px']:>12.4f}" for r in rows))
     print(f"{'std cx (px)':<16}{'':>10}" + "".join(f"{r['std']['cx']:>12.4f}" for r in rows))

@@ -16,6 +16,7 @@ import argparse
 import math
 
 import numpy as np
+from record import Results
 
 
 def drift(rng, seconds=60.0, rate=50.0):
@@ -40,6 +41,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
     a = ap.parse_args()
+    res = Results(__file__)
     rng = np.random.default_rng(0)
     runs = [drift(rng) for _ in range(a.runs)]
     m = math.sqrt(np.mean([r[0] ** 2 for r in runs]))
@@ -54,6 +56,13 @@ def main():
     print(f"fitted A from 400 noisy samples: relative error (Frobenius) "
           f"{100 * np.linalg.norm(A_fit - A) / np.linalg.norm(A):.2f} % (target <= 2 %); forward and yaw rows "
           f"entry by entry within {100 * np.max(np.abs(A_fit[1:] - A[1:]) / np.abs(A[1:])):.2f} %")
+    res.figure("runs", a.runs, "runs of 60 s", fmt="{:d}")
+    res.figure("model_deg", math.degrees(m), "heading drift, model only (RMS)", unit="deg", fmt="{:.0f}")
+    res.figure("fused_deg", math.degrees(f), "heading drift, fused (RMS)", unit="deg", fmt="{:.0f}")
+    res.figure("ratio", f / m, "fused / model-only drift", fmt="{:.2f}", target=0.5, op="<=")
+    res.figure("A_fit_pct", 100 * np.linalg.norm(A_fit - A) / np.linalg.norm(A), "fitted A, relative error",
+               unit="%", fmt="{:.2f}", target=2.0, op="<=")
+    res.write()
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import math
 import time
 
 import numpy as np
+from record import Results
 
 
 def _measurements(sc, rng):
@@ -60,6 +61,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     a = ap.parse_args()
+    res = Results(__file__)
     sc = load_scenario("standard")
     meas, dt = _measurements(sc, np.random.default_rng(0))
     x0 = meas[0][1]
@@ -83,6 +85,13 @@ def main():
     for name, v in best.items():
         extra = f"   (target <= 1 ms: {'met' if v <= 1e-3 else 'NOT met'})" if name == "dukf" else ""
         print(f"{name:9s}: {1000 * v:6.3f} ms   ratio to plain filterpy UKF {v / best['filterpy']:5.2f}{extra}")
+        res.figure(f"{name}_ms", 1000 * v, f"{name}: one step (predict + update)", unit="ms", fmt="{:.2f}",
+                   kind="timing", **({"target": 1.0, "op": "<="} if name == "dukf" else {}))
+        if name != "filterpy":
+            res.figure(f"{name}_ratio", v / best["filterpy"], f"{name} / plain filterpy UKF", fmt="{:.2f}",
+                       kind="ratio", noise=0.3)
+    res.figure("steps", len(meas), "steps of the standard scenario", fmt="{:d}")
+    res.write()
 
 
 if __name__ == "__main__":

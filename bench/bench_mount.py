@@ -17,6 +17,7 @@ import argparse
 import math
 
 import numpy as np
+from record import Results
 
 #: (forward, left, up m; pitch down, yaw left, roll deg)
 MOUNTS = [(0.08, -0.02, 0.22, 25.0, 3.0, 1.0), (0.10, 0.0, 0.20, 15.0, 0.0, 0.0), (0.05, 0.03, 0.30, 35.0, -4.0, -2.0)]
@@ -36,6 +37,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     a = ap.parse_args(argv)
+    rec = Results(__file__)
 
     def rot(axis, deg):
         return cv2.Rodrigues(np.asarray(axis, float) * math.radians(deg))[0]
@@ -78,6 +80,12 @@ def main(argv=None) -> int:
             r.close()
     print(f"\n{len(dts)} photos: translation error median {np.median(dts):.2f} mm, max {max(dts):.2f} mm; "
           f"rotation error median {np.median(dRs):.3f} deg, max {max(dRs):.3f} deg")
+    rec.figure("photos", len(dts), "rendered photos solved", fmt="{:d}")
+    rec.figure("dt_median_mm", float(np.median(dts)), "translation error, median", unit="mm", fmt="{:.2f}")
+    rec.figure("dt_max_mm", float(max(dts)), "translation error, worst", unit="mm", fmt="{:.2f}")
+    rec.figure("dR_median_deg", float(np.median(dRs)), "rotation error, median", unit="deg", fmt="{:.3f}")
+    rec.figure("dR_max_deg", float(max(dRs)), "rotation error, worst", unit="deg", fmt="{:.3f}")
+    rec.write()
     return 0
 
 

@@ -14,6 +14,7 @@ import argparse
 import time
 
 import numpy as np
+from record import Results
 
 
 def main():
@@ -30,6 +31,7 @@ def main():
     ap.add_argument("--problems", type=int, default=300)
     ap.add_argument("--reps", type=int, default=5)
     a = ap.parse_args()
+    res = Results(__file__)
     cam, spec = CameraModel.default(), load_structure()
     rng = np.random.default_rng(0)
     A = cam.K[:2, :2]
@@ -76,6 +78,18 @@ def main():
     print(f"solvePnP ITERATIVE             : {t_it:8.1f} us")
     print(f"solvePnP SQPNP                 : {t_sq:8.1f} us   ratio Lowe / SQPNP {t_lowe / t_sq:5.2f}")
     print(f"PRA, per iteration             : {t_pra:8.1f} us")
+    res.figure("problems", a.problems, "problems of 12 points", fmt="{:d}")
+    res.figure("lowe_us", t_lowe, "Lowe (SQPnP start + GN), one solve", unit="us", fmt="{:.0f}", kind="timing")
+    res.figure("lowe_gn_us", t_lowe_only, "of which the GN iterations", unit="us", fmt="{:.0f}", kind="timing")
+    res.figure("lowe_ippe_us", med["lowe_ippe"], "Lowe from the IPPE start", unit="us", fmt="{:.0f}", kind="timing")
+    res.figure("iterative_us", t_it, "solvePnP ITERATIVE", unit="us", fmt="{:.0f}", kind="timing")
+    res.figure("sqpnp_us", t_sq, "solvePnP SQPNP", unit="us", fmt="{:.0f}", kind="timing")
+    res.figure("pra_iter_us", t_pra, "PRA per iteration", unit="us", fmt="{:.0f}", kind="timing")
+    res.figure("lowe_ratio", t_lowe / t_it, "Lowe / ITERATIVE", fmt="{:.2f}", target=1.5, op="<=", kind="ratio",
+               noise=0.3)
+    res.figure("lowe_ippe_ratio", med["lowe_ippe"] / t_it, "Lowe from IPPE / ITERATIVE", fmt="{:.2f}",
+               kind="ratio", noise=0.3)
+    res.write()
 
 
 if __name__ == "__main__":

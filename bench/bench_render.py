@@ -15,6 +15,8 @@ import argparse
 import tempfile
 import time
 
+from record import Results
+
 from fidtrack.markers.structure import load_structure
 from fidtrack.render.effects import Effects
 from fidtrack.render.renderer import SceneRenderer
@@ -31,6 +33,7 @@ def main() -> None:
     ap.add_argument("--noise", type=float, default=0.0, help="as fidtrack render --noise (default: none)")
     ap.add_argument("--blur", type=float, default=0.0, help="as fidtrack render --blur (default: none)")
     a = ap.parse_args()
+    res = Results(__file__, "bench_render" + ("_effects" if a.noise or a.blur else ""))
     cam, spec = CameraModel.default(), load_structure()
     fx = Effects(noise_sigma=a.noise, blur_sigma=a.blur)
     with SceneRenderer(cam, supersample=a.supersample) as r:
@@ -52,6 +55,12 @@ def main() -> None:
     print(f"bare pyrender loop : {fps_bare:6.2f} fps")
     print(f"fidtrack render    : {fps_ours:6.2f} fps")
     print(f"overhead           : {100 * (fps_bare / fps_ours - 1):5.1f} %  (target <= 15 %)")
+    res.figure("frames", a.frames, "frames", fmt="{:d}")
+    res.figure("bare_fps", fps_bare, "bare pyrender loop", unit="fps", fmt="{:.2f}", kind="timing")
+    res.figure("ours_fps", fps_ours, "fidtrack render", unit="fps", fmt="{:.2f}", kind="timing")
+    res.figure("overhead_pct", 100 * (fps_bare / fps_ours - 1), "fidtrack render's overhead over the bare loop",
+               unit="%", fmt="{:.1f}", target=15.0, kind="timing")
+    res.write()
 
 
 if __name__ == "__main__":

@@ -33,6 +33,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from record import Results
+
+RES: Results | None = None  # this run's results (bench/record.py), set by main()
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "duckietown"
 SKIP_S = 2.0  # the filters' RMSE counts after this (as fidtrack track's)
@@ -231,6 +234,13 @@ def table(title, frames, out, names) -> dict:
         s["ms"] = 1000 * float(np.mean(out["best"][name]))
         rows[name] = s
         print(f"{name:40s} {s['ms']:9.3f} {s['recall']:7.3f} {s['wrong']:9d} {s['corner_px']:9.3f}")
+    if RES is not None:
+        key = "".join(c if c.isalnum() else "_" for c in title.split(" (")[0].lower()).strip("_")
+        key += f"_{frames[0]['gray'].shape[1]}" if key in RES.tables or key.startswith("standard") else ""
+        RES.table(key, ["detector", "ms / frame", "recall", "wrong ids", "corner error median (px)"],
+                  [[n, f"{r['ms']:.2f}", f"{r['recall']:.3f}", str(r["wrong"]), f"{r['corner_px']:.3f}"]
+                   for n, r in rows.items()])
+        RES.figure(f"{key}_frames", len(frames), f"{title}: frames", fmt="{:d}")
     return rows
 
 
@@ -324,6 +334,8 @@ def main() -> None:
     ap.add_argument("--frames-1280", type=int, default=150, help="frames of the 1280x960 run (from its start)")
     ap.add_argument("--envelope", type=int, default=144)
     a = ap.parse_args()
+    global RES
+    RES = Results(__file__)
     cv2.setNumThreads(1)
     spec = load_structure()
     reg = Registry(spec)
@@ -418,6 +430,9 @@ def main() -> None:
             dec = 1000 * (time.perf_counter() - t0) / len(pngs)
             fps = 1000 / (1000 * float(np.mean(best_loop)))
             loop = {"fps": fps, "ms": 1000 * float(np.mean(best_loop)), "decode_ms": dec}
+            RES.figure("loop_ms", loop["ms"], "whole per-frame loop, ROI (verify), 640x480", unit="ms", fmt="{:.2f}",
+                       kind="timing")
+            RES.figure("decode_ms", dec, "PNG decode, 640x480", unit="ms", fmt="{:.1f}", kind="timing")
             print(f"whole per-frame loop in ROI (verify) mode (detect, refine, group, pose, filter): {loop['ms']:.3f} "
                   f"ms, {fps:.0f} frames/s; image decode (PNG, apart): {dec:.3f} ms/frame")
             targets.append(("ROI (verify) 640x480: whole per-frame loop (frames/s, decode excluded)", fps, ">= 300",
@@ -468,8 +483,21 @@ def main() -> None:
               f"{len(a3 - a1)} lost by the two (3, 13), {len((a3 - a1) & vis)} of them visible")
 
     print("\nAcceptance (issue 17):")
-    for label, value, target, ok in targets:
+    rows = []
+    keys = ("envelope_vs_apriltag", "envelope_corner_px", "envelope_recall", "roi640_vs_opencv", "roi640_recall",
+            "roi640_wrong_ids", "roi640_dukf_rmse", "roi640_fps", "roi1280_vs_apriltag", "demo_roi_vs_full")
+    for key, (label, value, target, ok) in zip(keys, targets):
         print(f"  {label}: {value:.4g} (target {target}): {verdict(ok)}")
+        op, num = target.split()
+        kind = "ratio" if key in ("envelope_vs_apriltag", "roi640_vs_opencv", "roi1280_vs_apriltag",
+                                  "demo_roi_vs_full") else ("timing" if key == "roi640_fps" else "exact")
+        f = RES.figure(key, value, label, fmt="{:.3f}" if kind != "timing" else "{:.0f}",
+                       target=float(num), op={"=": ">=" if "recall" in key else "=="}.get(op, op), kind=kind,
+                       noise=0.5 if kind == "ratio" else None)
+        assert (f["verdict"] == "met") == bool(ok), key
+        rows.append([label, target, f["text"], f["verdict"]])
+    RES.table("acceptance", ["target", "", "measured", "verdict"], rows)
+    RES.write()
 
 
 if __name__ == "__main__":

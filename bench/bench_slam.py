@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from record import Results
 
 TARGETS = {  # (name, value, unit, comparison)
     "syn_ate": ("synthetic office ATE RMSE", 0.05, "m"),
@@ -177,6 +178,7 @@ def main(argv=None):
     ap.add_argument("--length", type=float, default=200.0)
     ap.add_argument("--seeds", type=int, default=5, help="synthetic runs with seeds 0 .. n-1")
     a = ap.parse_args(argv)
+    rec = Results(__file__)
     syn = {(seed, f, r): synthetic(a.length, seed, f, r) for seed in range(a.seeds) for f in ("ci", "ekf")
            for r in (True, False)}
     r0 = syn[(0, "ci", True)]
@@ -222,6 +224,25 @@ def main(argv=None):
         sensitivity(folder)
     else:
         print(f"(Intel log not found in {folder}: skipped)\n")
+    if res:
+        for c, s in res.items():
+            k = "intel_" + "_".join(_name(*c).replace("no refine", "norefine").split(", "))
+            rec.figure(f"{k}_ate", s["ate"]["rmse"], f"Intel, {_name(*c)}: ATE RMSE", unit="m", fmt="{:.3f}",
+                       target=TARGETS["intel_ate"][1])
+            rec.figure(f"{k}_rel_t", s["relations"]["trans_mean"], f"Intel, {_name(*c)}: relation error, translation",
+                       unit="m", fmt="{:.3f}", target=TARGETS["intel_rel_t"][1])
+            rec.figure(f"{k}_rel_r", s["relations"]["rot_mean_deg"], f"Intel, {_name(*c)}: relation error, rotation",
+                       unit="deg", fmt="{:.2f}", target=TARGETS["intel_rel_r"][1])
+            rec.figure(f"{k}_rate", s["cpu_rate"], f"Intel, {_name(*c)}: scans per second of process time",
+                       unit="1/s", fmt="{:.0f}", target=TARGETS["intel_rate"][1], op=">=", kind="timing")
+        rec.figure("intel_scans", o["scans"], "Intel log: scans", fmt="{:d}")
+        rec.figure("intel_relations", o["relations"]["n"], "Intel log: relations", fmt="{:d}")
+        rec.figure("odometry_ate", o["ate"]["odometry_rmse"], "Intel log: raw odometry ATE", unit="m", fmt="{:.2f}")
+    rec.figure("line_nees", m, "extracted-line NEES against the true walls, seed 0 (2 dof)", fmt="{:.2f}")
+    rec.figure("line_nees_in_band", "in band" if band[0] <= m <= band[1] else "OUT of band", "the NEES in its band")
+    rec.figure("line_nees_lo", band[0], "its 99 % band, low", fmt="{:.2f}")
+    rec.figure("line_nees_hi", band[1], "its 99 % band, high", fmt="{:.2f}")
+    acc, best = [], []
     print("\n### Acceptance (synthetic: the worst of the seeds)\n")
     print("| configuration | synthetic ATE <= 0.05 m | map rho err <= 0.03 m | map theta err <= 0.5 deg | "
           "Intel relation translation <= 0.10 m | Intel relation rotation <= 1.5 deg | Intel ATE <= 0.5 m | "
@@ -238,6 +259,7 @@ def main(argv=None):
             row += [cell("intel_rel_t", s["relations"]["trans_mean"]), cell("intel_rel_r", s["relations"]["rot_mean_deg"]),
                     cell("intel_ate", s["ate"]["rmse"]), cell("intel_rate", s["cpu_rate"])]
         print(f"| {_name(*c)} | " + " | ".join(row) + " |")
+        acc.append([_name(*c), *row])
         met[c] = (sum(" met" in x for x in row), len(row))
     print("\n### Both fusion modes: the configuration of each that meets the most targets\n")
     print("| fusion | configuration | targets met |")
@@ -245,6 +267,13 @@ def main(argv=None):
     for f in ("ci", "ekf"):
         c = max((c for c in CONFIGS if c[0] == f), key=lambda c: met[c][0])
         print(f"| {f} | {_name(*c)} | {met[c][0]} of {met[c][1]}{' (all met)' if met[c][0] == met[c][1] else ''} |")
+        best.append([f, _name(*c), f"{met[c][0]} of {met[c][1]}{' (all met)' if met[c][0] == met[c][1] else ''}"])
+    rec.table("acceptance", ["configuration", "synthetic ATE <= 0.05 m", "map rho err <= 0.03 m",
+                             "map theta err <= 0.5 deg", "Intel relation translation <= 0.10 m",
+                             "Intel relation rotation <= 1.5 deg", "Intel ATE <= 0.5 m", "Intel >= 50 scans/s"][:1 + len(acc[0]) - 1],
+              acc)
+    rec.table("best", ["fusion", "configuration", "targets met"], best)
+    rec.write()
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from record import Results
 
 FAMILIES = ["tag36h11", "tag25h9", "DICT_4X4_50", "DICT_5X5_100"]
 
@@ -66,19 +67,32 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--quick", action="store_true", help="fewer runs")
     a = ap.parse_args()
+    res = Results(__file__)
     F = a.frames
     runs = [(2, F, 1), (4, F, 1), (2, 2 * F, 1), (4, F, 2), (2, 2 * F, 2)] if not a.quick else [(2, F, 1), (2, F, 2)]
     print(f"{os.cpu_count()} cores, load average (1 min) {os.getloadavg()[0]:.1f} at the start")
     cs, fs, png = sizes()
+    res.figure("cell_bytes", cs, "sent per task: the cell's settings", unit="B", fmt="{:d}", kind="timing")
+    res.figure("frame_bytes", fs, "back per frame: scores", unit="B", fmt="{:d}", kind="timing")
+    res.figure("png_kB", png / 1e3, "back per frame: the PNG (eval, render)", unit="kB", fmt="{:.0f}", kind="timing")
+    t_local, t_sched = task_overhead(1), task_overhead(2)
     print(f"sent per task: the cell's settings {cs} B (+ the frame indices); back per frame: scores {fs} B "
           f"(sweep), + PNG {png / 1e3:.0f} kB (eval, render)")
-    print(f"round trip per empty task: in this process {1e6 * task_overhead(1):.1f} us; through the scheduler to 2 "
-          f"local workers {1e3 * task_overhead(2):.2f} ms")
+    print(f"round trip per empty task: in this process {1e6 * t_local:.1f} us; through the scheduler to 2 "
+          f"local workers {1e3 * t_sched:.2f} ms")
+    res.figure("task_local_us", 1e6 * t_local, "round trip per empty task, in this process", unit="us", fmt="{:.1f}",
+               kind="timing")
+    res.figure("task_sched_ms", 1e3 * t_sched, "round trip per empty task, through the scheduler to 2 local workers",
+               unit="ms", fmt="{:.2f}", kind="timing")
+    rows = []
     print("\n| cells | frames a cell | workers | wall (s) | per frame (ms) |\n|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for c, f, w in runs:
             t = sweep_time(c, f, w, Path(tmp))
             print(f"| {c} | {f} | {w} | {t:.1f} | {1e3 * t / (c * f):.0f} |", flush=True)
+            rows.append([c, f, w, f"{t:.1f}", f"{1e3 * t / (c * f):.0f}"])
+    res.table("runs", ["cells", "frames a cell", "workers", "wall (s)", "per frame (ms)"], rows)
+    res.write()
     print(f"\nload average (1 min) {os.getloadavg()[0]:.1f} at the end; numpy {np.__version__}")
 
 

@@ -20,6 +20,7 @@ import math
 import time
 
 import numpy as np
+from record import Results
 
 
 def _problem(rng, n):
@@ -112,6 +113,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=5)
     a = ap.parse_args()
+    res = Results(__file__)
     rng = np.random.default_rng(0)
     compiled = _compiled_loop()
     print("N       WLS call ms  call us/N  compiled us/N   seq. EKF us/N   batch EKF us/N")
@@ -149,6 +151,15 @@ def main():
     print(f"time / N max / min over N = 10 ... 10,000: call {max(per_n.values()) / min(per_n.values()):.2f}, "
           f"compiled {max(comp_n.values()) / min(comp_n.values()):.2f} (target: flat within 2x); within 2x from "
           f"N = {_flat_from(per_n)} (call) and N = {_flat_from(comp_n)} (compiled)")
+    res.figure("fixed_us", 1e6 * fa, "WLS call, fixed part", unit="us", fmt="{:.0f}", kind="timing")
+    res.figure("per_n_ns", 1e9 * fb, "WLS call, per correspondence", unit="ns", fmt="{:.0f}", kind="timing")
+    res.figure("fixed_worth", fa / fb, "the fixed part in correspondences", fmt="{:.0f}", kind="ratio", noise=0.5)
+    res.figure("t10_us", 1e6 * abs_t[10], "WLS call at N = 10", unit="us", fmt="{:.0f}", kind="timing")
+    res.figure("t10000_ms", 1e3 * abs_t[10000], "WLS call at N = 10,000", unit="ms", fmt="{:.1f}", kind="timing")
+    res.figure("flat_from", _flat_from(per_n), "time / N within 2x of its minimum from N =", fmt="{:d}",
+               target=10, op="<=", kind="timing")
+    res.figure("flat_from_compiled", _flat_from(comp_n), "the same, in one compiled loop, from N =", fmt="{:d}",
+               kind="timing")
     print("batch EKF time / N grows with N (its 2N x 2N innovation covariance); the sequential EKF is "
           "O(N) at 15-30 us per row in numpy")
 
@@ -162,6 +173,8 @@ def main():
     Pb = np.array([[0.4, -0.1], [-0.1, 1.2]])
     La, Lb = np.linalg.cholesky(Pa), np.linalg.cholesky(Pb)
     print(f"bound {bound:.3f}")
+    res.figure("ci_trials", trials, "covariance intersection: Monte Carlo trials", fmt="{:,}")
+    res.figure("ci_bound", bound, "95 % bound of the mean NEES", fmt="{:.2f}")
     print("correlation   CI NEES   independent NEES")
     for rho in (0.0, 0.3, 0.6, 0.9):
         ci, nv = [], []
@@ -175,6 +188,11 @@ def main():
         m_ci, m_nv = np.mean(ci), np.mean(nv)
         print(f"{rho:11.1f} {m_ci:9.3f} {'ok' if m_ci <= bound else 'NOT consistent':>3s}   {m_nv:9.3f} "
               f"{'ok' if m_nv <= bound else 'NOT consistent'}")
+        res.figure(f"ci_nees_{int(10 * rho)}", m_ci, f"CI mean NEES at correlation {rho:.1f}", fmt="{:.2f}",
+                   target=bound)
+        res.figure(f"indep_nees_{int(10 * rho)}", m_nv, f"independent fusion mean NEES at correlation {rho:.1f}",
+                   fmt="{:.2f}", target=bound)
+    res.write()
 
 
 if __name__ == "__main__":

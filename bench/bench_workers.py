@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from record import Results
+
 TARGET = 0.65
 
 
@@ -47,6 +49,8 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=288, help="envelope frames (the side sweep gets as many)")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
+    res = Results(__file__)
+    res.measures("fidtrack.vision.app.evaluate", "fidtrack.vision.app.cluster", "fidtrack.vision.app.commands.eval_cmd")
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         one, cpu1 = run(Path(tmp) / "w1", a.count, 1)
@@ -65,6 +69,18 @@ def main() -> None:
           f"of {floor / one:.3f} at best (target {TARGET}: {'reachable' if floor / one <= TARGET else 'not reachable'}"
           f" on this machine)")
     print(f"frames.csv identical but for the timing column: {'yes' if same else 'NO'}")
+    res.figure("count", a.count, "envelope frames (and as many side frames)", fmt="{:d}")
+    res.figure("workers", a.workers, "worker processes", fmt="{:d}")
+    res.figure("one_s", one, "--workers 1, wall", unit="s", fmt="{:.1f}", kind="timing")
+    res.figure("many_s", many, f"--workers {a.workers}, wall", unit="s", fmt="{:.1f}", kind="timing")
+    res.figure("ratio", ratio, f"--workers {a.workers} / --workers 1", fmt="{:.3f}", target=TARGET, kind="ratio",
+               noise=0.3)
+    res.figure("cpu1_s", cpu1, "--workers 1, CPU time of all processes", unit="s", fmt="{:.1f}", kind="timing")
+    res.figure("cores_busy", cpu1 / one, "--workers 1, cores kept busy", fmt="{:.2f}", kind="timing")
+    res.figure("floor_ratio", floor / one, "the best ratio that CPU time allows", fmt="{:.3f}", target=TARGET,
+               kind="timing")
+    res.figure("same", "yes" if same else "NO", "frames.csv identical but for the timing column")
+    res.write()
 
 
 if __name__ == "__main__":

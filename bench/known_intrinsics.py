@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from record import Results
 
 
 def main():
@@ -23,6 +24,7 @@ def main():
     from fidtrack.vision.detect.refine import refine_quad_edges
 
     spec = load_structure()
+    res, rows = Results(__file__), []
     print("| camera | corners | mean 2-D distance (px) | max (px) | per-axis RMS (px) |\n|---|---|---|---|---|")
     with SceneRenderer(CameraModel.default()) as r:
         for name, K in INTRINSICS.items():
@@ -43,6 +45,15 @@ def main():
             d = np.concatenate(d)
             dist = np.linalg.norm(d, axis=1)
             print(f"| {name} | {len(d)} | {dist.mean():.3f} | {dist.max():.3f} | {np.sqrt(np.mean(d**2)):.3f} |")
+            rows.append([name, str(len(d)), f"{dist.mean():.3f}", f"{dist.max():.3f}", f"{np.sqrt(np.mean(d**2)):.3f}"])
+            res.figure(f"{name}_mean_px", dist.mean(), f"{name}: mean 2-D corner distance", unit="px", fmt="{:.3f}",
+                       target=0.15)
+            res.figure(f"{name}_max_px", dist.max(), f"{name}: largest corner distance", unit="px", fmt="{:.3f}",
+                       target=0.5)
+            res.figure(f"{name}_corners", len(d), f"{name}: corners", fmt="{:d}")
+    res.table("cameras", ["camera", "corners", "mean 2-D distance (px)", "max (px)", "per-axis RMS (px)"], rows,
+              exact=True)
+    res.write()
 
 
 if __name__ == "__main__":

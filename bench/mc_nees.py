@@ -16,6 +16,7 @@ import argparse
 import math
 
 import numpy as np
+from record import Results
 
 
 def trials(n, sigma, seed, solvers=("lowe", "wls", "ci")):
@@ -87,6 +88,9 @@ def main():
     ap.add_argument("--sigma", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
+    res = Results(__file__)
+    res.figure("trials", a.trials, "Monte Carlo trials", fmt="{:,}")
+    res.figure("sigma", a.sigma, "corner noise per axis", unit="px", fmt="{:g}")
     out, e6, cr = trials(a.trials, a.sigma, a.seed)
     print(f"{a.trials} trials, sigma {a.sigma} px per axis\n")
     print("| solver | trials | failed | mean NEES (all) | 95 % band | inside | multi-face: n, mean, band | "
@@ -107,6 +111,11 @@ def main():
         ne, tw = np.array(v["nees"]), np.array(v["twin"])
         if tw.any():
             lo, hi = band(int((~tw).sum()))
+            res.figure(f"{s}_twins", int(tw.sum()), f"{s}: trials that chose the planar twin", fmt="{:d}")
+            res.figure(f"{s}_nees_all", float(ne.mean()), f"{s}: mean NEES over every trial", fmt="{:.1f}")
+            res.figure(f"{s}_nees", float(ne[~tw].mean()), f"{s}: mean NEES without the twin picks", fmt="{:.3f}")
+            res.figure(f"{s}_band_lo", lo, f"{s}: 95 % band of that mean, low", fmt="{:.2f}")
+            res.figure(f"{s}_band_hi", hi, f"{s}: 95 % band of that mean, high", fmt="{:.2f}")
             print(f"{s}: {int(tw.sum())} trials chose the planar twin (heading error > 10 deg; NEES "
                   f"{', '.join(f'{x:.0f}' for x in np.sort(ne[tw]))}); the other {int((~tw).sum())}: mean NEES "
                   f"{ne[~tw].mean():.3f}, band {lo:.2f}-{hi:.2f}")
@@ -115,6 +124,10 @@ def main():
         ratio = np.sqrt(np.mean(e6[m] ** 2, axis=0) / np.mean(cr[m], axis=0))
         print(f"Lowe RMSE / sqrt(CRLB) (rx, ry, rz, tx, ty, tz), {label} ({int(m.sum())}): "
               + ", ".join(f"{r:.3f}" for r in ratio))
+        if m is not tw and label != "all trials":
+            res.figure("lowe_efficiency", ", ".join(f"{r:.2f}" for r in ratio),
+                       "Lowe RMSE / sqrt(CRLB) per parameter (rx, ry, rz, tx, ty, tz), without the twin picks")
+    res.write()
 
 
 if __name__ == "__main__":

@@ -24,16 +24,19 @@ def load(d):
     return json.loads((Path(d) / "summary.json").read_text())
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("runs", nargs="+")
-    ap.add_argument("--clean", default=None, help="the clean run the dropout / outlier run is compared with")
-    a = ap.parse_args()
-    print("| run | filter | v1 / w1 RMSE | filtered / raw e12, alpha12, theta12 | the same on frames taken | "
-          "state NEES (3 dof) | w1 recovery (s) | gated / relocks |\n|---|---|---|---|---|---|---|---|")
+HEADER = ["run", "filter", "v1 / w1 RMSE", "filtered / raw e12, alpha12, theta12", "the same on frames taken",
+          "state NEES (3 dof)", "w1 recovery (s)", "gated / relocks"]
+
+
+def tables(runs, clean_run=None, out=print):
+    """The per-run table's rows (strings, :data:`HEADER`) printed through ``out``, and the targets:
+    ``(rows, [(run, target, value, met)])``."""
+    rows = []
+    out("| " + " | ".join(HEADER) + " |\n|" + "---|" * len(HEADER))
     verdicts = []
-    clean = load(a.clean) if a.clean else None
-    for d in a.runs:
+    clean = load(clean_run) if clean_run else None
+    a = argparse.Namespace(clean=clean_run)
+    for d in runs:
         s = load(d)
         name = f"{s['scenario']}{', closed loop' if s['closed_loop'] else ''} ({Path(d).name})"
         for f, v in s["filters"].items():
@@ -41,11 +44,13 @@ def main():
             rec = ", ".join("-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.2f}"
                             for x in v["recovery_s_w1"]) or "-"
             qt = v.get("rmse_over_raw_taken", {})
-            print(f"| {name} | {f} | {r['v1']:.4f} / {r['w1']:.4f} | "
-                  f"{q.get('e', float('nan')):.2f}, {q.get('alpha', float('nan')):.2f}, "
-                  f"{q.get('theta', float('nan')):.2f} | {qt.get('e', float('nan')):.2f}, "
-                  f"{qt.get('alpha', float('nan')):.2f}, {qt.get('theta', float('nan')):.2f} | {v['nees_mean']:.2f} | "
-                  f"{rec} | {v['gated']} / {v['relocks']} |")
+            row = [name, f, f"{r['v1']:.4f} / {r['w1']:.4f}",
+                   f"{q.get('e', float('nan')):.2f}, {q.get('alpha', float('nan')):.2f}, "
+                   f"{q.get('theta', float('nan')):.2f}", f"{qt.get('e', float('nan')):.2f}, "
+                   f"{qt.get('alpha', float('nan')):.2f}, {qt.get('theta', float('nan')):.2f}", f"{v['nees_mean']:.2f}",
+                   rec, f"{v['gated']} / {v['relocks']}"]
+            rows.append(row)
+            out("| " + " | ".join(row) + " |")
         if "render" not in Path(d).name and "syn" in Path(d).name:
             continue
         dk = s["filters"].get("dukf")
@@ -73,6 +78,15 @@ def main():
             checks.append(("closed loop separation RMSE <= 0.1 m", fm["separation_rmse_m"], fm["separation_rmse_m"] <= 0.1))
             checks.append(("closed loop bearing RMSE <= 5 deg", fm["bearing_rmse_deg"], fm["bearing_rmse_deg"] <= 5))
         verdicts += [(name, *c) for c in checks]
+    return rows, verdicts
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("runs", nargs="+")
+    ap.add_argument("--clean", default=None, help="the clean run the dropout / outlier run is compared with")
+    a = ap.parse_args()
+    _, verdicts = tables(a.runs, a.clean)
     print("\n| run | target | measured | verdict |\n|---|---|---|---|")
     for name, what, val, ok in verdicts:
         vs = "-" if val is None else f"{val:.4g}"

@@ -13,6 +13,7 @@ import argparse
 import math
 
 import numpy as np
+from record import Results
 
 
 def trial(rng):
@@ -35,6 +36,8 @@ def main():
     ap.add_argument("--trials", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
+    res = Results(__file__)
+    res.figure("trials", a.trials, "trials", fmt="{:,}")
     for refit in (True, False):
         rng = np.random.default_rng(a.seed)
         good = 0
@@ -45,6 +48,9 @@ def main():
             good += e <= 2 * e_clean
         print(f"window_refit={refit}: translation error within 2x the outlier-free one in "
               f"{100 * good / a.trials:.1f} % of {a.trials} trials")
+        res.figure("refit" if refit else "eq39", 100 * good / a.trials, "translation error within 2x the "
+                   f"outlier-free one, {'with the window refit' if refit else 'eq. 39 alone'}", unit="%", fmt="{:.1f}")
+    res.write()
 
 
 if __name__ == "__main__":
