@@ -60,7 +60,7 @@ def run(folder: Path = DATA) -> dict:
 def main() -> int:
     if not DATA.is_dir():
         print(f"no turntable photos at {DATA}", file=sys.stderr)
-        return 2
+        return 75  # bench/record.py's SKIP: the data is absent, nothing measured
     from record import Results  # here, not at the top: the tests load this script's helpers
 
     res = Results(__file__)

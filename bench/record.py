@@ -33,6 +33,9 @@ ratio measured in one process, which must stay within ``noise``, relative), ``"t
 time: load-dependent, recorded, not compared). Then quote the figures on a page between markers (see
 ``bench/report.py``) and run ``python bench/report.py``.
 
+A bench that needs data outside the repository (``../shared``) and finds none prints why and exits with
+:data:`SKIP` (75): the quick check then says it was skipped rather than failing.
+
 ``FIDTRACK_BENCH_RESULTS`` (a folder) redirects the writes (the quick check reruns into a temporary one).
 """
 
@@ -52,6 +55,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
 KINDS = ("exact", "ratio", "timing")
+#: the exit code of a bench that cannot run here for want of its data (``../shared``): the quick check skips it
+SKIP = 75
 OPS = {"<=": lambda v, t: v <= t, ">=": lambda v, t: v >= t, "<": lambda v, t: v < t, ">": lambda v, t: v > t,
        "==": lambda v, t: v == t}
 

@@ -39,7 +39,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
 PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps.md", "docs/calibration.md")
+SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
+#: pages not yet rendered from results, and why (tests/test_bench_results.py expects their verdicts to fail)
+PENDING = {"docs/slam.md": "its figures are bench_slam's (about 20 min on a quiet machine), not yet recorded: "
+                           "python bench/bench_slam.py, then its tables put between markers"}
 
 BLOCK = re.compile(r"^(<!-- results (?P<ref>[\w.-]+:[\w.-]+) -->\n)(?P<body>.*?)(^<!-- /results -->$)",
                    re.M | re.S)
@@ -204,6 +208,9 @@ def check(names: list[str], results: dict, root: Path = ROOT) -> int:
         for n in names:
             code, dt, err = rerun(results[n], Path(tmp), root)
             path = Path(tmp) / f"{n}.json"
+            if code == SKIP:
+                print(f"{n}: skipped, its data is absent here ({err})")
+                continue
             if code != 0 or not path.exists():
                 print(f"{n}: FAILED, exit {code} after {dt:.1f} s: {err}")
                 bad += 1

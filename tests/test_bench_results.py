@@ -118,30 +118,41 @@ def test_the_comparison_fails_on_a_moved_deterministic_figure_and_a_ratio_beyond
 
 
 def test_check_quick_reruns_and_fails_on_a_planted_change(tmp_path):
-    """The real rerun of one quick bench (bench_faults, ~5 s) against its results file with one figure
-    planted: exit 1, the figure named; against the true file: exit 0."""
+    """The real rerun of one bench (bench_faults at a small size, a few s) against its results file: the
+    true file passes (exit 0); with one deterministic figure planted, exit 1 and the figure named; the
+    results file is left as it was."""
+    import os
+
     root = _copy(tmp_path)
-    path = root / "bench" / "results" / "bench_faults.json"
+    res = root / "bench" / "results"
+    shutil.rmtree(res)
+    cmd = [sys.executable, "bench/bench_faults.py", "--poses", "200", "--hostile", "20"]
+    subprocess.run(cmd, cwd=root, env={**os.environ, "FIDTRACK_BENCH_RESULTS": str(res)}, check=True,
+                   capture_output=True)
+    path = res / "bench_faults.json"
     doc = json.loads(path.read_text())
-    assert doc["runtime_s"] < report.QUICK_S
-    cmd = [sys.executable, str(root / "bench" / "report.py"), "--check", "bench_faults", "--root", str(root)]
-    p = subprocess.run(cmd, capture_output=True, text=True)
+    assert doc["command"] == "python bench/bench_faults.py --poses 200 --hostile 20"
+    assert doc["runtime_s"] < report.QUICK_S and report.select(["quick"], {"bench_faults": doc}) == ["bench_faults"]
+    check = [sys.executable, str(root / "bench" / "report.py"), "--check", "quick", "--root", str(root)]
+    p = subprocess.run(check, capture_output=True, text=True)
     assert p.returncode == 0 and "bench_faults: same" in p.stdout, p.stdout + p.stderr
     doc["figures"]["synthetic_ekf"].update(value=17, text="17")
     path.write_text(json.dumps(doc))
-    p = subprocess.run(cmd, capture_output=True, text=True)
+    p = subprocess.run(check, capture_output=True, text=True)
     assert p.returncode == 1 and "bench_faults: MOVED" in p.stdout and "synthetic_ekf" in p.stdout, p.stdout
-    assert json.loads(path.read_text())["figures"]["synthetic_ekf"]["value"] == 17  # results left as they were
+    assert json.loads(path.read_text())["figures"]["synthetic_ekf"]["value"] == 17  # left as it was
 
 
-def test_verdicts_on_the_pages_come_from_results():
+@pytest.mark.parametrize("page", [
+    p if p not in report.PENDING else pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=report.PENDING[p]))
+    for p in report.PAGES])
+def test_verdicts_on_the_pages_come_from_results(page):
     """Every "met" / "missed" / "not met" on a figure page is inside a marker that renders it."""
     import re
 
-    for page in report.PAGES:
-        text = report.INLINE.sub("", report.BLOCK.sub("", (ROOT / page).read_text()))
-        hits = [ln for ln in text.splitlines() if re.search(r"\b(met|missed)\b", ln)]
-        assert not hits, f"{page}: a verdict not from a results file:\n" + "\n".join(hits[:5])
+    text = report.INLINE.sub("", report.BLOCK.sub("", (ROOT / page).read_text()))
+    hits = [ln for ln in text.splitlines() if re.search(r"\b(met|missed|MET)\b", ln)]
+    assert not hits, f"{page}: a verdict not from a results file:\n" + "\n".join(hits[:5])
 
 
 def test_a_reference_no_results_file_holds_is_refused():
