@@ -15,6 +15,10 @@ from fidtrack.vision.pose.robot import solve_robot
 from fidtrack.vision.track.filters import Update, make_filter
 from fidtrack.vision.track.kinematics import relative_state
 
+#: bounds about 2-3x what the four frames measure (`-s` prints it): e12 error at most 0.36 mm, theta12 1.24 mrad,
+#: the filtered e12 1.22 mm (the leader stands still: the filter's start spread is what is left)
+E_MAX, THETA_MAX, FILTERED_E_MAX = 0.001, 0.003, 0.003
+
 
 @pytest.fixture
 def frames(renderer, spec):
@@ -41,7 +45,8 @@ def test_process_equals_the_stages_by_hand(spec, frames):
         assert r.error is None and r.observation.face_indices == obs[0].face_indices
         np.testing.assert_array_equal(r.z, rp.planar)  # the same code path, to the bit
         np.testing.assert_array_equal(r.R, rp.filter_R)
-        assert abs(r.z[0] - x[0]) < 0.01 and abs(r.z[2] - x[2]) < 0.02  # and right (measured 1 mm, 0.3 deg)
+        print(f"e12 error {abs(r.z[0] - x[0]):.2e} m, theta12 {abs(r.z[2] - x[2]):.2e} rad")
+        assert abs(r.z[0] - x[0]) < E_MAX and abs(r.z[2] - x[2]) < THETA_MAX  # and right (measured: see E_MAX)
         assert {"convert", "decode", "refine", "reconcile", "group", "pose"} <= set(res.timings)
 
 
@@ -62,7 +67,8 @@ def test_the_filter_runs_per_robot_and_says_what_it_did(spec, frames):
     f.update(second.z, second.R)
     f.predict((0.0, 0.0), 1 / 30)
     np.testing.assert_allclose(pipe.filters[0].x, f.x, atol=1e-12)
-    assert abs(pipe.filters[0].x[0] - truth[1][0]) < 0.01  # and near the truth (the leader stands still here)
+    print(f"filtered e12 error {abs(pipe.filters[0].x[0] - truth[1][0]):.2e} m")
+    assert abs(pipe.filters[0].x[0] - truth[1][0]) < FILTERED_E_MAX  # and near the truth (measured: see E_MAX)
 
 
 def test_a_failed_solve_is_a_result_with_its_reason(spec, frames):

@@ -18,6 +18,8 @@ from fidtrack.vision.geometry.transforms import apply_T
 
 pytestmark = pytest.mark.gl
 
+#: the test's bounds per camera (mean, max px): about 2.5x the measured values noted in the test
+BOUNDS = {"square_centred": (0.10, 0.20), "fx_ne_fy_offcentre": (0.10, 0.30), "skewed": (0.04, 0.15)}
 INTRINSICS = {
     "square_centred": [[1000.0, 0, 639.5], [0, 1000.0, 479.5], [0, 0, 1]],
     "fx_ne_fy_offcentre": [[1100.0, 0, 600.3], [0, 950.0, 510.7], [0, 0, 1]],
@@ -63,10 +65,12 @@ def test_projected_corners_agree_with_corners_found_in_the_image(renderer, spec,
         renderer.set_camera(CameraModel.default())
     errs = np.asarray(errs)
     assert len(errs) >= 60
-    # measured (python bench/known_intrinsics.py): mean 0.039 / 0.041 / 0.016 px, max 0.078 / 0.135 / 0.057 px
-    # (the targets were 0.15 and 0.5)
-    assert errs.mean() <= 0.10, f"mean corner disagreement {errs.mean():.3f} px"
-    assert errs.max() <= 0.30, f"max corner disagreement {errs.max():.3f} px"
+    # per camera, within about 2.5x of what it measures (python bench/known_intrinsics.py prints the same frames;
+    # the targets were 0.15 and 0.5 px): mean 0.039 / 0.041 / 0.016 px, max 0.078 / 0.135 / 0.057 px
+    mean_max, max_max = BOUNDS[name]
+    print(f"{name}: mean {errs.mean():.3f} px, max {errs.max():.3f} px over {len(errs)} corners")
+    assert errs.mean() <= mean_max, f"mean corner disagreement {errs.mean():.3f} px"
+    assert errs.max() <= max_max, f"max corner disagreement {errs.max():.3f} px"
 
 
 def test_every_visible_face_over_the_envelope_is_decodable(renderer, spec):
