@@ -233,8 +233,8 @@ def test_calibration_of_rendered_views_recovers_the_rendered_camera(tmp_path):
         from fidtrack.render.renderer import SceneRenderer
 
         renderer = SceneRenderer(cam, supersample=2)
-    except GLUnavailableError as e:
-        pytest.skip(f"no headless OpenGL context: {e}")
+    except GLUnavailableError as e:  # as the shared renderer fixture: the render tests need GL, never a skip
+        pytest.fail(f"headless OpenGL is required for the render tests: {e}")
     views_dir = tmp_path / "views"
     render_to_dir(views_dir, "calibration", 36, 0, cam, load_structure(), renderer=renderer, board=board)
     (tmp_path / "board.yaml").write_text(board.to_yaml())
@@ -253,19 +253,24 @@ def test_calibration_of_rendered_views_recovers_the_rendered_camera(tmp_path):
     noise = math.sqrt(np.mean(np.sum(e * e, axis=1)))
     fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)
     rms = fs.getNode("avg_reprojection_error").real()
+    sd = dict(zip(fs.getNode("std_deviations_order").string().split(),
+                  fs.getNode("std_deviations_intrinsics").mat().ravel()))
     fs.release()
     K = got.K
-    # Measured on seed 0 (bench/bench_calibration.py prints seeds 0-5). Tolerances are ~3x the measured error,
-    # but not below ~1 standard deviation of the estimate (OpenCV's std: fx 0.25 px, cx 0.27 px, cy 0.26 px,
-    # k1 0.0005), where a lucky small error would make 3x meaningless, and never above the issue's targets
-    # (fx, fy 0.2 %, cx, cy 0.5 px, k1 3 %, RMS 1.5x the corner noise).
-    assert noise < 0.12  # measured 0.043 px RMS
-    assert abs(K[0, 0] / 1000.0 - 1) < 3e-4  # measured 0.0050 %
-    assert abs(K[1, 1] / 1003.0 - 1) < 3e-4  # measured 0.0085 %
-    assert abs(K[0, 2] - 641.3) < 0.35  # measured 0.030 px
-    assert abs(K[1, 2] - 477.8) < 0.5  # measured 0.170 px
-    assert abs(got.dist[0] / -0.2 - 1) < 0.005  # measured 0.027 %
-    assert 0.6 * noise < rms < 1.2 * noise  # measured 0.893 x
+    # Each error against the estimate's own spread (OpenCV's standard deviations from the same views, sd), not
+    # against this one seed's error: a bound at 3x a lucky 0.03 px would test the draw, not the calibration.
+    # bench/bench_calibration.py's six seeds reach at most 1.7 sd (fx, seed 4: 0.46 px) and 1.5 sd (cx, seed 3:
+    # 0.44 px at sd 0.29); the bound, 3 sd, is within 2x of that worst seed. Seed 0 here, measured: fx 0.2 sd,
+    # fy 0.3, cx 0.1, cy 0.65, k1 0.1. The targets themselves (fx, fy 0.2 %, cx, cy 0.5 px, k1 3 %) are the
+    # bench's, on its worst seed (docs/calibration.md).
+    errs_sd = {"fx": abs(K[0, 0] - 1000.0) / sd["fx"], "fy": abs(K[1, 1] - 1003.0) / sd["fy"],
+               "cx": abs(K[0, 2] - 641.3) / sd["cx"], "cy": abs(K[1, 2] - 477.8) / sd["cy"],
+               "k1": abs(got.dist[0] + 0.2) / sd["k1"]}
+    assert all(v < 3.0 for v in errs_sd.values()), errs_sd
+    assert 0.2 < sd["cx"] < 0.4 and sd["k1"] < 1e-3, sd  # measured 0.27 px, 5e-4: the spread the bound stands on
+    assert noise < 0.12  # measured 0.043 px RMS (the bench's seeds: 0.043-0.055)
+    assert 0.75 * noise < rms < 1.05 * noise  # measured 0.893 x (the bench's seeds 0.83-0.89): a fit with free
+    # parameters sits below the noise, by a fraction set by the views' degrees of freedom
     assert {p.name for p in rep.iterdir()} == {"per_view_rms.png", "coverage.png", "residuals.png",
                                                "calibration.json"}
 
