@@ -96,6 +96,7 @@ def main() -> int:
     res.figure("closer", int((d < 0).sum()), "photos where fidtrack is closer", fmt="{:d}")
     res.figure("boot_lo", lo, "paired bootstrap 95 % interval, low", unit="deg", fmt="{:+.2f}")
     res.figure("boot_hi", hi, "paired bootstrap 95 % interval, high", unit="deg", fmt="{:+.2f}")
+    res.figure("boot_zero", "contains 0" if lo <= 0 <= hi else "excludes 0", "the interval and 0")
     res.figure("signed_fidtrack", signed["fidtrack"], "mean signed error, fidtrack", unit="deg", fmt="{:+.1f}")
     res.figure("signed_apriltag3", signed["apriltag3"], "mean signed error, AprilTag 3", unit="deg", fmt="{:+.1f}")
     res.table("photos", ["photo", "truth (deg)", "IPPE alone", "fidtrack (IPPE + Lowe)", "AprilTag 3 corners + Lowe",

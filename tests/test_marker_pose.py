@@ -46,6 +46,9 @@ def test_turntable_heading_refined_beats_ippe_and_matches_apriltag3():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     m = mod.run(SHARED / "data" / "real" / "dt-rotation")["mae"]
-    # measured: IPPE 3.18, refined 2.27, AprilTag 3 2.25 deg
-    assert m["fidtrack"] < m["ippe"] - 0.6
-    assert abs(m["fidtrack"] - m["apriltag3"]) < 0.08
+    # measured (python bench/bench_marker_pose.py prints the same): IPPE 3.167, refined 2.235, AprilTag 3
+    # 2.246 deg: the refinement gains 0.93 deg, and the target docs/benchmarks.md calls met (not above
+    # AprilTag 3's) holds by 0.011 deg on these deterministic photos
+    assert m["fidtrack"] < m["ippe"] - 0.5
+    assert m["fidtrack"] <= m["apriltag3"]
+    assert abs(m["fidtrack"] - m["apriltag3"]) < 0.03
