@@ -270,8 +270,8 @@ def main(argv=None):
         best.append([f, _name(*c), f"{met[c][0]} of {met[c][1]}{' (all met)' if met[c][0] == met[c][1] else ''}"])
     rec.table("acceptance", ["configuration", "synthetic ATE <= 0.05 m", "map rho err <= 0.03 m",
                              "map theta err <= 0.5 deg", "Intel relation translation <= 0.10 m",
-                             "Intel relation rotation <= 1.5 deg", "Intel ATE <= 0.5 m", "Intel >= 50 scans/s"][:1 + len(acc[0]) - 1],
-              acc)
+                             "Intel relation rotation <= 1.5 deg", "Intel ATE <= 0.5 m",
+                             "Intel >= 50 scans/s"][:len(acc[0])], acc)
     rec.table("best", ["fusion", "configuration", "targets met"], best)
     rec.write()
 

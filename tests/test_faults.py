@@ -138,7 +138,8 @@ def test_joseph_form_updates_are_counted_and_keep_the_covariance_positive_defini
     """On hostile sequences filterpy's ``P - K S K^T`` loses positive definiteness now and then. Counted on the
     covariance as filterpy left it, before ``sane_covariance`` (which floors rounding or raises), by its own
     eigenvalues: every such update is redone in Joseph form and counted as one, and the covariance after every
-    update is positive definite (measured over these 60 sequences: 33 updates lost it, 33 Joseph fallbacks; `-s` prints it)."""
+    update is positive definite (measured over these 60 sequences: 33 updates lost it, 33 Joseph fallbacks;
+    `-s` prints it)."""
     from fidtrack.vision.track.filters import base, joint_ukf
 
     in_update, lost = [False], [0]
