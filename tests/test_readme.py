@@ -65,15 +65,24 @@ def test_real_photo_commands_as_written(tmp_path):
     from fidtrack.vision.camera.files import load_camera
 
     cam = load_camera(REAL / "camera_sample.yaml")
+    from fidtrack.vision.detect.backends import APRILTAG_TO_FIDTRACK
+
+    worst = 0.0
     for m in line["markers"]:
         r_corners = next(d["corners"] for d in ref["detections"] if d["id"] == m["marker_id"])
-        r_corners = np.asarray(r_corners) - 0.5  # AprilTag's pixel convention to OpenCV's
+        # AprilTag's corner order and pixel convention to fidtrack's (TL TR BR BL, OpenCV pixel centres)
+        r_corners = np.asarray(r_corners, float)[list(APRILTAG_TO_FIDTRACK)] - 0.5
         s = m["marker_size"] / 2
-        square = np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]])
+        square = np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]])  # TL TR BR BL in the marker frame
         T = np.asarray(m["T_cam_marker"])
         uv = cam.project(square @ T[:3, :3].T + T[:3, 3])
-        d = np.linalg.norm(uv[:, None] - r_corners[None], axis=2).min(1)  # each corner to its nearest reference
-        assert d.max() < 1.5, (m["marker_id"], d)  # measured 0.20-0.86 px over the photo's 5 tags (318 worst)
+        d = np.linalg.norm(uv - r_corners, axis=1)  # corner k against reference corner k: the order counts
+        worst = max(worst, float(d.max()))
+        assert d.max() < 1.5, (m["marker_id"], d)  # measured: worst 0.80 px over the photo's 5 tags (`-s` prints it)
+        # and any other corner order is far off (a quarter turn moves a corner by a side, tens of px)
+        for k in (1, 2, 3):
+            assert np.linalg.norm(uv - np.roll(r_corners, k, axis=0), axis=1).max() > 5.0
+    print(f"worst corner against AprilTag 3's, in order: {worst:.2f} px")
 
 
 def _repo_state() -> str:
