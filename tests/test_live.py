@@ -157,8 +157,8 @@ def test_odometry_file(tmp_path):
 def test_live_on_a_video_of_a_rendered_run_matches_track(tmp_path, renderer, spec):
     """A rendered leader-follower run (fidtrack track's code path, its frames kept) encoded to MJPG and run
     through the live loop with the follower's logged inputs: the same DUKF estimates within what
-    compression changes (e12 RMSE difference <= 0.25 mm; measured 0.096 mm over 121 frames, 0.073 mm before
-    the per-face corner-noise model)."""
+    compression changes (e12 RMSE difference <= 0.2 mm; measured 0.079 mm over 121 frames lined up by frame
+    index, where lining them up by list position gave 0.096 mm)."""
     import csv
 
     import cv2
@@ -182,19 +182,30 @@ def test_live_on_a_video_of_a_rendered_run_matches_track(tmp_path, renderer, spe
     assert s["frames"] == len(list(frames.iterdir()))
     rows = list(csv.DictReader((tmp_path / "trk" / "steps.csv").open()))
     live = [json.loads(x) for x in (tmp_path / "live.jsonl").read_text().splitlines()]
-    e_trk = np.array([float(r["dukf_e"]) for r in rows if r.get("dukf_e")])
-    e_live = np.array([r["robots"][0]["filter"]["x"][0] for r in live if r["robots"]])
-    n = min(len(e_trk), len(e_live))
-    assert n >= 0.95 * len(rows)
-    diff = float(np.sqrt(np.mean((e_trk[:n] - e_live[:n]) ** 2)))
-    print(f"e12 RMSE difference, live on the MJPG video vs track: {1000 * diff:.3f} mm over {n} frames")
-    assert diff <= 0.00025, diff
-    # the same run from the lossless frame folder (timestamps from the file names) is nearly identical
+    # lined up by frame: the track's step k rendered frame k (its saved file k), the live loop's line "frame" k
+    e_trk = {k: float(r["dukf_e"]) for k, r in enumerate(rows) if r.get("dukf_e")}
+    t_trk = {k: float(r["t"]) for k, r in enumerate(rows)}
+
+    def by_frame(lines):
+        return {r["frame"]: r["robots"][0]["filter"]["x"][0] for r in lines if r["ok"] and r["robots"]
+                and r["robots"][0]["filter"]}
+
+    e_live = by_frame(live)
+    both = sorted(set(e_trk) & set(e_live))
+    assert len(both) >= 0.95 * len(rows)
+    diff = float(np.sqrt(np.mean([(e_trk[k] - e_live[k]) ** 2 for k in both])))
+    print(f"e12 RMSE difference, live on the MJPG video vs track: {1000 * diff:.3f} mm over {len(both)} frames")
+    assert diff <= 0.0002, diff
+    # the same run from the lossless frame folder (timestamps from the file names) is nearly identical, and its
+    # timestamps show the frames lined up: line "frame" k carries step k's time
     s2 = run_live(FolderSource(frames), cam, spec, "dukf", out=tmp_path / "live2.jsonl",
                   odometry=load_odometry(tmp_path / "trk" / "steps.csv"), log=None)
     live2 = [json.loads(x) for x in (tmp_path / "live2.jsonl").read_text().splitlines()]
-    e2 = np.array([r["robots"][0]["filter"]["x"][0] for r in live2 if r["robots"]])
-    assert s2["frames"] == s["frames"] and np.abs(e2[:n] - e_trk[:n]).max() < 1e-5
+    assert all(abs(r["t"] - t_trk[r["frame"]]) < 1e-6 for r in live2)
+    e2 = by_frame(live2)
+    both2 = sorted(set(e_trk) & set(e2))
+    assert s2["frames"] == s["frames"] and len(both2) >= len(both)
+    assert max(abs(e2[k] - e_trk[k]) for k in both2) < 1e-5
 
 
 def test_ctrl_c_flushes_the_output_and_exits_0(tmp_path):
