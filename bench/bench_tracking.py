@@ -41,9 +41,9 @@ def main() -> int:
         key = f"{run}_{''.join(c if c.isalnum() else '_' for c in what.lower())}".strip("_")
         seen[key] = seen.get(key, 0) + 1
         key += f"_{seen[key]}" if seen[key] > 1 or "recovery" in what else ""
-        f = res.figure(key, 1 if ok else 0, f"{name}: {what} (measured {val:.4g})", fmt="{:d}", target=1, op="==")
+        f = res.figure(key, 1 if ok else 0, f"{name}: {what}", fmt="{:d}", target=1, op="==")
         vt.append([name, what, "-" if val is None else f"{val:.4g}", f["verdict"]])
-        res.figure(key + "_value", val, f"{name}: {what}, measured", fmt="{:.4g}")
+        res.figure(key + "_value", float("nan") if val is None else val, f"{name}: {what}, measured", fmt="{:.4g}")
     res.table("targets", ["run", "target", "measured", "verdict"], vt, exact=True)
     res.write()
     return 0
