@@ -241,7 +241,8 @@ def test_sweep_killed_halfway_and_rerun_lists_every_cell_once(tmp_path):
     for t in table:  # the scores against the truth: the envelope is the detector's home ground
         if t["scenes"] == "envelope":
             assert float(t["face_recall"]) == 1.0 and float(t["robot_rate"]) == 1.0
-            assert float(t["e12_err_pct_median"]) < 1.0  # % of e12; measured <= 0.012
+            print(f"{t['cell']}: e12 error median {t['e12_err_pct_median']} %")
+            assert float(t["e12_err_pct_median"]) < 0.02  # % of e12; measured <= 0.0073 (`-s` prints each cell's)
         if t["scenes"] == "clutter":
             assert int(t["visible_faces"]) == 0 and int(t["wrong_ids"]) == 0
     for axis in ("scenes", "family", "noise"):

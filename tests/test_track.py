@@ -12,6 +12,10 @@ from fidtrack.vision.app.cli import main
 from fidtrack.vision.app.track_run import run_track
 from fidtrack.vision.track.scenarios import NAMED, load_scenario
 
+#: the rendered run's bounds (test_rendered_measurements_path), about 2.5x what it measures (`-s` prints it):
+#: raw e12 RMSE 0.16 mm, raw theta12 0.95 mrad, filtered e12 at most 0.15 mm
+RAW_E, RAW_THETA, FILTERED_E = 4e-4, 2.5e-3, 4e-4
+
 
 def test_named_scenarios_and_scenario_file(tmp_path):
     assert NAMED["standard"].leader_vw(2.5) == pytest.approx((0.3, 0.5))
@@ -71,9 +75,11 @@ def test_rendered_measurements_path(renderer, spec, tmp_path):
     src = RenderedMeasurements(renderer, CameraModel.default(), spec)
     s = run_track(NAMED["standard"].with_(duration=1.5), tmp_path, source=src, plots=False, skip=0.5)
     assert src.frames == 46 and src.found == src.frames
-    assert s["raw_rmse"]["e"] < 0.01 and s["raw_rmse"]["theta"] < 0.02
+    print(f"raw RMSE e {s['raw_rmse']['e']:.2e} m, theta {s['raw_rmse']['theta']:.2e} rad; filtered e "
+          + ", ".join(f"{k} {v['rmse']['e']:.2e}" for k, v in s["filters"].items()))
+    assert s["raw_rmse"]["e"] < RAW_E and s["raw_rmse"]["theta"] < RAW_THETA
     for v in s["filters"].values():
-        assert np.isfinite(v["rmse"]["e"]) and v["rmse"]["e"] < 0.01
+        assert np.isfinite(v["rmse"]["e"]) and v["rmse"]["e"] < FILTERED_E
 
 
 @pytest.mark.parametrize("argv", [["--filter", "kf9"], ["--measurements", "video"], ["--dropout", "1.5"],
