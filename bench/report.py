@@ -16,6 +16,7 @@ Commands::
     python bench/report.py --stale          # the results older than a change to the sources they measure
     python bench/report.py --rerun stale    # rerun those benches (each one's runtime printed), then render
     python bench/report.py --rerun all      # or every bench; or --rerun quick; or --rerun bench_faults ...
+    python bench/report.py --rerun stale missing   # after a merge: what changed, and what was never recorded
     python bench/report.py --check quick    # rerun the benches under a minute into a temporary folder: exit 1
                                             # when a deterministic figure moved, or a timing ratio beyond its
                                             # noise (the results and the pages are left as they are)
@@ -44,6 +45,24 @@ QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
 #: pages not yet rendered from results, and why (tests/test_bench_results.py expects their verdicts to fail)
 PENDING = {"docs/slam.md": "its figures are bench_slam's (about 20 min on a quiet machine), not yet recorded: "
                            "python bench/bench_slam.py, then its tables put between markers"}
+
+#: every bench the pages quote, with the command that writes its results (``--rerun missing`` runs those that
+#: have none yet; a results file's own command takes precedence)
+COMMANDS = {
+    "backend_table": "bench/backend_table.py",
+    "bench_calibration": "bench/bench_calibration.py --count 36 --seeds 0 1 2 3 4 5",
+    "bench_dead_reckoning": "bench/bench_dead_reckoning.py", "bench_eval": "bench/bench_eval.py --count 144",
+    "bench_faults": "bench/bench_faults.py", "bench_filter": "bench/bench_filter.py",
+    "bench_marker_pose": "bench/bench_marker_pose.py", "bench_mount": "bench/bench_mount.py --seeds 0 1 2",
+    "bench_pose": "bench/bench_pose.py", "bench_render": "bench/bench_render.py",
+    "bench_render_effects": "bench/bench_render.py --noise 2 --blur 0.5",
+    "bench_roi": "bench/bench_roi.py --cache /tmp/roi-cache --repeats 2 --frames-1280 120",
+    "bench_slam": "bench/bench_slam.py", "bench_sweep_scale": "bench/bench_sweep_scale.py --frames 8",
+    "bench_tracking": "bench/bench_tracking.py", "bench_wls": "bench/bench_wls.py --reps 15",
+    "bench_workers": "bench/bench_workers.py", "known_intrinsics": "bench/known_intrinsics.py",
+    "mc_nees": "bench/mc_nees.py --trials 3000 --sigma 0.5",
+    "wls_robust_share": "bench/wls_robust_share.py --trials 1000",
+}
 
 BLOCK = re.compile(r"^(<!-- results (?P<ref>[\w.-]+:[\w.-]+) -->\n)(?P<body>.*?)(^<!-- /results -->$)",
                    re.M | re.S)
@@ -150,20 +169,23 @@ def _sha(p: Path) -> str:
 
 
 def select(which: list[str], results: dict, root: Path = ROOT) -> list[str]:
-    """Bench names for ``stale``, ``quick``, ``all`` or names."""
+    """Bench names for ``stale``, ``quick``, ``missing`` (in :data:`COMMANDS` without results), ``all`` or
+    names."""
     names = set()
     for w in which:
         if w == "all":
             names |= set(results)
+        elif w == "missing":
+            names |= set(COMMANDS) - set(results)
         elif w == "stale":
             names |= {s[0] for s in stale(root, results)}
         elif w == "quick":
             names |= {n for n, d in results.items() if d["runtime_s"] < QUICK_S}
-        elif w in results:
+        elif w in results or w in COMMANDS:
             names.add(w)
         else:
             raise ReportError(f"no results file bench/results/{w}.json (known: {', '.join(sorted(results))})")
-    return sorted(names, key=lambda n: results[n]["runtime_s"])
+    return sorted(names, key=lambda n: results[n]["runtime_s"] if n in results else float("inf"))
 
 
 def rerun(doc: dict, out_dir: Path | None = None, root: Path = ROOT) -> tuple[int, float, str]:
@@ -242,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--diff", action="store_true", help="exit 1 when a page differs from its rendering")
     g.add_argument("--stale", action="store_true", help="list the results older than their sources")
-    g.add_argument("--rerun", nargs="+", metavar="WHICH", help="stale, quick, all or bench names")
+    g.add_argument("--rerun", nargs="+", metavar="WHICH", help="stale, quick, missing, all or bench names")
     g.add_argument("--check", nargs="+", metavar="WHICH", help="quick (or names): rerun and compare")
     ap.add_argument("--root", type=Path, default=ROOT, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -267,17 +289,18 @@ def main(argv: list[str] | None = None) -> int:
             return check(names, results, root)
         if a.rerun:
             names = select(a.rerun, results, root)
-            total = time.perf_counter()
+            total, failed = time.perf_counter(), []
             for n in names:
-                code, dt, err = rerun(results[n], None, root)
-                print(f"{n}: exit {code}, {dt:.1f} s ({results[n]['command']})" + (f": {err}" if code else ""))
-                if code:
-                    return 1
-            print(f"{len(names)} bench(es) rerun in {time.perf_counter() - total:.0f} s")
+                doc = results.get(n) or {"argv": COMMANDS[n].split(), "command": "python " + COMMANDS[n]}
+                code, dt, err = rerun(doc, None, root)
+                print(f"{n}: exit {code}, {dt:.1f} s ({doc['command']})" + (f": {err}" if code else ""), flush=True)
+                failed += [n] if code else []
+            print(f"{len(names)} bench(es) rerun in {time.perf_counter() - total:.0f} s"
+                  + (f"; FAILED: {', '.join(failed)}" if failed else ""))
             results = load_results(root / "bench" / "results")
         changed = write_pages(root, results)
         print(f"rendered {len(PAGES)} pages from {len(results)} results files; changed: {', '.join(changed) or 'none'}")
-        return 0
+        return 1 if a.rerun and failed else 0
     except ReportError as e:
         print(f"report: {e}", file=sys.stderr)
         return 2
