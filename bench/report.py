@@ -48,8 +48,6 @@ PENDING = {
         "its figures are bench_slam's (about 20 min on a quiet machine), not yet recorded: python bench/bench_slam.py, then its tables put between markers",
     'docs/detection.md':
         "its figures need bench_roi, not yet recorded: python bench/bench_roi.py, then the page's tables put between markers",
-    'docs/calibration.md':
-        "its figures need bench_calibration, bench_mount, not yet recorded: python bench/bench_calibration.py; python bench/bench_mount.py, then the page's tables put between markers",
     'docs/sweeps.md':
         "its figures need bench_sweep_scale, not yet recorded: python bench/bench_sweep_scale.py, then the page's tables put between markers",
 }
