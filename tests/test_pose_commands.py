@@ -46,10 +46,21 @@ def test_eval_writes_tables_and_meets_the_accuracy_targets(tmp_path):
         assert side["frames"] >= 18  # the side sweep sees one face in most frames (none in the rest)
         assert side["theta_within_10deg"] >= 0.99
         assert v["detection_rate"] == 1.0
-        assert v["e12_rel_err_median"] <= 0.01
-        assert v["alpha12_err_deg_median"] <= 0.3
-        assert v["theta12_err_deg_median"] <= 2.0
+        # the medians within about 2.5x of the worst solver's measured on these 36 frames (lowe, pra, wls, sqpnp,
+        # iterative): e12 1.2e-4-1.9e-4 of e12, alpha12 0.0024-0.0041 deg, theta12 0.019-0.023 deg (the
+        # targets, 1 %, 0.3 deg and 2 deg, are far above)
+        assert v["e12_rel_err_median"] <= 5e-4
+        assert v["alpha12_err_deg_median"] <= 0.01
+        assert v["theta12_err_deg_median"] <= 0.06
         assert len(v["rmse_over_sqrt_crlb"]) == 6
+    # the targets docs/benchmarks.md calls met, here on 36 frames: Lowe's e12 p95 <= 0.10 % of e12 (measured
+    # 0.063 %), and the mean planar NEES of lowe, wls and ci inside the 95 % band (measured 2.43, 2.79, 2.43 in
+    # 2.25-3.85)
+    lowe = s["solvers"]["lowe"]
+    assert lowe["e12_rel_err_p95"] <= 0.001
+    for name in ("lowe", "wls", "ci"):
+        n = s["solvers"][name]["nees_planar"]["all"]
+        assert n["band95"][0] <= n["mean"] <= n["band95"][1], (name, n["mean"], n["band95"])
     for f in ("table.md", "table.csv", "frames.csv", "errors_vs_distance.png"):
         assert (out / f).stat().st_size > 100
     assert "| lowe |" in (out / "table.md").read_text()
@@ -91,3 +102,36 @@ def test_detect_with_calib_and_structure_adds_robot_poses(renderer, spec, tmp_pa
         cov = np.asarray(rb["planar_cov"])
         assert cov.shape == (3, 3) and np.all(np.linalg.eigvalsh(cov) > 0)
         assert np.asarray(rb["T_cam_robot"]).shape == (4, 4)
+
+
+def test_the_bound_against_a_finite_difference_jacobian(spec):
+    """``crlb()`` (the eval's "at the CRLB" column, and the sd / CRLB ratio above) and the solvers' covariances
+    take their Jacobian from ``residuals_and_jacobian``; here the Fisher information is built from OpenCV's
+    ``projectPoints`` differentiated by central differences over the same parameters (a left rotation
+    perturbation, then the translation), so a wrong analytic Jacobian fails. Measured: largest relative
+    difference of the bound's diagonal 1.7e-9 over these poses (`-s` prints it); the bound is 1e-6."""
+    import cv2
+
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.geometry.transforms import inv_T, planar_T
+    from fidtrack.vision.pose.crlb import crlb
+
+    cam = CameraModel.default()
+    assert cam.K[0, 1] == 0  # projectPoints has no skew
+    rng = np.random.default_rng(4)
+    P = np.concatenate([spec.code_corners(f) for f in (1, 2, 3)])
+    worst = 0.0
+    for _ in range(6):
+        T = inv_T(cam.T_B_C) @ planar_T(0.3 + rng.uniform(0.5, 2.0), rng.uniform(-0.2, 0.2), rng.uniform(-0.5, 0.5))
+
+        def uv(p, T=T):
+            R = cv2.Rodrigues(p[:3])[0] @ T[:3, :3]
+            return cv2.projectPoints(P, cv2.Rodrigues(R)[0], T[:3, 3] + p[3:], cam.K, None)[0].reshape(-1)
+
+        h = 1e-6
+        J = np.column_stack([(uv(h * e) - uv(-h * e)) / (2 * h) for e in np.eye(6)])
+        ref = np.linalg.inv(J.T @ J) * 0.5**2
+        C = crlb(T, P, cam, 0.5)
+        worst = max(worst, float(np.max(np.abs(np.diag(C) / np.diag(ref) - 1))))
+        np.testing.assert_allclose(C, ref, rtol=1e-6, atol=1e-6 * np.abs(ref).max())
+    print(f"largest relative difference of the bound's diagonal: {worst:.1e}")
