@@ -70,13 +70,17 @@ class Pipeline:
         A frame of another size than the camera's is taken as the same camera at another resolution (K
         rescaled; the frame's result says ``rescaled``), or refused with :class:`FrameSizeError` when the
         aspect ratio differs. False: frames are not checked.
+    shutter : fidtrack.vision.pose.shutter.RollingShutter, optional
+        A rolling-shutter camera: ``t`` of :meth:`process` is the frame's middle row's read-out time, and each
+        robot with a filter is solved shutter-aware (each corner at its row's time, the filter's predicted
+        motion over the frame; counted in ``counts()["shutter"]``, with why a frame-time pose was kept).
     """
 
     def __init__(self, registry, camera: CameraModel | None = None, solver: str = "lowe",
                  sigma_px: float | None = None, robots=None, filter_name: str | None = None,
                  filter_cfg: FilterConfig | None = None, warm_start: bool = True, detector: Detector | None = None,
                  max_gap_s: float = 1.0, reset_after_rejections: int = 9, roi: RoiConfig | bool | None = None,
-                 rescale_camera: bool = False):
+                 rescale_camera: bool = False, shutter=None):
         if solver not in STRUCTURE_SOLVERS:
             raise UsageError(f"unknown solver {solver!r}; use one of {', '.join(STRUCTURE_SOLVERS)}")
         self.registry, self.camera, self.solver, self.sigma_px = registry, camera, solver, sigma_px
@@ -89,6 +93,8 @@ class Pipeline:
         self.tracking = None if roi is None else TrackingDetector(self.detector, registry, camera, roi, robots)
         self.T_prev: dict[int, np.ndarray] = {}
         self.failed_solves = 0
+        self.shutter = shutter
+        self.shutter_counts: dict[str, int] = {}
 
     def detect(self, image: np.ndarray) -> tuple[Detections, list[RobotObservation]]:
         """Decoded faces and their grouping per registered robot (a robot whose faces were all flagged has
@@ -135,7 +141,30 @@ class Pipeline:
         out["roi"] = None if self.tracking is None else self.tracking.summary()
         if self.filters is not None:
             out.update(self.filters.counts)
+        if self.shutter is not None:
+            out["shutter"] = dict(self.shutter_counts)
         return out
+
+    def _shutter_aware(self, obs: RobotObservation, res: RobotResult, u) -> None:
+        """With ``shutter``: the robot's pose solved again with each corner at its row's time and the motion
+        of its filter's prediction (:func:`fidtrack.vision.pose.shutter.solve_shutter_aware`); the frame-time
+        pose is kept, and counted with its reason, when the robot has no filter yet or the solve fails."""
+        from fidtrack.vision.pose.shutter import FrameMotion, solve_shutter_aware
+
+        c = self.shutter_counts
+        f = None if self.filters is None else self.filters.get(obs.robot_id)
+        if f is None:
+            why = "frame-time pose: no filter" if self.filters is None else "frame-time pose: no filter yet"
+            c[why] = c.get(why, 0) + 1
+            return
+        m = FrameMotion(float(f.w[0]), float(f.w[1]), float(u[0]), float(u[1]))
+        try:
+            res.pose = solve_shutter_aware(res.pose, obs, self.camera, self.shutter, m, self.sigma_px)
+        except FidtrackError as e:
+            why = f"frame-time pose: {e}"
+            c[why] = c.get(why, 0) + 1
+            return
+        c["shutter-aware"] = c.get("shutter-aware", 0) + 1
 
     def process(self, image: np.ndarray, t: float = 0.0, u=(0.0, 0.0)) -> FrameResult:
         """Run every stage on one frame taken at ``t`` (s); ``u``: the follower's (v2, w2) since the last one."""
@@ -157,6 +186,8 @@ class Pipeline:
             res = RobotResult.of(obs, self.camera, self.solver, sigma_px=self.sigma_px,
                                  T_prev=self.T_prev.get(obs.robot_id) if self.warm_start else None)
             self.failed_solves += res.error is not None
+            if self.shutter is not None and res.pose is not None:
+                self._shutter_aware(obs, res, u)
             if res.pose is not None and self.warm_start:
                 self.T_prev[obs.robot_id] = res.pose.pose.T_cam_obj
             robots.append(res)

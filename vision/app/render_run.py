@@ -28,7 +28,7 @@ from fidtrack.vision.camera.model import CameraModel
 def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, camera: CameraModel,
                   spec: StructureSpec, effects: Effects | None = None, supersample: int = 2,
                   progress: bool = False, renderer=None, board=None, workers: int = 1,
-                  scheduler: str | None = None, floor: tuple | None = None) -> dict:
+                  scheduler: str | None = None, floor: tuple | None = None, profile=None) -> dict:
     """Render ``count`` frames of the scene set ``scenes`` (:data:`fidtrack.render.scenes.SCENE_SETS`) into
     ``out``; returns a summary dict.
 
@@ -45,6 +45,12 @@ def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, ca
     ``workers`` > 1 or ``scheduler`` render chunks of frames on Dask workers (:mod:`fidtrack.vision.app.cluster`):
     each returns its frames' PNG bytes and truth lines, written here as the chunks finish (``truth.jsonl``
     is then in the order the chunks finished; every line names its ``frame``).
+
+    ``profile`` (:class:`fidtrack.render.camera.CameraProfile`, ``fidtrack render --effects``): every frame
+    through the camera-effects model instead of ``effects`` (:func:`fidtrack.render.camera.render_frame`; the
+    scene's motion during the exposure is the profile's ``motion`` velocities, auto-exposure meters each
+    frame on itself); the truth lines add ``camera_effects`` and, with a rolling shutter, each marker's
+    ``corners_shutter`` and ``corner_times_s``; ``render.json`` records the profile.
     """
     from fidtrack.vision.app.cluster import uses_cluster
 
@@ -61,7 +67,7 @@ def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, ca
         raise UsageError("the floor scene set needs the board's place on the ground: (x, y, yaw, height)")
     ctx = {"scenes": scenes, "seed": int(seed), "camera": camera, "spec": spec, "effects": effects,
            "supersample": int(supersample), "board": board,
-           "floor": None if scenes != "floor" else tuple(float(v) for v in floor)}
+           "floor": None if scenes != "floor" else tuple(float(v) for v in floor), "profile": profile}
     truth_path, done = prepare_dir(out, ctx, count)
     todo = [i for i in range(count) if f"{scenes}_{i:06d}.png" not in done]
     if uses_cluster(workers, scheduler) and todo:
@@ -72,11 +78,14 @@ def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, ca
     if own and todo:
         from fidtrack.render.renderer import SceneRenderer
 
-        renderer = SceneRenderer(camera, supersample=supersample)
+        from fidtrack.render.camera import sensor_camera
+
+        renderer = SceneRenderer(camera if profile is None else sensor_camera(camera, profile), supersample=supersample)
     bar = _bar(progress and todo, len(todo), f"render {scenes}")
 
     def write(image, rng, name, rec, fh):
-        write_frame(out, name, encode_png(apply_effects(image, effects, rng)), rec, fh)
+        write_frame(out, name, encode_png(image if profile is not None else apply_effects(image, effects, rng)),
+                    rec, fh)
 
     pending: deque = deque()
     try:
@@ -84,7 +93,7 @@ def render_to_dir(out: str | Path, scenes: str, count: int | None, seed: int, ca
         with truth_path.open("a") as fh, ThreadPoolExecutor(max_workers=1) as pool:
             for i in todo:
                 world = frame_world(ctx, i)
-                frame = renderer.render(world)
+                frame = renderer.render(world) if profile is None else profile_frame(ctx, renderer, world, i)
                 name, rec = frame_record(ctx, world, frame, i)
                 pending.append(pool.submit(write, frame.image, effects_rng(seed, i), name, rec, fh))
                 while len(pending) > 3 or (pending and pending[0].done()):
@@ -120,7 +129,8 @@ def prepare_dir(out: Path, ctx: dict, count: int) -> tuple[Path, set]:
     settings = {"scenes": ctx["scenes"], "seed": ctx["seed"], "camera": ctx["camera"].to_dict(),
                 **({"board": ctx["board"].to_dict()} if calib else {"structure": ctx["spec"].to_dict()}),
                 **({"floor": dict(zip(("x", "y", "yaw", "height"), ctx["floor"]))} if ctx.get("floor") else {}),
-                "effects": asdict(ctx["effects"]), "supersample": ctx["supersample"]}
+                "effects": asdict(ctx["effects"]), "supersample": ctx["supersample"],
+                **({"profile": ctx["profile"].to_dict()} if ctx.get("profile") is not None else {})}
     meta = out / "render.json"
     old = json.loads(meta.read_text()) if meta.exists() else {}
     if old and json.loads(json.dumps(settings)) != {k: old.get(k) for k in settings}:
@@ -144,6 +154,18 @@ def frame_world(ctx: dict, i: int):
 
         return floor_world(ctx["board"], board_on_floor(*ctx["floor"]), name=f"floor_{i:06d}")
     return scene_world(ctx["scenes"], i, ctx["seed"], ctx["camera"], ctx["spec"])
+
+
+def profile_frame(ctx: dict, renderer, world, i: int):
+    """Frame ``i`` through the camera profile ``ctx["profile"]``: the world moving at the profile's
+    ``motion`` velocities during the exposure (:func:`fidtrack.render.camera.render_frame`)."""
+    from fidtrack.render.camera import effects_rng as profile_rng
+    from fidtrack.render.camera import moving_world, render_frame
+
+    p = ctx["profile"]
+    m = p.motion
+    world_at = moving_world(world, (m.follower_v, m.follower_w), (m.robot_v, m.robot_w))
+    return render_frame(renderer, world_at, p, profile_rng(ctx["seed"], i, p), ctx["camera"])
 
 
 def frame_record(ctx: dict, world, frame, i: int) -> tuple[str, dict]:
@@ -186,10 +208,21 @@ def worker_renderer(camera: CameraModel, supersample: int):
 
 def render_frames(ctx: dict, indices) -> list[tuple[int, str, np.ndarray, dict]]:
     """Render frames ``indices`` with this process's renderer: ``(i, name, RGB image with effects, truth)``."""
-    r = worker_renderer(ctx["camera"], ctx["supersample"])
+    p = ctx.get("profile")
+    if p is None:
+        r = worker_renderer(ctx["camera"], ctx["supersample"])
+    else:
+        from fidtrack.render.camera import sensor_camera
+
+        r = worker_renderer(sensor_camera(ctx["camera"], p), ctx["supersample"])
     res = []
     for i in indices:
         world = frame_world(ctx, i)
+        if p is not None:
+            frame = profile_frame(ctx, r, world, i)
+            name, rec = frame_record(ctx, world, frame, i)
+            res.append((i, name, frame.image, rec))
+            continue
         frame = r.render(world)
         name, rec = frame_record(ctx, world, frame, i)
         res.append((i, name, apply_effects(frame.image, ctx["effects"], effects_rng(ctx["seed"], i)), rec))

@@ -32,6 +32,24 @@ def load_structure_arg(path):
     return load_structure(path)
 
 
+def add_effects_argument(p) -> None:
+    """``--effects PROFILE.yaml``: render through a camera profile (:mod:`fidtrack.render.camera`)."""
+    p.add_argument("--effects", default=None, metavar="PROFILE.yaml",
+                   help="render through a camera profile: motion blur, rolling shutter, lighting, sensor noise, "
+                        "defocus, Bayer, JPEG (a YAML file, or a shipped one: webcam, machine-vision, harsh; "
+                        "docs/formats.md). Default: none, today's rendering")
+
+
+def load_effects_arg(value):
+    """The :class:`fidtrack.render.camera.CameraProfile` of ``--effects`` (None: none); a bad file is a
+    UsageError (exit 2) naming the key."""
+    if value is None:
+        return None
+    from fidtrack.render.camera.profile import load_profile
+
+    return load_profile(value)
+
+
 def add_force_argument(p, what: str = "the output") -> None:
     """``--force``: replace ``what`` even when it exists and is not this command's earlier output."""
     p.add_argument("--force", action="store_true",

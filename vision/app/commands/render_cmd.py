@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fidtrack.vision.app.commands.common import add_force_argument
+from fidtrack.vision.app.commands.common import add_effects_argument, add_force_argument
 
 import sys
 
@@ -46,6 +46,7 @@ def add_arguments(p):
     p.add_argument("--gamma", type=float, default=1.0, metavar="G",
                    help="output = input ** (1 / G) on [0, 1], after the gain (1: none)")
     p.add_argument("--supersample", type=int, default=2, help="antialiasing factor (1 = off)")
+    add_effects_argument(p)
     add_cluster_arguments(p)
     add_force_argument(p, "an existing --out folder of other files")
 
@@ -80,13 +81,18 @@ def run(args) -> int:
     import math
 
     floor = (place[0], place[1], math.radians(place[2]), place[3]) if args.scenes == "floor" else None
+    from fidtrack.vision.app.commands.common import load_effects_arg
+
+    profile = load_effects_arg(args.effects)
+    if profile is not None and (args.noise, args.blur, args.exposure, args.gamma) != (0.0, 0.0, 1.0, 1.0):
+        raise UsageError("--effects models the camera itself: give it without --noise, --blur, --exposure, --gamma")
     try:
         fx = Effects(noise_sigma=args.noise, blur_sigma=args.blur, exposure=args.exposure, gamma=args.gamma)
     except Exception as e:
         raise UsageError(str(e)) from None
     res = render_to_dir(args.out, args.scenes, args.count, args.seed, cam, spec, fx,
                         supersample=args.supersample, progress=sys.stderr.isatty(), board=board,
-                        workers=args.workers, scheduler=args.scheduler, floor=floor)
+                        workers=args.workers, scheduler=args.scheduler, floor=floor, profile=profile)
     print(f"rendered {res['rendered']} frame(s) ({res['skipped']} already there) -> {res['truth']}")
     return 0
 

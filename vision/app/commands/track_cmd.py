@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fidtrack.vision.app.commands.common import add_force_argument
+from fidtrack.vision.app.commands.common import add_effects_argument, add_force_argument
 
 import sys
 from pathlib import Path
@@ -22,6 +22,7 @@ def add_arguments(p):
     p.add_argument("--no-roi", action="store_true",
                    help="with --measurements render: search every frame whole (default: the leader in a region of "
                         "interest around its predicted faces)")
+    add_effects_argument(p)
     p.add_argument("--tum", default=None, metavar="DIR",
                    help="the leader's relative pose track in TUM format: truth, measured and each filter, for evo")
     p.add_argument("--out", required=True, metavar="DIR",
@@ -53,6 +54,11 @@ def run(args) -> int:
         raise UsageError("--measurements must be synthetic or render")
     if args.save_frames and args.measurements != "render":
         raise UsageError("--save-frames needs --measurements render")
+    from fidtrack.vision.app.commands.common import load_effects_arg
+
+    profile = load_effects_arg(args.effects)
+    if profile is not None and args.measurements != "render":
+        raise UsageError("--effects needs --measurements render")
     source, renderer = None, None
     if args.measurements == "render":
         from fidtrack.markers.structure import load_structure
@@ -60,9 +66,12 @@ def run(args) -> int:
         from fidtrack.vision.app.rendered_measurements import RenderedMeasurements
         from fidtrack.vision.camera.model import CameraModel
 
+        from fidtrack.render.camera import sensor_camera
+
         cam = CameraModel.default()
-        renderer = SceneRenderer(cam)
-        source = RenderedMeasurements(renderer, cam, load_structure(), save_dir=args.save_frames, roi=not args.no_roi)
+        renderer = SceneRenderer(cam if profile is None else sensor_camera(cam, profile))
+        source = RenderedMeasurements(renderer, cam, load_structure(), save_dir=args.save_frames, roi=not args.no_roi,
+                                      profile=profile, seed=sc.seed)
     try:
         s = run_track(sc, args.out, filters, source=source, closed_loop=args.closed_loop,
                       progress=sys.stderr.isatty(), tum=args.tum)
