@@ -199,7 +199,7 @@ def render_frame(renderer, world_at: Callable[[float], World], profile: CameraPr
     exposure_s : float or None
         As :func:`apply_image_effects`.
 
-    The image is the sub-frames at ``t_k`` across ``[-RS/2 - T/2, RS/2 + T/2]`` (``RS = (H - 1) *
+    The image is the sub-frames at ``t_k`` evenly from ``-RS/2 - T/2`` to ``RS/2 + T/2`` (``RS = (H - 1) *
     line_delay``; ``n`` odd, from the motion: :func:`fidtrack.render.camera.motion.subframe_count`),
     integrated in linear light, row by row over each row's exposure window (eqs. CE-1, CE-2). The truth is
     at the frame's time (the middle sub-frame: ``corners``); with a rolling shutter each marker also has
@@ -226,8 +226,8 @@ def render_frame(renderer, world_at: Callable[[float], World], profile: CameraPr
     if n == 1:
         lin = lin0
     else:
-        h = 2 * half / n
-        ts = -half + (np.arange(n) + 0.5) * h
+        h = 2 * half / (n - 1)
+        ts = np.linspace(-half, half, n)  # the trapezoid rule: the ends' intervals reach h / 2 beyond the window
         rows_t = row_times((np.arange(scam.height) + 0.5) / k - 0.5, cam.height, sh.line_delay_s)
         W = row_weights(rows_t, ts, h, T).astype(np.float32)
         lin = np.zeros_like(lin0)

@@ -2,10 +2,10 @@
 
 Motion blur is the image integrated over the exposure in linear light (docs/methods.md, eq. CE-1)::
 
-    I(x) = (1 / T) * integral over [-T/2, T/2] of L(x, t) dt  ~  (1 / n) * sum_k L(x, t_k),
-    t_k = -T/2 + (k + 1/2) T / n
+    I(x) = (1 / T) * integral over [-T/2, T/2] of L(x, t) dt  ~  sum_k w_k L(x, t_k),
+    t_k = -T/2 + k T / (n - 1),  w_k = 1 / (n - 1) (the two ends 1 / (2 (n - 1)))
 
-(the midpoint rule on ``n`` sub-frames); ``n`` is chosen from the motion, so that no scene point moves
+(the trapezoid rule on ``n`` sub-frames); ``n`` is chosen from the motion, so that no scene point moves
 more than ``subframe_px`` between two sub-frames (:func:`subframe_count`).
 """
 

@@ -195,10 +195,20 @@ class CameraProfile:
         return replace(self, **kw)
 
 
+def check_keys(keys, known, where: str, prefix: str = "") -> None:
+    """:class:`UsageError` naming the first of ``keys`` not in ``known``, with the nearest known key (the
+    message of :func:`fidtrack.vision.config.check_keys`, which render may not import)."""
+    import difflib
+
+    for k in keys:
+        if k not in known:
+            close = difflib.get_close_matches(str(k), [str(x) for x in known], n=1, cutoff=0.6)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise UsageError(f"{where}: unknown key {prefix}{k!r}{hint}; known keys: {', '.join(map(str, known))}")
+
+
 def profile_from_dict(d: dict, where: str = "camera profile") -> CameraProfile:
     """A :class:`CameraProfile` from a mapping (unknown keys refused by name, :class:`UsageError`)."""
-    from fidtrack.vision.config import check_keys
-
     check_keys(d, ("name", "seed", *_SECTIONS), where)
     kw = {}
     for sec, cls in _SECTIONS.items():
@@ -246,7 +256,15 @@ def profile_path(name_or_path: str | Path) -> Path:
 
 def load_profile(name_or_path: str | Path) -> CameraProfile:
     """Read a profile file (or a shipped profile by name); :class:`UsageError` (exit 2) on a bad file."""
-    from fidtrack.vision.config import read_mapping
+    import yaml
 
     p = profile_path(name_or_path)
-    return profile_from_dict(read_mapping(p, "camera profile"), where=f"camera profile {p}")
+    try:
+        d = yaml.safe_load(p.read_text())
+    except OSError as e:
+        raise UsageError(f"cannot read camera profile {p}: {e.strerror or e}") from None
+    except yaml.YAMLError as e:
+        raise UsageError(f"camera profile {p} is not valid YAML: {str(e).splitlines()[0]}") from None
+    if not isinstance(d, dict):
+        raise UsageError(f"camera profile {p} must be a mapping of keys, got {type(d).__name__}")
+    return profile_from_dict(d, where=f"camera profile {p}")
