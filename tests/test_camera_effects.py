@@ -293,6 +293,13 @@ def test_render_effects_cli_refuses_a_bad_profile_and_writes_nothing(tmp_path, c
     assert not out.exists() or not any(out.iterdir())
     assert main(["track", "--out", str(tmp_path / "t"), "--effects", "webcam"]) == 2
     assert "--effects needs --measurements render" in capsys.readouterr().err
+    assert main(["eval", "--out", str(tmp_path / "e"), "--count", "1", "--effects", str(f)]) == 2
+    assert "unknown key optics.'f_numbr'" in capsys.readouterr().err
+    assert main(["render", "--out", str(tmp_path / "r"), "--effects", "no-such-camera"]) == 2
+    err = capsys.readouterr().err
+    assert "no camera profile 'no-such-camera'" in err and "webcam" in err and "harsh" in err
+    assert main(["render", "--out", str(tmp_path / "r2"), "--effects", "webcam", "--noise", "3"]) == 2
+    assert "without --noise" in capsys.readouterr().err
 
 
 def test_render_effects_cli_writes_the_profiles_truth(tmp_path, capsys):

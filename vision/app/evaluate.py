@@ -36,7 +36,7 @@ EVAL_SOLVERS = ("lowe", "pra", "wls", "ci", "sqpnp", "iterative")
 def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur: float = 0.5,
              camera: CameraModel | None = None, spec: StructureSpec | None = None, solvers=EVAL_SOLVERS,
              corner_sigma_px: float | None = None, side_count: int | None = None, progress: bool = False,
-             workers: int = 1, scheduler: str | None = None) -> dict:
+             workers: int = 1, scheduler: str | None = None, profile=None) -> dict:
     """Render, detect and solve the ``envelope`` sweep (``count`` frames) and the ``side`` sweep
     (``side_count`` frames, default ``count``; its frames see one face: the planar-ambiguity test);
     write the tables, plots and ``summary.json`` to ``out_dir`` and return the summary.
@@ -44,6 +44,10 @@ def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur:
     ``workers`` > 1 or ``scheduler``: chunks of frames are rendered, detected and solved on Dask workers
     (:func:`eval_chunk`, each worker with its own renderer and pipeline); the frames are written here from
     the PNG bytes they return. The rows equal a serial run's, but for the timing column ``ms``.
+
+    ``profile`` (``fidtrack eval --effects``): the frames rendered through that camera profile instead of
+    ``noise`` and ``blur`` (:func:`fidtrack.render.camera.render_frame`); with a rolling shutter the corner
+    errors are against each corner's truth at its row's read-out time (``corners_shutter``).
     """
     from fidtrack.markers.structure import load_structure
     from fidtrack.render.effects import Effects
@@ -60,11 +64,11 @@ def evaluate(out_dir, count: int = 144, seed: int = 0, noise: float = 2.0, blur:
               if n > 0]
     if uses_cluster(workers, scheduler):
         _eval_on_cluster(out, sweeps, seed, cam, spec, effects, solvers, corner_sigma_px, rows, corner_errs,
-                         workers, scheduler, progress)
+                         workers, scheduler, progress, profile)
     else:
         pipe = eval_pipeline(cam, spec, corner_sigma_px)
         for sweep, n, sub in sweeps:
-            render_to_dir(out / sub, sweep, n, seed, cam, spec, effects, progress=progress)
+            render_to_dir(out / sub, sweep, n, seed, cam, spec, effects, progress=progress, profile=profile)
             _eval_frames(out / sub, n, sweep, spec, pipe, solvers, rows, corner_errs, progress)
     # the CRLB assumes N(0, sigma^2) on each pixel axis: sigma is the per-axis RMS over every decoded face
     # (grazing ones included), not the RMS of 2-D corner distances (sqrt(2) times larger)
@@ -143,7 +147,7 @@ def score_frame(rec: dict, img: np.ndarray | None, sweep: str, spec, pipe: Pipel
     for f in det.faces:
         m = truth_m.get(f.marker_id)
         if m is not None and corners:
-            dxy = np.asarray(f.corners) - np.asarray(m["corners"])
+            dxy = np.asarray(f.corners) - np.asarray(m.get("corners_shutter") or m["corners"])
             corner_errs.append({"image": rec["image"], "marker_id": f.marker_id,
                                 "view_angle_deg": m.get("view_angle_deg"), "visible": m["visible"],
                                 "span_px": m.get("span_px"), "dxy": dxy.tolist(),
@@ -217,7 +221,7 @@ def eval_chunk(ctx: dict, indices) -> list[dict]:
 
 
 def _eval_on_cluster(out: Path, sweeps, seed, cam, spec, effects, solvers, corner_sigma_px, rows, corner_errs,
-                     workers, scheduler, progress) -> None:
+                     workers, scheduler, progress, profile=None) -> None:
     """Every sweep's frames in chunks on the cluster; the frames written under ``out`` (those not there yet),
     the rows collected in frame order (as a serial run has them)."""
     from fidtrack.vision.app.cluster import Engine, chunk_size, chunked
@@ -226,7 +230,8 @@ def _eval_on_cluster(out: Path, sweeps, seed, cam, spec, effects, solvers, corne
     with Engine(workers, scheduler) as eng:
         for sweep, n, sub in sweeps:
             ctx = {"scenes": sweep, "seed": int(seed), "camera": cam, "spec": spec, "effects": effects,
-                   "supersample": 2, "board": None, "solvers": tuple(solvers), "corner_sigma_px": corner_sigma_px}
+                   "supersample": 2, "board": None, "solvers": tuple(solvers), "corner_sigma_px": corner_sigma_px,
+                   "profile": profile}
             truth_path, done = prepare_dir(out / sub, ctx, n)
             bar = None
             if progress:

@@ -61,6 +61,7 @@ class SweepConfig:
     chunk: int = 8
     supersample: int = 2
     base: Path = field(default_factory=Path)
+    profile: object = None  # fidtrack sweep --effects: a CameraProfile every cell renders through (None: the axes' noise, blur)
 
     @property
     def varying(self) -> list[str]:
@@ -148,10 +149,11 @@ def build_cell(cfg: SweepConfig, values: dict) -> dict:
         raise UsageError(f"sweep cell ({where}): {e}") from None
     except (TypeError, ValueError) as e:
         raise UsageError(f"sweep cell ({where}): {e}") from None
-    key = json.dumps({"values": values, "seed": cfg.seed, "supersample": cfg.supersample}, sort_keys=True)
+    key = json.dumps({"values": values, "seed": cfg.seed, "supersample": cfg.supersample,
+                      **({"profile": cfg.profile.to_dict()} if cfg.profile is not None else {})}, sort_keys=True)
     return {"id": hashlib.sha1(key.encode()).hexdigest()[:12], "values": values, "scenes": values["scenes"],
             "seed": cfg.seed, "camera": cam, "spec": spec, "effects": effects, "supersample": cfg.supersample,
-            "board": None, "solvers": cfg.solvers}
+            "board": None, "solvers": cfg.solvers, "profile": cfg.profile}
 
 
 def cells(cfg: SweepConfig) -> list[dict]:

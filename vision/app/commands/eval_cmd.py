@@ -19,6 +19,9 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=0, help="random seed of the rendered scenes")
     p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA", help="Gaussian image noise, grey levels")
     p.add_argument("--blur", type=float, default=0.5, metavar="PX", help="Gaussian blur sigma, pixels")
+    from fidtrack.vision.app.commands.common import add_effects_argument
+
+    add_effects_argument(p)
     add_cluster_arguments(p)
     add_force_argument(p, "an existing --out folder of other files")
 
@@ -35,9 +38,14 @@ def run(args) -> int:
         raise UsageError("--count must be >= 1")
     if args.side_count is not None and args.side_count < 0:
         raise UsageError("--side-count must be >= 0")
+    from fidtrack.vision.app.commands.common import load_effects_arg
+
+    profile = load_effects_arg(args.effects)
+    if profile is not None:
+        print(f"eval: frames rendered through the camera profile {profile.name} (--noise and --blur not used)")
     s = evaluate(args.out, count=args.count, seed=args.seed, noise=args.noise, blur=args.blur,
                  side_count=args.side_count, progress=sys.stderr.isatty(),
-                 workers=args.workers, scheduler=args.scheduler)
+                 workers=args.workers, scheduler=args.scheduler, profile=profile)
     for name, v in s["solvers"].items():
         print(f"{name:10s} e12 {100 * v['e12_rel_err_median']:.3f} % | alpha12 {v['alpha12_err_deg_median']:.4f} deg "
               f"| theta12 {v['theta12_err_deg_median']:.3f} deg (medians) | {v['ms_per_solve_median']:.2f} ms")

@@ -14,6 +14,9 @@ def add_arguments(p):
     p.add_argument("config", metavar="CONFIG.yaml", help="the sweep's axes and settings (docs/sweeps.md)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output folder; a rerun into it computes only the frames not there yet")
+    from fidtrack.vision.app.commands.common import add_effects_argument
+
+    add_effects_argument(p)
     add_cluster_arguments(p)
     add_force_argument(p, "an existing --out folder of other files")
 
@@ -25,6 +28,15 @@ def run(args) -> int:
     from fidtrack.vision.app.sweep import load_sweep, run_sweep
 
     cfg = load_sweep(args.config)
+    from fidtrack.vision.app.commands.common import load_effects_arg
+
+    profile = load_effects_arg(args.effects)
+    if profile is not None:
+        from dataclasses import replace
+
+        cfg = replace(cfg, profile=profile)
+        print(f"sweep: every cell rendered through the camera profile {profile.name} (the noise and blur axes "
+              "are not used)")
     s = run_sweep(cfg, args.out, workers=args.workers, scheduler=args.scheduler, progress=sys.stderr.isatty())
     print(f"sweep {cfg.name}: {s['cells']} cells ({s['complete_before']} complete before this run), "
           f"{s['frames_computed']} frames computed in {s['chunks_computed']} chunks")
