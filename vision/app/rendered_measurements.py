@@ -40,12 +40,13 @@ class RenderedMeasurements:
     a frame are those since the previous frame (the first frame is rendered still). ``t`` is then the middle
     row's read-out time, and with a rolling shutter the pipeline runs its own DUKF and solves shutter-aware
     (:mod:`fidtrack.vision.pose.shutter`, the motion from that filter and the follower's motion since the
-    previous frame). ``renderer`` must then be for ``sensor_camera(camera, profile)``.
+    previous frame; ``shutter_aware=False``: the frame-time pose, for comparison). ``renderer`` must then be
+    for ``sensor_camera(camera, profile)``.
     """
 
     def __init__(self, renderer, camera: CameraModel, spec: StructureSpec, robot_id: int = 0,
                  effects: Effects | None = None, solver: str = "lowe", corner_sigma_px: float | None = None,
-                 save_dir=None, roi: bool = True, profile=None, seed: int = 0):
+                 save_dir=None, roi: bool = True, profile=None, seed: int = 0, shutter_aware: bool = True):
         self.r, self.cam, self.spec, self.robot_id = renderer, camera, spec, robot_id
         self.fx = effects if effects is not None else CAMERA_LIKE
         self.profile, self.seq, self._prev = profile, None, None
@@ -54,7 +55,7 @@ class RenderedMeasurements:
             from fidtrack.render.camera import CameraSequence
 
             self.seq = CameraSequence(renderer, profile, camera, seed=seed)
-            if profile.shutter.line_delay_s > 0:
+            if profile.shutter.line_delay_s > 0 and shutter_aware:
                 from fidtrack.vision.pose.shutter import RollingShutter
 
                 kw = {"filter_name": "dukf", "shutter": RollingShutter(profile.shutter.line_delay_s, camera.height)}

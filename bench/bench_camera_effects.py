@@ -1,0 +1,93 @@
+"""The standard tracking run through a camera profile, and what each effect costs (issue 27's tracking target).
+
+Runs ``fidtrack track --measurements render``'s scenario (``standard``, or ``--duration`` seconds of it) in one
+process: without effects (today's rendering), through the profile, and through the profile with one effect
+taken out at a time (the rolling shutter as a global one; the frame-time pose on the rolling shutter's
+frames; the motion blur: a 0.1 ms exposure with 100 times the light, no auto-exposure; JPEG; the sensor
+noise: 1e4 times the electrons, no read noise), so each effect's share of the error is measured on the same motion. Printed per run: the
+DUKF's e12, alpha12, theta12 RMSE after 2 s and their ratio to the run without effects, the mean planar NEES
+with its 95 % band, frames with a measurement, sub-frames and milliseconds per rendered frame. The target:
+RMSE within 1.5x of the run without effects and the NEES inside its band.
+
+    python bench/bench_camera_effects.py [--profile webcam] [--duration 20] [--only base,profile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+
+def variants(p):
+    yield "profile", p
+    if p.shutter.line_delay_s > 0:
+        yield "frame-time pose", p  # the rolling shutter, solved as one instant
+        yield "global shutter", p.with_(shutter={"line_delay_s": 0.0})
+    if p.exposure.time_s > 0 or p.exposure.auto is not None:
+        # a 0.1 ms exposure with 100 times the light: the electrons of a 10 ms one, without its blur
+        yield "no motion blur", p.with_(exposure={"time_s": 1e-4, "auto": None},
+                                        sensor={} if p.sensor.white_e_per_s is None else
+                                        {"white_e_per_s": p.sensor.white_e_per_s * 100})
+    if p.output.jpeg_quality is not None:
+        yield "no JPEG", p.with_(output={"jpeg_quality": None})
+    if p.sensor.white_e_per_s is not None:
+        yield "no sensor noise", p.with_(sensor={"read_noise_e": 0.0, "white_e_per_s": p.sensor.white_e_per_s * 1e4,
+                                                 "full_well_e": p.sensor.full_well_e * 1e4,
+                                                 "gain_dn_per_e": p.sensor.gain_dn_per_e * 1e-4})
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", default="webcam")
+    ap.add_argument("--duration", type=float, default=None, help="s of the standard scenario (default: all 20)")
+    ap.add_argument("--only", default=None, help="comma-separated run names (base, profile, 'no JPEG', ...)")
+    a = ap.parse_args(argv)
+
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.camera import load_profile, sensor_camera
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.vision.app.evaluate import nees_band
+    from fidtrack.vision.app.rendered_measurements import RenderedMeasurements
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.track.scenarios import load_scenario
+    from fidtrack.vision.track.simulate import simulate
+
+    sc = load_scenario("standard")
+    if a.duration:
+        sc = sc.with_(duration=a.duration)
+    cam, spec = CameraModel.default(), load_structure()
+    prof = load_profile(a.profile)
+    only = None if a.only is None else set(a.only.split(","))
+    runs = [("base", None)] + list(variants(prof))
+    base = None
+    print(f"standard scenario, {sc.duration:g} s at {sc.camera_rate:g} Hz; profile {prof.name}")
+    print(f"{'run':18s} {'e12 RMSE':>10s} {'alpha12':>9s} {'theta12':>9s}  {'ratio e/a/t':>17s} {'NEES':>6s} "
+          f"{'band95':>11s} {'found':>9s} {'sub':>5s} {'ms/frame':>9s}")
+    for name, p in runs:
+        if only is not None and name not in only:
+            continue
+        r = SceneRenderer(cam if p is None else sensor_camera(cam, p))
+        src = RenderedMeasurements(r, cam, spec, profile=p, seed=sc.seed, shutter_aware=name != "frame-time pose")
+        t0 = time.perf_counter()
+        run = simulate(sc, ("dukf",), source=src)
+        wall = time.perf_counter() - t0
+        d = run.summary["filters"]["dukf"]
+        rm = d["rmse"]
+        n = sum(1 for row in run.rows if row["t"] > run.summary["skip_s"])
+        lo, hi = nees_band(n, 3)
+        ratio = "" if base is None else "/".join(f"{rm[k] / base[k]:.2f}" for k in ("e", "alpha", "theta"))
+        if name == "base":
+            base = rm
+        sub = "1" if p is None else f"{src.seq.counts['subframes'] / max(src.seq.counts['frames'], 1):.1f}"
+        print(f"{name:18s} {rm['e']:10.5f} {rm['alpha']:9.6f} {rm['theta']:9.6f}  {ratio:>17s} {d['nees_mean']:6.2f} "
+              f"{lo:5.2f}-{hi:<5.2f} {src.found:4d}/{src.frames:<4d} {sub:>5s} {1000 * wall / max(src.frames, 1):9.0f}",
+              flush=True)
+        r.close()
+    print(f"(m, rad; NEES: the DUKF's mean over the frames after 2 s, 3 dof; ms/frame: render + pipeline + filter, "
+          f"load {os.getloadavg()[0]:.1f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
