@@ -25,9 +25,9 @@ _NEAREST = 9728
 _CLAMP = 33071
 
 
-def _material(color=(1.0, 1.0, 1.0), texture=None):
+def _material(color=(1.0, 1.0, 1.0), texture=None, roughness: float = 1.0):
     pr = import_pyrender()
-    kw = dict(baseColorFactor=(*color, 1.0), metallicFactor=0.0, roughnessFactor=1.0, doubleSided=True)
+    kw = dict(baseColorFactor=(*color, 1.0), metallicFactor=0.0, roughnessFactor=float(roughness), doubleSided=True)
     if texture is not None:
         kw["baseColorTexture"] = texture
     return pr.MetallicRoughnessMaterial(**kw)
@@ -41,16 +41,17 @@ def _code_texture(family: str, marker_id: int):
     return pr.Texture(source=rgba, source_channels="RGBA", sampler=sampler)
 
 
-def code_primitive(corners: np.ndarray, normal: np.ndarray, family: str, marker_id: int):
+def code_primitive(corners: np.ndarray, normal: np.ndarray, family: str, marker_id: int, roughness: float = 1.0):
     """Textured quad on 4 corners (TL, TR, BR, BL) showing the code upright."""
     pr = import_pyrender()
     uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], float)  # pyrender flips rows: image row 0 -> t = 1
     return pr.Primitive(positions=np.asarray(corners, np.float32), normals=np.tile(normal, (4, 1)).astype(np.float32),
                         texcoord_0=uv.astype(np.float32), indices=np.array([[0, 1, 2], [0, 2, 3]], np.uint32),
-                        material=_material(texture=_code_texture(family, marker_id)))
+                        material=_material(texture=_code_texture(family, marker_id), roughness=roughness))
 
 
-def frame_primitive(outer: np.ndarray, inner: np.ndarray, normal: np.ndarray, color=(1.0, 1.0, 1.0)):
+def frame_primitive(outer: np.ndarray, inner: np.ndarray, normal: np.ndarray, color=(1.0, 1.0, 1.0),
+                    roughness: float = 1.0):
     """A flat frame between an outer and an inner quad (both TL, TR, BR, BL)."""
     pr = import_pyrender()
     pos = np.vstack([outer, inner]).astype(np.float32)  # 0-3 outer, 4-7 inner
@@ -59,24 +60,26 @@ def frame_primitive(outer: np.ndarray, inner: np.ndarray, normal: np.ndarray, co
         b = (a + 1) % 4
         idx += [[a, b, 4 + b], [a, 4 + b, 4 + a]]
     return pr.Primitive(positions=pos, normals=np.tile(normal, (8, 1)).astype(np.float32),
-                        indices=np.array(idx, np.uint32), material=_material(color))
+                        indices=np.array(idx, np.uint32), material=_material(color, roughness=roughness))
 
 
-def face_primitives(spec: StructureSpec, robot_id: int, face_index: int):
+def face_primitives(spec: StructureSpec, robot_id: int, face_index: int, roughness: float = 1.0):
+    """A face's code and its white frame; ``roughness`` < 1: a glossy (laminated) face with a specular lobe."""
     n = spec.face_normal(face_index)
     code = spec.code_corners(face_index)
-    return [code_primitive(code, n, spec.family, spec.marker_id(robot_id, face_index)),
-            frame_primitive(spec.face_corners(face_index), code, n)]
+    return [code_primitive(code, n, spec.family, spec.marker_id(robot_id, face_index), roughness),
+            frame_primitive(spec.face_corners(face_index), code, n, roughness=roughness)]
 
 
-def robot_mesh(spec: StructureSpec, robot_id: int, body_color=(0.25, 0.27, 0.3)):
-    """One mesh: body box, grey prism (1 mm inside the faces), and the populated face panels."""
+def robot_mesh(spec: StructureSpec, robot_id: int, body_color=(0.25, 0.27, 0.3), face_roughness: float = 1.0):
+    """One mesh: body box, grey prism (1 mm inside the faces), and the populated face panels (``face_roughness``:
+    the faces' material, 1 matte paper, lower a laminated, glossy one)."""
     import trimesh
 
     pr = import_pyrender()
     prims = []
     for f in range(spec.faces_per_robot):
-        prims += face_primitives(spec, robot_id, f)
+        prims += face_primitives(spec, robot_id, f, face_roughness)
     R = spec.face_width / (2 * math.sin(math.pi / spec.sides)) - 0.001 / math.cos(math.pi / spec.sides)
     prism = trimesh.creation.cylinder(radius=R, height=spec.face_height, sections=spec.sides)
     prism.apply_transform(trimesh.transformations.rotation_matrix(math.pi / spec.sides, (0, 0, 1)))

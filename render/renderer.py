@@ -78,6 +78,22 @@ def _padded_pinhole(cam: CameraModel) -> tuple[CameraModel, np.ndarray, np.ndarr
     return pin, map_x, map_y
 
 
+def _light(pr, L: dict):
+    """A pyrender light and its pose from a profile's light: ``kind`` directional (``direction``: where the light
+    travels, world frame) or point (``position``, m), ``intensity`` (directional: W/m^2 as pyrender's; point: W)."""
+    kind = L.get("kind", "directional")
+    T = np.eye(4)
+    if kind == "point":
+        T[:3, 3] = np.asarray(L["position"], float)
+        return pr.PointLight(color=np.ones(3), intensity=float(L["intensity"])), T
+    d = np.asarray(L["direction"], float)
+    z = -d / np.linalg.norm(d)  # a pyrender light shines along its -z
+    x = np.cross([0.0, 0.0, 1.0], z) if abs(z[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], 1)
+    return pr.DirectionalLight(color=np.ones(3), intensity=float(L["intensity"])), T
+
+
 class _GLContext:
     """One OffscreenRenderer per render size, shared by every SceneRenderer of the process and kept
     until it exits.
@@ -141,6 +157,12 @@ class SceneRenderer:
             raise RenderError("supersample must be >= 1")
         self.near, self.far = near, far
         self.ambient, self.light = ambient, light
+        #: the camera-effects model's lighting (render/camera/frame.py sets them from a profile): extra lights
+        #: (dicts: kind directional|point, intensity, direction or position in the world frame), cast shadows,
+        #: the faces' roughness (1: matte paper; lower: laminated, with glare)
+        self.extra_lights: tuple = ()
+        self.shadows = False
+        self.face_roughness = 1.0
         platform = choose_platform()
         self._pr = import_pyrender()
         self._ctx = None
@@ -176,8 +198,9 @@ class SceneRenderer:
         scene = pr.Scene(ambient_light=np.full(3, self.ambient), bg_color=(*world.background, 1.0))
         if world.ground:
             scene.add(self._mesh(meshes.ground_mesh, tuple(world.ground_color)))
+        gloss = () if self.face_roughness == 1.0 else (float(self.face_roughness),)
         for rb in world.robots:
-            scene.add(self._mesh(meshes.robot_mesh, rb.spec, rb.robot_id, tuple(rb.body_color)), pose=rb.T_W_B)
+            scene.add(self._mesh(meshes.robot_mesh, rb.spec, rb.robot_id, tuple(rb.body_color), *gloss), pose=rb.T_W_B)
         for bx in world.boxes:
             scene.add(self._mesh(meshes.box_mesh, tuple(bx.extents), tuple(bx.color)), pose=bx.T_W_O)
         for lm in world.loose_markers:
@@ -197,6 +220,9 @@ class SceneRenderer:
         c, s = np.cos(np.radians(50)), np.sin(np.radians(50))
         key[:3, :3] = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
         scene.add(pr.DirectionalLight(color=np.ones(3), intensity=self.light * 0.4), pose=T_W_C @ T_GL_CV @ key)
+        for L in self.extra_lights:
+            light, pose = _light(pr, L)
+            scene.add(light, pose=pose)
         return scene
 
     def _mesh(self, build, *key):
@@ -214,6 +240,13 @@ class SceneRenderer:
         """Raw pyrender pass: (colour, depth) of the render camera."""
         if self._ctx is None:
             raise RenderError("this renderer is closed")
+        if self.shadows:
+            f = self._pr.RenderFlags
+            try:
+                return self._ctx.r.render(scene, flags=f.SHADOWS_DIRECTIONAL | f.SHADOWS_POINT)
+            except Exception as e:  # pyrender's shadow maps need what some GL platforms (Mesa's llvmpipe) lack
+                raise RenderError(f"cast shadows failed on this OpenGL platform ({type(e).__name__}); set "
+                                  "lighting.shadows: false in the camera profile") from None
         return self._ctx.r.render(scene)
 
     def finish(self, color: np.ndarray) -> np.ndarray:

@@ -333,3 +333,50 @@ def test_render_effects_cli_writes_the_profiles_truth(tmp_path, capsys):
             X = apply_T(inv_T(cam.T_B_C) @ inv_T(M2) @ cam.T_B_C @ T_cr, spec.code_corners(m["face_index"])[c:c + 1])
             assert np.allclose(cam.project(X)[0], m["corners_shutter"][c], atol=2e-3)  # measured 1e-4 px (rounding)
     assert json.loads((out / "render.json").read_text())["profile"]["name"] == "webcam"
+
+
+# ---- lighting (GL) -----------------------------------------------------------------------------------------
+def _card_scene(spec, box=False):
+    from fidtrack.render.scenes import card_rotation
+    from fidtrack.render.world import Box, LooseMarker
+    from fidtrack.vision.geometry.transforms import make_T
+
+    cam = CameraModel.default().resized(160, 120)
+    cx = cam.T_B_C[0, 3]
+    card = LooseMarker(T_W_M=make_T(card_rotation(math.pi), (cx + 1.0, 0.0, 0.2)), marker_id=3, family=spec.family,
+                       code_size=0.05, card_size=0.30)
+    boxes = (Box(T_W_O=planar_T(cx + 0.8, -0.02, 0.0, 0.2), extents=(0.04, 0.04, 0.04)),) if box else ()
+    return cam, World(loose_markers=(card,), boxes=boxes, ground=False, background=(0, 0, 0))
+
+
+def test_a_profiles_lights_light_the_faces():
+    """A profile's directional light alone (no ambient, no head light) lights a white card head on to pyrender's
+    Lambertian ``albedo * I / pi``; the same light 60 deg off lights it less; cast shadows render, or are refused
+    in one line where the GL platform cannot draw them."""
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.vision.errors import RenderError
+
+    spec = load_structure()
+    cam, world = _card_scene(spec)
+    r = SceneRenderer(cam, supersample=1)
+    base = {"ambient": 0.0, "light": 0.0}
+    lum = {}
+    for deg in (0, 60):
+        a = math.radians(deg)
+        p = profile_from_dict({"lighting": {**base, "lights": [{"kind": "directional", "intensity": 3.0,
+                                                                "direction": [math.cos(a), math.sin(a), 0.0]}]}})
+        fr = render_frame(r, moving_world(world), p, np.random.default_rng(0), cam)
+        lum[deg] = float(np.median(fr.linear[60, 63:70, 1]))  # the card's white border, left of the code
+    assert lum[0] == pytest.approx(3.0 / math.pi, rel=0.01)  # measured 0.949 against 0.955
+    # measured 0.694: brighter than Lambert's cos 60 = 0.5 of the head-on value (pyrender's shading; a finding)
+    assert 0.3 * lum[0] < lum[60] < 0.9 * lum[0]
+    cam, world = _card_scene(spec, box=True)
+    p = profile_from_dict({"lighting": {**base, "shadows": True, "lights": [
+        {"kind": "directional", "intensity": 3.0, "direction": [1.0, 0.0, 0.0]}]}})
+    try:
+        fr = render_frame(r, moving_world(world), p, np.random.default_rng(0), cam)
+    except RenderError as e:
+        assert "cast shadows failed on this OpenGL platform" in str(e) and "\n" not in str(e)
+    else:
+        assert fr.linear[60, 63:70, 1].min() > 0.5  # the card beside the box's shadow stays lit
+    r.close()

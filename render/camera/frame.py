@@ -211,6 +211,7 @@ def render_frame(renderer, world_at: Callable[[float], World], profile: CameraPr
     k = int(profile.output.downsample)
     L, sh = profile.lighting, profile.shutter
     renderer.ambient, renderer.light = L.ambient, L.light
+    renderer.extra_lights, renderer.shadows, renderer.face_roughness = L.lights, L.shadows, L.face_roughness
     world0 = world_at(0.0)
     gain = 1.0 + L.change * math.sin(2 * math.pi * t / L.change_period_s) if L.change else 1.0
     lin0, depth0 = _linear_pass(renderer, world0)

@@ -82,13 +82,20 @@ class Motion:
 @dataclass(frozen=True)
 class Lighting:
     """The renderer's lights: ``ambient`` level, ``light`` intensity of the head and key directional
-    lights (the renderer's defaults 0.35 and 3.0), and a lighting change over a sequence: the scene's
-    radiance times ``1 + change * sin(2 pi t / change_period_s)``."""
+    lights (the renderer's defaults 0.35 and 3.0), a lighting change over a sequence (the scene's radiance
+    times ``1 + change * sin(2 pi t / change_period_s)``), more ``lights`` (each a mapping: ``kind``
+    directional with ``direction`` [x, y, z], where the light travels in the world frame, or point with
+    ``position`` [x, y, z] m; ``intensity``), ``shadows`` (the lights cast shadows: a robot's or a box's
+    shadow across the faces), and ``face_roughness`` (1: matte paper; lower: laminated, with specular
+    glare)."""
 
     ambient: float = 0.35
     light: float = 3.0
     change: float = 0.0
     change_period_s: float = 10.0
+    lights: tuple = ()
+    shadows: bool = False
+    face_roughness: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -220,6 +227,8 @@ def profile_from_dict(d: dict, where: str = "camera profile") -> CameraProfile:
         known = [f.name for f in fields(cls)]
         check_keys(v, known, where, prefix=f"{sec}.")
         v = dict(v)
+        if sec == "lighting" and v.get("lights") is not None:
+            v["lights"] = _lights(v["lights"], where)
         if sec == "exposure" and isinstance(v.get("auto"), dict):
             check_keys(v["auto"], [f.name for f in fields(AutoExposure)], where, prefix="exposure.auto.")
             v["auto"] = AutoExposure(**v["auto"])
@@ -230,8 +239,29 @@ def profile_from_dict(d: dict, where: str = "camera profile") -> CameraProfile:
     return CameraProfile(name=str(d.get("name", "profile")), seed=int(d.get("seed", 0)), **kw)
 
 
+def _lights(lights, where: str) -> tuple:
+    if not isinstance(lights, list):
+        raise UsageError(f"{where}: lighting.lights must be a list of lights")
+    out = []
+    for k, L in enumerate(lights):
+        if not isinstance(L, dict):
+            raise UsageError(f"{where}: lighting.lights[{k}] must be a mapping")
+        kind = L.get("kind", "directional")
+        if kind not in ("directional", "point"):
+            raise UsageError(f"{where}: lighting.lights[{k}].kind must be directional or point, got {kind!r}")
+        need = "direction" if kind == "directional" else "position"
+        check_keys(L, ("kind", "intensity", need), where, prefix=f"lighting.lights[{k}].")
+        v = L.get(need)
+        if not (isinstance(v, list) and len(v) == 3 and all(isinstance(c, (int, float)) for c in v)):
+            raise UsageError(f"{where}: lighting.lights[{k}].{need} must be [x, y, z]")
+        if not isinstance(L.get("intensity"), (int, float)) or L["intensity"] < 0:
+            raise UsageError(f"{where}: lighting.lights[{k}].intensity must be a number >= 0")
+        out.append({"kind": kind, "intensity": float(L["intensity"]), need: [float(c) for c in v]})
+    return tuple(out)
+
+
 def _num(x, key: str, where: str):
-    if isinstance(x, (bool, AutoExposure)):
+    if isinstance(x, (bool, AutoExposure, tuple)):
         return x
     if isinstance(x, (int, float)):
         return x

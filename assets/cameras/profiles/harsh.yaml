@@ -17,6 +17,10 @@ motion:
 lighting:
   change: 0.4              # +-40 % light over the change period (clouds, a door opening); an estimate
   change_period_s: 6.0
+  ambient: 0.15            # a dim room: less fill light than the renderer's 0.35
+  lights:                  # a ceiling lamp 2 m up, 1.5 m ahead and to the left: one side of the prism lit
+    - {kind: point, position: [1.5, 1.0, 2.0], intensity: 6.0}
+  face_roughness: 0.35     # laminated faces: a specular lobe (glare) toward the lamp's mirror direction
 sensor:
   # derived: 100 lux on white paper (0.8): 25 cd/m^2; at f/1.8 (0.9): pi * 25 * 0.9 / (4 * 3.24) = 5.5 lux;
   # a 6 um pixel (36e-12 m^2): 5.5 * 4.1e15 * 36e-12 = 8.1e5 photons/s; QE times the colour filter 0.3
