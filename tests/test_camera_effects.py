@@ -380,3 +380,19 @@ def test_a_profiles_lights_light_the_faces():
     else:
         assert fr.linear[60, 63:70, 1].min() > 0.5  # the card beside the box's shadow stays lit
     r.close()
+
+
+def test_a_sweep_with_a_profile_renders_every_cell_through_it():
+    """``fidtrack sweep --effects``: each cell carries the profile, and its id (what a rerun resumes by) differs
+    from the same cell without one, so the two never mix in one folder."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from fidtrack.vision.app.sweep import cells, load_sweep
+
+    cfg = load_sweep(sorted(Path(__file__).resolve().parents[1].joinpath("assets", "sweeps").glob("*.yaml"))[0])
+    plain = cells(cfg)
+    prof = load_profile("webcam")
+    fx = cells(replace(cfg, profile=prof))
+    assert all(c["profile"] is None for c in plain) and all(c["profile"] is prof for c in fx)
+    assert {c["id"] for c in plain}.isdisjoint({c["id"] for c in fx})
