@@ -4,7 +4,7 @@ Runs ``fidtrack track --measurements render``'s scenario (``standard``, or ``--d
 process: without effects (today's rendering), through the profile, and through the profile with one effect
 taken out at a time (the rolling shutter as a global one; the frame-time pose on the rolling shutter's
 frames; the motion blur: a 0.1 ms exposure with 100 times the light, no auto-exposure; JPEG; the sensor
-noise: 1e4 times the electrons, no read noise), so each effect's share of the error is measured on the same motion. Printed per run: the
+noise: 1e4 times the electrons, no read noise; the gamma: linear output), so each effect's share of the error is measured on the same motion. Printed per run: the
 DUKF's e12, alpha12, theta12 RMSE after 2 s and their ratio to the run without effects, the mean planar NEES
 with its 95 % band, frames with a measurement, sub-frames and milliseconds per rendered frame. The target:
 RMSE within 1.5x of the run without effects and the NEES inside its band.
@@ -31,6 +31,8 @@ def variants(p):
                                         {"white_e_per_s": p.sensor.white_e_per_s * 100})
     if p.output.jpeg_quality is not None:
         yield "no JPEG", p.with_(output={"jpeg_quality": None})
+    if p.output.gamma != 1:
+        yield "linear output", p.with_(output={"gamma": 1.0})
     if p.sensor.white_e_per_s is not None:
         yield "no sensor noise", p.with_(sensor={"read_noise_e": 0.0, "white_e_per_s": p.sensor.white_e_per_s * 1e4,
                                                  "full_well_e": p.sensor.full_well_e * 1e4,
@@ -41,7 +43,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="webcam")
     ap.add_argument("--duration", type=float, default=None, help="s of the standard scenario (default: all 20)")
-    ap.add_argument("--only", default=None, help="comma-separated run names (base, profile, 'no JPEG', ...)")
+    ap.add_argument("--only", default=None, help="comma-separated run names besides base (profile, 'no JPEG', ...)")
     a = ap.parse_args(argv)
 
     from fidtrack.markers.structure import load_structure
@@ -65,7 +67,7 @@ def main(argv=None) -> int:
     print(f"{'run':18s} {'e12 RMSE':>10s} {'alpha12':>9s} {'theta12':>9s}  {'ratio e/a/t':>17s} {'NEES':>6s} "
           f"{'band95':>11s} {'found':>9s} {'sub':>5s} {'ms/frame':>9s}")
     for name, p in runs:
-        if only is not None and name not in only:
+        if only is not None and name not in only and name != "base":
             continue
         r = SceneRenderer(cam if p is None else sensor_camera(cam, p))
         src = RenderedMeasurements(r, cam, spec, profile=p, seed=sc.seed, shutter_aware=name != "frame-time pose")
