@@ -10,6 +10,12 @@ with its 95 % band, frames with a measurement, sub-frames and milliseconds per r
 RMSE within 1.5x of the run without effects and the NEES inside its band.
 
     python bench/bench_camera_effects.py [--profile webcam] [--duration 20] [--only base,profile]
+    python bench/bench_camera_effects.py --corners      # each effect's corner error and code-size bias
+
+``--corners``: three frames of a leader 1.1 m ahead while the follower drives at 0.3 m/s and turns at
+0.3-0.5 rad/s, through the profile and through it with one effect out; the detector's corners against the
+truth (each corner at its row's time), and the detected code's perimeter against the truth's (the code-size
+bias that turns into an e12 bias).
 """
 
 from __future__ import annotations
@@ -39,12 +45,61 @@ def variants(p):
                                                  "gain_dn_per_e": p.sensor.gain_dn_per_e * 1e-4})
 
 
+def corner_attribution(prof) -> None:
+    import numpy as np
+
+    from fidtrack.markers.registry import Registry
+    from fidtrack.markers.structure import load_structure
+    from fidtrack.render.camera import effects_rng, moving_world, render_frame, sensor_camera
+    from fidtrack.render.renderer import SceneRenderer
+    from fidtrack.render.world import Robot, World
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.detect.detector import Detector
+    from fidtrack.vision.geometry.transforms import planar_T
+
+    cam, spec = CameraModel.default(), load_structure()
+    det, rid = Detector(registry=Registry(spec)), spec.robot_ids[0]
+    runs = [("profile", prof)] + [(n, p) for n, p in variants(prof) if n not in ("profile", "frame-time pose")]
+    if prof.optics.f_number is not None:
+        runs.append(("no defocus", prof.with_(optics={"f_number": None})))
+
+    def perimeter(q):
+        return float(np.sum(np.linalg.norm(q - np.roll(q, -1, 0), axis=1)))
+
+    print(f"{'run':18s} {'faces':>5s} {'corner err median':>18s} {'p95':>7s} {'code size bias':>15s}")
+    for name, p in runs:
+        r = SceneRenderer(sensor_camera(cam, p))
+        errs, size = [], []
+        for k, (yaw, w2) in enumerate([(0.3, 0.5), (-0.4, -0.5), (0.1, 0.3)]):
+            world = World(robots=(Robot(rid, planar_T(1.1, 0.05 * k, yaw), spec),), T_W_follower=np.eye(4))
+            fr = render_frame(r, moving_world(world, (0.3, w2), (0.3, 0.0)), p, effects_rng(0, k, p), cam)
+            truth = {m["marker_id"]: m for m in fr.truth["markers"] if m["visible"]}
+            for f in det.detect(np.ascontiguousarray(fr.image[:, :, ::-1])).faces:
+                m = truth.get(f.marker_id)
+                if m is None:
+                    continue
+                t, c = np.array(m.get("corners_shutter") or m["corners"]), np.asarray(f.corners)
+                errs.append(np.linalg.norm(c - t, axis=1))
+                size.append(perimeter(c) / perimeter(t) - 1)
+        e = np.concatenate(errs) if errs else np.array([np.nan])
+        print(f"{name:18s} {len(size):5d} {np.median(e):15.3f} px {np.percentile(e, 95):7.3f} "
+              f"{100 * np.mean(size):+14.2f} %", flush=True)
+        r.close()
+    print(f"(load {os.getloadavg()[0]:.1f})")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="webcam")
     ap.add_argument("--duration", type=float, default=None, help="s of the standard scenario (default: all 20)")
     ap.add_argument("--only", default=None, help="comma-separated run names besides base (profile, 'no JPEG', ...)")
+    ap.add_argument("--corners", action="store_true", help="each effect's corner error and code-size bias")
     a = ap.parse_args(argv)
+    if a.corners:
+        from fidtrack.render.camera import load_profile as _lp
+
+        corner_attribution(_lp(a.profile))
+        return 0
 
     from fidtrack.markers.structure import load_structure
     from fidtrack.render.camera import load_profile, sensor_camera
