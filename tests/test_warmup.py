@@ -146,7 +146,7 @@ def test_refresh_swaps_the_compiled_kernels_in_when_the_build_is_done():
     warmup.warm_up()
     warmup._reload_kernels(True)
     warmup._INTERPRETED = True
-    assert not hasattr(sys.modules["fidtrack.vision.detect.refine_kernel"].refine_kernel, "signatures")
+    assert not hasattr(sys.modules["fidtrack.vision.detect.refine_kernel"].refine_kernel_status, "signatures")
     warmup._BUILDER = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
         assert warmup.refresh() is False and warmup.kernel_mode() == "interpreted"
@@ -154,7 +154,7 @@ def test_refresh_swaps_the_compiled_kernels_in_when_the_build_is_done():
         warmup._BUILDER.kill()
         warmup._BUILDER.wait()
     assert warmup.refresh() is True and warmup.kernel_mode() == "compiled"
-    assert hasattr(sys.modules["fidtrack.vision.detect.refine_kernel"].refine_kernel, "signatures")
+    assert hasattr(sys.modules["fidtrack.vision.detect.refine_kernel"].refine_kernel_status, "signatures")
 
 
 def test_a_warm_up_without_wls_leaves_the_wls_kernels_unloaded_until_asked():
@@ -164,7 +164,7 @@ def test_a_warm_up_without_wls_leaves_the_wls_kernels_unloaded_until_asked():
             "from fidtrack.vision.detect import refine_kernel\n"
             "from fidtrack.vision.estimation2d import wls_kernel\n"
             "warmup.warm_up(quiet=True, wls=False)\n"
-            "assert refine_kernel.refine_kernel.signatures and not wls_kernel.solve.signatures\n"
+            "assert refine_kernel.refine_kernel_status.signatures and not wls_kernel.solve.signatures\n"
             "assert warmup.warm_up(quiet=True) > 0 and wls_kernel.solve.signatures\n"
             "assert warmup.warm_up(quiet=True) == 0.0\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)

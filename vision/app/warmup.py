@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 #: the kernels called from Python (module, function): the ones whose cache says whether a compile is due
-KERNELS = (("fidtrack.vision.detect.refine_kernel", "refine_kernel"),
+KERNELS = (("fidtrack.vision.detect.refine_kernel", "refine_kernel_status"),
            ("fidtrack.vision.detect.verify_kernel", "verify_kernel"),
            ("fidtrack.vision.estimation2d.wls_kernel", "solve"),
            ("fidtrack.vision.estimation2d.wls_kernel", "stationary"),
