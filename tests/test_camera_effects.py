@@ -231,8 +231,8 @@ def test_jpeg_matches_opencvs_encoder_at_the_same_quality():
         ok, buf = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, q])
         ref = cv2.imdecode(buf, cv2.IMREAD_COLOR)[:, :, ::-1].astype(np.float64)
         e_ours, e_ref = np.abs(ours - img).mean(), np.abs(ref - img).mean()
-        assert e_ours == pytest.approx(e_ref, rel=0.15)  # measured within 3 %
-        assert np.abs(ours - ref).mean() < 0.5 * e_ref  # measured 0.1 x
+        assert e_ours == pytest.approx(e_ref, rel=0.08)  # measured within 3 %
+        assert np.abs(ours - ref).mean() < 0.25 * e_ref  # measured 0.1 x
 
 
 def test_bayer_mosaic_and_demosaic_keep_a_flat_colour():
@@ -300,6 +300,13 @@ def test_render_effects_cli_refuses_a_bad_profile_and_writes_nothing(tmp_path, c
     assert "no camera profile 'no-such-camera'" in err and "webcam" in err and "harsh" in err
     assert main(["render", "--out", str(tmp_path / "r2"), "--effects", "webcam", "--noise", "3"]) == 2
     assert "without --noise" in capsys.readouterr().err
+    for bad, words in (("sensor: {read_noise_e: 20}\n", "sensor.read_noise_e given without sensor.white_e_per_s"),
+                       ("sensor: {white_e_per_s: 1.0e+6, read_noise_e: -5}\n", "read_noise_e >= 0"),
+                       ("sensor: {white_e_per_s: 1.0e+6, full_well_e: 0}\n", "full_well_e > 0")):
+        f.write_text(bad)  # a sensor setting that would do nothing, or an impossible one: refused, not ignored
+        assert main(["render", "--out", str(tmp_path / "r3"), "--count", "1", "--effects", str(f)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], (bad, err)
 
 
 def test_render_effects_cli_writes_the_profiles_truth(tmp_path, capsys):

@@ -97,7 +97,7 @@ def _square_graph(optimizer):
 
 
 def test_gtsam_and_gauss_newton_agree_and_their_marginals_hold_the_given_information():
-    """The same graph through GTSAM and through the package's Gauss-Newton: the same optimum (within 1 mm,
+    """The same graph through GTSAM and through the package's Gauss-Newton: the same optimum (within 10 um,
     the two parametrise the error differently: measured 2e-6 m) and much closer to the truth than the drifted
     chain; the
     relative covariance of the first step, before any loop, from each: the same matrix (measured within 2 %)."""
@@ -105,7 +105,7 @@ def test_gtsam_and_gauss_newton_agree_and_their_marginals_hold_the_given_informa
                                         "'fidtrack[slam]')")
     t, (xg, cg, rg) = _square_graph("gtsam")
     _, (xn, cn, rn) = _square_graph("gauss-newton")
-    np.testing.assert_allclose(xg, xn, atol=1e-3)
+    np.testing.assert_allclose(xg, xn, atol=1e-5)  # measured 2e-6 m
     d = np.hypot(*(xg[:, :2] - t[:, :2]).T).max()
     assert d < 0.3, d                              # measured 0.13 m; the chain alone drifts 1.7 m
     np.testing.assert_allclose(rg[0], rn[0], rtol=0.02, atol=1e-6)    # diagonal 3.5e-4, 8e-5
@@ -233,3 +233,18 @@ def test_slam_refuses_a_bad_bag_in_one_line(tmp_path, capsys, kind, words):
     assert main(["slam", str(bag), "--out", str(tmp_path / "o"), "--optimizer", "gauss-newton"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and words in err[0], err
+
+
+@pytest.mark.parametrize("extra", [["--fusion", "ci"], ["--refine"], ["--joint-compatibility"]])
+def test_slam_refuses_line_loop_options_with_the_scan_front_end(tmp_path, capsys, extra):
+    """``--fusion``, ``--refine`` and ``--joint-compatibility`` belong to ``--frontend lines``: with the default
+    scan front end they would do nothing, so they are refused in one line (exit 2) before any output is made."""
+    from fidtrack.vision.app.cli import main
+
+    log = tmp_path / "x.log"
+    log.write_text("")
+    out = tmp_path / "o"
+    assert main(["slam", str(log), "--out", str(out), "--optimizer", "gauss-newton", *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and extra[0] in err[0] and "--frontend lines" in err[0], err
+    assert not out.exists()

@@ -46,7 +46,7 @@ def test_the_soak_writes_one_line_per_frame_and_a_checkpoint_every_n_frames(shor
         assert 0 < c["p50_ms"] <= c["p90_ms"] <= c["p99_ms"] <= c["max_ms"] and c["rss_mb"] > 10
     assert len([x for x in printed.splitlines() if x.startswith("soak: ") and " frames: per frame p50 " in x]) == 3
     assert "JSON lines: 450 for 450 frames (met)" in printed
-    assert rep["rss_growth"] == pytest.approx(rep["checkpoints"][-1]["rss_mb"] / rep["checkpoints"][0]["rss_mb"])
+    assert rep["rss_growth"] < 1.05  # resident memory over the run: the target of the 100,000-frame soak, here on 450
 
 
 def test_the_soak_s_robots_enter_leave_and_are_measured_where_they_are(short_soak, bench_soak):

@@ -196,3 +196,22 @@ def test_a_failed_background_build_is_said_once_and_not_retried(capsys, monkeypa
     warmup._BUILDER = None
     warmup._INTERPRETED = True
     assert warmup.refresh() is True and warmup.kernel_mode() == "compiled"  # the cache is whole here
+
+
+def test_a_detection_warm_up_fills_the_cache_its_next_run_checks(tmp_path):
+    """With an empty cache, ``warm_up(wls=False)`` (``fidtrack detect -j N`` in the foreground) compiles the
+    detection kernels, and the next process finds them cached: no second compile announced. The scan
+    matcher's kernels are not part of that check (``fidtrack slam`` warms them, ``warm_up(slam=True)``), and a
+    detection warm-up does not import them."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    code = ("import sys\n"
+            "from fidtrack.vision.app import warmup\n"
+            "warmup.warm_up(quiet=True, wls=False)\n"
+            "assert 'fidtrack.vision.slam.scanmatch' not in sys.modules\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    code = ("from fidtrack.vision.app import warmup\n"
+            "assert warmup.compiled_kernels_cached(warmup.DETECT_KERNELS)\n"
+            "assert not warmup.compiled_kernels_cached(warmup.SLAM_KERNELS)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -171,7 +171,11 @@ class CameraProfile:
         _check(s.line_delay_s >= 0, f"shutter.line_delay_s must be >= 0 s, got {s.line_delay_s}")
         _check(m.subframe_px > 0 and m.max_subframes >= 1,
                f"motion needs subframe_px > 0 and max_subframes >= 1, got {m.subframe_px}, {m.max_subframes}")
-        if se.white_e_per_s is not None:
+        if se.white_e_per_s is None:  # no sensor model: a sensor setting given would do nothing, so refuse it
+            unused = [k for k, v in asdict(se).items() if k != "white_e_per_s" and v != getattr(Sensor(), k)]
+            _check(not unused, f"sensor.{', sensor.'.join(unused)} given without sensor.white_e_per_s (the "
+                               "electrons a white pixel collects per second, which turns the sensor model on)")
+        else:
             _check(se.white_e_per_s > 0 and se.full_well_e > 0 and se.read_noise_e >= 0 and se.gain_dn_per_e > 0
                    and 1 <= se.adc_bits <= 16 and 0 <= se.vignetting < 1 and se.black_level_dn >= 0,
                    "sensor needs white_e_per_s > 0, full_well_e > 0, read_noise_e >= 0, gain_dn_per_e > 0, "

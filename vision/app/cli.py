@@ -25,7 +25,7 @@ COMMANDS = {
     "live": ("live_cmd", "detect, solve and track on a camera, a video, an image folder or the renderer"),
     "demo": ("demo_cmd", "run the main job on the embedded default and write a report"),
     "calibrate": ("calibrate_cmd", "print a ChArUco board, or calibrate a camera from photos or a video of it"),
-    "slam": ("slam_cmd", "line-feature laser SLAM on a CARMEN log or ROS bag"),
+    "slam": ("slam_cmd", "laser SLAM (scan matching, pose graph, line map) on a CARMEN log or ROS bag"),
     "bag": ("bag_cmd", "write a folder of frames as a ROS 1 or ROS 2 bag (sensor_msgs/Image, CameraInfo)"),
 }
 

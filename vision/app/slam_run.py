@@ -129,7 +129,7 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
     from fidtrack.vision.slam.graph import rebuild_map
     from fidtrack.vision.slam.mapper import ScanMapper
 
-    warm_up()  # the scan matcher's kernels compiled (once) in no scan's time and before the bar
+    warm_up(slam=True)  # the scan matcher's kernels compiled (once) in no scan's time and before the bar
     bar = None
     if progress:
         from tqdm import tqdm

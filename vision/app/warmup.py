@@ -30,13 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
-#: the kernels called from Python (module, function): the ones whose cache says whether a compile is due
-KERNELS = (("fidtrack.vision.detect.refine_kernel", "refine_kernel_status"),
-           ("fidtrack.vision.detect.verify_kernel", "verify_kernel"),
-           ("fidtrack.vision.estimation2d.wls_kernel", "solve"),
-           ("fidtrack.vision.estimation2d.wls_kernel", "stationary"),
-           ("fidtrack.vision.slam.scanmatch", "_coarse_scores"),
-           ("fidtrack.vision.slam.scanmatch", "_branch_and_bound"))
+#: the kernels called from Python (module, function), by use: the ones whose cache says whether a compile is
+#: due for a warm-up of that use (detection alone, with the WLS solver, the scan matcher of fidtrack slam)
+DETECT_KERNELS = (("fidtrack.vision.detect.refine_kernel", "refine_kernel_status"),
+                  ("fidtrack.vision.detect.verify_kernel", "verify_kernel"))
+WLS_KERNELS = (("fidtrack.vision.estimation2d.wls_kernel", "solve"),
+               ("fidtrack.vision.estimation2d.wls_kernel", "stationary"))
+SLAM_KERNELS = (("fidtrack.vision.slam.scanmatch", "_coarse_scores"),
+                ("fidtrack.vision.slam.scanmatch", "_branch_and_bound"))
+KERNELS = DETECT_KERNELS + WLS_KERNELS + SLAM_KERNELS
 
 #: about how long the compile takes, in seconds (51 s on a 2-core machine: ``NUMBA_CACHE_DIR=$(mktemp -d) python -c
 #: "from fidtrack.vision.app.warmup import warm_up; print(warm_up())"`` prints it)
@@ -57,13 +59,19 @@ _BUILD_FAILED = False
 _BUILDER: subprocess.Popen | None = None
 
 
-def compiled_kernels_cached() -> bool:
-    """Whether numba's on-disk cache holds every kernel of :data:`KERNELS` for its current source (False when
-    numba's cache cannot be read: the warm-up then announces a compile that may turn out to be a load)."""
+def _kernels(wls: bool = True, slam: bool = False) -> tuple:
+    """The kernels a warm-up of that use runs."""
+    return DETECT_KERNELS + (WLS_KERNELS if wls else ()) + (SLAM_KERNELS if slam else ())
+
+
+def compiled_kernels_cached(kernels=None) -> bool:
+    """Whether numba's on-disk cache holds every kernel of ``kernels`` (default: detection and WLS, what
+    ``detect``, ``live`` and ``track`` run) for its current source (False when numba's cache cannot be read:
+    the warm-up then announces a compile that may turn out to be a load)."""
     import importlib
 
     try:
-        for mod, name in KERNELS:
+        for mod, name in (_kernels() if kernels is None else kernels):
             disp = getattr(importlib.import_module(mod), name)
             if not disp._cache._cache_file._load_index():  # {} when absent or stale (its source changed)
                 return False
@@ -184,6 +192,10 @@ def _run_kernels(family: str, wls: bool = True) -> None:
             wls_pose(Features(fg, fl, lines, w, cg, cl), phi_pred=0.0)
         except FidtrackError:
             pass
+
+
+def _run_slam_kernels() -> None:
+    """The scan matcher's kernels run once on a small L-shaped scan (compiled, or loaded from the cache)."""
     from fidtrack.vision.slam.scanmatch import build_grid, correlative_search
 
     pts = np.column_stack([np.linspace(0, 2, 30), np.r_[np.zeros(15), np.linspace(0, 1, 15)]])
@@ -191,7 +203,7 @@ def _run_kernels(family: str, wls: bool = True) -> None:
 
 
 def warm_up(family: str = "tag36h11", quiet: bool = False, file=None, background: bool = False,
-            wls: bool = True) -> float:
+            wls: bool = True, slam: bool = False) -> float:
     """Compile (or load from the cache) every kernel before a timed loop; return the seconds it took.
 
     Parameters
@@ -203,11 +215,19 @@ def warm_up(family: str = "tag36h11", quiet: bool = False, file=None, background
         this one on the interpreted kernels (:func:`refresh` swaps the compiled ones in), instead of waiting.
     wls : load the WLS kernels too (False: a command that solves no WLS, e.g. ``fidtrack detect`` without
         ``--solver wls|ci``, skips their ~0.4 s load; a later call with ``wls=True`` loads them).
+    slam : the scan matcher's kernels too (``fidtrack slam``; the background build compiles them as well).
 
     The line, printed only when a compile is due: ``compiling the compiled kernels (once, ~50 s; later runs
     load them from numba's cache)``. A second call in the same process does nothing.
     """
     global _READY, _INTERPRETED, _WLS_READY
+    if slam:  # the scan matcher's kernels: their own check and compile, whatever else is loaded
+        t0 = time.perf_counter()
+        if not quiet and not compiled_kernels_cached(SLAM_KERNELS):
+            print("compiling the scan matcher's kernels (once; later runs load them from numba's cache)",
+                  file=file or sys.stderr, flush=True)
+        _run_slam_kernels()
+        return time.perf_counter() - t0 + warm_up(family, quiet, file, background, wls)
     if _READY and (_WLS_READY or not wls or _INTERPRETED):
         return 0.0
     if _READY:  # the detection kernels are loaded: the WLS ones now
@@ -216,7 +236,7 @@ def warm_up(family: str = "tag36h11", quiet: bool = False, file=None, background
         _WLS_READY = True
         return time.perf_counter() - t0
     t0 = time.perf_counter()
-    cached = compiled_kernels_cached()
+    cached = compiled_kernels_cached(_kernels(wls))
     if background and not cached:
         build_in_background(file)
         _reload_kernels(True)
@@ -239,7 +259,7 @@ def _main(argv=None) -> int:
     p.add_argument("--lock", default=None)
     a = p.parse_args(argv)
     try:
-        print(f"compiled kernels ready in {warm_up(quiet=True):.1f} s", flush=True)
+        print(f"compiled kernels ready in {warm_up(quiet=True, slam=True):.1f} s", flush=True)
     finally:
         if a.lock:
             Path(a.lock).unlink(missing_ok=True)

@@ -272,7 +272,7 @@ def parse_motion(d, where: str) -> Motion:
     check_keys(sorted(d), MOTION_KEYS, where, prefix="motion.")
     p = d.get("profile", "straight")
     if p not in PROFILES and p not in NAMED:
-        raise UsageError(f"{where}: unknown motion profile {p!r}; known: {', '.join(PROFILES + tuple(NAMED))}")
+        raise UsageError(f"{where}: unknown motion profile {p!r}; known: {', '.join(dict.fromkeys(PROFILES + tuple(NAMED)))}")
     kw = {k: _num(d, k, where, getattr(Motion, k)) for k in ("speed", "radius", "offset", "at", "duration")}
     pieces = ()
     if p == "pieces":

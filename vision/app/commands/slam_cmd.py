@@ -1,4 +1,4 @@
-"""``fidtrack slam``: line-feature laser SLAM on a CARMEN log or a ROS bag."""
+"""``fidtrack slam``: laser SLAM (scan matching, a pose graph, the line map) on a CARMEN log or a ROS bag."""
 
 from __future__ import annotations
 
@@ -20,17 +20,17 @@ def add_arguments(p):
     p.add_argument("--optimizer", default="gtsam", choices=("gtsam", "gauss-newton"),
                    help="the scan front end's pose graph: GTSAM (pip install 'fidtrack[slam]') or the package's own "
                         "Gauss-Newton (default: %(default)s)")
-    p.add_argument("--fusion", default="ekf", choices=("ci", "ekf"),
-                   help="fuse the map pose with dead reckoning by an EKF update (ekf) or by covariance "
-                        "intersection (ci, the seed's eq. 17) (default: %(default)s)")
+    p.add_argument("--fusion", default=None, choices=("ci", "ekf"),
+                   help="--frontend lines: fuse the map pose with dead reckoning by an EKF update (ekf) or by "
+                        "covariance intersection (ci, the seed's eq. 17) (default: ekf)")
     p.add_argument("--backend", default="graph", choices=("none", "graph"),
                    help="graph: loop closures and a pose-graph optimisation after the incremental loop; "
                         "none: the incremental loop only (default: %(default)s)")
-    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=False,
-                   help="refine the map pose by the scan's points against the map lines (default off: on the Intel "
+    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=None,
+                   help="--frontend lines: refine the map pose by the scan's points against the map lines (default off: on the Intel "
                         "log it keeps the relation targets but triples the absolute error; docs/slam.md)")
     p.add_argument("--joint-compatibility", action="store_true",
-                   help="drop matches until the matched set is jointly compatible (measured worse; docs/slam.md)")
+                   help="--frontend lines: drop matches until the matched set is jointly compatible (measured worse; docs/slam.md)")
     p.add_argument("--max-range", type=float, default=None, metavar="M",
                    help="a CARMEN log's ranges at or above it are no return, m (default 80); not for a ROS bag, whose "
                         "LaserScan messages carry their own range_max")
@@ -42,6 +42,14 @@ def add_arguments(p):
 def run(args) -> int:
     from fidtrack.vision.app.commands.common import check_output_dir
 
+    from fidtrack.vision.errors import UsageError
+
+    given = [o for o, v in (("--fusion", args.fusion), ("--refine", args.refine),
+                            ("--joint-compatibility", args.joint_compatibility or None)) if v is not None]
+    if args.frontend == "scan" and given:
+        raise UsageError(f"{', '.join(given)}: options of the line-feature loop; give --frontend lines with them "
+                         "(the default scan front end has no fusion, refinement or joint compatibility)")
+    args.fusion, args.refine = args.fusion or "ekf", bool(args.refine)
     if args.frontend == "scan" and args.optimizer == "gtsam":
         from fidtrack.vision.slam.backend import require_gtsam
 
@@ -53,8 +61,6 @@ def run(args) -> int:
     from fidtrack.vision.slam.slam import SlamParams
 
     from pathlib import Path
-
-    from fidtrack.vision.errors import UsageError
 
     log_path = Path(args.log)
     if args.max_range is not None and (log_path.suffix in (".bag", ".db3", ".mcap") or log_path.is_dir()):
