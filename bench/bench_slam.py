@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_slam_lines import line_nees  # the extracted lines' NEES, shared with the lines bench
 
 #: issue 29's acceptance targets
 TARGETS = {
@@ -36,34 +37,6 @@ TARGETS = {
 #: the synthetic degradation levels: (name, heading sd per step (deg), slip probability, slip fraction max)
 LEVELS = (("1 deg", 1.0, 0.0, 0.0), ("3 deg", 3.0, 0.0, 0.0), ("5 deg", 5.0, 0.0, 0.0),
           ("5 deg + slip", 5.0, 0.1, 0.3))
-
-
-def line_nees(run, params) -> tuple[float, float, int]:
-    """Mean NEES of extracted lines against the true walls seen from the true pose, and its 99 % band."""
-    from scipy.stats import chi2
-
-    from fidtrack.vision.slam.linemap import to_local
-    from fidtrack.vision.slam.lines import extract_lines
-
-    S = run.world.segments
-    d = S[:, 1] - S[:, 0]
-    n = np.column_stack([d[:, 1], -d[:, 0]]) / np.linalg.norm(d, axis=1, keepdims=True)
-    rho_w, th_w = np.einsum("ij,ij->i", n, S[:, 0]), np.arctan2(n[:, 1], n[:, 0])
-    vals = []
-    for r, pose in zip(run.ranges, run.truth):
-        L = extract_lines(r, run.laser.angles, params)
-        rl, tl, _, _ = to_local(rho_w, th_w, pose)
-        flip = rl < 0
-        rl, tl = np.abs(rl), np.where(flip, tl + math.pi, tl)
-        for i in range(len(L)):
-            e = np.column_stack([L.rho[i] - rl, np.angle(np.exp(1j * (L.theta[i] - tl)))])
-            m = np.einsum("ni,ij,nj->n", e, np.linalg.inv(L.cov[i]), e)
-            j = int(np.argmin(m))
-            if np.abs(e[j, 0]) < 0.1 and np.abs(e[j, 1]) < 0.05:      # a true wall (not an unmodelled corner)
-                vals.append(m[j])
-    vals = np.array(vals)
-    lo, hi = chi2.ppf([0.005, 0.995], 2 * len(vals)) / len(vals)
-    return float(vals.mean()), float(np.median(vals)), len(vals), (float(lo), float(hi))
 
 
 def _scans(run):
