@@ -302,12 +302,15 @@ def test_slam_params_defaults_are_the_commands_defaults():
     from fidtrack.vision.app.slam_run import run_log
     from fidtrack.vision.slam.slam import SlamParams
 
+    from fidtrack.vision.app.commands.slam_cmd import line_loop_options
+
     args = _subparsers()["slam"].parse_args(["x.log", "--out", "o"])
+    fusion, refine, jc = line_loop_options(args)  # what the command runs the line loop with when none is given
     p = SlamParams()
-    assert (p.fusion, p.refine, p.joint_compatibility) == (args.fusion, args.refine, args.joint_compatibility)
+    assert (p.fusion, p.refine, p.joint_compatibility) == (fusion, refine, jc)
     sig = inspect.signature(run_log).parameters
-    assert (sig["fusion"].default, sig["backend"].default) == (args.fusion, args.backend)
-    assert (args.fusion, args.refine, args.joint_compatibility, args.backend) == ("ekf", False, False, "graph")
+    assert (sig["fusion"].default, sig["backend"].default) == (fusion, args.backend)
+    assert (fusion, refine, jc, args.backend) == ("ekf", False, False, "graph")
     from fidtrack.vision.slam.mapper import MapperParams
 
     assert (sig["frontend"].default, MapperParams().optimizer) == (args.frontend, args.optimizer) == ("scan", "gtsam")

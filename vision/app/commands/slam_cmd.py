@@ -39,9 +39,10 @@ def add_arguments(p):
     add_force_argument(p, "an existing --out folder of other files")
 
 
-def run(args) -> int:
-    from fidtrack.vision.app.commands.common import check_output_dir
-
+def line_loop_options(args) -> tuple[str, bool, bool]:
+    """``(fusion, refine, joint_compatibility)`` of the line-feature loop, their defaults where not given
+    (ekf, off, off: ``SlamParams()``'s); refused (UsageError) when given with the scan front end, where they
+    would do nothing."""
     from fidtrack.vision.errors import UsageError
 
     given = [o for o, v in (("--fusion", args.fusion), ("--refine", args.refine),
@@ -49,7 +50,15 @@ def run(args) -> int:
     if args.frontend == "scan" and given:
         raise UsageError(f"{', '.join(given)}: options of the line-feature loop; give --frontend lines with them "
                          "(the default scan front end has no fusion, refinement or joint compatibility)")
-    args.fusion, args.refine = args.fusion or "ekf", bool(args.refine)
+    return args.fusion or "ekf", bool(args.refine), bool(args.joint_compatibility)
+
+
+def run(args) -> int:
+    from fidtrack.vision.app.commands.common import check_output_dir
+
+    from fidtrack.vision.errors import UsageError
+
+    args.fusion, args.refine, args.joint_compatibility = line_loop_options(args)
     if args.frontend == "scan" and args.optimizer == "gtsam":
         from fidtrack.vision.slam.backend import require_gtsam
 
