@@ -11,18 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from fidtrack.vision.app.reports.axes import finish_axes
+from fidtrack.vision.app.sweep import _finite  # NaN and infinities as None: a JSON file has no NaN
 from fidtrack.vision.app.reports.document import Figure, Para, Report, Section, Table, Terms
 from fidtrack.vision.io.jsonl import JsonlWriter
-
-
-def _finite(x):
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite(v) for v in x]
-    return x
 
 
 def write_formation(out: Path, form, results: list, summary: dict) -> dict:
