@@ -6,8 +6,8 @@ number in it was edited by hand or its results moved.
 
 - a table: ``<!-- results NAME:TABLE -->`` on its own line, the table, ``<!-- /results -->``;
 - a figure inline: ``<!--=NAME:KEY-->0.33<!--/-->`` (the figure as printed); ``NAME:KEY.verdict`` (met /
-  missed), ``.target``, ``.unit``; ``NAME:@command``, ``@date``, ``@load`` (the load average at the start),
-  ``@runtime`` (seconds).
+  missed), ``.target``, ``.unit``; ``NAME:@command``, ``@date``, ``@load`` (the load averages over 1, 5 and
+  15 min at the start), ``@load_end`` (the same at the end), ``@runtime`` (seconds).
 
 Commands::
 
@@ -98,7 +98,8 @@ def _lookup(ref: str, results: dict, page: str) -> str:
     doc = results[name]
     if key.startswith("@"):
         meta = {"@command": doc["command"], "@date": doc["date"][:10], "@runtime": f"{doc['runtime_s']:.0f}",
-                "@load": ", ".join(f"{x:.2f}" for x in (doc["machine"].get("load_start") or []))}
+                "@load": ", ".join(f"{x:.2f}" for x in (doc["machine"].get("load_start") or [])),
+                "@load_end": ", ".join(f"{x:.2f}" for x in (doc["machine"].get("load_end") or []))}
         if key not in meta:
             raise ReportError(f"{page}: {ref}: unknown field {key} (one of {', '.join(meta)})")
         return meta[key]
