@@ -126,9 +126,10 @@ class RenderedFormationSensor:
         return out
 
 
-def run_mode(form, mode: str, progress: bool = False) -> dict:
+def run_mode(form, mode: str, progress: bool = False, observer=None) -> dict:
     """One mode of ``form`` (an engine task): its rows, summary, the pipelines' counters and the timings.
-    ``progress``: a line on stderr at every tenth of the steps."""
+    ``progress``: a line on stderr at every tenth of the steps. ``observer``: called ``observer(mode, row)``
+    after every step with the step's row (the live view of ``--serve``; it must not modify the row)."""
     from fidtrack.vision.formation.simulate import simulate_formation
 
     ctx = formation_context(form)
@@ -143,15 +144,17 @@ def run_mode(form, mode: str, progress: bool = False) -> dict:
                           lambda: SceneRenderer(cam, supersample=form.supersample))
         sensor = RenderedFormationSensor(r, ctx, form, mode)
     on_step = None
-    if progress:
+    if progress or observer is not None:
         import sys
 
         count = [0]
         tenth = max(1, (form.steps + 1) // 10)
 
-        def on_step():
+        def on_step(row):
+            if observer is not None:
+                observer(mode, row)
             count[0] += 1
-            if count[0] % tenth == 0:
+            if progress and count[0] % tenth == 0:
                 print(f"formation {form.name}, {mode}: step {count[0]} of {form.steps + 1} "
                       f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
@@ -165,8 +168,8 @@ def run_mode(form, mode: str, progress: bool = False) -> dict:
             "counts": sensor.counts() if sensor is not None else {}, "timings": timings}
 
 
-def _mode_task(form, progress, mode):
-    return run_mode(form, mode, progress)
+def _mode_task(form, progress, observer, mode):
+    return run_mode(form, mode, progress, observer)
 
 
 def compare(form, modes: dict) -> dict:
@@ -189,13 +192,19 @@ def compare(form, modes: dict) -> dict:
     return out
 
 
-def run_formation(form, out_dir, workers: int = 1, scheduler: str | None = None, progress: bool = False) -> dict:
+def run_formation(form, out_dir, workers: int = 1, scheduler: str | None = None, progress: bool = False,
+                  observer=None) -> dict:
     """Run every mode of ``form`` and write the outputs (docs/formats.md, "formation"); returns the summary
-    and the paths written."""
+    and the paths written. ``observer(mode, row)``: called after every step (:func:`run_mode`); it runs in
+    this process, so not with a Dask cluster (UsageError)."""
     from fidtrack.vision.app.cluster import Engine
     from fidtrack.vision.app.reports.formation import write_formation
 
     formation_context(form)  # a structure or camera refused here leaves no output folder behind
+    from fidtrack.vision.app.cluster import uses_cluster
+
+    if observer is not None and uses_cluster(workers, scheduler):
+        raise UsageError("--serve shows the run as it goes in this process: drop --workers/--scheduler")
     out = Path(out_dir)
     got = {}
     t0 = time.perf_counter()
@@ -205,7 +214,7 @@ def run_formation(form, out_dir, workers: int = 1, scheduler: str | None = None,
 
             print(f"formation {form.name}: {len(form.ids)} robots, {form.steps + 1} steps, modes "
                   f"{', '.join(form.modes)} on {eng.n_workers} worker(s)", file=sys.stderr)
-        for mode, res in eng.map(_mode_task, list(form.modes), form, progress):
+        for mode, res in eng.map(_mode_task, list(form.modes), form, progress, observer):
             got[mode] = res
             if progress:
                 print(f"formation {form.name}: mode {mode} done ({res['timings']['wall_s']:.0f} s)", file=sys.stderr)

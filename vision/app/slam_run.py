@@ -93,7 +93,7 @@ def plot_map(path_base: Path, M, est, odom=None, ref=None, title: str = "") -> N
 
 def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", params: SlamParams | None = None,
             progress: bool = False, plots: bool = True, backend: str = "graph", graph_options: dict | None = None,
-            frontend: str = "scan", mapper: MapperParams | None = None, truth=None) -> dict:
+            frontend: str = "scan", mapper: MapperParams | None = None, truth=None, observer=None) -> dict:
     """Run SLAM on a log (path or :class:`LaserLog`) and write everything to ``out_dir``; returns the
     summary (also ``summary.json``).
 
@@ -103,7 +103,10 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
     line-feature loop (``fusion``, ``params``), with ``backend="graph"`` the loop closures of
     :mod:`fidtrack.vision.slam.graph` (``graph_options``); its trajectory is kept as ``trajectory_frontend.tum``.
     ``truth`` (N, 3), the true poses of a synthetic log: each accepted closure is checked against it
-    (``closures.wrong``). Neither ``params`` nor ``mapper`` is modified.
+    (``closures.wrong``). Neither ``params`` nor ``mapper`` is modified. ``observer``: called after every
+    scan, outside its timing, ``observer(scan, step, seconds, counts, closures[, record])`` (the live view of
+    ``--serve``, :meth:`fidtrack.vision.app.view.server.SlamView.publish`: the front end's step, its time,
+    its counters, the closures tried so far, the scans.jsonl line when the loop writes it); it changes nothing.
     """
     from fidtrack.vision.errors import UsageError
 
@@ -121,7 +124,8 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if frontend == "lines":
-        return _run_lines(L, out, reference, relations, fusion, params, progress, plots, backend, graph_options)
+        return _run_lines(L, out, reference, relations, fusion, params, progress, plots, backend, graph_options,
+                          observer)
     if backend == "none":
         mp = replace(mp, loop_every=0)
     p = replace(params or SlamParams(), fusion=fusion)
@@ -140,8 +144,10 @@ def run_log(log, out_dir, reference=None, relations=None, fusion: str = "ekf", p
     c0 = time.process_time()
     for sc in L.scans:
         t0 = time.perf_counter()
-        m.step(sc)
+        st = m.step(sc)
         dts.append(time.perf_counter() - t0)
+        if observer is not None:
+            observer(sc, st, dts[-1], m.counts, m.closures)
         if bar is not None:
             bar.update(1)
     if bar is not None:
@@ -322,7 +328,8 @@ def plot_errors(path_base: Path, times, est, odom, ref, title: str = "") -> None
 
 
 def _run_lines(L, out, reference=None, relations=None, fusion: str = "ekf", params: SlamParams | None = None,
-               progress: bool = False, plots: bool = True, backend: str = "graph", graph_options: dict | None = None) -> dict:
+               progress: bool = False, plots: bool = True, backend: str = "graph", graph_options: dict | None = None,
+               observer=None) -> dict:
     """Run SLAM on a log (path or :class:`LaserLog`) and write everything to ``out_dir``; returns the
     summary (also ``summary.json``). ``backend="graph"`` adds loop closures and a pose-graph optimisation
     after the incremental loop and rebuilds the map at the optimised poses (:mod:`fidtrack.vision.slam.graph`);
@@ -349,6 +356,8 @@ def _run_lines(L, out, reference=None, relations=None, fusion: str = "ekf", para
             d = r.as_dict()
             d["line_no"], d["seconds"] = sc.line_no, round(dt, 6)
             fh.write(json.dumps(d) + "\n")
+            if observer is not None:
+                observer(sc, r, dt, slam.counts, None, d)
             if bar is not None:
                 bar.update(1)
     if bar is not None:

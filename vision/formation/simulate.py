@@ -104,7 +104,7 @@ def simulate_formation(form: Formation, mode: str, sensor=None, *, radius: float
     radius : the robots' body radius (m): the line-of-sight discs and the closest approach's reference.
     half_fov : the cameras' horizontal half field of view (rad).
     T_B_C : (4, 4) the followers' camera mount.
-    on_step : called after every step (a progress bar).
+    on_step : called ``on_step(row)`` after every step with its row (a progress bar, a live view).
     """
     if mode not in ("vision", "truth", "raw"):
         raise ValueError(f"unknown mode {mode!r}")
@@ -204,7 +204,7 @@ def simulate_formation(form: Formation, mode: str, sensor=None, *, radius: float
             poses[rid] = unicycle_step(poses[rid], *new[rid], dt)
         cmd = new
         if on_step is not None:
-            on_step()
+            on_step(row)
     return FormationRun(mode, rows, summarise(form, rows, mode, radius))
 
 

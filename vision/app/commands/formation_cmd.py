@@ -21,6 +21,10 @@ def add_arguments(p):
     p.add_argument("--modes", default=None, metavar="LIST",
                    help="comma-separated modes among vision, truth, raw (overrides the file's)")
     add_cluster_arguments(p)
+    from fidtrack.vision.app.view.server import add_serve_arguments
+
+    add_serve_arguments(p, "the top view of every robot, per follower its estimates and counters; this process "
+                           "only, not with --workers/--scheduler")
     add_force_argument(p, "an existing --out folder of other files")
 
 
@@ -47,20 +51,50 @@ def load(args):
 
 def run(args) -> int:
     from fidtrack.vision.app.commands.common import check_output_dir
+    from fidtrack.vision.app.view.server import check_pace, parse_address
+    from fidtrack.vision.errors import UsageError
 
+    serve = parse_address(args.serve) if args.serve is not None else None
+    check_pace(args.pace)
     check_output_dir(args.out, "--out", "formation", force=args.force)
     from fidtrack.vision.app.formation_run import run_formation
     from fidtrack.vision.app.cluster import uses_cluster
 
-    uses_cluster(args.workers, args.scheduler)
+    if uses_cluster(args.workers, args.scheduler) and serve is not None:
+        raise UsageError("--serve shows the run as it goes in this process: drop --workers/--scheduler")
     form = load(args)
-    res = run_formation(form, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+    view = open_view(form, serve, args.pace) if serve is not None else None
+    res = None
+    try:
+        res = run_formation(form, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet,
+                            observer=None if view is None else view.publish)
+    finally:
+        if view is not None:
+            view.finish(None if res is None else res["summary"])  # the page gets the summary, then it stops
     s = res["summary"]
     for line in summary_lines(form, s):
         print(line)
     print(f"formation: wrote {res['steps']}, summary.json, " + ", ".join(p.name for p in res["plots"])
           + f", {res['report'].name}")
     return 0
+
+
+def open_view(form, serve, pace):
+    """The live view of ``--serve`` (:class:`fidtrack.vision.app.view.server.FormationView`), bound and
+    announced on stderr; its ``/info``: the formation's robots, graph, body radius, rate and modes."""
+    import sys
+
+    from fidtrack.vision.app.formation_run import formation_context
+    from fidtrack.vision.app.view.server import FormationView, announce
+
+    ctx = formation_context(form)
+    info = {"formation": form.name, "robots": list(form.ids), "followers": list(form.followers),
+            "graph": {str(r.id): list(r.follows) for r in form.robots}, "radius_m": ctx["radius"],
+            "half_fov_rad": ctx["half_fov"], "rate_hz": form.rate, "duration_s": form.duration,
+            "steps": form.steps + 1, "modes": list(form.modes), "hold_s": form.hold_s}
+    view = FormationView(serve[0], serve[1], info, pace=pace)
+    announce(view, "formation", lambda m: print(m, file=sys.stderr, flush=True))
+    return view
 
 
 def summary_lines(form, s: dict) -> list[str]:

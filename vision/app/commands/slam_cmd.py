@@ -36,6 +36,9 @@ def add_arguments(p):
                         "LaserScan messages carry their own range_max")
     p.add_argument("--scan-topic", default=None, help="a ROS bag's sensor_msgs/LaserScan topic (default: its only one)")
     p.add_argument("--odom-topic", default=None, help="a ROS bag's nav_msgs/Odometry topic (default: its only one)")
+    from fidtrack.vision.app.view.server import add_serve_arguments
+
+    add_serve_arguments(p, "the map growing from the scans, the trajectory, the loop closures, the counters")
     add_force_argument(p, "an existing --out folder of other files")
 
 
@@ -59,6 +62,10 @@ def run(args) -> int:
     from fidtrack.vision.errors import UsageError
 
     args.fusion, args.refine, args.joint_compatibility = line_loop_options(args)
+    from fidtrack.vision.app.view.server import check_pace, parse_address
+
+    serve = parse_address(args.serve) if args.serve is not None else None
+    check_pace(args.pace)
     if args.frontend == "scan" and args.optimizer == "gtsam":
         from fidtrack.vision.slam.backend import require_gtsam
 
@@ -83,9 +90,21 @@ def run(args) -> int:
         print(f"fidtrack slam: {args.log}:{n}: {why} (skipped)", file=sys.stderr)
     if len(log.skipped) > 20:
         print(f"fidtrack slam: ... {len(log.skipped) - 20} more malformed lines skipped", file=sys.stderr)
-    s = run_log(log, args.out, args.reference, args.relations, args.fusion, SlamParams(refine=args.refine,
-                                                                         joint_compatibility=args.joint_compatibility),
-                progress=sys.stderr.isatty(), backend=args.backend, frontend=args.frontend,
-                mapper=MapperParams(optimizer=args.optimizer))
+    view = None
+    if serve is not None:
+        from fidtrack.vision.app.view.server import SlamView, announce
+
+        view = SlamView(serve[0], serve[1], {"log": str(args.log), "scans": len(log.scans), "frontend": args.frontend,
+                                             "optimizer": args.optimizer, "backend": args.backend}, pace=args.pace)
+        announce(view, "slam", lambda m: print(m, file=sys.stderr, flush=True))
+    s = None
+    try:
+        s = run_log(log, args.out, args.reference, args.relations, args.fusion,
+                    SlamParams(refine=args.refine, joint_compatibility=args.joint_compatibility),
+                    progress=sys.stderr.isatty(), backend=args.backend, frontend=args.frontend,
+                    mapper=MapperParams(optimizer=args.optimizer), observer=None if view is None else view.publish)
+    finally:
+        if view is not None:
+            view.finish(s)  # the page gets the summary, then the server stops with the run
     print(format_summary(s))
     return 0

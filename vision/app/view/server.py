@@ -14,6 +14,14 @@ package), ``/state`` the latest frame's record, ``/frame.jpg[?after=SEQ]`` the l
 than ``SEQ``: waits for it), ``/stream`` Server-Sent Events (``record`` per frame, ``run`` the counters,
 ``end`` the summary when the run stops), ``/info`` the camera, mount and run settings, ``/run`` the counters.
 Nothing changes the run or reads a file the user names; the server stops with the run.
+
+The same server shows ``fidtrack formation --serve`` (:class:`FormationView`: the top view of every robot,
+per follower its estimates and counters; ``/state`` the latest ``steps.jsonl`` line) and ``fidtrack slam
+--serve`` (:class:`SlamView`: the map growing from each scan's points at its pose, the trajectory, the loop
+closures as they are accepted; ``/state`` the latest scan's record, ``/stream`` also ``scan`` and ``closure``
+events). :class:`View` holds what they share (the sockets, the ring, the stream, the end); each kind says
+what its record, counters and extra events are, and ``/info``'s ``kind`` tells the page what to draw. Where
+there is no camera image ``/frame.jpg`` answers 404 with the reason in one line.
 """
 
 from __future__ import annotations
@@ -21,12 +29,15 @@ from __future__ import annotations
 import collections
 import ipaddress
 import json
+import math
 import socket
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from urllib.parse import parse_qs, urlparse
+
+import numpy as np
 
 from fidtrack.vision.errors import UsageError
 
@@ -49,7 +60,9 @@ JPEG_QUALITY = 80
 MAX_FRAME_RATE = 15.0
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/view.js": ("view.js", "text/javascript; charset=utf-8"),
-          "/view.css": ("view.css", "text/css; charset=utf-8")}
+          "/view.css": ("view.css", "text/css; charset=utf-8"),
+          "/formation.js": ("formation.js", "text/javascript; charset=utf-8"),
+          "/slam.js": ("slam.js", "text/javascript; charset=utf-8")}
 #: the page may load and fetch only from this server (the browser enforces it)
 CSP = "default-src 'self'; img-src 'self' blob:; connect-src 'self'; base-uri 'none'; form-action 'none'"
 
@@ -93,20 +106,242 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def announce(view, command: str, say) -> None:
+    """Say where ``view`` listens (``say``: one line each), with a warning for a host off this machine."""
+    if not is_loopback(view.host):
+        say(f"{command}: warning: the live view listens on {view.host}: anyone on that network can watch the run "
+            "(read-only); give --serve 127.0.0.1:PORT to keep it on this machine")
+    say(f"{command}: the live view is at {view.url} (read-only; it stops with the run)")
+
+
+def add_serve_arguments(p, what: str) -> None:
+    """``--serve [HOST:]PORT`` and ``--pace [SPEED]`` of a command whose run ``what`` is watched."""
+    p.add_argument("--serve", default=None, metavar="[HOST:]PORT",
+                   help=f"serve a read-only live view of the run ({what}) at http://HOST:PORT/ (HOST default "
+                        "127.0.0.1; PORT 0: a free one, printed); it stops with the run")
+    p.add_argument("--pace", type=float, nargs="?", const=1.0, default=None, metavar="SPEED",
+                   help="hold the run to SPEED times its own clock (default 1 when given; without --pace: as fast "
+                        "as it goes), to watch it with --serve; it changes no result but the wall times")
+
+
+def check_pace(pace) -> None:
+    """Refuse a ``--pace`` that is not > 0 (UsageError)."""
+    if pace is not None and not pace > 0:
+        raise UsageError("--pace must be > 0")
+
+
 class _Server(ThreadingHTTPServer):
     daemon_threads = True  # a viewer's connection never keeps the process alive
     allow_reuse_address = False  # a port in use is refused, not shared
 
     def handle_error(self, request, client_address):
-        """A viewer that went away (reset, timed out) is not the run's error: nothing on its stderr."""
+        """A viewer that went away (reset, timed out) is not the run's error: nothing on its stderr; anything
+        else is the view's own fault, said in one line (the run goes on)."""
+        import sys
+
+        e = sys.exc_info()[1]
+        if not isinstance(e, (ConnectionError, TimeoutError, socket.timeout)):
+            print(f"fidtrack: live view: a request failed: {type(e).__name__}: {e}", file=sys.stderr)
 
 
 class _Server6(_Server):
     address_family = socket.AF_INET6
 
 
-class LiveView:
-    """The live view's server: bound at construction, serving in a thread until :meth:`finish`.
+class View:
+    """What every view's server shares: bound at construction, serving in a thread until :meth:`finish`.
+
+    A kind (:class:`LiveView`, :class:`FormationView`, :class:`SlamView`) says what one published item's
+    record is (:meth:`record`, ``/state``), the run's counters at an item (:meth:`counts_at`), the stream's
+    extra events per item (:meth:`events`) and whether there is a frame to show (:meth:`jpeg`).
+
+    Parameters
+    ----------
+    host, port : str, int
+        Where to listen (port 0: a free port, see :attr:`port`).
+    info : dict
+        What ``/info`` says (JSON-able), beside ``kind``.
+    pace : float, optional
+        Play the run at ``pace`` times its own time (:meth:`_pace`, called by the kinds' ``publish``): a
+        replay slowed down, or a synthetic run held to its clock, for a viewer; None: as fast as it goes.
+
+    Raises
+    ------
+    UsageError
+        The port is in use, or the host is not a name or address of this machine.
+    """
+
+    kind = "view"
+    #: recent items kept for the stream (a viewer further behind skips records, counted)
+    ring_size = RING
+    #: why ``/frame.jpg`` has nothing (404), for a kind with no camera image; None: it has frames
+    no_frame = None
+
+    def __init__(self, host: str, port: int, info: dict, pace: float | None = None):
+        self.info = {"kind": self.kind, **info}
+        self.pace = pace
+        cls = _Server6 if ":" in host else _Server
+        try:
+            self.httpd = cls((host, port), _handler(self))
+        except socket.gaierror:
+            raise UsageError(f"--serve {host}:{port}: no such host {host!r}") from None
+        except OverflowError:
+            raise UsageError(f"--serve {host}:{port}: the port must be in 0..65535") from None
+        except OSError as e:
+            import errno
+
+            why = {errno.EADDRINUSE: "the port is in use (give another, or 0 for a free one)",
+                   errno.EACCES: "no permission to listen there (ports below 1024 need privileges)",
+                   errno.EADDRNOTAVAIL: "not an address of this machine"}.get(e.errno, e.strerror or str(e))
+            raise UsageError(f"--serve {host}:{port}: {why}") from None
+        self.host = host
+        self.port = int(self.httpd.server_address[1])
+        self.t_start = time.perf_counter()
+        self._latest = None  # the latest published item (a tuple whose first entry is its sequence number)
+        self._ring = collections.deque(maxlen=self.ring_size)
+        self._summary = None  # set by finish(): the run's end
+        self._lock = threading.Lock()  # the server's threads only, never the loop
+        self._records = collections.OrderedDict()
+        self._paced = None  # (key, wall time, run time) of the first item paced since the key changed
+        self.records_skipped = 0
+        self._streams = 0
+        self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.1},
+                                        name=f"fidtrack-{self.kind}-view", daemon=True)
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        h = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{h}:{self.port}/"
+
+    def _pace(self, t: float, key=None) -> None:
+        """With :attr:`pace`: sleep until run time ``t`` (s) is due, ``pace`` times faster than the clock,
+        counted from the first item of ``key`` (a formation's mode restarts at t = 0)."""
+        if not self.pace:
+            return
+        now = time.perf_counter()
+        if self._paced is None or self._paced[0] != key:
+            self._paced = (key, now, t)
+        wait = self._paced[1] + (t - self._paced[2]) / self.pace - now
+        if wait > 0:
+            time.sleep(wait)
+
+    def _put(self, item) -> None:
+        """The loop's side: the item appended to the ring and made the latest (reference swaps only)."""
+        self._ring.append(item)
+        self._latest = item
+
+    def finish(self, summary: dict | None) -> None:
+        """End the view with the run: open streams get the ``end`` event (``summary``, the run's counters),
+        then the server stops (waiting at most :data:`END_WAIT_S` for the streams)."""
+        self._summary = summary if summary is not None else {}
+        t0 = time.monotonic()
+        while self._streams > 0 and time.monotonic() - t0 < END_WAIT_S:
+            time.sleep(POLL_S)
+        self.httpd.shutdown()
+        self.httpd.server_close()
+        self._thread.join(timeout=1.0)
+
+    # --- what a kind says ---------------------------------------------------------------------------------------
+
+    def make_record(self, item) -> dict:
+        """The record of an item (``/state``), when the loop did not write it already."""
+        raise NotImplementedError
+
+    def counts_at(self, item) -> dict:
+        """The run's counters at ``item`` (the run still going)."""
+        return {}
+
+    def counts_end(self, summary: dict) -> dict:
+        """The run's counters from its summary (the run ended)."""
+        return dict(summary)
+
+    def events(self, item) -> list[bytes]:
+        """Extra stream events for ``item`` (besides its ``record``)."""
+        return []
+
+    def jpeg(self, after: int | None = None) -> tuple[bytes, int | None, int | None]:
+        """``(JPEG, seq, frame index)`` of the latest frame to show; empty bytes when there is none."""
+        return b"", None, None
+
+    # --- the server's side ------------------------------------------------------------------------------------
+
+    def record(self, item) -> dict:
+        """The record of a published item (``item[4]`` when the loop wrote it, else written once and cached)."""
+        rec = item[4] if len(item) > 4 else None
+        if rec is not None:
+            return rec
+        with self._lock:
+            seq = item[0]
+            rec = self._records.get(seq)
+            if rec is None:
+                rec = self.make_record(item)
+                self._records[seq] = rec
+                while len(self._records) > 2 * self.ring_size:
+                    self._records.popitem(last=False)
+            return rec
+
+    def run_counts(self, item=None) -> dict:
+        """The run's counters at ``item`` (default the latest; the summary's once the run ended), with the
+        view's own (frames shown and skipped, records skipped) and ``ended``."""
+        item = item or self._latest
+        if self._summary is not None:
+            out = self.counts_end(self._summary)
+        elif item is None:
+            out = {}
+        else:
+            out = self.counts_at(item)
+        out["view"] = self._view_counts()
+        out["ended"] = self._summary is not None
+        return out
+
+    def _view_counts(self) -> dict:
+        return {"records_skipped": self.records_skipped}
+
+    def stream(self, write) -> None:
+        """Server-Sent Events to one viewer until the run ends: ``record`` (each new item's record; a viewer
+        more than :attr:`ring_size` items behind skips the older ones, counted), the kind's own events,
+        ``run`` (the counters), and at the end ``end`` (the run's summary)."""
+        with self._lock:
+            self._streams += 1
+        try:
+            write(b"retry: 1000\n\n")
+            last = -1
+            t_ping = time.monotonic()
+            while True:
+                ended = self._summary is not None
+                ring = list(self._ring)
+                new = [it for it in ring if it[0] > last]
+                if new:
+                    if last >= 0 and new[0][0] > last + 1:
+                        with self._lock:
+                            self.records_skipped += new[0][0] - last - 1
+                    parts = []
+                    for it in new:
+                        parts.append(b"event: record\nid: %d\ndata: %s\n\n" % (it[0], json.dumps(self.record(it)).encode()))
+                        parts.extend(self.events(it))
+                    parts.append(b"event: run\ndata: %s\n\n" % json.dumps(self.run_counts(new[-1])).encode())
+                    write(b"".join(parts))
+                    last = new[-1][0]
+                    t_ping = time.monotonic()
+                if ended:
+                    write(b"event: end\ndata: %s\n\n" % json.dumps(self.run_counts()).encode())
+                    return
+                if time.monotonic() - t_ping > 10.0:
+                    write(b": keep-alive\n\n")
+                    t_ping = time.monotonic()
+                time.sleep(STREAM_S)
+        finally:
+            with self._lock:
+                self._streams -= 1
+
+
+def _event(name: str, obj) -> bytes:
+    return b"event: %s\ndata: %s\n\n" % (name.encode(), json.dumps(obj).encode())
+
+
+class LiveView(View):
+    """The view of ``fidtrack live --serve``: the latest annotated frame, the JSON line's record, the counters.
 
     Parameters
     ----------
@@ -126,45 +361,16 @@ class LiveView:
         The port is in use, or the host is not a name or address of this machine.
     """
 
-    def __init__(self, host: str, port: int, registry, info: dict, summarise):
-        self.registry, self.info, self.summarise = registry, info, summarise
-        cls = _Server6 if ":" in host else _Server
-        try:
-            self.httpd = cls((host, port), _handler(self))
-        except socket.gaierror:
-            raise UsageError(f"--serve {host}:{port}: no such host {host!r}") from None
-        except OverflowError:
-            raise UsageError(f"--serve {host}:{port}: the port must be in 0..65535") from None
-        except OSError as e:
-            import errno
+    kind = "live"
 
-            why = {errno.EADDRINUSE: "the port is in use (give another, or 0 for a free one)",
-                   errno.EACCES: "no permission to listen there (ports below 1024 need privileges)",
-                   errno.EADDRNOTAVAIL: "not an address of this machine"}.get(e.errno, e.strerror or str(e))
-            raise UsageError(f"--serve {host}:{port}: {why}") from None
-        self.host = host
-        self.port = int(self.httpd.server_address[1])
-        self.t_start = time.perf_counter()
-        self._latest = None  # (seq, frame, result, t_read, record, n, seen, unreadable, counts, t)
-        self._ring = collections.deque(maxlen=RING)
-        self._summary = None  # set by finish(): the run's end
-        self._lock = threading.Lock()  # the server's threads only, never the loop
-        self._records = collections.OrderedDict()
+    def __init__(self, host: str, port: int, registry, info: dict, summarise):
+        self.registry, self.summarise = registry, summarise
         self._latest_image = None  # the latest item with an image (an unreadable frame has none)
         self._t_encoded = -1e9  # when the last frame was encoded (time.monotonic)
         self._jpeg = (None, b"", None)  # (seq, bytes, frame index) of the last encoded frame
         self.frames_shown = 0
         self.frames_skipped = 0
-        self.records_skipped = 0
-        self._streams = 0
-        self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.1},
-                                        name="fidtrack-live-view", daemon=True)
-        self._thread.start()
-
-    @property
-    def url(self) -> str:
-        h = f"[{self.host}]" if ":" in self.host else self.host
-        return f"http://{h}:{self.port}/"
+        super().__init__(host, port, info)
 
     # --- the loop's side: reference swaps only --------------------------------------------------------------
 
@@ -178,50 +384,22 @@ class LiveView:
             self._latest_image = item
         self._latest = item
 
-    def finish(self, summary: dict | None) -> None:
-        """End the view with the run: open streams get the ``end`` event (``summary``, the run's counters),
-        then the server stops (waiting at most :data:`END_WAIT_S` for the streams)."""
-        self._summary = summary if summary is not None else {}
-        t0 = time.monotonic()
-        while self._streams > 0 and time.monotonic() - t0 < END_WAIT_S:
-            time.sleep(POLL_S)
-        self.httpd.shutdown()
-        self.httpd.server_close()
-        self._thread.join(timeout=1.0)
-
     # --- the server's side ------------------------------------------------------------------------------------
 
-    def record(self, item) -> dict:
-        """The JSON line's record of a published item (written once, then cached)."""
-        seq, fr, res, t_read, rec = item[:5]
-        if rec is not None:
-            return rec
-        with self._lock:
-            rec = self._records.get(seq)
-            if rec is None:
-                from fidtrack.vision.results import unreadable_record
+    def make_record(self, item) -> dict:
+        from fidtrack.vision.results import unreadable_record
 
-                rec = (unreadable_record(fr.index, fr.t, fr.name, fr.error, t_read) if res is None
-                       else res.to_record(fr.index, fr.name, t_read))
-                self._records[seq] = rec
-                while len(self._records) > 2 * RING:
-                    self._records.popitem(last=False)
-            return rec
+        seq, fr, res, t_read = item[:4]
+        return (unreadable_record(fr.index, fr.t, fr.name, fr.error, t_read) if res is None
+                else res.to_record(fr.index, fr.name, t_read))
 
-    def run_counts(self, item=None) -> dict:
-        """The run's counters at ``item`` (default the latest), with the view's own: frames shown and skipped."""
-        item = item or self._latest
-        if self._summary is not None:
-            out = dict(self._summary)
-        elif item is None:
-            out = {}
-        else:
-            n, seen, unreadable, counts, t = item[5:10]
-            out = self.summarise(n, seen, unreadable, counts, t - self.t_start)
-        out["view"] = {"frames_shown": self.frames_shown, "frames_skipped": self.frames_skipped,
-                       "records_skipped": self.records_skipped}
-        out["ended"] = self._summary is not None
-        return out
+    def counts_at(self, item) -> dict:
+        n, seen, unreadable, counts, t = item[5:10]
+        return self.summarise(n, seen, unreadable, counts, t - self.t_start)
+
+    def _view_counts(self) -> dict:
+        return {"frames_shown": self.frames_shown, "frames_skipped": self.frames_skipped,
+                "records_skipped": self.records_skipped}
 
     def jpeg(self, after: int | None = None) -> tuple[bytes, int | None, int | None]:
         """``(JPEG, seq, frame index)`` of the latest annotated frame (one newer than ``after``, if one comes
@@ -264,42 +442,203 @@ class LiveView:
         known = {it[0]: it[2] is not None for it in ring}
         return sum(known.get(s, True) for s in range(a + 1, b))
 
-    def stream(self, write) -> None:
-        """Server-Sent Events to one viewer until the run ends: ``record`` (each new frame's record; a viewer
-        more than :data:`RING` frames behind skips the older ones, counted), ``run`` (the counters), and at
-        the end ``end`` (the run's summary)."""
+
+#: the outcomes of a step that took a measurement of the leader (vision: the filter's update; raw; truth);
+#: the same as :mod:`fidtrack.vision.formation.simulate`'s summary counts
+TAKEN = ("accepted", "relocked", "started", "measured", "truth")
+#: a leader counts as wholly hidden from this fraction on (simulate.WHOLLY)
+WHOLLY = 0.999
+
+
+class FormationView(View):
+    """The view of ``fidtrack formation --serve``: every step's row (``/state``: the ``steps.jsonl`` line,
+    ``{"mode": MODE, **row}``), the counters per mode and follower, no camera image.
+
+    Parameters
+    ----------
+    host, port, info, pace
+        As :class:`View`; ``info`` carries the formation (``graph``, ``radius_m``, ``rate_hz``, ``modes``).
+
+    The counters while the run goes (:meth:`counts_at`), per mode: ``steps``, ``t``, and per follower its
+    ``status`` now, ``status_frames``, ``occlusions`` (runs of steps with part of a leader hidden, summed over
+    its leaders), ``wholly_hidden`` (runs with a leader wholly hidden), ``longest_gap_s`` (the longest run of
+    steps without a measurement taken, s), ``stops`` and ``events``: counted as the mode's summary counts
+    them (:func:`fidtrack.vision.formation.simulate.summarise`), over the steps so far; once the run ended,
+    the summary's own (:meth:`counts_end`).
+    """
+
+    kind = "formation"
+    ring_size = 256
+    no_frame = ("a formation run has no single camera image to show: the page draws the top view from "
+                "/stream's records")
+
+    def __init__(self, host: str, port: int, info: dict, pace: float | None = None):
+        self._rows = []  # (mode, row, wall time) of every step so far, appended by the loop
+        self._tally = {}  # mode -> counters, over self._rows[:self._tallied]
+        self._tallied = 0
+        super().__init__(host, port, info, pace)
+
+    def publish(self, mode: str, row: dict) -> None:
+        """The observer of :func:`fidtrack.vision.app.formation_run.run_formation`: one step of ``mode``
+        (its row, as :func:`fidtrack.vision.formation.simulate.simulate_formation` keeps it; not modified)."""
+        self._pace(row["t"], mode)
+        self._rows.append((mode, row, time.perf_counter()))
+        self._put((len(self._rows), mode, row))
+
+    def make_record(self, item) -> dict:
+        return {"mode": item[1], **item[2]}
+
+    def _count(self, upto: int) -> None:
+        dt = 1.0 / float(self.info.get("rate_hz", 1.0))
+        for mode, row, wall in self._rows[self._tallied:upto]:
+            m = self._tally.setdefault(mode, {"steps": 0, "t": 0.0, "followers": {}, "_t0": wall})
+            m["steps"] += 1
+            m["t"] = row["t"]
+            m["_t1"] = wall
+            for rid, f in row["followers"].items():
+                c = m["followers"].get(rid)
+                if c is None:
+                    c = m["followers"][rid] = {"status": None, "status_frames": {"tracking": 0, "predicting": 0,
+                                                                                  "stopped": 0},
+                                               "occlusions": 0, "wholly_hidden": 0, "longest_gap_s": 0.0,
+                                               "stops": 0, "events": 0, "_hid": {}, "_whole": {}, "_gap": {}}
+                c["status"] = f["status"]
+                c["status_frames"][f["status"]] = c["status_frames"].get(f["status"], 0) + 1
+                c["events"] += len(f["events"])
+                c["stops"] += sum(e.startswith("stopping") for e in f["events"])
+                for lead, s in f["sight"].items():
+                    hid, whole = s["hidden"] > 0, s["hidden"] >= WHOLLY
+                    c["occlusions"] += hid and not c["_hid"].get(lead, False)
+                    c["wholly_hidden"] += whole and not c["_whole"].get(lead, False)
+                    c["_hid"][lead], c["_whole"][lead] = hid, whole
+                    gap = 0 if f["outcome"][lead] in TAKEN else c["_gap"].get(lead, 0) + 1
+                    c["_gap"][lead] = gap
+                    c["longest_gap_s"] = max(c["longest_gap_s"], gap * dt)
+        self._tallied = max(self._tallied, upto)
+
+    def counts_at(self, item) -> dict:
         with self._lock:
-            self._streams += 1
-        try:
-            write(b"retry: 1000\n\n")
-            last = -1
-            t_ping = time.monotonic()
-            while True:
-                ended = self._summary is not None
-                ring = list(self._ring)
-                new = [it for it in ring if it[0] > last]
-                if new:
-                    if last >= 0 and new[0][0] > last + 1:
-                        self.records_skipped += new[0][0] - last - 1
-                    parts = [b"event: record\nid: %d\ndata: %s\n\n" % (it[0], json.dumps(self.record(it)).encode())
-                             for it in new]
-                    parts.append(b"event: run\ndata: %s\n\n" % json.dumps(self.run_counts(new[-1])).encode())
-                    write(b"".join(parts))
-                    last = new[-1][0]
-                    t_ping = time.monotonic()
-                if ended:
-                    write(b"event: end\ndata: %s\n\n" % json.dumps(self.run_counts()).encode())
-                    return
-                if time.monotonic() - t_ping > 10.0:
-                    write(b": keep-alive\n\n")
-                    t_ping = time.monotonic()
-                time.sleep(STREAM_S)
-        finally:
-            with self._lock:
-                self._streams -= 1
+            self._count(item[0])
+            modes = {}
+            for mode, m in self._tally.items():
+                wall = max(m.get("_t1", 0.0) - m["_t0"], 1e-9)
+                modes[mode] = {"steps": m["steps"], "t": m["t"], "steps_per_s": (m["steps"] - 1) / wall
+                               if m["steps"] > 1 else None,
+                               "followers": {rid: {k: (dict(v) if isinstance(v, dict) else v) for k, v in c.items()
+                                                   if not k.startswith("_")}
+                                             for rid, c in m["followers"].items()}}
+        return {"mode": item[1], "modes": modes}
+
+    def counts_end(self, summary: dict) -> dict:
+        """The counters of the run's ``summary.json``: per mode its steps and, per follower, the summary's
+        status frames, occlusions, wholly hidden, longest gap, stops and events."""
+        modes = {}
+        for mode, s in (summary.get("modes") or {}).items():
+            tm = (summary.get("timings") or {}).get(mode, {})
+            fol = {}
+            for rid, f in s["followers"].items():
+                fol[rid] = {"status": None, "status_frames": f["status_frames"], "occlusions": f["occlusions"],
+                            "wholly_hidden": f["wholly_hidden"], "longest_gap_s": f["longest_gap_s"],
+                            "stops": len(f["stops"]), "events": f["events"],
+                            "separation_rmse_m": f.get("separation_rmse_m")}
+            modes[mode] = {"steps": tm.get("steps"), "t": summary.get("duration_s"),
+                           "steps_per_s": tm["steps"] / tm["wall_s"] if tm.get("wall_s") else None,
+                           "followers": fol}
+        return {"mode": None, "modes": modes}
 
 
-def _handler(view: LiveView):
+#: the most points of one scan the SLAM view sends (evenly thinned): the map drawn, not measured
+SCAN_POINTS = 90
+
+
+class SlamView(View):
+    """The view of ``fidtrack slam --serve``: the scan's record (``/state``), its points at its pose and the
+    loop closures as they are tried (``scan`` and ``closure`` events), the counters; no camera image.
+
+    The record of a scan: the line ``scans.jsonl`` gets for it. With the line-feature front end that is the
+    very line (the loop writes it as it goes); with the scan front end ``scans.jsonl`` is written at the end
+    with the optimised poses and their covariances, so the live record has its keys but ``cov``, and ``pose``
+    is the front end's (``trajectory_frontend.tum``'s) at that scan.
+    """
+
+    kind = "slam"
+    ring_size = 1024
+    no_frame = "a SLAM run has no camera image: the page draws the map from /stream's scan events"
+
+    def __init__(self, host: str, port: int, info: dict, pace: float | None = None):
+        self._poses = []  # every scan's front-end pose so far (the loop appends)
+        self._n_closures = 0  # closures tried before the latest scan
+        super().__init__(host, port, info, pace)
+
+    def publish(self, scan, step, seconds: float, counts: dict, closures=None, record: dict | None = None) -> None:
+        """The observer of :func:`fidtrack.vision.app.slam_run.run_log`: one ``scan`` done; ``step`` its
+        front end's outcome (a :class:`fidtrack.vision.slam.mapper.StepInfo` or the line loop's step, with
+        ``pose``), ``seconds`` its time, ``counts`` the front end's counters (copied here: the loop goes on
+        changing them), ``closures`` the loop closures tried so far (a list the loop appends to), ``record``
+        the scans.jsonl line when the loop wrote it."""
+        self._pace(float(scan.time))
+        snap = {k: (dict(v) if isinstance(v, dict) else v) for k, v in counts.items()}
+        self._poses.append(np.asarray(step.pose, float))
+        n0, n = self._n_closures, (0 if closures is None else len(closures))
+        self._n_closures = n
+        self._put((len(self._poses), scan, step, seconds, record, snap, closures, n0, n, time.perf_counter()))
+
+    def make_record(self, item) -> dict:
+        _, sc, st, dt = item[:4]
+        return {"k": st.k, "time": st.time, "line_no": sc.line_no, "pose": [float(v) for v in st.pose],
+                "source": st.source, "reason": st.reason, "inliers": round(st.inliers, 4),
+                "score": round(st.score, 4), "window_m": round(st.window[0], 3),
+                "window_deg": round(math.degrees(st.window[1]), 2), "seconds": round(dt, 6)}
+
+    def events(self, item) -> list[bytes]:
+        seq, sc, st = item[:3]
+        x, y, th = (float(v) for v in st.pose)
+        ok = np.isfinite(sc.ranges)
+        if ok.any():
+            P = sc.points()
+            if len(P) > SCAN_POINTS:
+                P = P[np.linspace(0, len(P) - 1, SCAN_POINTS).round().astype(int)]
+            c, s = math.cos(th), math.sin(th)
+            W = np.column_stack([x + c * P[:, 0] - s * P[:, 1], y + s * P[:, 0] + c * P[:, 1]]).round(3)
+        else:
+            W = np.zeros((0, 2))
+        out = [_event("scan", {"k": seq - 1, "pose": [round(x, 4), round(y, 4), round(th, 5)],
+                               "points": W.ravel().tolist()})]
+        closures, a, n = item[6:9]
+        if closures is not None:
+            for c in closures[a:n]:  # the closures tried at this scan
+                pi, pj = self._poses[c.i], self._poses[c.j]
+                out.append(_event("closure", {"i": c.i, "j": c.j, "accepted": c.accepted, "partial": c.partial,
+                                              "reason": c.reason, "pi": [round(float(v), 4) for v in pi[:2]],
+                                              "pj": [round(float(v), 4) for v in pj[:2]]}))
+        return out
+
+    def counts_at(self, item) -> dict:
+        seq, t = item[0], item[9]
+        c = item[5]
+        return {"scans": seq, "counts": c, "closures": _closure_counts(c), "elapsed_s": t - self.t_start,
+                "scans_per_s": seq / max(t - self.t_start, 1e-9)}
+
+    def counts_end(self, summary: dict) -> dict:
+        """The counters of the run's ``summary.json``: its scans, the front end's counts and the closures."""
+        c = summary.get("counts") or {}
+        cl = summary.get("closures")
+        if cl is None:  # the line loop: its back end's closures, found after the loop
+            g = summary.get("graph") or {}
+            cl = {"candidates": None, "accepted": g.get("loops"), "partial": None, "rejected": {}}
+        return {"scans": summary.get("scans"), "counts": c, "closures": cl,
+                "scans_per_s": summary.get("scans_per_second"), "map_lines": summary.get("map_lines")}
+
+
+def _closure_counts(c: dict) -> dict:
+    """The loop closures of the scan front end's counters (``loop_*``), as the summary's ``closures``."""
+    if "loop_candidates" not in c:
+        return {"candidates": None, "accepted": None, "partial": None, "rejected": {}}
+    return {"candidates": c["loop_candidates"], "accepted": c["loop_accepted"], "partial": c["loop_partial"],
+            "rejected": dict(c["loop_rejected"])}
+
+
+def _handler(view: View):
     class Handler(BaseHTTPRequestHandler):
         server_version = "fidtrack-live"
         protocol_version = "HTTP/1.1"
@@ -338,6 +677,8 @@ def _handler(view: LiveView):
                         self._json({"error": "no frame yet"}, 503)
                     else:
                         self._json(view.record(item))
+                elif u.path == "/frame.jpg" and view.no_frame:
+                    self._json({"error": view.no_frame}, 404)
                 elif u.path == "/frame.jpg":
                     q = parse_qs(u.query)
                     try:

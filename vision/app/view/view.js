@@ -1,6 +1,8 @@
-// The live view of `fidtrack live --serve`: the latest annotated frame, per robot the plots of the
-// measurement and the filter's estimate over a sliding window, the run's counters. Everything comes from
-// this page's own server (/info, /stream, /frame.jpg); nothing here writes to the run.
+// The live view of `fidtrack live --serve`, `fidtrack formation --serve` and `fidtrack slam --serve`: what
+// every kind shares (the stream, the plots, the counters' rows, the status) and the live kind (the latest
+// annotated frame, per robot the plots of the measurement and the filter's estimate over a sliding window,
+// the run's counters). formation.js and slam.js add their kinds to `kinds`; /info's `kind` picks one.
+// Everything comes from this page's own server (/info, /stream, /frame.jpg); nothing here writes to the run.
 "use strict";
 
 const WINDOW_S = 10;            // the plots' sliding window (s of the frames' timestamps)
@@ -13,8 +15,10 @@ const QUANTITIES = [            // [key, label, unit, index into z / x (or w for
 ];
 const DIGITS = 4;               // the values written as text: 4 decimals (0.1 mm, 0.1 mrad)
 
-const view = { series: {}, records: [], latest: null, run: null, ended: false, frameSeq: -1 };
+const view = { series: {}, records: [], latest: null, run: null, ended: false, frameSeq: -1, kind: null,
+               info: null, kinds: {} };
 window.fidtrackView = view;     // for a reader of the page (the tests read it)
+const kinds = view.kinds;       // name -> {start(info), onRecord(rec), onRun(run), events: {name: handler}, redraw()}
 
 const $ = (id) => document.getElementById(id);
 const fmt = (v) => (v === null || v === undefined || !isFinite(v)) ? "-" : Number(v).toFixed(DIGITS);
@@ -142,7 +146,7 @@ function stages() {
 
 let dirty = false;
 
-function draw(canvas, pts, label, unit) {
+function draw(canvas, pts, label, unit, windowS = WINDOW_S, xlabel = "t (s)") {
   const g = canvas.getContext("2d"), W = canvas.width, H = canvas.height;
   const L = 92, R = 12, T = 30, B = 46;
   g.clearRect(0, 0, W, H);
@@ -152,9 +156,9 @@ function draw(canvas, pts, label, unit) {
   g.fillStyle = "#222";
   g.fillText(`${label} (${unit})`, L, 22);
   if (!pts.length) return;
-  const t1 = pts[pts.length - 1].t, t0 = Math.max(pts[0].t, t1 - WINDOW_S), span = Math.max(t1 - t0, 1e-3);
+  const t1 = pts[pts.length - 1].t, t0 = Math.max(pts[0].t, t1 - windowS), span = Math.max(t1 - t0, 1e-3);
   let lo = Infinity, hi = -Infinity;
-  for (const p of pts) for (const v of [p.z, p.lo, p.hi, p.x]) if (v !== null && isFinite(v)) {
+  for (const p of pts) for (const v of [p.z, p.lo, p.hi, p.x, p.truth]) if (v !== null && v !== undefined && isFinite(v)) {
     lo = Math.min(lo, v); hi = Math.max(hi, v);
   }
   if (!isFinite(lo)) return;
@@ -169,9 +173,9 @@ function draw(canvas, pts, label, unit) {
     const v = lo + (hi - lo) * k / 4;
     g.fillText(v.toFixed(dec), 4, Y(v) + 6);
   }
-  g.fillText(`${t0.toFixed(1)}`, L, H - 22);
-  g.fillText(`t (s)`, (L + W) / 2 - 16, H - 6);
-  const e = `${t1.toFixed(1)}`;
+  g.fillText(xlabel === "t (s)" ? t0.toFixed(1) : String(t0), L, H - 22);
+  g.fillText(xlabel, (L + W) / 2 - 16, H - 6);
+  const e = xlabel === "t (s)" ? t1.toFixed(1) : String(t1);
   g.fillText(e, W - R - g.measureText(e).width, H - 22);
   const band = pts.filter((p) => p.lo !== null && p.hi !== null && isFinite(p.lo) && isFinite(p.hi));
   if (band.length) {
@@ -180,6 +184,16 @@ function draw(canvas, pts, label, unit) {
     band.forEach((p, k) => (k ? g.lineTo(X(p.t), Y(p.hi)) : g.moveTo(X(p.t), Y(p.hi))));
     for (let k = band.length - 1; k >= 0; k--) g.lineTo(X(band[k].t), Y(band[k].lo));
     g.closePath(); g.fill();
+  }
+  if (pts.some((p) => p.truth !== undefined && p.truth !== null)) {
+    g.strokeStyle = "#2e8b3e"; g.lineWidth = 1.5; g.beginPath();
+    let on = false;
+    for (const p of pts) {
+      if (p.truth === undefined || p.truth === null || !isFinite(p.truth)) { on = false; continue; }
+      on ? g.lineTo(X(p.t), Y(p.truth)) : g.moveTo(X(p.t), Y(p.truth));
+      on = true;
+    }
+    g.stroke();
   }
   g.strokeStyle = "#1f5fbf"; g.lineWidth = 2.5; g.beginPath();
   let on = false;
@@ -205,7 +219,14 @@ view.points = function (robotId, key) {
   });
 };
 
+view.draw = draw;
+view.row = row;
+view.fmt = fmt;
+view.setDirty = () => { dirty = true; };
+
 function redraw() {
+  const k = kinds[view.kind];
+  if (k && k.redraw && dirty) { dirty = false; k.redraw(); }
   if (dirty) {
     dirty = false;
     for (const id of Object.keys(view.series)) {
@@ -244,7 +265,7 @@ async function frames() {
 
 async function info() {
   try {
-    const i = await (await fetch("/info")).json();
+    const i = view.info || await (await fetch("/info")).json();
     $("source").textContent = `source ${i.source || "?"}, filter ${i.filter}, regions of interest ${i.roi ? "on" : "off"}`;
     const c = i.camera, K = c.K;
     $("camera").textContent =
@@ -254,21 +275,40 @@ async function info() {
   } catch (e) { /* the run ended before the page asked */ }
 }
 
-function stream() {
+function stream(k) {
   const es = new EventSource("/stream");
   es.addEventListener("open", () => { if (!view.ended) setStatus("live", "live"); });
-  es.addEventListener("record", (ev) => onRecord(JSON.parse(ev.data)));
-  es.addEventListener("run", (ev) => onRun(JSON.parse(ev.data)));
+  es.addEventListener("record", (ev) => k.onRecord(JSON.parse(ev.data)));
+  es.addEventListener("run", (ev) => k.onRun(JSON.parse(ev.data)));
+  for (const [name, handler] of Object.entries(k.events || {})) {
+    es.addEventListener(name, (ev) => handler(JSON.parse(ev.data)));
+  }
   es.addEventListener("end", (ev) => {
     view.ended = true;
     es.close();
-    onRun(JSON.parse(ev.data));
+    k.onRun(JSON.parse(ev.data));
     setStatus("the run ended", "ended");
+    dirty = true;
   });
   es.addEventListener("error", () => { if (!view.ended) setStatus("disconnected (retrying)", ""); });
 }
 
-info();
-stream();
-frames();
-requestAnimationFrame(redraw);
+kinds.live = { start: () => { info(); frames(); }, onRecord: onRecord, onRun: onRun };
+
+// the kind first (/info), then its stream; every script of the page has run by DOMContentLoaded
+async function boot() {
+  let i = null;
+  for (let attempt = 0; attempt < 50 && i === null; attempt++) {
+    try { i = await (await fetch("/info")).json(); } catch (e) { await new Promise((ok) => setTimeout(ok, 200)); }
+  }
+  if (i === null) { setStatus("no server", ""); return; }
+  view.info = i;
+  view.kind = kinds[i.kind] ? i.kind : "live";
+  document.body.dataset.kind = view.kind;
+  const k = kinds[view.kind];
+  k.start(i);
+  stream(k);
+  requestAnimationFrame(redraw);
+}
+
+window.addEventListener("DOMContentLoaded", boot);
