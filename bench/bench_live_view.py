@@ -2,7 +2,8 @@
 
 One process, the same rendered frames (the ``standard`` scenario at 640x480, held in memory so no disk read
 differs between runs), the same loop (:func:`fidtrack.vision.app.live.run_live`). Three kinds of run,
-interleaved ``--repeats`` times so a slow spell of the machine falls on every kind:
+interleaved ``--repeats`` times in a mirrored order so a slow spell of the machine falls on every kind
+(:func:`measure`):
 
 * **plain**: no ``--serve``;
 * **viewer**: ``--serve 127.0.0.1:0`` with a viewer attached: a separate process (as a browser is) that reads
@@ -11,11 +12,12 @@ interleaved ``--repeats`` times so a slow spell of the machine falls on every ki
 * **stalled**: ``--serve`` with a viewer that asks for the stream and a frame and then never reads a byte.
 
 The per-frame loop time is the time between two reads of the source (everything the loop does for one
-frame). Printed: the median per kind, the ratios to plain (target <= 1.05), what the viewer received (frames,
-records) and what the server counted as skipped, and whether each run ended (a stalled viewer must not
-stall it).
+frame). Printed: the median per kind, the ratios to plain (target <= 1.05) with their spread over the
+repeats (quartiles, range, a bootstrap 90 % interval of the median), the same for the loop thread's CPU
+time, what the viewer received (frames, records), whether each run ended (a stalled viewer must not stall
+it) and the load average before and after.
 
-    python bench/bench_live_view.py [--frames 150] [--repeats 3]
+    python bench/bench_live_view.py [--frames 150] [--repeats 5]
     python bench/bench_live_view.py --screenshot docs/images/live_view.png   # the page, for docs/commands.md
 """
 
@@ -139,11 +141,16 @@ def one_run(frames, kind: str, spec, cam) -> dict:
                 s.sendall(f"GET {path} HTTP/1.1\r\nHost: x\r\n\r\n".encode())
                 stalled.append(s)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     src.go.set()
     th.join(600)
+    c1 = time.process_time()
+    loop_cpu = src.cpu[-1] - src.cpu[0]
     out = {"ended": not th.is_alive(), "wall_s": time.perf_counter() - t0,
            "loop_ms": 1000 * np.diff(np.array(src.reads[:len(frames)])),
-           "cpu_ms": 1000 * np.diff(np.array(src.cpu[:len(frames)]))}
+           "cpu_ms": 1000 * np.diff(np.array(src.cpu[:len(frames)])),
+           # the process's CPU time but the loop thread's: the server's threads (and the loop's start and end)
+           "others_cpu_ms": 1000 * max(0.0, (c1 - c0) - loop_cpu) / len(frames)}
     if viewer is not None:
         got = viewer.communicate(timeout=60)[0].split()
         out["viewer_frames"], out["viewer_records"] = int(got[0]), int(got[1])
@@ -213,10 +220,81 @@ def screenshot(path: Path, n: int) -> None:
     print(f"wrote {path} (the page of fidtrack live --serve over {n} rendered frames, 4 s in)")
 
 
+KINDS = ("plain", "viewer", "stalled")
+
+
+def _spread(x, seed: int = 0) -> dict:
+    """The median of ``x``, its quartiles, its range and a bootstrap 90 % interval of the median."""
+    x = np.asarray(x, float)
+    rng = np.random.default_rng(seed)
+    boot = np.median(rng.choice(x, size=(2000, len(x))), axis=1) if len(x) > 1 else x
+    return {"median": float(np.median(x)), "q25": float(np.percentile(x, 25)), "q75": float(np.percentile(x, 75)),
+            "min": float(x.min()), "max": float(x.max()), "ci90": [float(np.percentile(boot, 5)),
+                                                                  float(np.percentile(boot, 95))], "n": len(x)}
+
+
+def load_average() -> list[float] | None:
+    try:
+        return [float(v) for v in open("/proc/loadavg").read().split()[:3]]
+    except OSError:
+        return None
+
+
+def measure(frames, spec, cam, repeats: int) -> dict:
+    """The loop's per-frame time of each kind, interleaved so that a busy machine's slow spells fall on every
+    kind alike, and the ratios to plain with their spread.
+
+    Each repeat runs the kinds in a mirrored order, ``plain viewer stalled stalled viewer plain`` (the next
+    repeat starting from the other end), so each kind's two runs are centred on the same moment and a
+    drift of the machine's load within the repeat cancels. A repeat's ratio for a kind is the mean of its two
+    runs' median per-frame times over the mean of plain's two; the result is the median of the repeats'
+    ratios, their quartiles and range, and a bootstrap 90 % interval of that median: a ratio whose interval
+    holds 1.0 is not told apart from no cost. The loop thread's own CPU time (``time.thread_time``, blind to
+    the time it waits for the interpreter's lock or for a core) is paired the same way.
+
+    Returns
+    -------
+    dict
+        ``median_ms`` (per kind, over every frame of every run), ``ratio`` and ``cpu_ratio`` (per kind:
+        :func:`_spread` of the repeats' ratios), ``ended`` (per kind: every run ended), ``viewer`` (frames
+        and records the viewer received, out of ``frames_offered``), ``wall_s`` (per kind, mean per run),
+        ``others_cpu_ms`` (per kind, the median over its runs of the CPU time of the process's other threads
+        than the loop's, per frame: the server's own work, which a busy machine does not inflate),
+        ``load_before`` / ``load_after`` (the load average).
+    """
+    load0 = load_average()
+    runs = {k: [] for k in KINDS}
+    order = KINDS + KINDS[::-1]
+    one_run(frames[:20], "plain", spec, cam)  # warm-up (compiled kernels, caches)
+    one_run(frames[:20], "viewer", spec, cam)
+    ratio = {k: [] for k in KINDS}
+    cpu = {k: [] for k in KINDS}
+    for r in range(repeats):
+        got = {k: [] for k in KINDS}
+        for k in (order if r % 2 == 0 else order[::-1]):
+            x = one_run(frames, k, spec, cam)
+            got[k].append(x)
+            runs[k].append(x)
+        base = np.mean([np.median(x["loop_ms"]) for x in got["plain"]])
+        base_cpu = np.mean([np.median(x["cpu_ms"]) for x in got["plain"]])
+        for k in KINDS:
+            ratio[k].append(np.mean([np.median(x["loop_ms"]) for x in got[k]]) / base)
+            cpu[k].append(np.mean([np.median(x["cpu_ms"]) for x in got[k]]) / base_cpu)
+    return {"median_ms": {k: float(np.median(np.concatenate([x["loop_ms"] for x in runs[k]]))) for k in KINDS},
+            "ratio": {k: _spread(ratio[k]) for k in KINDS}, "cpu_ratio": {k: _spread(cpu[k]) for k in KINDS},
+            "ended": {k: all(x["ended"] for x in runs[k]) for k in KINDS},
+            "viewer": {"frames": sum(x["viewer_frames"] for x in runs["viewer"]),
+                       "records": sum(x["viewer_records"] for x in runs["viewer"]),
+                       "frames_offered": len(runs["viewer"]) * len(frames)},
+            "wall_s": {k: float(np.mean([x["wall_s"] for x in runs[k]])) for k in KINDS},
+            "others_cpu_ms": {k: float(np.median([x["others_cpu_ms"] for x in runs[k]])) for k in KINDS},
+            "repeats": repeats, "load_before": load0, "load_after": load_average()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=150)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--screenshot", type=Path, default=None, metavar="PNG",
                     help="instead: a screenshot of the page over a paced run (docs/images/live_view.png)")
     a = ap.parse_args(argv)
@@ -229,40 +307,30 @@ def main(argv=None) -> int:
     frames = render_frames(a.frames)
     spec, cam = load_structure(), CameraModel.default()
     h, w = frames[0][1].shape[:2]
-    print(f"{len(frames)} rendered frames of the standard scenario at {w}x{h}, {a.repeats} repeats per kind, "
-          "interleaved")
+    print(f"{len(frames)} rendered frames of the standard scenario at {w}x{h}, {a.repeats} repeats of the kinds "
+          "in a mirrored order (plain viewer stalled stalled viewer plain)")
     costs(frames, spec, cam)
-    kinds = ("plain", "viewer", "stalled")
-    runs = {k: [] for k in kinds}
-    one_run(frames[:20], "plain", spec, cam)  # warm-up (compiled kernels, caches)
-    for r in range(a.repeats):
-        for k in (kinds if r % 2 == 0 else kinds[::-1]):
-            runs[k].append(one_run(frames, k, spec, cam))
-    med = {k: float(np.median(np.concatenate([x["loop_ms"] for x in runs[k]]))) for k in kinds}
-    cpu = {k: float(np.median(np.concatenate([x["cpu_ms"] for x in runs[k]]))) for k in kinds}
-    # each repeat's runs follow one another within seconds: their ratio sees the same machine
-    pair = {k: float(np.median([np.median(x["loop_ms"]) / np.median(p["loop_ms"])
-                                for x, p in zip(runs[k], runs["plain"])])) for k in kinds}
-    for k in kinds:
-        ended = all(x["ended"] for x in runs[k])
+    m = measure(frames, spec, cam, a.repeats)
+    for k in KINDS:
+        q, c = m["ratio"][k], m["cpu_ratio"][k]
         extra = ""
         if k == "viewer":
-            fr = sum(x["viewer_frames"] for x in runs[k])
-            rec = sum(x["viewer_records"] for x in runs[k])
-            extra = (f"; the viewer received {fr} of {a.repeats * len(frames)} frames as JPEG (the rest skipped) "
-                     f"and {rec} records")
-        print(f"{k:8s} median per-frame loop time {med[k]:7.2f} ms, ratio to plain {med[k] / med['plain']:.3f} "
-              f"(median of the repeats' ratios {pair[k]:.3f}); the loop thread's CPU {cpu[k]:.2f} ms a frame, "
-              f"ratio {cpu[k] / cpu['plain']:.3f}; runs ended: {ended}; wall "
-              f"{np.mean([x['wall_s'] for x in runs[k]]):.2f} s per run{extra}")
-    try:
-        load = " ".join(open("/proc/loadavg").read().split()[:3])
-    except OSError:
-        load = "?"
-    print(f"load average {load} on {__import__('os').cpu_count()} cores (a loaded machine: compare the two stalled "
-          "and plain ratios, which differ by noise alone)")
-    ok = med["viewer"] / med["plain"] <= 1.05 and all(x["ended"] for k in kinds for x in runs[k])
-    print(f"target (viewer / plain <= 1.05, every run ended): {'met' if ok else 'not met'}")
+            v = m["viewer"]
+            extra = (f"; the viewer received {v['frames']} of {v['frames_offered']} frames as JPEG (the rest "
+                     f"skipped) and {v['records']} records")
+        print(f"{k:8s} median per-frame loop time {m['median_ms'][k]:7.2f} ms; ratio to plain {q['median']:.3f} "
+              f"(quartiles {q['q25']:.3f}-{q['q75']:.3f}, range {q['min']:.3f}-{q['max']:.3f}, 90 % interval of the "
+              f"median {q['ci90'][0]:.3f}-{q['ci90'][1]:.3f}, {q['n']} repeats); the loop thread's CPU ratio "
+              f"{c['median']:.3f} ({c['ci90'][0]:.3f}-{c['ci90'][1]:.3f}); runs ended: {m['ended'][k]}; wall "
+              f"{m['wall_s'][k]:.2f} s per run; the other threads' CPU {m['others_cpu_ms'][k]:.3f} ms a frame{extra}")
+    fmt = lambda v: " ".join(f"{x:.2f}" for x in v) if v else "?"  # noqa: E731
+    print(f"load average {fmt(m['load_before'])} before, {fmt(m['load_after'])} after, on "
+          f"{__import__('os').cpu_count()} cores (a loaded machine: the stalled and plain ratios differ by noise "
+          "and by the server's idle wake-ups alone)")
+    ok = m["ratio"]["viewer"]["median"] <= 1.05 and all(m["ended"].values())
+    print(f"target (viewer / plain <= 1.05, every run ended): {'met' if ok else 'not met'} (the median of the "
+          f"repeats' ratios; its 90 % interval {m['ratio']['viewer']['ci90'][0]:.3f}-"
+          f"{m['ratio']['viewer']['ci90'][1]:.3f})")
     return 0
 
 

@@ -45,11 +45,15 @@ from fidtrack.vision.errors import UsageError
 RING = 64
 #: a send to a viewer that does not read gives up after this (s): its connection is dropped
 SEND_TIMEOUT_S = 5.0
-#: how often a waiting request looks for a new frame (s); every wake-up takes the interpreter's lock from
-#: the loop for a moment, so the server wakes rarely
+#: how often the end looks for open streams to have sent ``end`` (s)
 POLL_S = 0.01
-#: how often a stream sends what is new (s): the records of the frames since, in one write
-STREAM_S = 0.05
+#: how often a stream sends what is new (s): the records of the frames since, in one write. Every wake-up
+#: of a server thread takes the interpreter's lock from the loop for a moment (and, on a busy machine, may
+#: leave the loop waiting for a core to get it back), so the server wakes rarely: a stream 10 times a
+#: second, a frame request :data:`MAX_FRAME_RATE` times, the listening socket twice (bench/bench_live_view.py)
+STREAM_S = 0.1
+#: how often the listening thread looks whether the server is to stop (s)
+LISTEN_POLL_S = 0.5
 #: how long ``/frame.jpg?after=SEQ`` waits for a newer frame before it answers with the latest (s)
 FRAME_WAIT_S = 2.0
 #: at the end, how long the server waits for open streams to send the ``end`` event (s)
@@ -58,6 +62,10 @@ JPEG_QUALITY = 80
 #: the most frames per second the server draws and encodes (for all viewers together): a person watching
 #: needs no more, and the loop's machine keeps its cores (bench/bench_live_view.py)
 MAX_FRAME_RATE = 15.0
+#: the most records per second a stream of ``live --serve`` sends (:attr:`View.max_record_rate`): each record
+#: written and encoded in the server's thread holds the interpreter's lock (~0.15 ms), so a loop at 250 fps
+#: would lose ~4 % to a viewer that took every one; the newest is always sent
+MAX_RECORD_RATE = 30.0
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/view.js": ("view.js", "text/javascript; charset=utf-8"),
           "/view.css": ("view.css", "text/css; charset=utf-8"),
@@ -176,6 +184,9 @@ class View:
     ring_size = RING
     #: why ``/frame.jpg`` has nothing (404), for a kind with no camera image; None: it has frames
     no_frame = None
+    #: the most records a second a stream sends (the newest of each send and others evenly between, the rest
+    #: skipped and counted in ``records_skipped``); None: every record (the SLAM map needs each scan's points)
+    max_record_rate = None
 
     def __init__(self, host: str, port: int, info: dict, pace: float | None = None):
         self.info = {"kind": self.kind, **info}
@@ -205,7 +216,7 @@ class View:
         self._paced = None  # (key, wall time, run time) of the first item paced since the key changed
         self.records_skipped = 0
         self._streams = 0
-        self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.1},
+        self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": LISTEN_POLL_S},
                                         name=f"fidtrack-{self.kind}-view", daemon=True)
         self._thread.start()
 
@@ -313,9 +324,13 @@ class View:
                 ring = list(self._ring)
                 new = [it for it in ring if it[0] > last]
                 if new:
-                    if last >= 0 and new[0][0] > last + 1:
-                        with self._lock:
-                            self.records_skipped += new[0][0] - last - 1
+                    first = new[0][0]
+                    if self.max_record_rate and len(new) > max(1, round(self.max_record_rate * STREAM_S)):
+                        keep = np.linspace(0, len(new) - 1, max(1, round(self.max_record_rate * STREAM_S)))
+                        new = [new[i] for i in np.unique(keep.round().astype(int))]
+                    with self._lock:  # the records this viewer does not get: behind the ring, or thinned
+                        self.records_skipped += (first - last - 1 if last >= 0 else 0) + \
+                            (new[-1][0] - first + 1 - len(new))
                     parts = []
                     for it in new:
                         parts.append(b"event: record\nid: %d\ndata: %s\n\n" % (it[0], json.dumps(self.record(it)).encode()))
@@ -362,6 +377,8 @@ class LiveView(View):
     """
 
     kind = "live"
+    #: a viewer's plots need no more; a camera at 30 fps has every record streamed
+    max_record_rate = MAX_RECORD_RATE
 
     def __init__(self, host: str, port: int, registry, info: dict, summarise):
         self.registry, self.summarise = registry, summarise
@@ -410,7 +427,7 @@ class LiveView(View):
             if rest > 0:
                 time.sleep(rest)
             while self._with_seq() <= after and self._summary is None and time.monotonic() - t0 < FRAME_WAIT_S:
-                time.sleep(POLL_S)
+                time.sleep(1.0 / MAX_FRAME_RATE)  # a newer frame is looked for at the rate frames are drawn
         item = self._latest_image
         if item is None:
             return b"", None, None
