@@ -291,3 +291,36 @@ def test_the_slam_view_in_headless_chromium(tmp_path):
         [m[1], m[2], m[4], m[5], m[6]]
     assert counters["c-odometry"].split()[0] == m[3] and int(m[4]) > 0 and int(m[1]) == len(lines)
     _local_only(requests, url)
+
+
+def test_a_live_stream_sends_at_most_max_record_rate_records_and_counts_the_rest(spec):
+    """300 frames at ~400 fps: the stream sends the newest of each send and at most MAX_RECORD_RATE a
+    second; every record it does not send is counted as skipped."""
+    from fidtrack.markers.registry import Registry
+    from fidtrack.vision.app.live import run_summary
+    from fidtrack.vision.app.sources import Frame
+    from fidtrack.vision.app.view.server import MAX_RECORD_RATE, STREAM_S, LiveView
+    from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.pipeline import Pipeline
+
+    reg = Registry(spec)
+    img = np.full((480, 640, 3), 128, np.uint8)
+    res = Pipeline(reg, CameraModel.default(), "lowe", filter_name="dukf").process(img, 0.0)
+    view = LiveView("127.0.0.1", 0, reg, {}, run_summary)
+    sent = []
+    th = threading.Thread(target=view.stream, args=(sent.append,))
+    th.start()
+    t0 = time.perf_counter()
+    for n in range(1, 301):
+        view.publish(Frame(img, n / 30, n - 1, str(n)), res, 0.0, None, n, 0, 0, res.counts)
+        time.sleep(0.0025)
+    elapsed = time.perf_counter() - t0
+    time.sleep(2 * STREAM_S)  # the last send
+    view.finish({})
+    th.join(10)
+    ids = [int(i) for i in re.findall(rb"event: record\nid: (\d+)", b"".join(sent))]
+    assert ids[-1] == 300 and ids == sorted(set(ids))  # the newest sent, none twice
+    assert len(ids) + view.records_skipped == 300
+    per_send = round(MAX_RECORD_RATE * STREAM_S)
+    assert len(ids) <= per_send * (elapsed / STREAM_S + 3), (len(ids), elapsed)  # measured 27 of 300 in 0.85 s
+    assert view.records_skipped > 150  # measured 273 (a loop 3x slower would still skip 200)
