@@ -142,6 +142,7 @@
         g.lineWidth = cl.accepted ? 2 : 1;
         g.setLineDash(cl.accepted ? [] : [2, 4]);
         g.beginPath(); g.moveTo(X(cl.pi[0]), Y(cl.pi[1])); g.lineTo(X(cl.pj[0]), Y(cl.pj[1])); g.stroke();
+        g.beginPath(); g.arc(X(cl.pj[0]), Y(cl.pj[1]), cl.accepted ? 7 : 5, 0, 2 * Math.PI); g.stroke();
       }
       g.setLineDash([]);
       g.strokeStyle = "#1f5fbf"; g.lineWidth = 1.5; g.beginPath();
