@@ -8,9 +8,14 @@
   const S = { info: null, points: [], poses: [], closures: [], box: null, latest: null, series: [], t0: null };
   view.slam = S;
   const WINDOW = 200;         // scans in the match plots
+  // the plotted keys of a scan's record: the scan front end's match, the line loop's lines
+  const PLOTS = { scan: [["score", "match score"], ["inliers", "inlier fraction"]],
+                  lines: [["matched", "map lines matched"], ["lines", "lines extracted"]] };
+  let plots = PLOTS.scan;
 
   function start(info) {
     S.info = info;
+    plots = PLOTS[info.frontend] || PLOTS.scan;
     document.title = "fidtrack slam";
     $("title").textContent = "fidtrack slam";
     $("source").textContent = `${info.log}: ${info.scans} scans, ${info.frontend} front end` +
@@ -18,17 +23,17 @@
     const p = document.createElement("div");
     p.className = "robot";
     p.id = "slam-plots";
-    p.innerHTML = "<h2>the front end's match, per scan</h2>";
-    const plots = document.createElement("div");
-    plots.className = "plots";
-    for (const [key, label] of [["score", "match score"], ["inliers", "inlier fraction"]]) {
+    p.innerHTML = "<h2>the front end, per scan</h2>";
+    const row = document.createElement("div");
+    row.className = "plots";
+    for (const [key, label] of plots) {
       const d = document.createElement("div");
       d.className = "plot";
       d.innerHTML = `<canvas id="s-${key}-plot" width="600" height="300" aria-label="${label}"></canvas>` +
         `<div class="values">${label}: <span class="est" id="s-${key}">-</span></div>`;
-      plots.appendChild(d);
+      row.appendChild(d);
     }
-    p.appendChild(plots);
+    p.appendChild(row);
     $("robots").appendChild(p);
   }
 
@@ -56,7 +61,9 @@
     S.latest = rec;
     view.latest = rec;
     if (S.t0 === null) S.t0 = rec.time;
-    S.series.push({ t: rec.time - S.t0, k: rec.k, score: rec.score, inliers: rec.inliers });
+    const e = { t: rec.time - S.t0, k: rec.k };
+    for (const [key] of plots) e[key] = key in rec ? rec[key] : null;
+    S.series.push(e);
     while (S.series.length > WINDOW) S.series.shift();
     $("s-k").textContent = rec.k;
     $("s-t").textContent = Number(rec.time).toFixed(3);
@@ -75,9 +82,9 @@
     if ("score" in rec) view.row(tb, "match score", view.fmt(rec.score), "l-score");
     if ("inliers" in rec) view.row(tb, "inlier fraction", view.fmt(rec.inliers), "l-inliers");
     view.row(tb, "seconds", Number(rec.seconds).toFixed(4), "l-seconds");
-    if ($("s-score")) {
-      $("s-score").textContent = "score" in rec ? view.fmt(rec.score) : "-";
-      $("s-inliers").textContent = "inliers" in rec ? view.fmt(rec.inliers) : "-";
+    for (const [key] of plots) {
+      const el = $(`s-${key}`);
+      if (el) el.textContent = key in rec ? (Number.isInteger(rec[key]) ? String(rec[key]) : view.fmt(rec[key])) : "-";
     }
     view.setDirty();
   }
@@ -155,7 +162,7 @@
         g.lineTo(X(p[0]) + 18 * Math.cos(p[2]), Y(p[1]) - 18 * Math.sin(p[2])); g.stroke();
       }
     }
-    for (const [key, label] of [["score", "match score"], ["inliers", "inlier fraction"]]) {
+    for (const [key, label] of plots) {
       const cv = $(`s-${key}-plot`);
       if (cv) view.draw(cv, S.plotPoints(key), label, "1", Infinity, "scan");
     }
