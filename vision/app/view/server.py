@@ -62,6 +62,8 @@ JPEG_QUALITY = 80
 #: the most frames per second the server draws and encodes (for all viewers together): a person watching
 #: needs no more, and the loop's machine keeps its cores (bench/bench_live_view.py)
 MAX_FRAME_RATE = 15.0
+#: how often a waiting ``/frame.jpg?after=SEQ`` looks for a newer frame (s): at the rate frames are drawn
+FRAME_POLL_S = 1.0 / MAX_FRAME_RATE
 #: the most records per second a stream of ``live --serve`` sends (:attr:`View.max_record_rate`): each record
 #: written and encoded in the server's thread holds the interpreter's lock (~0.15 ms), so a loop at 250 fps
 #: would lose ~4 % to a viewer that took every one; the newest is always sent
@@ -427,7 +429,7 @@ class LiveView(View):
             if rest > 0:
                 time.sleep(rest)
             while self._with_seq() <= after and self._summary is None and time.monotonic() - t0 < FRAME_WAIT_S:
-                time.sleep(1.0 / MAX_FRAME_RATE)  # a newer frame is looked for at the rate frames are drawn
+                time.sleep(FRAME_POLL_S)
         item = self._latest_image
         if item is None:
             return b"", None, None
