@@ -324,3 +324,20 @@ def test_a_live_stream_sends_at_most_max_record_rate_records_and_counts_the_rest
     per_send = round(MAX_RECORD_RATE * STREAM_S)
     assert len(ids) <= per_send * (elapsed / STREAM_S + 3), (len(ids), elapsed)  # measured 27 of 300 in 0.85 s
     assert view.records_skipped > 150  # measured 273 (a loop 3x slower would still skip 200)
+
+
+def test_every_page_file_is_served_from_the_package_and_names_no_external_url():
+    from importlib import resources
+
+    from fidtrack.vision.app.view.server import STATIC
+
+    names = {name for name, _ in STATIC.values()}
+    assert {"formation.js", "slam.js", "view.js", "index.html", "view.css"} <= names
+    page = resources.files("fidtrack.vision.app.view")
+    html = page.joinpath("index.html").read_text()
+    for name in names:
+        text = page.joinpath(name).read_text()
+        assert not re.search(r"(https?:)?//[a-z0-9.-]+\.[a-z]{2,}", text, re.I), name
+        assert not re.search(r"\b(src|href)\s*=\s*[\"'](?!/)", text), name  # every src and href is this server's
+        if name.endswith((".js", ".css")):
+            assert f'"/{name}"' in html, name  # the page loads it
