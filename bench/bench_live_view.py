@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 VIEWER = r"""
-import http.client, sys, threading
+import http.client, sys, threading, time
 host, port = sys.argv[1], int(sys.argv[2])
 got = {"frames": 0, "records": 0}
 def frames():
@@ -57,13 +57,14 @@ c = http.client.HTTPConnection(host, port, timeout=30)
 c.request("GET", "/stream")
 r = c.getresponse()
 print("ready", flush=True)
+c0 = time.process_time()
 threading.Thread(target=frames, daemon=True).start()
 while True:
     line = r.readline()
     if not line or line.startswith(b"event: end"):
         break
     got["records"] += line.startswith(b"event: record")
-print(got["frames"], got["records"], flush=True)
+print(got["frames"], got["records"], time.process_time() - c0, flush=True)
 """
 
 
@@ -154,6 +155,7 @@ def one_run(frames, kind: str, spec, cam) -> dict:
     if viewer is not None:
         got = viewer.communicate(timeout=60)[0].split()
         out["viewer_frames"], out["viewer_records"] = int(got[0]), int(got[1])
+        out["viewer_cpu_ms"] = 1000 * float(got[2]) / len(frames)  # its CPU from "ready" on, on the loop's machine
     for s in stalled:
         s.close()
     return out
@@ -257,7 +259,10 @@ def measure(frames, spec, cam, repeats: int) -> dict:
     dict
         ``median_ms`` (per kind, over every frame of every run), ``ratio`` and ``cpu_ratio`` (per kind:
         :func:`_spread` of the repeats' ratios), ``ended`` (per kind: every run ended), ``viewer`` (frames
-        and records the viewer received, out of ``frames_offered``), ``wall_s`` (per kind, mean per run),
+        and records the viewer received, out of ``frames_offered``, and ``cpu_ms`` the viewer process's CPU
+        time per frame while the run goes: on this machine, not a laptop's, it takes a core's time from the
+        loop),
+        ``wall_s`` (per kind, mean per run),
         ``others_cpu_ms`` (per kind, the median over its runs of the CPU time of the process's other threads
         than the loop's, per frame: the server's own work, which a busy machine does not inflate),
         ``load_before`` / ``load_after`` (the load average).
@@ -285,7 +290,8 @@ def measure(frames, spec, cam, repeats: int) -> dict:
             "ended": {k: all(x["ended"] for x in runs[k]) for k in KINDS},
             "viewer": {"frames": sum(x["viewer_frames"] for x in runs["viewer"]),
                        "records": sum(x["viewer_records"] for x in runs["viewer"]),
-                       "frames_offered": len(runs["viewer"]) * len(frames)},
+                       "frames_offered": len(runs["viewer"]) * len(frames),
+                       "cpu_ms": float(np.median([x["viewer_cpu_ms"] for x in runs["viewer"]]))},
             "wall_s": {k: float(np.mean([x["wall_s"] for x in runs[k]])) for k in KINDS},
             "others_cpu_ms": {k: float(np.median([x["others_cpu_ms"] for x in runs[k]])) for k in KINDS},
             "repeats": repeats, "load_before": load0, "load_after": load_average()}
@@ -317,7 +323,8 @@ def main(argv=None) -> int:
         if k == "viewer":
             v = m["viewer"]
             extra = (f"; the viewer received {v['frames']} of {v['frames_offered']} frames as JPEG (the rest "
-                     f"skipped) and {v['records']} records")
+                     f"skipped) and {v['records']} records, its own CPU {v['cpu_ms']:.3f} ms a frame (on the loop's "
+                     "machine)")
         print(f"{k:8s} median per-frame loop time {m['median_ms'][k]:7.2f} ms; ratio to plain {q['median']:.3f} "
               f"(quartiles {q['q25']:.3f}-{q['q75']:.3f}, range {q['min']:.3f}-{q['max']:.3f}, 90 % interval of the "
               f"median {q['ci90'][0]:.3f}-{q['ci90'][1]:.3f}, {q['n']} repeats); the loop thread's CPU ratio "
