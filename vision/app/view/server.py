@@ -335,7 +335,8 @@ class View:
                             (new[-1][0] - first + 1 - len(new))
                     parts = []
                     for it in new:
-                        parts.append(b"event: record\nid: %d\ndata: %s\n\n" % (it[0], json.dumps(self.record(it)).encode()))
+                        rec = json.dumps(self.record(it)).encode()
+                        parts.append(b"event: record\nid: %d\ndata: %s\n\n" % (it[0], rec))
                         parts.extend(self.events(it))
                     parts.append(b"event: run\ndata: %s\n\n" % json.dumps(self.run_counts(new[-1])).encode())
                     write(b"".join(parts))
