@@ -39,9 +39,10 @@ def run(out: Path, count: int, workers: int) -> tuple[float, float]:
 
 def same_frames(a: Path, b: Path) -> bool:
     ra, rb = (list(csv.DictReader((d / "frames.csv").open())) for d in (a, b))
-    drop = {"ms"}
-    return len(ra) == len(rb) and all({k: v for k, v in x.items() if k not in drop} ==
-                                      {k: v for k, v in y.items() if k not in drop} for x, y in zip(ra, rb))
+    def kept(row: dict) -> dict:  # every column but the timings ("ms", and the stages' "detect_ms", ...)
+        return {k: v for k, v in row.items() if k != "ms" and not k.endswith("_ms")}
+
+    return len(ra) == len(rb) and all(kept(x) == kept(y) for x, y in zip(ra, rb))
 
 
 def main() -> None:
