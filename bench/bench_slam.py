@@ -137,6 +137,16 @@ def intel_rows(folder):
     return rows
 
 
+#: the figure key of each Intel variant (``intel_rows`` order)
+INTEL_KEYS = ("gtsam", "gn", "h1", "h3", "h5", "scale5", "h3_scale5")
+#: a key per synthetic level (``LEVELS`` order)
+LEVEL_KEYS = ("1deg", "3deg", "5deg", "5deg_slip")
+
+
+def _row(cells):
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
 def verdict(key, value):
     name, target, unit = TARGETS[key]
     ok = value <= target if key != "intel_rate" else value >= target
@@ -153,6 +163,15 @@ def main(argv=None):
     ap.add_argument("--plans", default="office,corridors,hall,building")
     a = ap.parse_args(argv)
     import os
+    import sys
+
+    from record import SKIP, Results  # here, not at the top: the tests load this script's helpers
+
+    if not a.no_intel and not (Path(a.intel) / "intel.log").is_file():
+        print(f"the Intel log is not in {a.intel} (../shared/data/real/intel-lab): nothing measured; "
+              "--no-intel runs the synthetic worlds alone")
+        sys.exit(SKIP)
+    rec = Results(__file__)
 
     print(f"load: {os.getloadavg()[0]:.1f} (1-min average) on {os.cpu_count()} cores")
     res = {}
@@ -161,22 +180,40 @@ def main(argv=None):
     print("| plan | " + " | ".join(lv[0] for lv in LEVELS) + " | wrong closures | closures accepted | "
           "relative-pose NEES (median run) | scans/s |")
     print("|---" * (len(LEVELS) + 5) + "|")
-    worst, wrong_all = 0.0, 0
+    header = ["plan", *(lv[0] for lv in LEVELS), "wrong closures", "closures accepted",
+              "relative-pose NEES (median run)", "scans/s"]
+    worst, wrong_all, syn_rows = 0.0, 0, []
     for plan in plans:
         cells, wrong, acc, cand, nes, rates, odo = [], 0, 0, 0, [], [], []
-        for lv in LEVELS:
+        for lv, lk in zip(LEVELS, LEVEL_KEYS):
             runs = [synthetic(plan, lv, s, a.length) for s in range(a.seeds)]
             w = max(r["ate"] for r in runs)
             worst = max(worst, w)
             cells.append(f"{w:.4f} m (odometry {max(r['odo'] for r in runs):.1f} m)")
+            rec.figure(f"{plan}_{lk}_ate", w, f"{plan}, {lv[0]}: SLAM ATE RMSE, worst seed", unit="m", fmt="{:.4f}")
+            rec.figure(f"{plan}_{lk}_odo", max(r["odo"] for r in runs), f"{plan}, {lv[0]}: odometry ATE, worst seed",
+                       unit="m", fmt="{:.1f}")
             wrong += sum(r["wrong"] for r in runs)
             acc += sum(r["acc"] for r in runs)
             cand += sum(r["cand"] for r in runs)
             nes += [r["nees"] for r in runs]
             rates += [r["rate"] for r in runs]
         wrong_all += wrong
-        print(f"| {plan} | " + " | ".join(cells) + f" | {wrong} | {acc} of {cand} | {np.median(nes):.2f} | "
-              f"{np.median(rates):.0f} |", flush=True)
+        row = [plan, *cells, wrong, f"{acc} of {cand}", f"{np.median(nes):.2f}", f"{np.median(rates):.0f}"]
+        syn_rows.append(row)
+        print(_row(row), flush=True)
+        ates = [rec.figures[f"{plan}_{lk}_ate"]["value"] for lk in LEVEL_KEYS]
+        rec.figure(f"{plan}_ate_min", min(ates), f"{plan}: the least of the levels' worst-seed ATE", unit="m",
+                   fmt="{:.3f}")
+        rec.figure(f"{plan}_ate_max", max(ates), f"{plan}: the largest of the levels' worst-seed ATE", unit="m",
+                   fmt="{:.3f}")
+        rec.figure(f"{plan}_wrong", wrong, f"{plan}: wrong closures accepted, all levels and seeds", fmt="{:d}")
+        rec.figure(f"{plan}_acc", acc, f"{plan}: closures accepted", fmt="{:d}")
+        rec.figure(f"{plan}_cand", cand, f"{plan}: closure candidates", fmt="{:d}")
+        rec.figure(f"{plan}_nees", float(np.median(nes)), f"{plan}: relative-pose NEES, median run", fmt="{:.2f}")
+        rec.figure(f"{plan}_rate", float(np.median(rates)), f"{plan}: scans per second, median run (process time)",
+                   unit="1/s", fmt="{:.0f}", kind="timing")
+    rec.table("synthetic", header, syn_rows)
     res["syn_ate"], res["syn_wrong"] = worst, wrong_all
     print()
     # the stand-in for the second building: 361 beams over 180 deg, ~0.94 m per scan, heading sd 5.2 deg per step
@@ -186,25 +223,64 @@ def main(argv=None):
           "per 0.94 m or 25 deg, heading error sd 5.2 deg per step, no drift: a median 3.5 deg)\n")
     print("| seed | scans | median heading error per step | odometry ATE | SLAM ATE | closures accepted | wrong |")
     print("|---|---|---|---|---|---|---|")
+    stand_rows = []
     for s, r in enumerate(runs):
-        print(f"| {s} | {r['n']} | {r['heading_med']:.2f} deg | {r['odo']:.2f} m | {r['ate']:.3f} m | "
-              f"{r['acc']} of {r['cand']} | {r['wrong']} |")
+        stand_rows.append([s, r["n"], f"{r['heading_med']:.2f} deg", f"{r['odo']:.2f} m", f"{r['ate']:.3f} m",
+                           f"{r['acc']} of {r['cand']}", r["wrong"]])
+        print(_row(stand_rows[-1]))
+    rec.table("standin", ["seed", "scans", "median heading error per step", "odometry ATE", "SLAM ATE",
+                          "closures accepted", "wrong"], stand_rows)
+    for k, f, lab, fmt, unit in (("ate", min, "least SLAM ATE", "{:.3f}", "m"), ("ate", max, "largest SLAM ATE", "{:.3f}", "m"),
+                                 ("odo", min, "least odometry ATE", "{:.1f}", "m"),
+                                 ("odo", max, "largest odometry ATE", "{:.1f}", "m"),
+                                 ("heading_med", min, "least median heading error per step", "{:.1f}", "deg"),
+                                 ("heading_med", max, "largest median heading error per step", "{:.1f}", "deg")):
+        rec.figure(f"standin_{k}_{f.__name__}", f(r[k] for r in runs), f"second-building stand-in: {lab} of the seeds",
+                   unit=unit, fmt=fmt)
+    rec.figure("standin_wrong", sum(r["wrong"] for r in runs), "second-building stand-in: wrong closures, all seeds",
+               fmt="{:d}")
     print()
     line = line_nees(__import__("fidtrack.render.laser", fromlist=["x"]).simulate_office(a.length, 0),
                      __import__("fidtrack.vision.slam.lines", fromlist=["x"]).LineParams())
     print(f"Extracted-line NEES against the true walls (office seed 0, 2 dof, {line[2]} lines): mean {line[0]:.2f}, "
           f"median {line[1]:.2f}; 99 % band of the mean {line[3][0]:.2f} - {line[3][1]:.2f}: "
           f"{'in band' if line[3][0] <= line[0] <= line[3][1] else 'OUT OF BAND'}\n")
+    rec.figure("line_n", line[2], "extracted lines compared with the true walls (office seed 0)", fmt="{:d}")
+    rec.figure("line_nees_mean", line[0], "extracted-line NEES against the true walls, mean (2 dof)", fmt="{:.2f}")
+    rec.figure("line_nees_median", line[1], "extracted-line NEES, median", fmt="{:.2f}")
+    rec.figure("line_band_lo", line[3][0], "99 % band of the mean NEES, lower end", fmt="{:.2f}")
+    rec.figure("line_band_hi", line[3][1], "99 % band of the mean NEES, upper end", fmt="{:.2f}")
+    rec.figure("line_in_band", "in band" if line[3][0] <= line[0] <= line[3][1] else "OUT OF BAND",
+               "the mean extracted-line NEES against its 99 % band")
     if not a.no_intel:
         rows = intel_rows(Path(a.intel))
         print("### Intel Research Lab (910 scans, 90 relations), as recorded and with its odometry degraded\n")
         print("| odometry | SLAM ATE | SLAM relation error (mean +- sd) | rotation | revisits | odometry ATE | "
               "odometry relation error | relative-pose NEES | closures accepted | scans/s |")
         print("|---|---|---|---|---|---|---|---|---|---|")
-        for name, ate, r, ne, rate, (acc, cand), oate, ro in rows:
-            print(f"| {name} | {ate:.3f} m | {r['trans_mean']:.4f} +- {r['trans_sd']:.4f} m | {r['rot_mean_deg']:.3f} deg"
-                  f" | {r['revisit']['trans_mean']:.3f} m | {oate:.2f} m | {ro['trans_mean']:.3f} m | {ne:.1f} | "
-                  f"{acc} of {cand} | {rate:.0f} |")
+        intel_table = []
+        for key, (name, ate, r, ne, rate, (acc, cand), oate, ro) in zip(INTEL_KEYS, rows):
+            intel_table.append([name, f"{ate:.3f} m", f"{r['trans_mean']:.4f} +- {r['trans_sd']:.4f} m",
+                                f"{r['rot_mean_deg']:.3f} deg", f"{r['revisit']['trans_mean']:.3f} m", f"{oate:.2f} m",
+                                f"{ro['trans_mean']:.3f} m", f"{ne:.1f}", f"{acc} of {cand}", f"{rate:.0f}"])
+            print(_row(intel_table[-1]))
+            for k, v, lab, fmt, unit in (("ate", ate, "SLAM ATE", "{:.3f}", "m"),
+                                         ("rel_t", r["trans_mean"], "relation error, translation mean", "{:.4f}", "m"),
+                                         ("rel_sd", r["trans_sd"], "relation error, translation sd", "{:.4f}", "m"),
+                                         ("rel_r", r["rot_mean_deg"], "relation error, rotation mean", "{:.3f}", "deg"),
+                                         ("revisit", r["revisit"]["trans_mean"], "relation error on the revisits",
+                                          "{:.3f}", "m"),
+                                         ("odo_ate", oate, "odometry ATE", "{:.2f}", "m"),
+                                         ("odo_rel", ro["trans_mean"], "odometry relation error", "{:.3f}", "m"),
+                                         ("nees", ne, "relative-pose NEES against the reference", "{:.1f}", ""),
+                                         ("acc", acc, "closures accepted", "{:d}", ""),
+                                         ("cand", cand, "closure candidates", "{:d}", "")):
+                rec.figure(f"intel_{key}_{k}", v, f"Intel, {name}: {lab}", unit=unit, fmt=fmt)
+            rec.figure(f"intel_{key}_rate", rate, f"Intel, {name}: scans per second (process time)", unit="1/s",
+                       fmt="{:.0f}", kind="timing")
+        rec.table("intel", ["odometry", "SLAM ATE", "SLAM relation error (mean +- sd)", "rotation", "revisits",
+                            "odometry ATE", "odometry relation error", "relative-pose NEES", "closures accepted",
+                            "scans/s"], intel_table)
         base = rows[0]
         res.update(intel_rel_t=base[2]["trans_mean"], intel_rel_r=base[2]["rot_mean_deg"], intel_ate=base[1],
                    intel_rate=base[4], intel_noisy=rows[3][2]["trans_mean"])
@@ -212,11 +288,19 @@ def main(argv=None):
     print("### Acceptance\n")
     print("| target | measured |")
     print("|---|---|")
+    acc_rows = []
     for k in TARGETS:
         if k in res:
-            print(f"| {TARGETS[k][0]} <= {TARGETS[k][1]:g} {TARGETS[k][2]} | {verdict(k, res[k])} |"
-                  .replace("<= 100 1/s", ">= 100 1/s"))
+            line = (f"| {TARGETS[k][0]} <= {TARGETS[k][1]:g} {TARGETS[k][2]} | {verdict(k, res[k])} |"
+                    .replace("<= 100 1/s", ">= 100 1/s"))
+            print(line)
+            acc_rows.append([c.strip() for c in line.strip("|").split(" | ")])
+            name, target, unit = TARGETS[k]
+            rec.figure(k, res[k], name, unit=unit, fmt="{:.3g}" if k != "syn_wrong" else "{:d}", target=target,
+                       op=">=" if k == "intel_rate" else "<=", kind="timing" if k == "intel_rate" else "exact")
+    rec.table("acceptance", ["target", "measured"], acc_rows)
     print(f"\nload at the end: {os.getloadavg()[0]:.1f}")
+    rec.write()
 
 
 if __name__ == "__main__":
