@@ -218,7 +218,52 @@ def plot(results: dict, folder: Path) -> None:
         plt.close(fig)
 
 
-def main(argv=None) -> int:
+#: short figure keys of the detectors (``detectors()`` order)
+DET_KEYS = {FIDTRACK: "fid", "AprilTag 3 quad_decimate 1": "at1", "AprilTag 3 default (decimate 2)": "at2",
+            "OpenCV defaults": "cv", "OpenCV subpix": "cvsub"}
+
+
+def _sev_key(sev) -> str:
+    """A severity as a figure key: 0.6 -> 0p6 (a page's reference takes a dot for an attribute)."""
+    return format(sev, "g").replace(".", "p").replace("-", "m")
+
+
+def record_figures(rec, res: dict, names: list, harshest: dict, harsh: dict, failures: list) -> None:
+    """The printed figures of the rendered frames into ``rec`` (bench/record.py's Results): every detector's
+    recall, wrong ids and corner median per effect and severity, the per-effect tables, the condensed table
+    of docs/detection.md, the harshest levels and the harsh-level recall."""
+    peers = names[1:]
+    rows, summary = [], []
+    for eff, by_sev in res.items():
+        for sev, row in by_sev.items():
+            for name in names:
+                s, k = row[name], f"{eff}_{_sev_key(sev)}_{DET_KEYS[name]}"
+                rec.figure(k + "_recall", s["recall"], f"{eff} {sev:g}, {name}: recall", fmt="{:.3f}")
+                rec.figure(k + "_wrong", s["wrong"], f"{eff} {sev:g}, {name}: wrong ids", fmt="{:d}")
+                rec.figure(k + "_corner", s["corner_median"], f"{eff} {sev:g}, {name}: corner error median",
+                           unit="px", fmt="{:.3f}")
+                rows.append([eff, f"{sev:g}", name, f"{s['recall']:.3f}", f"{s['wrong']:d}",
+                             f"{s['corner_median']:.3f}", f"{s['corner_p95']:.3f}", f"{s['ms']:.1f}"])
+            best = min(row[p]["corner_median"] for p in peers)
+            rec.figure(f"{eff}_{_sev_key(sev)}_peer_corner", best, f"{eff} {sev:g}: the best peer's corner median",
+                       unit="px", fmt="{:.3f}")
+            summary.append([eff, f"{sev:g}", " / ".join(f"{row[n]['recall']:.3f}" for n in names),
+                            f"{row[FIDTRACK]['wrong']:d}", f"{row[FIDTRACK]['corner_median']:.3f} / {best:.3f}"])
+    rec.table("effects", ["effect", "severity", "detector", "recall", "wrong", "corner med", "p95", "ms"], rows)
+    rec.table("summary", ["effect", "severity", "recall: fidtrack / AT3 d1 / AT3 d2 / OpenCV / OpenCV subpix",
+                          "wrong ids (fidtrack)", "corner median px: fidtrack / best peer"], summary, exact=True)
+    rec.table("harshest", ["effect", *names],
+              [[eff, *("none" if v is None else format(v, "g") for v in h.values())] for eff, h in harshest.items()])
+    for n in names:
+        rec.figure(f"harsh_mean_{DET_KEYS[n]}", float(np.mean(list(harsh[n].values()))),
+                   f"{n}: visible-face recall at issue 27's harsh levels, mean over the effects", fmt="{:.3f}",
+                   **({"target": HARSH_TARGET, "op": ">="} if n == FIDTRACK else {}))
+    rec.figure("peer_failures", len(failures), "effect and level where fidtrack is below the best peer (recall, "
+               "wrong ids or corner median)", fmt="{:d}", target=0, op="<=")
+
+
+def main(argv=None, record: bool = False) -> int:
+    """The bench; ``record`` (when run as a script) writes bench/results/bench_robustness.json."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=None, help="rendered envelope frames (default 48; --quick 12)")
     ap.add_argument("--clutter", type=int, default=None,
@@ -233,6 +278,9 @@ def main(argv=None) -> int:
     args.frames = args.frames or (12 if args.quick else 48)
     args.clutter = args.clutter if args.clutter is not None else (40 if args.quick else 300)
     import bench_roi
+    from record import Results
+
+    rec = Results(__file__)
 
     frames = bench_roi.envelope_frames(args.frames, args.cache)
     dets = detectors()
@@ -274,26 +322,46 @@ def main(argv=None) -> int:
         print(f"  {n:32s} mean {np.mean(list(harsh[n].values())):.3f}  (" +
               ", ".join(f"{e} {v:.2f}" for e, v in harsh[n].items()) + ")")
     mean_harsh = float(np.mean(list(harsh[FIDTRACK].values())))
+    rec.figure("frames", len(frames), "rendered envelope frames", fmt="{:d}")
+    record_figures(rec, res, names, harshest, harsh, failures)
     out = {"frames": len(frames), "effects": {e: {str(s): r for s, r in rows.items()} for e, rows in res.items()},
            "harshest_ok": harshest, "harsh_recall": harsh, "fidtrack_vs_peers_failures": failures}
     n, false = clutter_ids(args.clutter, dets[FIDTRACK])
     print(f"\nclutter: {n} rendered frames, each at one harsh effect in turn: {false} ids read by fidtrack (all false)")
     out["clutter"] = {"frames": n, "false_ids": false}
+    rec.figure("clutter_frames", n, "rendered clutter frames, each at one harsh effect", fmt="{:d}")
+    rec.figure("clutter_false", false, "ids fidtrack reads on the clutter frames (all false)", fmt="{:d}", target=0,
+               op="<=")
     real = {} if args.no_real else real_sets(detectors("tag16h5"), dets)
     out["real"] = real
     if "field" in real:
         print("\nfield-2023 (tag16h5, 5 photos): real codes found / 15, false ids")
         for name, s in real["field"].items():
             print(f"  {name:32s} {s['found']:3d} / {s['real']}  false ids {s['wrong']}")
+            k = DET_KEYS[name]
+            rec.figure(f"field_{k}_found", s["found"], f"field-2023, {name}: real codes found", fmt="{:d}",
+                       **({"target": s["real"], "op": ">="} if name == FIDTRACK else {}))
+            rec.figure(f"field_{k}_false", s["wrong"], f"field-2023, {name}: false ids", fmt="{:d}",
+                       **({"target": 0, "op": "<="} if name == FIDTRACK else {}))
+        rec.figure("field_real", real["field"][FIDTRACK]["real"], "field-2023: real codes (its README)", fmt="{:d}")
     if "duckietown" in real:
         print("Duckietown photos (AprilTag 3's corners as the reference): recall, corner agreement median (px)")
         for name, s in real["duckietown"].items():
             print(f"  {name:32s} {s['recall']:.3f} ({round(s['recall'] * s['visible'])} / {s['visible']})  "
                   f"{s['corner_median']:.3f}")
+            k = DET_KEYS[name]
+            rec.figure(f"duck_{k}_found", round(s["recall"] * s["visible"]), f"Duckietown, {name}: faces found",
+                       fmt="{:d}", **({"target": s["visible"], "op": ">="} if name == FIDTRACK else {}))
+            rec.figure(f"duck_{k}_corner", s["corner_median"], f"Duckietown, {name}: corner agreement with "
+                       "AprilTag 3, median", unit="px", fmt="{:.3f}")
+        rec.figure("duck_visible", real["duckietown"][FIDTRACK]["visible"], "Duckietown: visible faces", fmt="{:d}")
     if "turntable" in real:
         print("turntable (dt-rotation): the tag found in ... of 7 photos")
         for name, s in real["turntable"].items():
             print(f"  {name:32s} {s['found']} / {s['photos']}")
+            rec.figure(f"turn_{DET_KEYS[name]}_found", s["found"], f"turntable, {name}: photos with the tag found",
+                       fmt="{:d}", **({"target": 7, "op": ">="} if name == FIDTRACK else {}))
+        rec.figure("turn_photos", real["turntable"][FIDTRACK]["photos"], "turntable photos", fmt="{:d}")
     verdicts = {
         "fidtrack >= best peer at every effect and level (recall, 0 wrong ids, corner median)": not failures,
         f"harsh-level recall averaged over the effects >= {HARSH_TARGET} ({mean_harsh:.3f})": mean_harsh >= HARSH_TARGET,
@@ -310,8 +378,11 @@ def main(argv=None) -> int:
         t = real["turntable"][FIDTRACK]
         verdicts[f"turntable 7 / 7 ({t['found']} / {t['photos']})"] = t["found"] == t["photos"] == 7
     print("\nacceptance (issue 27):")
+    acc = []
     for k, ok in verdicts.items():
         print(f"  {k}: {'met' if ok else 'not met'}")
+        acc.append([k, "met" if ok else "not met"])
+    rec.table("acceptance", ["target (issue 27)", "verdict"], acc)
     for f in failures:
         print(f"    below the best peer: {f}")
     out["verdicts"] = verdicts
@@ -320,8 +391,10 @@ def main(argv=None) -> int:
         print(f"plots: {args.plots}/robustness_<effect>.png")
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=1, default=float))
+    if record:
+        rec.write()
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(record=True))
