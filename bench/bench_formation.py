@@ -37,7 +37,11 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[2, 4, 8])
     ap.add_argument("--supersample", type=int, default=1)
     a = ap.parse_args()
+    from record import Results  # bench/ is on sys.path when this script runs
+
     from fidtrack.render.renderer import SceneRenderer
+
+    res = Results(__file__)
     from fidtrack.vision.app.warmup import warm_up
 
     warm_up("tag36h11", quiet=True)
@@ -45,7 +49,7 @@ def main() -> None:
           f"{a.steps} steps per size, supersample {a.supersample}")
     print(f"{'N':>3} {'frames/step':>11} {'render ms':>10} {'detect ms':>10} {'pose ms':>8} {'filter ms':>10} "
           f"{'step ms':>8} {'ms/frame':>9}")
-    rows = []
+    rows, table = [], []
     renderer = None
     for n in a.sizes:
         form = column(n, a.steps, a.supersample)
@@ -66,6 +70,16 @@ def main() -> None:
         rows.append((n, step))
         print(f"{n:>3} {n - 1:>11} {sec['render']:>10.1f} {sec['detect']:>10.1f} {sec['pose']:>8.2f} "
               f"{sec['filter']:>10.2f} {step:>8.1f} {step / (n - 1):>9.1f}")
+        table.append([n, n - 1, f"{sec['render']:.1f}", f"{sec['detect']:.1f}", f"{sec['pose']:.2f}",
+                      f"{sec['filter']:.2f}", f"{step:.1f}", f"{step / (n - 1):.1f}"])
+        for key, v, fmt in (("render", sec["render"], "{:.1f}"), ("detect", sec["detect"], "{:.1f}"),
+                            ("pose", sec["pose"], "{:.2f}"), ("filter", sec["filter"], "{:.2f}"),
+                            ("step", step, "{:.1f}"), ("per_frame", step / (n - 1), "{:.1f}")):
+            res.figure(f"n{n}_{key}_ms", v, f"N = {n}: {key.replace('_', ' ')} per step" if key != "per_frame"
+                       else f"N = {n}: step time per follower frame", unit="ms", fmt=fmt, kind="timing")
+    res.figure("steps", a.steps, "steps per size", fmt="{:d}")
+    res.table("cost", ["N", "frames / step", "render ms", "detect ms", "pose ms", "filter ms", "step ms",
+                       "ms / frame"], table)
     if len(rows) >= 2:
         N = np.array([r[0] for r in rows], float)
         T = np.array([r[1] for r in rows])
@@ -73,7 +87,13 @@ def main() -> None:
         print(f"step time = {a0:.1f} ms + {b:.1f} ms per follower (least squares over N = "
               f"{', '.join(str(r[0]) for r in rows)}): linear in the followers, one camera frame each; "
               f"{T[-1] / T[0]:.2f}x from N = {rows[0][0]} to N = {rows[-1][0]}")
+        res.figure("fit_a_ms", a0, "step time without a follower (the fit's a)", unit="ms", fmt="{:.1f}",
+                   kind="timing")
+        res.figure("fit_b_ms", b, "step time per follower (the fit's b)", unit="ms", fmt="{:.1f}", kind="timing")
+        res.figure("growth", T[-1] / T[0], f"step time at N = {rows[-1][0]} over N = {rows[0][0]}", unit="x",
+                   fmt="{:.2f}", kind="ratio", noise=0.25)
     renderer.close()
+    res.write()
 
 
 if __name__ == "__main__":
