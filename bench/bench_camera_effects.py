@@ -45,7 +45,7 @@ def variants(p):
                                                  "gain_dn_per_e": p.sensor.gain_dn_per_e * 1e-4})
 
 
-def corner_attribution(prof) -> None:
+def corner_attribution(prof, rec=None) -> None:
     import numpy as np
 
     from fidtrack.markers.registry import Registry
@@ -67,6 +67,7 @@ def corner_attribution(prof) -> None:
         return float(np.sum(np.linalg.norm(q - np.roll(q, -1, 0), axis=1)))
 
     print(f"{'run':18s} {'faces':>5s} {'corner err median':>18s} {'p95':>7s} {'code size bias':>15s}")
+    rows = []
     for name, p in runs:
         r = SceneRenderer(sensor_camera(cam, p))
         errs, size = [], []
@@ -85,7 +86,22 @@ def corner_attribution(prof) -> None:
         print(f"{name:18s} {len(size):5d} {np.median(e):15.3f} px {np.percentile(e, 95):7.3f} "
               f"{100 * np.mean(size):+14.2f} %", flush=True)
         r.close()
+        if rec is not None:
+            k = _key(name)
+            rec.figure(f"{k}_faces", len(size), f"{name}: faces", fmt="{:d}")
+            rec.figure(f"{k}_median", float(np.median(e)), f"{name}: corner error median", unit="px", fmt="{:.3f}")
+            rec.figure(f"{k}_p95", float(np.percentile(e, 95)), f"{name}: corner error p95", unit="px", fmt="{:.3f}")
+            rec.figure(f"{k}_bias", 100 * float(np.mean(size)), f"{name}: code size bias", unit="%", fmt="{:+.2f}")
+            rows.append([name, str(len(size)), f"{np.median(e):.3f} px", f"{np.percentile(e, 95):.3f} px",
+                         f"{100 * np.mean(size):+.2f} %"])
     print(f"(load {os.getloadavg()[0]:.1f})")
+    if rec is not None:
+        rec.table("corners", ["run", "faces", "corner error median", "p95", "code size bias"], rows)
+
+
+def _key(name: str) -> str:
+    """A run's name as a figure key: "no JPEG" -> no_jpeg."""
+    return "".join(c if c.isalnum() else "_" for c in name.lower()).strip("_")
 
 
 def main(argv=None) -> int:
@@ -95,10 +111,16 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated run names besides base (profile, 'no JPEG', ...)")
     ap.add_argument("--corners", action="store_true", help="each effect's corner error and code-size bias")
     a = ap.parse_args(argv)
+    from record import Results  # bench/ is on sys.path when this script runs
+
+    # one results file per kind of run: the corners, the profile against no effects, the effects taken out
+    tag = "_corners" if a.corners else "" if a.only in (None, "profile") else "_variants"
+    rec = Results(__file__, "bench_camera_effects" + tag + ("" if a.profile == "webcam" else f"_{_key(a.profile)}"))
     if a.corners:
         from fidtrack.render.camera import load_profile as _lp
 
-        corner_attribution(_lp(a.profile))
+        corner_attribution(_lp(a.profile), rec)
+        rec.write()
         return 0
 
     from fidtrack.markers.structure import load_structure
@@ -117,7 +139,8 @@ def main(argv=None) -> int:
     prof = load_profile(a.profile)
     only = None if a.only is None else set(a.only.split(","))
     runs = [("base", None)] + list(variants(prof))
-    base = None
+    base, rows = None, []
+    rec.figure("duration", sc.duration, "s of the standard scenario", unit="s", fmt="{:g}")
     print(f"standard scenario, {sc.duration:g} s at {sc.camera_rate:g} Hz; profile {prof.name}")
     print(f"{'run':18s} {'e12 RMSE':>10s} {'alpha12':>9s} {'theta12':>9s}  {'ratio e/a/t':>17s} {'NEES':>6s} "
           f"{'band95':>11s} {'found':>9s} {'sub':>5s} {'ms/frame':>9s}")
@@ -141,6 +164,30 @@ def main(argv=None) -> int:
               f"{lo:5.2f}-{hi:<5.2f} {src.found:4d}/{src.frames:<4d} {sub:>5s} {1000 * wall / max(src.frames, 1):9.0f}",
               flush=True)
         r.close()
+        k = _key(name)
+        for fk, v, lab, fmt, unit in (("e", 1e3 * rm["e"], "e12 RMSE", "{:.2f}", "mm"),
+                                      ("alpha", 1e3 * rm["alpha"], "alpha12 RMSE", "{:.3f}", "mrad"),
+                                      ("theta", 1e3 * rm["theta"], "theta12 RMSE", "{:.3f}", "mrad"),
+                                      ("nees", d["nees_mean"], "mean planar NEES (3 dof)", "{:.2f}", "")):
+            rec.figure(f"{k}_{fk}", v, f"{name}: {lab}", unit=unit, fmt=fmt,
+                       **({"target": hi, "op": "<="} if fk == "nees" else {}))
+        rec.figure(f"{k}_band_lo", lo, f"{name}: the NEES's 95 % band, lower end", fmt="{:.2f}")
+        rec.figure(f"{k}_band_hi", hi, f"{name}: the NEES's 95 % band, upper end", fmt="{:.2f}")
+        rec.figure(f"{k}_found", src.found, f"{name}: frames with a measurement", fmt="{:d}")
+        rec.figure(f"{k}_frames", src.frames, f"{name}: frames", fmt="{:d}")
+        rec.figure(f"{k}_sub", float(sub), f"{name}: sub-frames per frame", fmt="{:.1f}" if p is not None else "{:g}")
+        rec.figure(f"{k}_ms", 1000 * wall / max(src.frames, 1), f"{name}: ms per frame", unit="ms", fmt="{:.0f}",
+                   kind="timing")
+        if name != "base":
+            for q, lab in (("e", "e12"), ("alpha", "alpha12"), ("theta", "theta12")):
+                rec.figure(f"{k}_ratio_{q}", rm[q] / base[q], f"{name}: {lab} RMSE over the run without effects",
+                           unit="x", fmt="{:.2f}", target=1.5, op="<=")
+        rows.append([name, f"{1e3 * rm['e']:.2f} mm", f"{1e3 * rm['alpha']:.3f} mrad", f"{1e3 * rm['theta']:.3f} mrad",
+                     ratio.replace("/", " / "), f"{d['nees_mean']:.2f}", f"{lo:.2f}-{hi:.2f}", f"{src.found} of {src.frames}",
+                     sub, f"{1000 * wall / max(src.frames, 1):.0f}"])
+    rec.table("runs", ["run", "e12 RMSE", "alpha12", "theta12", "ratio to no effects (e / a / t)", "mean NEES",
+                       "95 % band", "frames found", "sub-frames", "ms/frame"], rows)
+    rec.write()
     print(f"(m, rad; NEES: the DUKF's mean over the frames after 2 s, 3 dof; ms/frame: render + pipeline + filter, "
           f"load {os.getloadavg()[0]:.1f})")
     return 0

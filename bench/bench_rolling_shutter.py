@@ -38,6 +38,9 @@ def main(argv=None) -> int:
     ap.add_argument("--distance", type=float, default=1.0, help="m")
     ap.add_argument("--skip", type=int, default=10, help="frames left out while the filter settles")
     a = ap.parse_args(argv)
+    from record import Results  # bench/ is on sys.path when this script runs
+
+    rec = Results(__file__)
 
     from fidtrack.markers.registry import Registry
     from fidtrack.markers.structure import load_structure
@@ -92,7 +95,18 @@ def main(argv=None) -> int:
           f"to render (load {load:.1f})")
     print(f"{'pose':32s} {'n':>4s} {'theta12 med':>12s} {'theta12 p95':>12s} {'alpha12 p95':>12s} {'e12 p95':>10s}"
           "   (mrad, mrad, mrad, mm)")
-    p95 = {}
+    rec.figure("rate", a.rate, "the leader's turn rate", unit="rad/s", fmt="{:g}")
+    rec.figure("distance", a.distance, "the leader's distance", unit="m", fmt="{:g}")
+    rec.figure("line_delay_us", a.line_delay * 1e6, "line delay", unit="us", fmt="{:g}")
+    rec.figure("rows", cam.height, "rows", fmt="{:d}")
+    rec.figure("span_ms", (cam.height - 1) * a.line_delay * 1e3, "first row to last", unit="ms", fmt="{:.1f}")
+    rec.figure("frames", a.frames, "frames", fmt="{:d}")
+    rec.figure("skip", a.skip, "frames left out while the filter settles", fmt="{:d}")
+    rec.figure("subframes", float(np.mean(subs)), "sub-frames per frame, mean", fmt="{:.1f}")
+    rec.figure("render_ms", 1000 * t_render / a.frames, "render time per frame", unit="ms", fmt="{:.0f}",
+               kind="timing")
+    p95, rows = {}, []
+    keys = {"frame-time (first-row stamp)": "first", "frame-time (middle-row truth)": "mid", "shutter-aware": "aware"}
     for k, v in errs.items():
         v = np.abs(np.asarray(v))
         if not len(v):
@@ -101,12 +115,29 @@ def main(argv=None) -> int:
         p95[k] = np.percentile(v[:, 2], 95)
         print(f"{k:32s} {len(v):4d} {1e3 * np.median(v[:, 2]):12.2f} {1e3 * p95[k]:12.2f} "
               f"{1e3 * np.percentile(v[:, 1], 95):12.2f} {1e3 * np.percentile(v[:, 0], 95):10.2f}")
+        kk = keys[k]
+        figs = (("n", len(v), "measurements", "{:d}", ""),
+                ("theta_med", 1e3 * np.median(v[:, 2]), "theta12 error median", "{:.2f}", "mrad"),
+                ("theta_p95", 1e3 * p95[k], "theta12 error p95", "{:.2f}", "mrad"),
+                ("alpha_p95", 1e3 * np.percentile(v[:, 1], 95), "alpha12 error p95", "{:.2f}", "mrad"),
+                ("e_p95", 1e3 * np.percentile(v[:, 0], 95), "e12 error p95", "{:.2f}", "mm"))
+        for fk, val, lab, fmt, unit in figs:
+            rec.figure(f"{kk}_{fk}", val, f"{k}: {lab}", unit=unit, fmt=fmt)
+        rows.append([k, str(len(v)), *(f"{rec.figures[f'{kk}_{fk}']['text']} {u}".rstrip()
+                                      for fk, _, _, _, u in figs[1:])])
+    rec.table("poses", ["pose", "n", "theta12 error median", "theta12 p95", "alpha12 p95", "e12 p95"], rows)
     sa, ft = p95.get("shutter-aware"), p95.get("frame-time (first-row stamp)")
     if sa is not None and ft is not None:
         ratio = sa / ft
         print(f"target: shutter-aware theta12 p95 <= 0.5x the frame-time pose's: {ratio:.2f}x "
               f"({'met' if ratio <= 0.5 else 'not met'}); against the frame-time pose with a middle-row truth: "
               f"{sa / p95['frame-time (middle-row truth)']:.2f}x")
+        rec.figure("ratio", ratio, "shutter-aware theta12 p95 over the frame-time pose's (first-row stamp)",
+                   unit="x", fmt="{:.2f}", target=0.5, op="<=")
+        rec.figure("ratio_mid", sa / p95["frame-time (middle-row truth)"],
+                   "shutter-aware theta12 p95 over the frame-time pose's against the middle row's truth", unit="x",
+                   fmt="{:.2f}")
+    rec.write()
     return 0
 
 
