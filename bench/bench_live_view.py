@@ -179,6 +179,7 @@ def costs(frames, spec, cam) -> None:
         for key, v in zip(t, (t1 - t0, t2 - t1, t3 - t2)):
             t[key].append(1000 * v)
     print("the server's work, median ms: " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in t.items()))
+    return {k: float(np.median(v)) for k, v in t.items()}
 
 
 def screenshot(path: Path, n: int) -> None:
@@ -223,6 +224,11 @@ def main(argv=None) -> int:
     if a.screenshot is not None:
         screenshot(a.screenshot, a.frames)
         return 0
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from record import Results
+
+    res = Results(__file__)
+    res.measures("fidtrack.vision.app.view.server")
     from fidtrack.markers.structure import load_structure
     from fidtrack.vision.camera.model import CameraModel
 
@@ -231,7 +237,11 @@ def main(argv=None) -> int:
     h, w = frames[0][1].shape[:2]
     print(f"{len(frames)} rendered frames of the standard scenario at {w}x{h}, {a.repeats} repeats per kind, "
           "interleaved")
-    costs(frames, spec, cam)
+    for k, v in costs(frames, spec, cam).items():
+        res.figure(f"server_{k}_ms", v, f"the server's work per frame taken: {k}, median", unit="ms", fmt="{:.2f}",
+                   kind="timing")
+    res.figure("frames", len(frames), "rendered frames per run", fmt="{:d}")
+    res.figure("repeats", a.repeats, "repeats per kind", fmt="{:d}")
     kinds = ("plain", "viewer", "stalled")
     runs = {k: [] for k in kinds}
     one_run(frames[:20], "plain", spec, cam)  # warm-up (compiled kernels, caches)
@@ -255,6 +265,22 @@ def main(argv=None) -> int:
               f"(median of the repeats' ratios {pair[k]:.3f}); the loop thread's CPU {cpu[k]:.2f} ms a frame, "
               f"ratio {cpu[k] / cpu['plain']:.3f}; runs ended: {ended}; wall "
               f"{np.mean([x['wall_s'] for x in runs[k]]):.2f} s per run{extra}")
+        res.figure(f"{k}_ms", med[k], f"{k}: median per-frame loop time", unit="ms", fmt="{:.2f}", kind="timing")
+        res.figure(f"{k}_cpu_ms", cpu[k], f"{k}: the loop thread's CPU per frame, median", unit="ms", fmt="{:.2f}",
+                   kind="timing")
+        res.figure(f"{k}_ended", str(ended), f"{k}: every run ended")
+        if k != "plain":
+            res.figure(f"{k}_ratio", med[k] / med["plain"], f"{k}: median loop time over plain's", fmt="{:.3f}",
+                       kind="ratio", noise=0.15, **({"target": 1.05, "op": "<="} if k == "viewer" else {}))
+            res.figure(f"{k}_pair_ratio", pair[k], f"{k}: the median of the repeats' ratios to plain", fmt="{:.3f}",
+                       kind="ratio", noise=0.15)
+            res.figure(f"{k}_cpu_ratio", cpu[k] / cpu["plain"], f"{k}: the loop thread's CPU over plain's",
+                       fmt="{:.3f}", kind="ratio", noise=0.15)
+        if k == "viewer":
+            res.figure("viewer_frames", fr, "frames the viewer received as JPEG, all repeats", fmt="{:d}",
+                       kind="timing")
+            res.figure("viewer_offered", a.repeats * len(frames), "frames the loop ran, all repeats", fmt="{:d}")
+            res.figure("viewer_records", rec, "records the viewer received, all repeats", fmt="{:d}", kind="timing")
     try:
         load = " ".join(open("/proc/loadavg").read().split()[:3])
     except OSError:
@@ -263,6 +289,8 @@ def main(argv=None) -> int:
           "and plain ratios, which differ by noise alone)")
     ok = med["viewer"] / med["plain"] <= 1.05 and all(x["ended"] for k in kinds for x in runs[k])
     print(f"target (viewer / plain <= 1.05, every run ended): {'met' if ok else 'not met'}")
+    res.figure("target", "met" if ok else "not met", "viewer / plain <= 1.05 and every run ended")
+    res.write()
     return 0
 
 

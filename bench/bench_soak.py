@@ -188,12 +188,44 @@ def soak(frames: int, every: int, out_dir: Path, file=None) -> dict:
     return report
 
 
-def main(argv=None) -> int:
+def record_report(rec, a, r) -> None:
+    """The printed figures of a soak into ``rec`` (bench/record.py's Results)."""
+    rec.figure("frames", a.frames, "frames", fmt="{:,}")
+    rec.figure("every", a.every, "frames between checkpoints", fmt="{:,}")
+    rec.table("checkpoints", ["frames", "p50 ms", "p90 ms", "p99 ms", "max ms", "resident memory MB"],
+              [[f"{c['frames']:,}", f"{c['p50_ms']:.2f}", f"{c['p90_ms']:.2f}", f"{c['p99_ms']:.2f}",
+                f"{c['max_ms']:.1f}", f"{c['rss_mb']:.1f}"] for c in r["checkpoints"]])
+    rec.figure("wall_s", r["wall_s"], "wall clock of the run", unit="s", fmt="{:.0f}", kind="timing")
+    rec.figure("compose_s", r["compose_s"], "of which composing the frames", unit="s", fmt="{:.0f}", kind="timing")
+    rec.figure("with_robot", r["summary"]["frames_with_robot"], "frames with a robot", fmt="{:,}")
+    resets = r["summary"]["resets"]  # by reason
+    rec.figure("resets", sum(resets.values()) if isinstance(resets, dict) else resets, "filter resets, all reasons",
+               fmt="{:d}")
+    if r["checkpoints"]:
+        last = r["checkpoints"][-1]
+        rec.figure("p50_ms", last["p50_ms"], "per-frame p50 over the last window", unit="ms", fmt="{:.2f}",
+                   kind="timing")
+        rec.figure("p99_ms", last["p99_ms"], "per-frame p99 over the last window", unit="ms", fmt="{:.2f}",
+                   kind="timing")
+        rec.figure("rss_mb", last["rss_mb"], "resident memory at the end", unit="MB", fmt="{:.1f}", kind="timing")
+    rec.figure("rss_growth", r["rss_growth"], "resident memory at the end over the first checkpoint's", unit="x",
+               fmt="{:.3f}", target=1.05, op="<=", kind="ratio", noise=0.1)
+    rec.figure("p99_growth", r["p99_growth"], "p99 per frame at the end over the first checkpoint's", unit="x",
+               fmt="{:.3f}", target=1.1, op="<=", kind="timing")
+    rec.figure("lines", r["lines"], "JSON lines written", fmt="{:,}", target=a.frames, op="==")
+
+
+def main(argv=None, record: bool = False) -> int:
+    """The soak; ``record`` (when run as a script) writes bench/results/bench_soak.json."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=100_000)
     p.add_argument("--every", type=int, default=10_000, help="frames between checkpoints")
     p.add_argument("--out", default=None, help="folder of soak.jsonl and soak_report.json (default: a temp folder)")
     a = p.parse_args(argv)
+    if record:
+        from record import Results  # bench/ is on sys.path when this script runs
+
+        rec = Results(__file__)
     import cv2
 
     cv2.setNumThreads(1)
@@ -210,8 +242,11 @@ def main(argv=None) -> int:
     print(f"p99 per frame at the end / at {a.every} frames: {r['p99_growth']:.3f} (target <= 1.1: "
           f"{'met' if r['p99_growth'] <= 1.1 else 'not met'})")
     print(f"JSON lines: {r['lines']} for {a.frames} frames ({'met' if ok_lines else 'not met'})")
+    if record:
+        record_report(rec, a, r)
+        rec.write()
     return 0 if ok_lines else 1
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(record=True))
