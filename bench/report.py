@@ -39,7 +39,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
-PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps.md", "docs/calibration.md")
+PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps.md", "docs/calibration.md",
+         "docs/formation.md")
 SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
 #: pages not yet rendered from results, and why (tests/test_bench_results.py expects their verdicts to fail)
@@ -57,13 +58,21 @@ PENDING = {
 COMMANDS = {
     "backend_table": "bench/backend_table.py",
     "bench_calibration": "bench/bench_calibration.py --count 36 --seeds 0 1 2 3 4 5",
+    "bench_camera_effects": "bench/bench_camera_effects.py --duration 4 --only profile",
+    "bench_camera_effects_corners": "bench/bench_camera_effects.py --corners",
     "bench_dead_reckoning": "bench/bench_dead_reckoning.py", "bench_eval": "bench/bench_eval.py --count 144",
     "bench_faults": "bench/bench_faults.py", "bench_filter": "bench/bench_filter.py",
+    "bench_formation": "bench/bench_formation.py --steps 20",
+    "bench_live_view": "bench/bench_live_view.py --frames 150 --repeats 6",
     "bench_marker_pose": "bench/bench_marker_pose.py", "bench_mount": "bench/bench_mount.py --seeds 0 1 2",
     "bench_pose": "bench/bench_pose.py", "bench_render": "bench/bench_render.py",
     "bench_render_effects": "bench/bench_render.py --noise 2 --blur 0.5",
+    "bench_robustness": "bench/bench_robustness.py --frames 36 --clutter 150",
     "bench_roi": "bench/bench_roi.py --cache /tmp/roi-cache --repeats 2 --frames-1280 120",
-    "bench_slam": "bench/bench_slam.py", "bench_sweep_scale": "bench/bench_sweep_scale.py --frames 8",
+    "bench_rolling_shutter": "bench/bench_rolling_shutter.py --frames 45",
+    "bench_slam": "bench/bench_slam.py", "bench_slam_lines": "bench/bench_slam_lines.py",
+    "bench_soak": "bench/bench_soak.py --frames 3000 --every 1000",
+    "bench_sweep_scale": "bench/bench_sweep_scale.py --frames 8",
     "bench_tracking": "bench/bench_tracking.py", "bench_wls": "bench/bench_wls.py --reps 15",
     "bench_workers": "bench/bench_workers.py", "known_intrinsics": "bench/known_intrinsics.py",
     "mc_nees": "bench/mc_nees.py --trials 3000 --sigma 0.5",
