@@ -45,8 +45,6 @@ SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
 #: pages not yet rendered from results, and why (tests/test_bench_results.py expects their verdicts to fail)
 PENDING = {
-    'docs/slam.md':
-        "its figures are bench_slam's (about 20 min on a quiet machine), not yet recorded: python bench/bench_slam.py, then its tables put between markers",
     'docs/detection.md':
         "its figures need bench_roi, not yet recorded: python bench/bench_roi.py, then the page's tables put between markers",
     'docs/sweeps.md':
@@ -145,13 +143,34 @@ def render(text: str, results: dict, page: str = "page") -> str:
     return INLINE.sub(lambda m: m.group(1) + _lookup(m["ref"], results, page) + m.group(4), text)
 
 
+def _render_page(root: Path, page: str, results: dict) -> tuple[str, str | None]:
+    """``(page text, its rendering)``; the rendering is None for a page in :data:`PENDING` that quotes results
+    not recorded yet (any other page raises ReportError)."""
+    text = (root / page).read_text()
+    try:
+        return text, render(text, results, page)
+    except ReportError:
+        if page in PENDING:
+            return text, None
+        raise
+
+
+def pending_pages(root: Path = ROOT, results: dict | None = None) -> list[str]:
+    """The pages of :data:`PENDING` that cannot be rendered yet, each with why."""
+    results = load_results(root / "bench" / "results") if results is None else results
+    return [f"{p}: pending, not rendered: {PENDING[p]}" for p in PAGES
+            if p in PENDING and _render_page(root, p, results)[1] is None]
+
+
 def page_diffs(root: Path = ROOT, results: dict | None = None) -> list[str]:
-    """One line per page that differs from its rendering: the page and its first differing line."""
+    """One line per page that differs from its rendering: the page and its first differing line (a pending page
+    whose results are not recorded yet is left out: :func:`pending_pages` names it)."""
     results = load_results(root / "bench" / "results") if results is None else results
     out = []
     for page in PAGES:
-        text = (root / page).read_text()
-        new = render(text, results, page)
+        text, new = _render_page(root, page, results)
+        if new is None:
+            continue
         if new != text:
             a, b = text.splitlines(), new.splitlines()
             i = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
@@ -265,11 +284,9 @@ def write_pages(root: Path = ROOT, results: dict | None = None) -> list[str]:
     results = load_results(root / "bench" / "results") if results is None else results
     changed = []
     for page in PAGES:
-        p = root / page
-        text = p.read_text()
-        new = render(text, results, page)
-        if new != text:
-            p.write_text(new)
+        text, new = _render_page(root, page, results)
+        if new is not None and new != text:
+            (root / page).write_text(new)
             changed.append(page)
     return changed
 
@@ -288,6 +305,8 @@ def main(argv: list[str] | None = None) -> int:
         results = load_results(root / "bench" / "results")
         if a.diff:
             d = page_diffs(root, results)
+            for line in pending_pages(root, results):
+                print(line)
             print("\n".join(d) if d else "every page matches its rendering")
             return 1 if d else 0
         if a.stale:

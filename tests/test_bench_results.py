@@ -149,11 +149,10 @@ def test_check_quick_reruns_and_fails_on_a_planted_change(tmp_path):
     assert json.loads(path.read_text())["figures"]["synthetic_ekf"]["value"] == 17  # left as it was
 
 
-@pytest.mark.parametrize("page", [
-    p if p not in report.PENDING else pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=report.PENDING[p]))
-    for p in report.PAGES])
+@pytest.mark.parametrize("page", report.PAGES)
 def test_verdicts_on_the_pages_come_from_results(page):
-    """Every "met" / "missed" / "not met" on a figure page is inside a marker that renders it."""
+    """Every "met" / "missed" / "not met" on a figure page is inside a marker that renders it (the pending pages
+    too: they are written with their markers, waiting only for results)."""
     import re
 
     text = report.INLINE.sub("", report.BLOCK.sub("", (ROOT / page).read_text()))
@@ -166,3 +165,20 @@ def test_a_reference_no_results_file_holds_is_refused():
         report.render("x <!--=nope:a-->1<!--/--> y", {}, "p.md")
     with pytest.raises(report.ReportError, match="records no figure 'b'"):
         report.render("<!--=r:b-->1<!--/-->", {"r": {"figures": {}, "tables": {}}}, "p.md")
+
+
+def test_a_pending_page_waits_for_its_results_and_no_other_page_does(tmp_path, monkeypatch):
+    """A page of PENDING that quotes results not recorded yet is named as pending and is no diff; once its
+    results exist it is compared like any other; a page not in PENDING that quotes them is refused."""
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "bench" / "results").mkdir(parents=True)
+    (tmp_path / "docs" / "a.md").write_text("<!--=later:k-->x<!--/-->\n")
+    monkeypatch.setattr(report, "PAGES", ("docs/a.md",))
+    monkeypatch.setattr(report, "PENDING", {"docs/a.md": "waits for later"})
+    assert report.page_diffs(tmp_path) == []
+    assert report.pending_pages(tmp_path) == ["docs/a.md: pending, not rendered: waits for later"]
+    later = {"later": {"figures": {"k": {"text": "7"}}, "tables": {}}}
+    assert len(report.page_diffs(tmp_path, later)) == 1 and report.pending_pages(tmp_path, later) == []
+    monkeypatch.setattr(report, "PENDING", {})
+    with pytest.raises(report.ReportError, match="no results file bench/results/later.json"):
+        report.page_diffs(tmp_path)
