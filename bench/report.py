@@ -58,6 +58,8 @@ COMMANDS = {
     "bench_calibration": "bench/bench_calibration.py --count 36 --seeds 0 1 2 3 4 5",
     "bench_camera_effects": "bench/bench_camera_effects.py --duration 4 --only profile",
     "bench_camera_effects_corners": "bench/bench_camera_effects.py --corners",
+    # (a value with spaces: --rerun takes the recorded argv; this line is what to type)
+    "bench_camera_effects_variants": 'bench/bench_camera_effects.py --duration 3 --only "linear output,no JPEG,no motion blur,frame-time pose"',
     "bench_dead_reckoning": "bench/bench_dead_reckoning.py", "bench_eval": "bench/bench_eval.py --count 144",
     "bench_faults": "bench/bench_faults.py", "bench_filter": "bench/bench_filter.py",
     "bench_formation": "bench/bench_formation.py --steps 20",
