@@ -161,7 +161,7 @@ def one_run(frames, kind: str, spec, cam) -> dict:
     return out
 
 
-def costs(frames, spec, cam) -> None:
+def costs(frames, spec, cam) -> dict:
     """What the server does for a frame a viewer takes, timed on these frames (median ms): the overlay, the
     JPEG, and a record's ``to_record`` + ``json.dumps``."""
     import json
@@ -188,6 +188,7 @@ def costs(frames, spec, cam) -> None:
         for key, v in zip(t, (t1 - t0, t2 - t1, t3 - t2)):
             t[key].append(1000 * v)
     print("the server's work, median ms: " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in t.items()))
+    return {k: float(np.median(v)) for k, v in t.items()}
 
 
 def screenshot(path: Path, n: int) -> None:
@@ -262,7 +263,7 @@ def measure(frames, spec, cam, repeats: int) -> dict:
         and records the viewer received, out of ``frames_offered``, and ``cpu_ms`` the viewer process's CPU
         time per frame while the run goes: on this machine, not a laptop's, it takes a core's time from the
         loop),
-        ``wall_s`` (per kind, mean per run),
+        ``wall_s`` (per kind, mean per run), ``cpu_ms`` (per kind, the loop thread's CPU per frame, median),
         ``others_cpu_ms`` (per kind, the median over its runs of the CPU time of the process's other threads
         than the loop's, per frame: the server's own work, which a busy machine does not inflate),
         ``load_before`` / ``load_after`` (the load average).
@@ -293,6 +294,7 @@ def measure(frames, spec, cam, repeats: int) -> dict:
                        "frames_offered": len(runs["viewer"]) * len(frames),
                        "cpu_ms": float(np.median([x["viewer_cpu_ms"] for x in runs["viewer"]]))},
             "wall_s": {k: float(np.mean([x["wall_s"] for x in runs[k]])) for k in KINDS},
+            "cpu_ms": {k: float(np.median(np.concatenate([x["cpu_ms"] for x in runs[k]]))) for k in KINDS},
             "others_cpu_ms": {k: float(np.median([x["others_cpu_ms"] for x in runs[k]])) for k in KINDS},
             "repeats": repeats, "load_before": load0, "load_after": load_average()}
 
@@ -307,6 +309,11 @@ def main(argv=None) -> int:
     if a.screenshot is not None:
         screenshot(a.screenshot, a.frames)
         return 0
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from record import Results
+
+    res = Results(__file__)
+    res.measures("fidtrack.vision.app.view.server")
     from fidtrack.markers.structure import load_structure
     from fidtrack.vision.camera.model import CameraModel
 
@@ -315,7 +322,11 @@ def main(argv=None) -> int:
     h, w = frames[0][1].shape[:2]
     print(f"{len(frames)} rendered frames of the standard scenario at {w}x{h}, {a.repeats} repeats of the kinds "
           "in a mirrored order (plain viewer stalled stalled viewer plain)")
-    costs(frames, spec, cam)
+    for k, v in costs(frames, spec, cam).items():
+        res.figure(f"server_{k}_ms", v, f"the server's work per frame taken: {k}, median", unit="ms", fmt="{:.2f}",
+                   kind="timing")
+    res.figure("frames", len(frames), "rendered frames per run", fmt="{:d}")
+    res.figure("repeats", a.repeats, "repeats of the mirrored order", fmt="{:d}")
     m = measure(frames, spec, cam, a.repeats)
     for k in KINDS:
         q, c = m["ratio"][k], m["cpu_ratio"][k]
@@ -338,6 +349,30 @@ def main(argv=None) -> int:
     print(f"target (viewer / plain <= 1.05, every run ended): {'met' if ok else 'not met'} (the median of the "
           f"repeats' ratios; its 90 % interval {m['ratio']['viewer']['ci90'][0]:.3f}-"
           f"{m['ratio']['viewer']['ci90'][1]:.3f})")
+    for k in KINDS:
+        res.figure(f"{k}_ms", m["median_ms"][k], f"{k}: median per-frame loop time", unit="ms", fmt="{:.2f}",
+                   kind="timing")
+        res.figure(f"{k}_cpu_ms", m["cpu_ms"][k], f"{k}: the loop thread's CPU per frame, median", unit="ms",
+                   fmt="{:.2f}", kind="timing")
+        res.figure(f"{k}_others_cpu_ms", m["others_cpu_ms"][k], f"{k}: the other threads' CPU per frame",
+                   unit="ms", fmt="{:.3f}", kind="timing")
+        res.figure(f"{k}_ended", str(m["ended"][k]), f"{k}: every run ended")
+        if k != "plain":
+            q = m["ratio"][k]
+            res.figure(f"{k}_ratio", q["median"], f"{k}: the median of the repeats' loop-time ratios to plain",
+                       fmt="{:.3f}", kind="ratio", noise=0.15, **({"target": 1.05, "op": "<="} if k == "viewer" else {}))
+            res.figure(f"{k}_ratio_lo", q["ci90"][0], f"{k}: that median's 90 % interval, low", fmt="{:.3f}",
+                       kind="timing")
+            res.figure(f"{k}_ratio_hi", q["ci90"][1], f"{k}: that median's 90 % interval, high", fmt="{:.3f}",
+                       kind="timing")
+            res.figure(f"{k}_cpu_ratio", m["cpu_ratio"][k]["median"], f"{k}: the loop thread's CPU over plain's",
+                       fmt="{:.3f}", kind="ratio", noise=0.15)
+    v = m["viewer"]
+    res.figure("viewer_frames", v["frames"], "frames the viewer received as JPEG, all repeats", fmt="{:d}", kind="timing")
+    res.figure("viewer_offered", v["frames_offered"], "frames the loop ran beside the viewer, all repeats", fmt="{:d}")
+    res.figure("viewer_records", v["records"], "records the viewer received, all repeats", fmt="{:d}", kind="timing")
+    res.figure("target", "met" if ok else "not met", "viewer / plain <= 1.05 and every run ended")
+    res.write()
     return 0
 
 

@@ -39,13 +39,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
-PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps.md", "docs/calibration.md")
+PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps.md", "docs/calibration.md",
+         "docs/formation.md")
 SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
 #: pages not yet rendered from results, and why (tests/test_bench_results.py expects their verdicts to fail)
 PENDING = {
-    'docs/slam.md':
-        "its figures are bench_slam's (about 20 min on a quiet machine), not yet recorded: python bench/bench_slam.py, then its tables put between markers",
     'docs/detection.md':
         "its figures need bench_roi, not yet recorded: python bench/bench_roi.py, then the page's tables put between markers",
     'docs/sweeps.md':
@@ -57,13 +56,23 @@ PENDING = {
 COMMANDS = {
     "backend_table": "bench/backend_table.py",
     "bench_calibration": "bench/bench_calibration.py --count 36 --seeds 0 1 2 3 4 5",
+    "bench_camera_effects": "bench/bench_camera_effects.py --duration 4 --only profile",
+    "bench_camera_effects_corners": "bench/bench_camera_effects.py --corners",
+    # (a value with spaces: --rerun takes the recorded argv; this line is what to type)
+    "bench_camera_effects_variants": 'bench/bench_camera_effects.py --duration 3 --only "linear output,no JPEG,no motion blur,frame-time pose"',
     "bench_dead_reckoning": "bench/bench_dead_reckoning.py", "bench_eval": "bench/bench_eval.py --count 144",
     "bench_faults": "bench/bench_faults.py", "bench_filter": "bench/bench_filter.py",
+    "bench_formation": "bench/bench_formation.py --steps 20",
+    "bench_live_view": "bench/bench_live_view.py --frames 150 --repeats 5",
     "bench_marker_pose": "bench/bench_marker_pose.py", "bench_mount": "bench/bench_mount.py --seeds 0 1 2",
     "bench_pose": "bench/bench_pose.py", "bench_render": "bench/bench_render.py",
     "bench_render_effects": "bench/bench_render.py --noise 2 --blur 0.5",
+    "bench_robustness": "bench/bench_robustness.py --frames 36 --clutter 150",
     "bench_roi": "bench/bench_roi.py --cache /tmp/roi-cache --repeats 2 --frames-1280 120",
-    "bench_slam": "bench/bench_slam.py", "bench_sweep_scale": "bench/bench_sweep_scale.py --frames 8",
+    "bench_rolling_shutter": "bench/bench_rolling_shutter.py --frames 45",
+    "bench_slam": "bench/bench_slam.py", "bench_slam_lines": "bench/bench_slam_lines.py",
+    "bench_soak": "bench/bench_soak.py --frames 3000 --every 1000",
+    "bench_sweep_scale": "bench/bench_sweep_scale.py --frames 8",
     "bench_tracking": "bench/bench_tracking.py", "bench_wls": "bench/bench_wls.py --reps 15",
     "bench_workers": "bench/bench_workers.py", "known_intrinsics": "bench/known_intrinsics.py",
     "mc_nees": "bench/mc_nees.py --trials 3000 --sigma 0.5",
@@ -137,13 +146,34 @@ def render(text: str, results: dict, page: str = "page") -> str:
     return INLINE.sub(lambda m: m.group(1) + _lookup(m["ref"], results, page) + m.group(4), text)
 
 
+def _render_page(root: Path, page: str, results: dict) -> tuple[str, str | None]:
+    """``(page text, its rendering)``; the rendering is None for a page in :data:`PENDING` that quotes results
+    not recorded yet (any other page raises ReportError)."""
+    text = (root / page).read_text()
+    try:
+        return text, render(text, results, page)
+    except ReportError:
+        if page in PENDING:
+            return text, None
+        raise
+
+
+def pending_pages(root: Path = ROOT, results: dict | None = None) -> list[str]:
+    """The pages of :data:`PENDING` that cannot be rendered yet, each with why."""
+    results = load_results(root / "bench" / "results") if results is None else results
+    return [f"{p}: pending, not rendered: {PENDING[p]}" for p in PAGES
+            if p in PENDING and _render_page(root, p, results)[1] is None]
+
+
 def page_diffs(root: Path = ROOT, results: dict | None = None) -> list[str]:
-    """One line per page that differs from its rendering: the page and its first differing line."""
+    """One line per page that differs from its rendering: the page and its first differing line (a pending page
+    whose results are not recorded yet is left out: :func:`pending_pages` names it)."""
     results = load_results(root / "bench" / "results") if results is None else results
     out = []
     for page in PAGES:
-        text = (root / page).read_text()
-        new = render(text, results, page)
+        text, new = _render_page(root, page, results)
+        if new is None:
+            continue
         if new != text:
             a, b = text.splitlines(), new.splitlines()
             i = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
@@ -257,11 +287,9 @@ def write_pages(root: Path = ROOT, results: dict | None = None) -> list[str]:
     results = load_results(root / "bench" / "results") if results is None else results
     changed = []
     for page in PAGES:
-        p = root / page
-        text = p.read_text()
-        new = render(text, results, page)
-        if new != text:
-            p.write_text(new)
+        text, new = _render_page(root, page, results)
+        if new is not None and new != text:
+            (root / page).write_text(new)
             changed.append(page)
     return changed
 
@@ -280,6 +308,8 @@ def main(argv: list[str] | None = None) -> int:
         results = load_results(root / "bench" / "results")
         if a.diff:
             d = page_diffs(root, results)
+            for line in pending_pages(root, results):
+                print(line)
             print("\n".join(d) if d else "every page matches its rendering")
             return 1 if d else 0
         if a.stale:
