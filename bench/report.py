@@ -44,12 +44,7 @@ PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps
 SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
 #: pages not yet rendered from results, and why (tests/test_bench_results.py expects their verdicts to fail)
-PENDING = {
-    'docs/detection.md':
-        "its figures need bench_roi, not yet recorded: python bench/bench_roi.py, then the page's tables put between markers",
-    'docs/sweeps.md':
-        "its figures need bench_sweep_scale, not yet recorded: python bench/bench_sweep_scale.py, then the page's tables put between markers",
-}
+PENDING: dict[str, str] = {}
 
 #: every bench the pages quote, with the command that writes its results (``--rerun missing`` runs those that
 #: have none yet; a results file's own command takes precedence)

@@ -85,10 +85,18 @@ def test_real_photo_commands_as_written(tmp_path):
     print(f"worst corner against AprilTag 3's, in order: {worst:.2f} px")
 
 
+#: what other tests write into the checkout while a README block runs beside them (``pytest -n``): Python's and
+#: numba's caches, hypothesis' example database, pytest's cache; anything else a block writes is caught
+RUNNER_CACHES = ("__pycache__/", ".hypothesis/", ".pytest_cache/")
+
+
 def _repo_state() -> str:
     r = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all", "--ignored"], cwd=REPO,
                        capture_output=True, text=True)
-    return r.stdout if r.returncode == 0 else ""
+    if r.returncode != 0:
+        return ""
+    return "\n".join(line for line in r.stdout.splitlines()
+                     if not any(c in line[3:] for c in RUNNER_CACHES))
 
 
 def _run_block(tag: str, cwd: Path) -> str:
