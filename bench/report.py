@@ -43,7 +43,7 @@ PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps
          "docs/formation.md")
 SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
-#: pages not yet rendered from results, and why (tests/test_bench_results.py expects their verdicts to fail)
+#: pages written with their markers whose results are not recorded yet, and why (--diff names them and skips them)
 PENDING: dict[str, str] = {}
 
 #: every bench the pages quote, with the command that writes its results (``--rerun missing`` runs those that
