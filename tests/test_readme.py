@@ -28,7 +28,7 @@ def _block(tag: str) -> list[str]:
 
 def test_readme_is_short():
     words = len(re.sub(r"```.*?```", " ", README, flags=re.S).split())
-    assert words <= 1500, words  # measured 1471 outside the code blocks
+    assert words <= 1500, words  # measured 1487 outside the code blocks
 
 
 def test_readme_links_exist():
