@@ -170,7 +170,7 @@ def main(argv=None) -> int:
                                       ("theta", 1e3 * rm["theta"], "theta12 RMSE", "{:.3f}", "mrad"),
                                       ("nees", d["nees_mean"], "mean planar NEES (3 dof)", "{:.2f}", "")):
             rec.figure(f"{k}_{fk}", v, f"{name}: {lab}", unit=unit, fmt=fmt,
-                       **({"target": hi, "op": "<="} if fk == "nees" else {}))
+                       **({"target": (lo, hi), "op": "in"} if fk == "nees" else {}))
         rec.figure(f"{k}_band_lo", lo, f"{name}: the NEES's 95 % band, lower end", fmt="{:.2f}")
         rec.figure(f"{k}_band_hi", hi, f"{name}: the NEES's 95 % band, upper end", fmt="{:.2f}")
         rec.figure(f"{k}_found", src.found, f"{name}: frames with a measurement", fmt="{:d}")

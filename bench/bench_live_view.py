@@ -371,7 +371,6 @@ def main(argv=None) -> int:
     res.figure("viewer_frames", v["frames"], "frames the viewer received as JPEG, all repeats", fmt="{:d}", kind="timing")
     res.figure("viewer_offered", v["frames_offered"], "frames the loop ran beside the viewer, all repeats", fmt="{:d}")
     res.figure("viewer_records", v["records"], "records the viewer received, all repeats", fmt="{:d}", kind="timing")
-    res.figure("target", "met" if ok else "not met", "viewer / plain <= 1.05 and every run ended")
     res.write()
     return 0
 

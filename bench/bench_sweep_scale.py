@@ -72,8 +72,8 @@ def main() -> None:
     runs = [(2, F, 1), (4, F, 1), (2, 2 * F, 1), (4, F, 2), (2, 2 * F, 2)] if not a.quick else [(2, F, 1), (2, F, 2)]
     print(f"{os.cpu_count()} cores, load average (1 min) {os.getloadavg()[0]:.1f} at the start")
     cs, fs, png = sizes()
-    res.figure("cell_bytes", cs, "sent per task: the cell's settings", unit="B", fmt="{:d}", kind="timing")
-    res.figure("frame_bytes", fs, "back per frame: scores", unit="B", fmt="{:d}", kind="timing")
+    res.figure("cell_bytes", cs, "sent per task: the cell's settings", unit="B", fmt="{:d}", kind="exact")
+    res.figure("frame_bytes", fs, "back per frame: scores", unit="B", fmt="{:d}", kind="exact")
     res.figure("png_kB", png / 1e3, "back per frame: the PNG (eval, render)", unit="kB", fmt="{:.0f}", kind="timing")
     t_local, t_sched = task_overhead(1), task_overhead(2)
     print(f"sent per task: the cell's settings {cs} B (+ the frame indices); back per frame: scores {fs} B "

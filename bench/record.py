@@ -58,7 +58,7 @@ KINDS = ("exact", "ratio", "timing")
 #: the exit code of a bench that cannot run here for want of its data (``../shared``): the quick check skips it
 SKIP = 75
 OPS = {"<=": lambda v, t: v <= t, ">=": lambda v, t: v >= t, "<": lambda v, t: v < t, ">": lambda v, t: v > t,
-       "==": lambda v, t: v == t}
+       "==": lambda v, t: v == t, "in": lambda v, t: t[0] <= v <= t[1]}
 
 
 def results_dir() -> Path:
@@ -145,9 +145,10 @@ class Results:
             What it is, in words.
         unit, fmt : str
             Its unit, and how it is printed (``str.format``).
-        target : float, optional
-            The target; the verdict is ``value op target``.
-        op : {"<=", ">=", "<", ">", "=="}
+        target : float or (float, float), optional
+            The target; the verdict is ``value op target``; for ``op="in"`` a band ``(lo, hi)``, met when
+            ``lo <= value <= hi`` (a NEES inside its 95 % band).
+        op : {"<=", ">=", "<", ">", "==", "in"}
         kind : {"exact", "ratio", "timing"}
             See the module's docstring.
         noise : float, optional
@@ -161,6 +162,8 @@ class Results:
             raise ValueError(f"figure {key!r}: a ratio needs its stated noise")
         if op not in OPS:
             raise ValueError(f"op {op!r} is not one of {list(OPS)}")
+        if target is not None and (op == "in") != isinstance(target, (tuple, list)):
+            raise ValueError(f"figure {key!r}: op 'in' takes a band (lo, hi) and only it does")
         if hasattr(value, "item"):
             value = value.item()
         text = fmt.format(value) if not isinstance(value, str) else value
@@ -168,6 +171,7 @@ class Results:
         if noise is not None:
             rec["noise"] = noise
         if target is not None:
+            target = [float(x) for x in target] if op == "in" else target
             rec.update(target=target, op=op, verdict=verdict(value, target, op))
         self.figures[key] = rec
         return rec

@@ -58,7 +58,7 @@ COMMANDS = {
     "bench_dead_reckoning": "bench/bench_dead_reckoning.py", "bench_eval": "bench/bench_eval.py --count 144",
     "bench_faults": "bench/bench_faults.py", "bench_filter": "bench/bench_filter.py",
     "bench_formation": "bench/bench_formation.py --steps 20",
-    "bench_live_view": "bench/bench_live_view.py --frames 150 --repeats 5",
+    "bench_live_view": "bench/bench_live_view.py --frames 150 --repeats 20",
     "bench_marker_pose": "bench/bench_marker_pose.py", "bench_mount": "bench/bench_mount.py --seeds 0 1 2",
     "bench_pose": "bench/bench_pose.py", "bench_render": "bench/bench_render.py",
     "bench_render_effects": "bench/bench_render.py --noise 2 --blur 0.5",
@@ -114,7 +114,10 @@ def _lookup(ref: str, results: dict, page: str) -> str:
     if not attr:
         return fig["text"]
     if attr == "target":
-        return fig["fmt"].format(fig["target"]) if "target" in fig else _missing(page, ref)
+        if "target" not in fig:
+            return _missing(page, ref)
+        tg = fig["target"]  # a band (op "in") as "lo-hi"
+        return "-".join(fig["fmt"].format(x) for x in tg) if isinstance(tg, list) else fig["fmt"].format(tg)
     if attr in ("verdict", "unit", "label", "op"):
         return str(fig.get(attr)) if fig.get(attr) is not None else _missing(page, ref)
     raise ReportError(f"{page}: {ref}: unknown attribute .{attr}")
