@@ -226,6 +226,27 @@ def rendered_run(tmp_path_factory, renderer, spec):
     return base / "frames"
 
 
+#: how long the browser test waits for a state it reads (s): a cold start compiles the numba kernels first
+#: (~50 s on this machine, more with the other core busy)
+WAIT_S = 240.0
+
+#: the index of the frame the page shows, once it also has a record (null before)
+SHOWN = ("(() => { const v = window.fidtrackView, i = document.getElementById('frame').dataset.frame;"
+         " return v && v.latest && document.getElementById('robot-0') && i !== undefined ? i : null; })()")
+
+
+def _wait_for(c, expression, what, timeout=WAIT_S):
+    """Pump the page until ``expression`` is neither null nor false; its value. Fails with ``what`` after
+    ``timeout`` s (never a fixed sleep: a cold start or a busy core only makes it wait longer)."""
+    t0 = time.monotonic()
+    while True:
+        v = c.js(expression)
+        if v is not None and v is not False:
+            return v
+        assert time.monotonic() - t0 < timeout, f"the page never showed {what} in {timeout:.0f} s"
+        c.pump(0.2)
+
+
 def _frame_png(png: bytes, rect: dict) -> np.ndarray:
     import cv2
 
@@ -246,37 +267,37 @@ def test_live_view_in_headless_chromium(rendered_run, tmp_path):
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     err = ""
     t0 = time.monotonic()
-    while "the live view is at" not in err and time.monotonic() - t0 < 60:
+    while "the live view is at" not in err and time.monotonic() - t0 < WAIT_S and p.poll() is None:
         err += p.stderr.readline()
-    url = re.search(r"the live view is at (http://127\.0\.0\.1:\d+/) ", err).group(1)
+    m = re.search(r"the live view is at (http://127\.0\.0\.1:\d+/) ", err)
+    assert m, f"no view address printed in {time.monotonic() - t0:.0f} s: {err}"
+    url = m.group(1)
     threading.Thread(target=p.stderr.read, daemon=True).start()  # keep the pipe drained
     c = CDP.Chromium()
     try:
         c.goto(url)
-        c.pump(1.5)
+        a_index = int(_wait_for(c, SHOWN, "a first frame and its record"))
         rect = c.js("(() => { const r = document.getElementById('frame').getBoundingClientRect();"
                     " return {x: r.x, y: r.y, width: r.width, height: r.height}; })()")
-        a_index = c.js("document.getElementById('frame').dataset.frame")
         a = _frame_png(c.screenshot(), rect)
-        c.pump(1.0)
-        b_index = c.js("document.getElementById('frame').dataset.frame")
+        c.pump(1.0)  # a second apart, and a newer frame drawn
+        b_index = int(_wait_for(c, f"(() => {{ const i = {SHOWN}; return i !== null && Number(i) > {a_index} ? i : null; }})()",
+                                f"a frame after {a_index}"))
         b = _frame_png(c.screenshot(), rect)
-        assert a.shape[0] > 200 and a_index is not None and b_index is not None
-        assert int(b_index) > int(a_index) and np.abs(a - b).mean() > 0.05, (a_index, b_index, np.abs(a - b).mean())
+        assert a.shape[0] > 200
+        assert b_index > a_index and np.abs(a - b).mean() > 0.05, (a_index, b_index, np.abs(a - b).mean())
         page = c.js("(() => { const v = window.fidtrackView, pts = v.points(0, 'e12'), last = pts[pts.length - 1];"
                     " return {frame: Number(document.getElementById('robot-0').dataset.frame),"
                     " z: document.getElementById('r0-e12-z').textContent,"
                     " x: document.getElementById('r0-e12-x').textContent, plotted: last}; })()")
         state = json.load(urllib.request.urlopen(url + "state", timeout=5))
-        t0 = time.monotonic()
-        while c.js("document.getElementById('status').textContent") != "the run ended" and time.monotonic() - t0 < 60:
-            c.pump(0.5)
+        _wait_for(c, "document.getElementById('status').textContent === 'the run ended'", "the run's end")
         counters = c.js("Object.fromEntries([...document.querySelectorAll('#counters td.v')]"
                         ".map((td) => [td.id, td.textContent]))")
         requests = list(c.requests)
     finally:
         c.close()
-    stdout, _ = p.communicate(timeout=60)
+    stdout, _ = p.communicate(timeout=WAIT_S)
     assert p.returncode == 0
     lines = {r["frame"]: r for r in map(json.loads, out.read_text().splitlines())}
     # the page's latest e12, written and plotted, is the JSON line's of that frame (4 decimals shown)

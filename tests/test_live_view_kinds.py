@@ -159,12 +159,32 @@ def _start(argv):
     p = subprocess.Popen([sys.executable, "-m", "fidtrack.vision.app.cli", *argv], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     err, t0 = "", time.monotonic()
-    while "the live view is at" not in err and time.monotonic() - t0 < 60 and p.poll() is None:
+    while "the live view is at" not in err and time.monotonic() - t0 < WAIT_S and p.poll() is None:
         err += p.stderr.readline()
     m = re.search(r"the live view is at (http://127\.0\.0\.1:\d+/) ", err)
-    assert m, err
+    assert m, f"no view address printed in {time.monotonic() - t0:.0f} s: {err}"
     threading.Thread(target=p.stderr.read, daemon=True).start()  # keep the pipe drained
     return p, m.group(1)
+
+
+#: how long a browser test waits for a state it reads (s): a cold start compiles the numba kernels first (~50 s
+#: on this machine, more with the other core busy), then the run's first record reaches the page
+WAIT_S = 240.0
+
+#: the index of the latest record the page has (a formation's or a scan's ``k``), null before the first
+LATEST_K = "(() => { const r = window.fidtrackView && window.fidtrackView.latest; return r ? r.k : null; })()"
+
+
+def _wait_for(c, expression, what, timeout=WAIT_S):
+    """Pump the page until ``expression`` is neither null nor false; its value. Fails with ``what`` after
+    ``timeout`` s (never a fixed sleep: a cold start or a busy core only makes it wait longer)."""
+    t0 = time.monotonic()
+    while True:
+        v = c.js(expression)
+        if v is not None and v is not False:
+            return v
+        assert time.monotonic() - t0 < timeout, f"the page never showed {what} in {timeout:.0f} s"
+        c.pump(0.2)
 
 
 def _canvas_png(c, canvas_id):
@@ -183,15 +203,15 @@ def _watch(url, canvas_id, js_latest):
     c = CDP.Chromium()
     try:
         c.goto(url)
-        c.pump(1.5)
+        k_a = _wait_for(c, LATEST_K, "the run's first record")
         a = _canvas_png(c, canvas_id)
-        c.pump(1.0)
+        c.pump(1.0)  # a second apart, and at least one newer record drawn
+        _wait_for(c, f"(() => {{ const k = {LATEST_K}; return k !== null && k > {k_a}; }})()",
+                  f"a record after {k_a}")
         b = _canvas_png(c, canvas_id)
         page = c.js(js_latest)
         state = json.load(urllib.request.urlopen(url + "state", timeout=5))
-        t0 = time.monotonic()
-        while c.js("document.getElementById('status').textContent") != "the run ended" and time.monotonic() - t0 < 60:
-            c.pump(0.5)
+        _wait_for(c, "document.getElementById('status').textContent === 'the run ended'", "the run's end")
         counters = c.js("Object.fromEntries([...document.querySelectorAll('#counters td.v, #followers td.v')]"
                         ".map((td) => [td.id, td.textContent]))")
         requests = list(c.requests)
@@ -217,7 +237,7 @@ def test_the_formation_view_in_headless_chromium(tmp_path):
         return {k: k, shown: document.getElementById('f1-0-e12-t').textContent, plotted: pts[pts.length - 1],
                 recK: rec.k, leader: F.leaderPose(rec.poses['1'], rec.followers['1'].truth['0']),
                 pose0: rec.poses['0']}; })()""")
-    stdout, _ = p.communicate(timeout=60)
+    stdout, _ = p.communicate(timeout=WAIT_S)
     assert p.returncode == 0
     # the mean change of the top view's grey levels in a second: measured 2.7 (load 14)
     assert a.shape[0] > 300 and np.abs(a - b).mean() > 1.0, np.abs(a - b).mean()
@@ -266,7 +286,7 @@ def test_the_slam_view_in_headless_chromium(tmp_path):
                 x: document.getElementById('l-x').textContent, y: document.getElementById('l-y').textContent,
                 score: document.getElementById('l-score').textContent, plotted: pts[pts.length - 1],
                 scans: S.points.length}; })()""")
-    stdout, _ = p.communicate(timeout=60)
+    stdout, _ = p.communicate(timeout=WAIT_S)
     assert p.returncode == 0
     # the mean change of the map's grey levels in a second: measured 3.9 (load 14)
     assert a.shape[0] > 300 and np.abs(a - b).mean() > 1.5, np.abs(a - b).mean()
