@@ -144,7 +144,12 @@ def test_bad_serve_options_are_one_line_exit_2_and_write_nothing(tmp_path, capsy
                       "--modes", "truth"], capsys, "no such host")
     _one_line_exit_2(["formation", form, "--out", str(tmp_path / "f4"), "--serve", "0", "--pace", "0"], capsys,
                      "--pace must be > 0")
+    # --pace without --serve: only the view sees it, so it is refused rather than ignored
+    _one_line_exit_2(["formation", form, "--out", str(tmp_path / "f5"), "--modes", "truth", "--pace", "2"], capsys,
+                     "give --serve [HOST:]PORT with it")
     log = _synthetic_log(tmp_path / "syn.log", 10.0)
+    _one_line_exit_2(["slam", str(log), "--out", str(tmp_path / "s3"), "--optimizer", "gauss-newton", "--pace"],
+                     capsys, "give --serve [HOST:]PORT with it")
     _one_line_exit_2(["slam", str(log), "--out", str(tmp_path / "s1"), "--optimizer", "gauss-newton", "--serve",
                       "1:99999"], capsys, "the port must be in 0..65535")
     _one_line_exit_2(["slam", str(log), "--out", str(tmp_path / "s2"), "--optimizer", "gauss-newton", "--serve",

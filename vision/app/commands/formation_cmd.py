@@ -55,7 +55,7 @@ def run(args) -> int:
     from fidtrack.vision.errors import UsageError
 
     serve = parse_address(args.serve) if args.serve is not None else None
-    check_pace(args.pace)
+    check_pace(args.pace, serve, "formation")
     check_output_dir(args.out, "--out", "formation", force=args.force)
     from fidtrack.vision.app.formation_run import run_formation
     from fidtrack.vision.app.cluster import uses_cluster

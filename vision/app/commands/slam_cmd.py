@@ -65,7 +65,7 @@ def run(args) -> int:
     from fidtrack.vision.app.view.server import check_pace, parse_address
 
     serve = parse_address(args.serve) if args.serve is not None else None
-    check_pace(args.pace)
+    check_pace(args.pace, serve, "slam")
     if args.frontend == "scan" and args.optimizer == "gtsam":
         from fidtrack.vision.slam.backend import require_gtsam
 

@@ -130,14 +130,21 @@ def add_serve_arguments(p, what: str) -> None:
                    help=f"serve a read-only live view of the run ({what}) at http://HOST:PORT/ (HOST default "
                         "127.0.0.1; PORT 0: a free one, printed); it stops with the run")
     p.add_argument("--pace", type=float, nargs="?", const=1.0, default=None, metavar="SPEED",
-                   help="hold the run to SPEED times its own clock (default 1 when given; without --pace: as fast "
-                        "as it goes), to watch it with --serve; it changes no result but the wall times")
+                   help="with --serve: hold the run to SPEED times its own clock (default 1 when given; without "
+                        "--pace: as fast as it goes), to watch it; it changes no result but the wall times. "
+                        "Without --serve it is refused (exit 2): the run writes its files at the end, so nothing "
+                        "would see the pace")
 
 
-def check_pace(pace) -> None:
-    """Refuse a ``--pace`` that is not > 0 (UsageError)."""
+def check_pace(pace, serve=None, command: str | None = None) -> None:
+    """Refuse a ``--pace`` that is not > 0, and (given ``command``, a formation or slam run) one without
+    ``--serve`` (``serve`` None): only the view sees the pace there (UsageError, exit 2)."""
     if pace is not None and not pace > 0:
         raise UsageError("--pace must be > 0")
+    if pace is not None and command is not None and serve is None:
+        raise UsageError(f"--pace holds {command}'s run to a speed to watch it in the live view: give --serve "
+                         "[HOST:]PORT with it (without a view the run writes its files at the end, so nothing "
+                         "would see the pace)")
 
 
 class _Server(ThreadingHTTPServer):
