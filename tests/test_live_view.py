@@ -323,3 +323,45 @@ def test_live_view_in_headless_chromium(rendered_run, tmp_path):
     # no request left the machine: every URL the page asked for is its own server's
     assert requests and all(u.startswith(url) or u.startswith("blob:" + url.rstrip("/")) for u in requests), \
         sorted(set(requests))
+
+
+def test_a_failed_encode_a_bad_after_and_head_stream_are_answered_as_such(spec, monkeypatch):
+    """Against a running view, by plain requests: a frame cv2.imencode refuses is a 500 with the reason,
+    counted once in ``/run``; a malformed ``?after=`` a 400 with the reason; ``HEAD /stream`` the headers
+    only (the connection closes at once rather than streaming the run's records)."""
+    import cv2
+
+    from fidtrack.vision.app.live import run_summary
+
+    reg, img, res = _pipeline_result(spec)
+    view = LiveView("127.0.0.1", 0, reg, {}, run_summary)
+    try:
+        for n in range(1, 4):
+            view.publish(Frame(img, n / 30, n - 1, str(n)), res, 0.0, None, n, 0, 0, res.counts)
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(view.url + "frame.jpg?after=three", timeout=5)
+        assert e.value.code == 400 and "'three'" in json.load(e.value)["error"]
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(view.url + "frame.jpg?after=", timeout=5)
+        assert e.value.code == 400
+        monkeypatch.setattr(cv2, "imencode", lambda *a, **k: (False, None))
+        for _ in range(2):  # the same frame asked twice: counted once
+            with pytest.raises(urllib.error.HTTPError) as e:
+                urllib.request.urlopen(view.url + "frame.jpg", timeout=5)
+            assert e.value.code == 500 and "frame 2 could not be encoded" in json.load(e.value)["error"]
+        counts = json.load(urllib.request.urlopen(view.url + "run", timeout=5))["view"]
+        assert counts["frames_unencodable"] == 1 and counts["frames_shown"] == 0
+        monkeypatch.undo()
+        view.publish(Frame(img, 4 / 30, 3, "4"), res, 0.0, None, 4, 0, 0, res.counts)
+        body = urllib.request.urlopen(view.url + "frame.jpg", timeout=5).read()
+        assert body[:2] == b"\xff\xd8" and view.frames_shown == 1  # the next frame encodes again
+        s = socket.create_connection(("127.0.0.1", view.port), timeout=5)
+        s.sendall(b"HEAD /stream HTTP/1.1\r\nHost: x\r\n\r\n")
+        got = b""
+        while chunk := s.recv(4096):  # the server closes after the headers (socket.timeout if it streamed)
+            got += chunk
+        s.close()
+        head, _, body = got.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 200") and b"text/event-stream" in head and body == b"", got
+    finally:
+        view.finish({})

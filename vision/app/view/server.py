@@ -397,6 +397,7 @@ class LiveView(View):
         self._jpeg = (None, b"", None)  # (seq, bytes, frame index) of the last encoded frame
         self.frames_shown = 0
         self.frames_skipped = 0
+        self.frames_unencodable = 0  # frames cv2.imencode refused: /frame.jpg answered 500 with the reason
         super().__init__(host, port, info)
 
     # --- the loop's side: reference swaps only --------------------------------------------------------------
@@ -426,7 +427,7 @@ class LiveView(View):
 
     def _view_counts(self) -> dict:
         return {"frames_shown": self.frames_shown, "frames_skipped": self.frames_skipped,
-                "records_skipped": self.records_skipped}
+                "frames_unencodable": self.frames_unencodable, "records_skipped": self.records_skipped}
 
     def jpeg(self, after: int | None = None) -> tuple[bytes, int | None, int | None]:
         """``(JPEG, seq, frame index)`` of the latest annotated frame (one newer than ``after``, if one comes
@@ -453,7 +454,10 @@ class LiveView(View):
                 last = self._jpeg[0]
                 if last is not None:
                     self.frames_skipped += max(0, self._images_between(last, seq))
-                self.frames_shown += 1
+                if ok:
+                    self.frames_shown += 1
+                else:  # answered 500 with the reason (the handler), counted once per frame
+                    self.frames_unencodable += 1
                 self._jpeg = (seq, buf.tobytes() if ok else b"", item[1].index)
                 self._t_encoded = time.monotonic()
             return self._jpeg[1], self._jpeg[0], self._jpeg[2]
@@ -707,13 +711,18 @@ def _handler(view: View):
                 elif u.path == "/frame.jpg" and view.no_frame:
                     self._json({"error": view.no_frame}, 404)
                 elif u.path == "/frame.jpg":
-                    q = parse_qs(u.query)
+                    q = parse_qs(u.query, keep_blank_values=True)
                     try:
                         after = int(q["after"][0]) if "after" in q else None
                     except ValueError:
-                        after = None
+                        self._json({"error": "?after= must be a frame's sequence number (an integer, its "
+                                             f"X-Fidtrack-Seq), got {q['after'][0]!r}"}, 400)
+                        return
                     body, seq, index = view.jpeg(after)
-                    if not body:
+                    if not body and seq is not None:
+                        self._json({"error": f"frame {index} could not be encoded as a JPEG (cv2.imencode "
+                                             "failed; counted in /run's view.frames_unencodable)"}, 500)
+                    elif not body:
                         self._json({"error": "no frame yet"}, 503)
                     else:
                         self._send(200, body, "image/jpeg",
@@ -729,6 +738,8 @@ def _handler(view: View):
                     self.send_header("Connection", "close")
                     self.end_headers()
                     self.close_connection = True
+                    if self.command == "HEAD":  # the headers only
+                        return
 
                     def write(b):
                         self.wfile.write(b)
