@@ -77,8 +77,13 @@ def _occlusion_raw_rows():
 
 
 def test_the_formation_views_counters_are_the_summarys_and_a_stalled_viewer_does_not_stall_the_run():
+    from fidtrack.vision.app.view import server
     from fidtrack.vision.app.view.server import FormationView
+    from fidtrack.vision.formation import simulate
     from fidtrack.vision.formation.simulate import summarise
+
+    # the view counts with the summary's own outcomes and threshold, not copies that could drift
+    assert server.TAKEN is simulate.TAKEN and server.WHOLLY is simulate.WHOLLY
 
     form, ctx, run, rows = _occlusion_raw_rows()
     assert rows == run.rows  # on_step got every row, in order

@@ -208,8 +208,9 @@ def simulate_formation(form: Formation, mode: str, sensor=None, *, radius: float
     return FormationRun(mode, rows, summarise(form, rows, mode, radius))
 
 
-#: the outcomes that took a measurement of the leader (vision: the filter's update; raw; truth)
-_TAKEN = ("accepted", "relocked", "started", "measured", "truth")
+#: the outcomes that took a measurement of the leader (vision: the filter's update; raw; truth); the live
+#: view's counters (vision/app/view/server.py) import it
+TAKEN = ("accepted", "relocked", "started", "measured", "truth")
 
 
 def _runs(mask):
@@ -267,7 +268,7 @@ def summarise(form: Formation, rows: list, mode: str, radius: float) -> dict:
         lead_stats = {}
         for lead in r.follows:
             key = str(lead)
-            meas = np.array([f["outcome"][key] in _TAKEN for f in fr])
+            meas = np.array([f["outcome"][key] in TAKEN for f in fr])
             gaps = [(b - a) for a, b in _runs(~meas)]
             hidden = np.array([f["sight"][key]["hidden"] for f in fr])
             visible = np.array([f["sight"][key]["visible"] for f in fr])

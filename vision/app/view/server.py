@@ -40,6 +40,9 @@ from urllib.parse import parse_qs, urlparse
 import numpy as np
 
 from fidtrack.vision.errors import UsageError
+# the formation's counters: the outcomes that took a measurement, and the fraction hidden that counts as wholly
+# hidden, the summary's own (imported, so the view's counts cannot drift from summarise's)
+from fidtrack.vision.formation.simulate import TAKEN, WHOLLY
 
 #: recent frames kept for the record stream (a viewer further behind skips records, counted)
 RING = 64
@@ -474,11 +477,6 @@ class LiveView(View):
         return sum(known.get(s, True) for s in range(a + 1, b))
 
 
-#: the outcomes of a step that took a measurement of the leader (vision: the filter's update; raw; truth);
-#: the same as :mod:`fidtrack.vision.formation.simulate`'s summary counts
-TAKEN = ("accepted", "relocked", "started", "measured", "truth")
-#: a leader counts as wholly hidden from this fraction on (simulate.WHOLLY)
-WHOLLY = 0.999
 
 
 class FormationView(View):

@@ -121,6 +121,7 @@ function onRun(run) {
   if (run.view) {
     row(tb, "view: frames shown", run.view.frames_shown, "c-shown");
     row(tb, "view: frames skipped", run.view.frames_skipped, "c-skipped");
+    if (run.view.frames_unencodable) row(tb, "view: frames not encodable", run.view.frames_unencodable, "c-unencodable");
   }
   stages();
 }
