@@ -159,6 +159,7 @@ class _Gated:
     def read(self):
         if self.i == 0:
             assert self.go.wait(30)
+            self.t_first = time.monotonic()  # after the warm-up (a cold start compiles the kernels first)
         if self.i >= self.n:
             raise SourceEnded
         self.i += 1
@@ -176,7 +177,7 @@ def test_a_viewer_that_stops_reading_does_not_stall_the_loop_and_the_server_is_r
     th = threading.Thread(target=lambda: out.update(s=run_live(src, CameraModel.default(), spec, log=log,
                                                                serve=("127.0.0.1", 0))))
     th.start()
-    assert log.ready.wait(60)
+    assert log.ready.wait(WAIT_S), f"no view address in {WAIT_S:.0f} s: {log.text}"
     url = re.search(r"(http://\S+)", log.text).group(1)
     host, port = url[len("http://"):].rstrip("/").split(":")
     stalled = []
@@ -193,10 +194,9 @@ def test_a_viewer_that_stops_reading_does_not_stall_the_loop_and_the_server_is_r
     with pytest.raises(urllib.error.HTTPError) as e:
         urllib.request.urlopen(url + "etc/passwd", timeout=5)
     assert e.value.code == 404
-    t0 = time.monotonic()
     src.go.set()
-    th.join(60)
-    took = time.monotonic() - t0
+    th.join(WAIT_S)
+    took = time.monotonic() - src.t_first  # from the first frame read: the compile of a cold start is not the loop's
     for s in stalled:
         s.close()
     assert not th.is_alive() and out["s"]["frames"] == 150
