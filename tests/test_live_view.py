@@ -231,7 +231,7 @@ def rendered_run(tmp_path_factory, renderer, spec):
 WAIT_S = 240.0
 
 #: the index of the frame the page shows, once it also has a record (null before)
-SHOWN = ("(() => { const v = window.fidtrackView, i = document.getElementById('frame').dataset.frame;"
+SHOWN = ("(() => { const v = window.fidtrackView, f = document.getElementById('frame'), i = f && f.dataset.frame;"
          " return v && v.latest && document.getElementById('robot-0') && i !== undefined ? i : null; })()")
 
 
@@ -291,7 +291,7 @@ def test_live_view_in_headless_chromium(rendered_run, tmp_path):
                     " z: document.getElementById('r0-e12-z').textContent,"
                     " x: document.getElementById('r0-e12-x').textContent, plotted: last}; })()")
         state = json.load(urllib.request.urlopen(url + "state", timeout=5))
-        _wait_for(c, "document.getElementById('status').textContent === 'the run ended'", "the run's end")
+        _wait_for(c, "document.getElementById('status')?.textContent === 'the run ended'", "the run's end")
         counters = c.js("Object.fromEntries([...document.querySelectorAll('#counters td.v')]"
                         ".map((td) => [td.id, td.textContent]))")
         requests = list(c.requests)

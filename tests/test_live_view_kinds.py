@@ -221,7 +221,7 @@ def _watch(url, canvas_id, js_latest):
         b = _canvas_png(c, canvas_id)
         page = c.js(js_latest)
         state = json.load(urllib.request.urlopen(url + "state", timeout=5))
-        _wait_for(c, "document.getElementById('status').textContent === 'the run ended'", "the run's end")
+        _wait_for(c, "document.getElementById('status')?.textContent === 'the run ended'", "the run's end")
         counters = c.js("Object.fromEntries([...document.querySelectorAll('#counters td.v, #followers td.v')]"
                         ".map((td) => [td.id, td.textContent]))")
         requests = list(c.requests)
