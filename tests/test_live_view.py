@@ -159,6 +159,7 @@ class _Gated:
     def read(self):
         if self.i == 0:
             assert self.go.wait(30)
+            self.t_first = time.monotonic()  # after the warm-up (a cold start compiles the kernels first)
         if self.i >= self.n:
             raise SourceEnded
         self.i += 1
@@ -176,7 +177,7 @@ def test_a_viewer_that_stops_reading_does_not_stall_the_loop_and_the_server_is_r
     th = threading.Thread(target=lambda: out.update(s=run_live(src, CameraModel.default(), spec, log=log,
                                                                serve=("127.0.0.1", 0))))
     th.start()
-    assert log.ready.wait(60)
+    assert log.ready.wait(WAIT_S), f"no view address in {WAIT_S:.0f} s: {log.text}"
     url = re.search(r"(http://\S+)", log.text).group(1)
     host, port = url[len("http://"):].rstrip("/").split(":")
     stalled = []
@@ -193,10 +194,9 @@ def test_a_viewer_that_stops_reading_does_not_stall_the_loop_and_the_server_is_r
     with pytest.raises(urllib.error.HTTPError) as e:
         urllib.request.urlopen(url + "etc/passwd", timeout=5)
     assert e.value.code == 404
-    t0 = time.monotonic()
     src.go.set()
-    th.join(60)
-    took = time.monotonic() - t0
+    th.join(WAIT_S)
+    took = time.monotonic() - src.t_first  # from the first frame read: the compile of a cold start is not the loop's
     for s in stalled:
         s.close()
     assert not th.is_alive() and out["s"]["frames"] == 150
@@ -226,6 +226,27 @@ def rendered_run(tmp_path_factory, renderer, spec):
     return base / "frames"
 
 
+#: how long the browser test waits for a state it reads (s): a cold start compiles the numba kernels first
+#: (~50 s on this machine, more with the other core busy)
+WAIT_S = 240.0
+
+#: the index of the frame the page shows, once it also has a record (null before)
+SHOWN = ("(() => { const v = window.fidtrackView, f = document.getElementById('frame'), i = f && f.dataset.frame;"
+         " return v && v.latest && document.getElementById('robot-0') && i !== undefined ? i : null; })()")
+
+
+def _wait_for(c, expression, what, timeout=WAIT_S):
+    """Pump the page until ``expression`` is neither null nor false; its value. Fails with ``what`` after
+    ``timeout`` s (never a fixed sleep: a cold start or a busy core only makes it wait longer)."""
+    t0 = time.monotonic()
+    while True:
+        v = c.js(expression)
+        if v is not None and v is not False:
+            return v
+        assert time.monotonic() - t0 < timeout, f"the page never showed {what} in {timeout:.0f} s"
+        c.pump(0.2)
+
+
 def _frame_png(png: bytes, rect: dict) -> np.ndarray:
     import cv2
 
@@ -246,37 +267,37 @@ def test_live_view_in_headless_chromium(rendered_run, tmp_path):
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     err = ""
     t0 = time.monotonic()
-    while "the live view is at" not in err and time.monotonic() - t0 < 60:
+    while "the live view is at" not in err and time.monotonic() - t0 < WAIT_S and p.poll() is None:
         err += p.stderr.readline()
-    url = re.search(r"the live view is at (http://127\.0\.0\.1:\d+/) ", err).group(1)
+    m = re.search(r"the live view is at (http://127\.0\.0\.1:\d+/) ", err)
+    assert m, f"no view address printed in {time.monotonic() - t0:.0f} s: {err}"
+    url = m.group(1)
     threading.Thread(target=p.stderr.read, daemon=True).start()  # keep the pipe drained
     c = CDP.Chromium()
     try:
         c.goto(url)
-        c.pump(1.5)
+        a_index = int(_wait_for(c, SHOWN, "a first frame and its record"))
         rect = c.js("(() => { const r = document.getElementById('frame').getBoundingClientRect();"
                     " return {x: r.x, y: r.y, width: r.width, height: r.height}; })()")
-        a_index = c.js("document.getElementById('frame').dataset.frame")
         a = _frame_png(c.screenshot(), rect)
-        c.pump(1.0)
-        b_index = c.js("document.getElementById('frame').dataset.frame")
+        c.pump(1.0)  # a second apart, and a newer frame drawn
+        b_index = int(_wait_for(c, f"(() => {{ const i = {SHOWN}; return i !== null && Number(i) > {a_index} ? i : null; }})()",
+                                f"a frame after {a_index}"))
         b = _frame_png(c.screenshot(), rect)
-        assert a.shape[0] > 200 and a_index is not None and b_index is not None
-        assert int(b_index) > int(a_index) and np.abs(a - b).mean() > 0.05, (a_index, b_index, np.abs(a - b).mean())
+        assert a.shape[0] > 200
+        assert b_index > a_index and np.abs(a - b).mean() > 0.05, (a_index, b_index, np.abs(a - b).mean())
         page = c.js("(() => { const v = window.fidtrackView, pts = v.points(0, 'e12'), last = pts[pts.length - 1];"
                     " return {frame: Number(document.getElementById('robot-0').dataset.frame),"
                     " z: document.getElementById('r0-e12-z').textContent,"
                     " x: document.getElementById('r0-e12-x').textContent, plotted: last}; })()")
         state = json.load(urllib.request.urlopen(url + "state", timeout=5))
-        t0 = time.monotonic()
-        while c.js("document.getElementById('status').textContent") != "the run ended" and time.monotonic() - t0 < 60:
-            c.pump(0.5)
+        _wait_for(c, "document.getElementById('status')?.textContent === 'the run ended'", "the run's end")
         counters = c.js("Object.fromEntries([...document.querySelectorAll('#counters td.v')]"
                         ".map((td) => [td.id, td.textContent]))")
         requests = list(c.requests)
     finally:
         c.close()
-    stdout, _ = p.communicate(timeout=60)
+    stdout, _ = p.communicate(timeout=WAIT_S)
     assert p.returncode == 0
     lines = {r["frame"]: r for r in map(json.loads, out.read_text().splitlines())}
     # the page's latest e12, written and plotted, is the JSON line's of that frame (4 decimals shown)
@@ -302,3 +323,45 @@ def test_live_view_in_headless_chromium(rendered_run, tmp_path):
     # no request left the machine: every URL the page asked for is its own server's
     assert requests and all(u.startswith(url) or u.startswith("blob:" + url.rstrip("/")) for u in requests), \
         sorted(set(requests))
+
+
+def test_a_failed_encode_a_bad_after_and_head_stream_are_answered_as_such(spec, monkeypatch):
+    """Against a running view, by plain requests: a frame cv2.imencode refuses is a 500 with the reason,
+    counted once in ``/run``; a malformed ``?after=`` a 400 with the reason; ``HEAD /stream`` the headers
+    only (the connection closes at once rather than streaming the run's records)."""
+    import cv2
+
+    from fidtrack.vision.app.live import run_summary
+
+    reg, img, res = _pipeline_result(spec)
+    view = LiveView("127.0.0.1", 0, reg, {}, run_summary)
+    try:
+        for n in range(1, 4):
+            view.publish(Frame(img, n / 30, n - 1, str(n)), res, 0.0, None, n, 0, 0, res.counts)
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(view.url + "frame.jpg?after=three", timeout=5)
+        assert e.value.code == 400 and "'three'" in json.load(e.value)["error"]
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(view.url + "frame.jpg?after=", timeout=5)
+        assert e.value.code == 400
+        monkeypatch.setattr(cv2, "imencode", lambda *a, **k: (False, None))
+        for _ in range(2):  # the same frame asked twice: counted once
+            with pytest.raises(urllib.error.HTTPError) as e:
+                urllib.request.urlopen(view.url + "frame.jpg", timeout=5)
+            assert e.value.code == 500 and "frame 2 could not be encoded" in json.load(e.value)["error"]
+        counts = json.load(urllib.request.urlopen(view.url + "run", timeout=5))["view"]
+        assert counts["frames_unencodable"] == 1 and counts["frames_shown"] == 0
+        monkeypatch.undo()
+        view.publish(Frame(img, 4 / 30, 3, "4"), res, 0.0, None, 4, 0, 0, res.counts)
+        body = urllib.request.urlopen(view.url + "frame.jpg", timeout=5).read()
+        assert body[:2] == b"\xff\xd8" and view.frames_shown == 1  # the next frame encodes again
+        s = socket.create_connection(("127.0.0.1", view.port), timeout=5)
+        s.sendall(b"HEAD /stream HTTP/1.1\r\nHost: x\r\n\r\n")
+        got = b""
+        while chunk := s.recv(4096):  # the server closes after the headers (socket.timeout if it streamed)
+            got += chunk
+        s.close()
+        head, _, body = got.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 200") and b"text/event-stream" in head and body == b"", got
+    finally:
+        view.finish({})

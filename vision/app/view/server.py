@@ -40,6 +40,9 @@ from urllib.parse import parse_qs, urlparse
 import numpy as np
 
 from fidtrack.vision.errors import UsageError
+# the formation's counters: the outcomes that took a measurement, and the fraction hidden that counts as wholly
+# hidden, the summary's own (imported, so the view's counts cannot drift from summarise's)
+from fidtrack.vision.formation.simulate import TAKEN, WHOLLY
 
 #: recent frames kept for the record stream (a viewer further behind skips records, counted)
 RING = 64
@@ -130,14 +133,21 @@ def add_serve_arguments(p, what: str) -> None:
                    help=f"serve a read-only live view of the run ({what}) at http://HOST:PORT/ (HOST default "
                         "127.0.0.1; PORT 0: a free one, printed); it stops with the run")
     p.add_argument("--pace", type=float, nargs="?", const=1.0, default=None, metavar="SPEED",
-                   help="hold the run to SPEED times its own clock (default 1 when given; without --pace: as fast "
-                        "as it goes), to watch it with --serve; it changes no result but the wall times")
+                   help="with --serve: hold the run to SPEED times its own clock (default 1 when given; without "
+                        "--pace: as fast as it goes), to watch it; it changes no result but the wall times. "
+                        "Without --serve it is refused (exit 2): the run writes its files at the end, so nothing "
+                        "would see the pace")
 
 
-def check_pace(pace) -> None:
-    """Refuse a ``--pace`` that is not > 0 (UsageError)."""
+def check_pace(pace, serve=None, command: str | None = None) -> None:
+    """Refuse a ``--pace`` that is not > 0, and (given ``command``, a formation or slam run) one without
+    ``--serve`` (``serve`` None): only the view sees the pace there (UsageError, exit 2)."""
     if pace is not None and not pace > 0:
         raise UsageError("--pace must be > 0")
+    if pace is not None and command is not None and serve is None:
+        raise UsageError(f"--pace holds {command}'s run to a speed to watch it in the live view: give --serve "
+                         "[HOST:]PORT with it (without a view the run writes its files at the end, so nothing "
+                         "would see the pace)")
 
 
 class _Server(ThreadingHTTPServer):
@@ -390,6 +400,7 @@ class LiveView(View):
         self._jpeg = (None, b"", None)  # (seq, bytes, frame index) of the last encoded frame
         self.frames_shown = 0
         self.frames_skipped = 0
+        self.frames_unencodable = 0  # frames cv2.imencode refused: /frame.jpg answered 500 with the reason
         super().__init__(host, port, info)
 
     # --- the loop's side: reference swaps only --------------------------------------------------------------
@@ -419,7 +430,7 @@ class LiveView(View):
 
     def _view_counts(self) -> dict:
         return {"frames_shown": self.frames_shown, "frames_skipped": self.frames_skipped,
-                "records_skipped": self.records_skipped}
+                "frames_unencodable": self.frames_unencodable, "records_skipped": self.records_skipped}
 
     def jpeg(self, after: int | None = None) -> tuple[bytes, int | None, int | None]:
         """``(JPEG, seq, frame index)`` of the latest annotated frame (one newer than ``after``, if one comes
@@ -446,7 +457,10 @@ class LiveView(View):
                 last = self._jpeg[0]
                 if last is not None:
                     self.frames_skipped += max(0, self._images_between(last, seq))
-                self.frames_shown += 1
+                if ok:
+                    self.frames_shown += 1
+                else:  # answered 500 with the reason (the handler), counted once per frame
+                    self.frames_unencodable += 1
                 self._jpeg = (seq, buf.tobytes() if ok else b"", item[1].index)
                 self._t_encoded = time.monotonic()
             return self._jpeg[1], self._jpeg[0], self._jpeg[2]
@@ -463,11 +477,6 @@ class LiveView(View):
         return sum(known.get(s, True) for s in range(a + 1, b))
 
 
-#: the outcomes of a step that took a measurement of the leader (vision: the filter's update; raw; truth);
-#: the same as :mod:`fidtrack.vision.formation.simulate`'s summary counts
-TAKEN = ("accepted", "relocked", "started", "measured", "truth")
-#: a leader counts as wholly hidden from this fraction on (simulate.WHOLLY)
-WHOLLY = 0.999
 
 
 class FormationView(View):
@@ -700,13 +709,18 @@ def _handler(view: View):
                 elif u.path == "/frame.jpg" and view.no_frame:
                     self._json({"error": view.no_frame}, 404)
                 elif u.path == "/frame.jpg":
-                    q = parse_qs(u.query)
+                    q = parse_qs(u.query, keep_blank_values=True)
                     try:
                         after = int(q["after"][0]) if "after" in q else None
                     except ValueError:
-                        after = None
+                        self._json({"error": "?after= must be a frame's sequence number (an integer, its "
+                                             f"X-Fidtrack-Seq), got {q['after'][0]!r}"}, 400)
+                        return
                     body, seq, index = view.jpeg(after)
-                    if not body:
+                    if not body and seq is not None:
+                        self._json({"error": f"frame {index} could not be encoded as a JPEG (cv2.imencode "
+                                             "failed; counted in /run's view.frames_unencodable)"}, 500)
+                    elif not body:
                         self._json({"error": "no frame yet"}, 503)
                     else:
                         self._send(200, body, "image/jpeg",
@@ -722,6 +736,8 @@ def _handler(view: View):
                     self.send_header("Connection", "close")
                     self.end_headers()
                     self.close_connection = True
+                    if self.command == "HEAD":  # the headers only
+                        return
 
                     def write(b):
                         self.wfile.write(b)
