@@ -182,3 +182,19 @@ def test_a_pending_page_waits_for_its_results_and_no_other_page_does(tmp_path, m
     monkeypatch.setattr(report, "PENDING", {})
     with pytest.raises(report.ReportError, match="no results file bench/results/later.json"):
         report.page_diffs(tmp_path)
+
+
+@pytest.mark.parametrize("value, verdict", [(2.40, "missed"), (2.41, "met"), (3.0, "met"), (3.65, "met"),
+                                            (3.66, "missed"), (float("nan"), "missed")])
+def test_a_band_target_is_met_inside_it_only_and_rendered_as_lo_hi(value, verdict):
+    """A NEES against its 95 % band (op "in"): met on and inside both ends, missed on either side (a one-sided
+    test would call 2.02 against 2.41-3.65 met); the page shows the band as lo-hi."""
+    res = record.Results(str(ROOT / "bench" / "bench_faults.py"))
+    f = res.figure("nees", value, "mean NEES", fmt="{:.2f}", target=(2.41, 3.65), op="in")
+    assert f["verdict"] == verdict and f["target"] == [2.41, 3.65]
+    doc = {"n": {"figures": {"nees": f}, "tables": {}}}
+    assert report.render("<!--=n:nees.target-->x<!--/-->", doc) == "<!--=n:nees.target-->2.41-3.65<!--/-->"
+    with pytest.raises(ValueError, match="band"):
+        res.figure("one_sided", value, "x", target=3.65, op="in")
+    with pytest.raises(ValueError, match="band"):
+        res.figure("band_with_le", value, "x", target=(2.41, 3.65), op="<=")
