@@ -110,6 +110,18 @@ class Chromium:
             except TimeoutError:
                 return
 
+    def wait_for(self, expression: str, what: str, timeout: float):
+        """Let the page run until ``expression`` is neither null nor false; its value. AssertionError naming
+        ``what`` after ``timeout`` s (a test waits for the state it reads, never a fixed sleep: a cold start
+        or a busy core only makes it wait longer)."""
+        t0 = time.monotonic()
+        while True:
+            v = self.js(expression)
+            if v is not None and v is not False:
+                return v
+            assert time.monotonic() - t0 < timeout, f"the page never showed {what} in {timeout:.0f} s"
+            self.pump(0.2)
+
     def goto(self, url: str) -> None:
         self.send("Page.navigate", session=True, url=url)
 

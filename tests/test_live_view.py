@@ -235,18 +235,6 @@ SHOWN = ("(() => { const v = window.fidtrackView, f = document.getElementById('f
          " return v && v.latest && document.getElementById('robot-0') && i !== undefined ? i : null; })()")
 
 
-def _wait_for(c, expression, what, timeout=WAIT_S):
-    """Pump the page until ``expression`` is neither null nor false; its value. Fails with ``what`` after
-    ``timeout`` s (never a fixed sleep: a cold start or a busy core only makes it wait longer)."""
-    t0 = time.monotonic()
-    while True:
-        v = c.js(expression)
-        if v is not None and v is not False:
-            return v
-        assert time.monotonic() - t0 < timeout, f"the page never showed {what} in {timeout:.0f} s"
-        c.pump(0.2)
-
-
 def _frame_png(png: bytes, rect: dict) -> np.ndarray:
     import cv2
 
@@ -276,13 +264,13 @@ def test_live_view_in_headless_chromium(rendered_run, tmp_path):
     c = CDP.Chromium()
     try:
         c.goto(url)
-        a_index = int(_wait_for(c, SHOWN, "a first frame and its record"))
+        a_index = int(c.wait_for(SHOWN, "a first frame and its record", WAIT_S))
         rect = c.js("(() => { const r = document.getElementById('frame').getBoundingClientRect();"
                     " return {x: r.x, y: r.y, width: r.width, height: r.height}; })()")
         a = _frame_png(c.screenshot(), rect)
         c.pump(1.0)  # a second apart, and a newer frame drawn
-        b_index = int(_wait_for(c, f"(() => {{ const i = {SHOWN}; return i !== null && Number(i) > {a_index} ? i : null; }})()",
-                                f"a frame after {a_index}"))
+        b_index = int(c.wait_for(f"(() => {{ const i = {SHOWN}; return i !== null && Number(i) > {a_index} ? i : null; }})()",
+                                f"a frame after {a_index}", WAIT_S))
         b = _frame_png(c.screenshot(), rect)
         assert a.shape[0] > 200
         assert b_index > a_index and np.abs(a - b).mean() > 0.05, (a_index, b_index, np.abs(a - b).mean())
@@ -291,7 +279,7 @@ def test_live_view_in_headless_chromium(rendered_run, tmp_path):
                     " z: document.getElementById('r0-e12-z').textContent,"
                     " x: document.getElementById('r0-e12-x').textContent, plotted: last}; })()")
         state = json.load(urllib.request.urlopen(url + "state", timeout=5))
-        _wait_for(c, "document.getElementById('status')?.textContent === 'the run ended'", "the run's end")
+        c.wait_for("document.getElementById('status')?.textContent === 'the run ended'", "the run's end", WAIT_S)
         counters = c.js("Object.fromEntries([...document.querySelectorAll('#counters td.v')]"
                         ".map((td) => [td.id, td.textContent]))")
         requests = list(c.requests)

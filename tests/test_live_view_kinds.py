@@ -185,18 +185,6 @@ WAIT_S = 240.0
 LATEST_K = "(() => { const r = window.fidtrackView && window.fidtrackView.latest; return r ? r.k : null; })()"
 
 
-def _wait_for(c, expression, what, timeout=WAIT_S):
-    """Pump the page until ``expression`` is neither null nor false; its value. Fails with ``what`` after
-    ``timeout`` s (never a fixed sleep: a cold start or a busy core only makes it wait longer)."""
-    t0 = time.monotonic()
-    while True:
-        v = c.js(expression)
-        if v is not None and v is not False:
-            return v
-        assert time.monotonic() - t0 < timeout, f"the page never showed {what} in {timeout:.0f} s"
-        c.pump(0.2)
-
-
 def _canvas_png(c, canvas_id):
     import cv2
 
@@ -213,15 +201,15 @@ def _watch(url, canvas_id, js_latest):
     c = CDP.Chromium()
     try:
         c.goto(url)
-        k_a = _wait_for(c, LATEST_K, "the run's first record")
+        k_a = c.wait_for(LATEST_K, "the run's first record", WAIT_S)
         a = _canvas_png(c, canvas_id)
         c.pump(1.0)  # a second apart, and at least one newer record drawn
-        _wait_for(c, f"(() => {{ const k = {LATEST_K}; return k !== null && k > {k_a}; }})()",
-                  f"a record after {k_a}")
+        c.wait_for(f"(() => {{ const k = {LATEST_K}; return k !== null && k > {k_a}; }})()",
+                  f"a record after {k_a}", WAIT_S)
         b = _canvas_png(c, canvas_id)
         page = c.js(js_latest)
         state = json.load(urllib.request.urlopen(url + "state", timeout=5))
-        _wait_for(c, "document.getElementById('status')?.textContent === 'the run ended'", "the run's end")
+        c.wait_for("document.getElementById('status')?.textContent === 'the run ended'", "the run's end", WAIT_S)
         counters = c.js("Object.fromEntries([...document.querySelectorAll('#counters td.v, #followers td.v')]"
                         ".map((td) => [td.id, td.textContent]))")
         requests = list(c.requests)
