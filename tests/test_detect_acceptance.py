@@ -41,13 +41,15 @@ def test_rendered_envelope_default_settings(renderer, spec):
 
 
 def test_marker_free_frames_give_no_detection(renderer, spec):
-    """1,000 rendered clutter frames: no id at all."""
+    """300 rendered clutter frames (each with new boxes, loose non-family codes and textures): no id at all.
+    The longer count (2,000 frames, each at a harsh camera effect) is ``bench/bench_robustness.py --clutter
+    2000``'s, recorded in bench/results and quoted in docs/detection.md; 300 keep this check in CI's time."""
     cam = CameraModel.default()
     renderer.set_camera(cam, supersample=1)  # antialiasing does not matter here; speed does
     det = Detector(registry=spec)
     hits = []
     try:
-        for i in range(1000):
+        for i in range(300):
             fr = renderer.render(clutter_world(i, 11, cam, spec))
             img = apply_effects(fr.image, Effects(noise_sigma=2.0), np.random.default_rng(i))
             hits += [(i, f.marker_id) for f in det.detect(img[:, :, ::-1]).faces]

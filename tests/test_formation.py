@@ -229,3 +229,64 @@ def test_string_stability_is_the_ratio_of_link_rms(tmp_path):
     assert set(links) == {(1, 2), (2, 3)}
     assert links[(1, 2)] == pytest.approx(rms(2) / rms(1), rel=1e-9)
     assert links[(2, 3)] == pytest.approx(rms(3) / rms(2), rel=1e-9)
+
+
+def test_leader_velocity_window_mean_and_bridge_against_exact_arcs():
+    """LeaderVelocity: (1) window 0 gives the filter's own x and w, a first frame taken its own x and w; the
+    window's mean weighs each estimate by its Pw and starts anew with a new filter;
+    (2) on a leader at constant (v1, w1) whose estimates scatter white (sigma 5 mm/s, 0.02 rad/s), the velocity
+    carried across a gap (the 1 s window's mean) errs by about sigma / sqrt(30) (Monte Carlo over 400 trials:
+    the RMS within 0.7-1.4x of it), the last estimate by sigma; (3) across a gap with exact estimates, the
+    carried relative state equals the true one from exact unicycle arcs of both robots (RK4 against the
+    arcs: 1e-7); (4) the next measurement taken replaces it."""
+    from fidtrack.vision.formation.simulate import LeaderVelocity
+
+    dt, v1, w1, u = 1 / 30, 0.3, 0.2, (0.25, -0.1)
+    x0 = np.array([1.0, 0.1, 0.05])
+    same = LeaderVelocity(0.0).estimate("k", 0.0, Seen(x=x0, w=np.array([0.31, 0.19]), outcome="gated"), u, dt)
+    assert np.array_equal(same[0], x0) and np.array_equal(same[1], [0.31, 0.19])
+    same = LeaderVelocity(1.0).estimate("k", 0.0, Seen(x=x0, w=np.array([0.31, 0.19]), outcome="accepted"), u, dt)
+    assert np.array_equal(same[0], x0) and np.array_equal(same[1], [0.31, 0.19])
+
+    lv = LeaderVelocity(1.0)  # a converging filter's first estimate (its prior, Pw large) weighs little
+    lv.estimate("k", 0.0, Seen(x=x0, w=np.zeros(2), Pw=np.eye(2) * 0.25, outcome="started"), u, dt)
+    for k in range(1, 30):
+        lv.estimate("k", k * dt, Seen(x=x0, w=np.array([v1, w1]), Pw=np.eye(2) * 1e-5, outcome="accepted"), u, dt)
+    w_b = lv.estimate("k", 1.0, Seen(x=x0, w=np.zeros(2), outcome="gated"), u, dt)[1]
+    np.testing.assert_allclose(w_b, [v1, w1], rtol=1e-4)
+    lv.estimate("k", 1.1, Seen(x=x0, w=np.array([0.1, 0.0]), Pw=np.eye(2), outcome="relocked"), u, dt)
+    np.testing.assert_allclose(lv.estimate("k", 1.2, Seen(x=x0, w=np.zeros(2), outcome="none"), u, dt)[1],
+                               [v1, w1], rtol=1e-3)  # the re-locked filter's estimate, Pw inflated, weighs little
+    lv.estimate("k", 1.3, Seen(x=x0, w=np.array([0.1, 0.0]), Pw=np.eye(2), outcome="started"), u, dt)
+    assert np.array_equal(lv.estimate("k", 1.4, Seen(x=x0, w=np.zeros(2), outcome="none"), u, dt)[1], [0.1, 0.0])
+
+    rng = np.random.default_rng(3)
+    sig = np.array([0.005, 0.02])
+    err_mean, err_last = [], []
+    for _ in range(400):
+        lv = LeaderVelocity(1.0)
+        for k in range(60):  # 2 s of frames, each taken
+            w = np.array([v1, w1]) + sig * rng.standard_normal(2)
+            lv.estimate("k", k * dt, Seen(x=x0, w=w, outcome="accepted"), u, dt)
+        _, w_bar = lv.estimate("k", 2.0, Seen(x=x0, w=w, outcome="none"), u, dt)
+        err_mean.append(w_bar - [v1, w1])
+        err_last.append(w - [v1, w1])
+    rms_mean = np.sqrt(np.mean(np.square(err_mean), axis=0))
+    assert np.all(rms_mean / (sig / np.sqrt(30)) > 0.7) and np.all(rms_mean / (sig / np.sqrt(30)) < 1.4), rms_mean
+    assert np.all(np.sqrt(np.mean(np.square(err_last), axis=0)) > 3 * rms_mean)
+
+    lead, fol = np.array([1.0, 0.2, 0.1]), np.array([0.0, 0.0, 0.0])
+    lv = LeaderVelocity(1.0)
+    w_true = np.array([v1, w1])
+    for k in range(30):  # tracking: the true state, the true velocity
+        lv.estimate("k", k * dt, Seen(x=relative_state(lead, fol), w=w_true, outcome="accepted"), u, dt)
+        lead, fol = unicycle_step(lead, v1, w1, dt), unicycle_step(fol, *u, dt)
+    stale = relative_state(lead, fol) + [0.03, 0.02, -0.02]  # what a filter's prediction might say
+    for k in range(30, 90):  # 2 s without a measurement
+        x_b, w_b = lv.estimate("k", k * dt, Seen(x=stale, w=w_true + 0.05, outcome="no measurement"), u, dt)
+        x_true = relative_state(lead, fol)
+        np.testing.assert_allclose(x_b, x_true, atol=1e-7)
+        np.testing.assert_allclose(w_b, w_true, atol=1e-12)
+        lead, fol = unicycle_step(lead, v1, w1, dt), unicycle_step(fol, *u, dt)
+    back = np.array([0.9, 0.0, 0.0])
+    assert np.array_equal(lv.estimate("k", 3.0, Seen(x=back, w=w_true, outcome="accepted"), u, dt)[0], back)

@@ -74,11 +74,11 @@ def test_hidden_leader_bridged_by_prediction_and_relocked(bridged):
     assert {rows[i]["status"] for i in np.flatnonzero(hidden)} == {"predicting"}
     assert f["stops"] == [] and f["status_frames"]["stopped"] == 0
     assert ev[0]["relock_frames"] is not None and ev[0]["relock_frames"] <= 3
-    # the separation error while it is hidden: measured 8.4 mm RMS here (1.9x a steady 4.5 mm that still holds the
-    # start-up transient); 12.4 mm on the shipped occlusion.yaml, 11x its 1.1 mm steady error (the prediction
-    # drifts with the filter's v1 error): issue 28's 2x is not met there
-    assert ev[0]["separation_rms_m"] < 0.02
-    assert ev[0]["separation_over_steady"] < 9.0  # measured 1.9 in the helper's run and 4.4 in a fresh-clone CI run
+    # the separation error while it is hidden, the state carried on at the leader's mean velocity of the last
+    # second (LeaderVelocity): measured 1.23 mm RMS here, 0.32x a steady 3.85 mm that still holds the start-up
+    # transient (with the filter's own prediction, velocity_window_s 0: 8.4 mm, 1.9x); issue 28's bound is 2x
+    assert ev[0]["separation_rms_m"] < 0.004
+    assert ev[0]["separation_over_steady"] < 1.0
     # the measurement, when there is one, is robot 0's (not robot 2's, also in view): within 2 cm of the truth
     m = [(r["meas"]["0"], r["truth"]["0"]) for r in rows if r["meas"]["0"] is not None]
     assert len(m) > 100
@@ -151,3 +151,37 @@ def test_formation_sweep_same_on_dask_and_cells_by_definition(tmp_path, capsys):
     rms = lambda c: max(f["separation_rmse_m"] for f in c["modes"]["truth"]["followers"].values())  # noqa: E731
     assert min(map(rms, fast)) > max(map(rms, slow))  # measured: 0.28 mm against 0.08 mm
     assert (outs[0] / "table.md").is_file() and (outs[0] / "table.csv").is_file()
+
+
+def test_robots_out_of_view_left_out_of_the_scene_change_no_pixel(renderer):
+    """The formation sensor leaves out of the scene every robot wholly outside a follower's view cone: the
+    frame equals, pixel for pixel, the one rendered with every robot, with robots ahead, beside, behind and
+    at the cone's edges; and robots are in fact left out (else the check would be empty)."""
+    from fidtrack.assets import ASSET_DIR
+    from fidtrack.vision.app.formation_run import RenderedFormationSensor, formation_context
+    from fidtrack.vision.formation.model import load_formation
+
+    form = load_formation(ASSET_DIR / "formations" / "wedge5.yaml")
+    ctx = formation_context(form)
+    cam0, ss0 = renderer.camera, renderer.supersample
+    renderer.set_camera(ctx["camera"], supersample=form.supersample)
+    try:
+        sensor = RenderedFormationSensor(renderer, ctx, form, "raw")
+        rng = np.random.default_rng(5)
+        checked = 0
+        for trial in range(12):
+            # the follower at the origin, the others scattered within 2.5 m, some at the view's edges
+            poses = {0: (0.0, 0.0, rng.uniform(-np.pi, np.pi))}
+            for rid in form.ids[1:]:
+                ang = rng.uniform(-np.pi, np.pi) if trial % 2 else rng.choice([-1, 1]) * rng.uniform(0.5, 0.8)
+                d = rng.uniform(0.5, 2.5)
+                a = poses[0][2] + ang
+                poses[rid] = (d * math.cos(a), d * math.sin(a), rng.uniform(-np.pi, np.pi))
+            before = sensor.culled
+            culled = sensor.render(poses, 0, np.random.default_rng(trial))
+            full = sensor.render(poses, 0, np.random.default_rng(trial), cull=False)
+            assert np.array_equal(culled, full), f"trial {trial}: the culled frame differs"
+            checked += sensor.culled - before
+    finally:
+        renderer.set_camera(cam0, supersample=ss0)
+    assert checked >= 10, checked

@@ -11,7 +11,9 @@ rendered from its own pose with every other robot in the scene (robots hide one 
 robots that are not its leader), and the frame goes through its own
 :class:`fidtrack.vision.pipeline.Pipeline` (the code path of real frames: detection, grouping by robot id,
 pose) with a DUKF per leader (``max_gap_s = hold_s``: a leader unmeasured for longer is dropped as lost).
-The raw mode uses the same sensor without a filter.
+The raw mode uses the same sensor without a filter. A robot wholly outside the follower camera's view cone
+(its bounding sphere beyond one of the cone's planes, :func:`view_planes`) is left out of the scene: the
+frame is the same, pixel for pixel, without its draw calls (tests/test_formation_run.py).
 """
 
 from __future__ import annotations
@@ -49,6 +51,21 @@ def formation_context(form) -> dict:
     return {"spec": spec, "camera": cam, "effects": form.effects, "radius": radius, "half_fov": half}
 
 
+def view_planes(cam) -> np.ndarray:
+    """The camera's view cone as four planes through its centre, ``(4, 3)`` inward unit normals in the camera
+    frame: a point ``p`` (camera frame, m) is inside when ``planes @ p >= 0`` for all four. The cone holds
+    every pixel ray (the image border undistorted, its bounding box in normalised coordinates)."""
+    n = 64
+    u = np.linspace(-0.5, cam.width - 0.5, n)
+    v = np.linspace(-0.5, cam.height - 0.5, n)
+    border = np.vstack([np.c_[u, np.full(n, -0.5)], np.c_[u, np.full(n, cam.height - 0.5)],
+                        np.c_[np.full(n, -0.5), v], np.c_[np.full(n, cam.width - 0.5), v]])
+    xy = cam.pixels_to_normalised(border)
+    (x0, y0), (x1, y1) = xy.min(0), xy.max(0)
+    planes = np.array([[1.0, 0.0, -x0], [-1.0, 0.0, x1], [0.0, 1.0, -y0], [0.0, -1.0, y1]])
+    return planes / np.linalg.norm(planes, axis=1, keepdims=True)
+
+
 class RenderedFormationSensor:
     """``observe(t, poses, follower, leaders, u) -> {leader: Seen}`` from rendered frames (see the module text).
 
@@ -76,23 +93,21 @@ class RenderedFormationSensor:
                       for rid in form.followers}
         self.seconds = dict.fromkeys(("render", "detect", "pose", "filter"), 0.0)
         self.frames = 0
+        #: a robot's bounding sphere in its body frame: the body and prism from the floor to the prism's top
+        spec, top = ctx["spec"], ctx["spec"].center_height + ctx["spec"].face_height / 2
+        self._sphere_c = np.array([0.0, 0.0, top / 2, 1.0])
+        self._sphere_r = math.hypot(ctx["radius"], top / 2) + 0.01
+        self._planes = view_planes(ctx["camera"])
+        self.culled = 0
         self.last_frame = {}
 
     def observe(self, t, poses, follower, leaders, u):
-        from fidtrack.render.effects import apply_effects
-        from fidtrack.render.world import Robot, World
         from fidtrack.vision.formation.simulate import Seen
-        from fidtrack.vision.geometry.transforms import planar_T
 
-        spec = self.ctx["spec"]
         k = int(round(t * self.form.rate))
         rng = np.random.default_rng([self.form.seed, MODE_INDEX[self.mode], k, follower])
         t0 = time.perf_counter()
-        world = World(robots=tuple(Robot(rid, planar_T(*p), spec) for rid, p in sorted(poses.items())
-                                   if rid != follower), T_W_follower=planar_T(*poses[follower]))
-        color, _ = self.r.render_scene(self.r.build_scene(world))
-        img = apply_effects(self.r.finish(color), self.fx, rng)
-        img = np.ascontiguousarray(img[:, :, ::-1])
+        img = self.render(poses, follower, rng)
         self.seconds["render"] += time.perf_counter() - t0
         self.last_frame[follower] = img
         fr = self.pipes[follower].process(img, t, u)
@@ -113,9 +128,41 @@ class RenderedFormationSensor:
             if self.mode == "vision":
                 s.outcome = "started" if res.started else (res.update.value if res.update is not None else "none")
                 if res.filter is not None:
-                    s.x, s.w = res.filter.x, res.filter.w
+                    s.x, s.w, s.Pw = res.filter.x, res.filter.w, res.filter.Pw
             out[lead] = s
         return out
+
+    def render(self, poses, follower, rng, cull: bool = True) -> np.ndarray:
+        """``follower``'s BGR camera frame with every other robot of ``poses`` (``{id: (X, Y, yaw)}``, world) in
+        the scene; ``cull``: leave out the robots wholly outside the view (:meth:`_in_view`)."""
+        from fidtrack.render.effects import apply_effects
+        from fidtrack.render.world import Robot, World
+        from fidtrack.vision.geometry.transforms import planar_T
+
+        spec = self.ctx["spec"]
+        T_W_F = planar_T(*poses[follower])
+        T_C_W = np.linalg.inv(T_W_F @ self.ctx["camera"].T_B_C)
+        robots = []
+        for rid, p in sorted(poses.items()):
+            if rid == follower:
+                continue
+            T_W_B = planar_T(*p)
+            if not cull or self.r.shadows or self._in_view(T_C_W @ T_W_B):
+                robots.append(Robot(rid, T_W_B, spec))
+            else:
+                self.culled += 1
+        color, _ = self.r.render_scene(self.r.build_scene(World(robots=tuple(robots), T_W_follower=T_W_F)))
+        img = apply_effects(self.r.finish(color), self.fx, rng)
+        return np.ascontiguousarray(img[:, :, ::-1])
+
+    def _in_view(self, T_C_B) -> bool:
+        """Whether a robot at ``T_C_B`` (its body in the camera frame) may show: its bounding sphere not wholly
+        behind the near plane nor beyond one of the view cone's planes (conservative: a sphere near a cone's
+        edge is kept)."""
+        c = (T_C_B @ self._sphere_c)[:3]
+        if c[2] < self.r.near - self._sphere_r:
+            return False
+        return bool(np.all(self._planes @ c >= -self._sphere_r))
 
     def counts(self) -> dict:
         """Per follower: the pipeline's counters (:data:`KEPT_COUNTS`) and its ROI counters."""
@@ -163,7 +210,8 @@ def run_mode(form, mode: str, progress: bool = False, observer=None) -> dict:
     wall = time.perf_counter() - t0
     timings = {"wall_s": wall, "steps": len(run.rows)}
     if sensor is not None:
-        timings.update({f"{k}_s": v for k, v in sensor.seconds.items()}, frames=sensor.frames)
+        timings.update({f"{k}_s": v for k, v in sensor.seconds.items()}, frames=sensor.frames,
+                       robots_left_out=sensor.culled)
     return {"mode": mode, "rows": run.rows, "summary": run.summary,
             "counts": sensor.counts() if sensor is not None else {}, "timings": timings}
 
@@ -172,10 +220,20 @@ def _mode_task(form, progress, observer, mode):
     return run_mode(form, mode, progress, observer)
 
 
+#: below these the truth baseline has no error to speak of (a straight path: the truth mode is exact), and a
+#: ratio over it says nothing: ``compare`` gives None
+TRUTH_FLOOR = {"separation": 1e-6, "bearing": 1e-6}  # m, deg
+
+
 def compare(form, modes: dict) -> dict:
-    """Per follower, each mode's error RMS over the truth baseline's (``vision / truth``, ``raw / truth``)."""
+    """Per follower, each mode's error RMS over the truth baseline's (``vision / truth``, ``raw / truth``); None
+    where the truth baseline's RMS is below :data:`TRUTH_FLOOR`."""
     if "truth" not in modes:
         return {}
+
+    def ratio(a, b, what):
+        return None if b < TRUTH_FLOOR[what] else a / b
+
     out = {}
     for rid in form.followers:
         key = str(rid)
@@ -185,9 +243,9 @@ def compare(form, modes: dict) -> dict:
             if m not in modes:
                 continue
             s = modes[m]["followers"][key]
-            c[m] = {"separation": s["separation_rmse_m"] / max(tr["separation_rmse_m"], 1e-12)}
+            c[m] = {"separation": ratio(s["separation_rmse_m"], tr["separation_rmse_m"], "separation")}
             if "bearing_rmse_deg" in s:
-                c[m]["bearing"] = s["bearing_rmse_deg"] / max(tr["bearing_rmse_deg"], 1e-12)
+                c[m]["bearing"] = ratio(s["bearing_rmse_deg"], tr["bearing_rmse_deg"], "bearing")
         out[key] = c
     return out
 

@@ -151,7 +151,8 @@ def table_rows(cells: list) -> list[dict]:
             f = s["followers"].values()
             r[f"{m} sep mm"] = round(1000 * max(x["separation_rmse_m"] for x in f), 2)
             r[f"{m} bearing deg"] = round(max(x.get("bearing_rmse_deg", 0.0) for x in f), 3)
-        ratios = [v["vision"]["separation"] for v in c["over_truth"].values() if "vision" in v]
+        ratios = [v["vision"]["separation"] for v in c["over_truth"].values()
+                  if "vision" in v and v["vision"]["separation"] is not None]
         r["vision/truth sep (worst)"] = round(max(ratios), 3) if ratios else ""
         s = c["modes"][main]
         r["closest m"] = round(s["closest_approach"]["distance_m"], 3)

@@ -38,7 +38,7 @@ from fidtrack.vision.formation.control import separation_bearing, separation_sep
 from fidtrack.vision.formation.model import Formation
 from fidtrack.vision.formation.occlusion import camera_xy_yaw, sight
 from fidtrack.vision.geometry.transforms import wrap_angle
-from fidtrack.vision.track.kinematics import relative_state, unicycle_step
+from fidtrack.vision.track.kinematics import propagate, relative_state, unicycle_step
 
 #: a leader counts as wholly hidden from this fraction of its angular interval on
 WHOLLY = 0.999
@@ -50,19 +50,75 @@ BACK = 0.5
 @dataclass
 class Seen:
     """What a follower's sensor gives for one leader in one step: the measurement ``z`` (3,) (e12 m, alpha12
-    rad, theta12 rad) and its covariance ``R`` (3, 3) or None; the filter's state ``x`` (3,) and the leader's
-    velocity estimate ``w`` (2,) (m/s, rad/s) or None (no filter now); the update's outcome (a word:
-    ``accepted``, ``relocked``, ``gated``, ``no measurement``, ``started``, ``none``) and the step's events (filter
-    resets, failed solves, with their reasons); ``in_frame``: every robot id the frame's faces were grouped
-    into (the leader and any other robot in view)."""
+    rad, theta12 rad) and its covariance ``R`` (3, 3) or None; the filter's state ``x`` (3,), the leader's
+    velocity estimate ``w`` (2,) (m/s, rad/s) and its covariance ``Pw`` (2, 2), or None (no filter now); the
+    update's outcome (a word: ``accepted``, ``relocked``, ``gated``, ``no measurement``, ``started``,
+    ``none``) and the step's events (filter resets, failed solves, with their reasons); ``in_frame``: every
+    robot id the frame's faces were grouped into (the leader and any other robot in view)."""
 
     z: np.ndarray | None = None
     R: np.ndarray | None = None
     x: np.ndarray | None = None
     w: np.ndarray | None = None
+    Pw: np.ndarray | None = None
     outcome: str = "none"
     events: list = field(default_factory=list)
     in_frame: tuple = ()
+
+
+class LeaderVelocity:
+    """The leader velocity a vision-mode follower steers by, and its relative state across a gap.
+
+    The DUKF's leader-velocity estimate ``w = (v1, w1)`` follows each frame closely (its random-walk density
+    is set for leaders that change speed in a step), so frame to frame it scatters about the true velocity
+    with little correlation (a straight leader at 0.2 m/s: 4.9 mm/s and 0.018 rad/s std on
+    assets/formations/occlusion.yaml, lag-1 autocorrelation -0.13). Fed forward as it is, that scatter moves
+    the follower; carried across a gap, the last frame's error in ``w`` drifts the prediction all the way.
+    With ``window_s > 0``:
+
+    * the follower steers by ``w_bar``, the mean of the filter's estimates over the frames taken in the last
+      ``window_s`` seconds, each weighted by its precision (``1 / diag(Pw)``, so the estimates of a filter
+      still converging from its prior weigh little): the velocity of a leader at constant ``(v, w)``, as on a
+      figure eight's arcs or a straight line; a change of velocity reaches it over about ``window_s``. A
+      filter that re-locks (its gate's runs of rejections, on a manoeuvre or on measurements a robot
+      beginning to hide the leader has biased) inflates ``Pw``, so its next estimates weigh little until they
+      settle; the window starts anew only with a new filter;
+    * while the filter takes no measurement (the leader hidden, out of view, or a measurement gated), the
+      relative state is carried on from the filter's estimate at the last measurement taken, with the
+      filter's motion model (:func:`fidtrack.vision.track.kinematics.propagate`, the follower's own command)
+      and ``w_bar`` of the frames before the gap, in place of the filter's prediction with its last ``w``.
+
+    ``window_s = 0``: the filter's own state and estimate. Measured in docs/formation.md ("Measured").
+    """
+
+    def __init__(self, window_s: float):
+        self.window_s = float(window_s)
+        self.hist: dict = {}  # key -> [(t, w, 1 / diag(Pw)), ...] of the frames whose measurement was taken
+        self.bridge: dict = {}  # key -> the relative state carried across the current gap
+
+    def estimate(self, key, t: float, sn: Seen, u, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, w)`` for one follower-leader ``key`` at ``t`` from the sensor's ``sn`` (``sn.x`` not None) and the
+        follower's command ``u`` over the last ``dt``."""
+        x, w = np.asarray(sn.x, float), np.asarray(sn.w, float)
+        if self.window_s <= 0:
+            return x, w
+        h = self.hist.setdefault(key, [])
+        taken = sn.outcome in TAKEN
+        if sn.outcome == "started":  # a new filter: the estimates before it are another filter's
+            h.clear()
+        if taken:  # the window ends at the last frame taken: across a gap it keeps the frames before it
+            h.append((t, w, np.ones(2) if sn.Pw is None else 1.0 / np.diag(np.asarray(sn.Pw, float))))
+            while h[0][0] < t - self.window_s + 1e-9:
+                h.pop(0)
+        w_bar = w
+        if h:
+            W = np.array([c for _, _, c in h])
+            w_bar = np.sum(W * np.array([v for _, v, _ in h]), axis=0) / np.sum(W, axis=0)
+        if taken or key not in self.bridge:
+            self.bridge[key] = x
+            return x, w_bar
+        self.bridge[key] = propagate(self.bridge[key], u, w_bar, dt)
+        return self.bridge[key], w_bar
 
 
 @dataclass
@@ -118,6 +174,7 @@ def simulate_formation(form: Formation, mode: str, sensor=None, *, radius: float
     v1_fd: dict = {}  # (follower, leader) -> v1 from consecutive measurements (raw mode)
     last_seen = {(rid, lead): 0.0 for rid in form.followers for lead in form.robot(rid).follows}
     stopped = {rid: False for rid in form.followers}
+    smooth = LeaderVelocity(form.velocity_window_s)
     rows = []
     for k in range(form.steps + 1):
         t = k * dt
@@ -155,7 +212,7 @@ def simulate_formation(form: Formation, mode: str, sensor=None, *, radius: float
                 if mode == "vision":
                     fr["outcome"][str(lead)] = sn.outcome
                     if sn.x is not None:
-                        est[lead] = (np.asarray(sn.x, float), np.asarray(sn.w, float))
+                        est[lead] = smooth.estimate((rid, lead), t, sn, cmd[rid], dt)
                 else:
                     fr["outcome"][str(lead)] = "measured" if sn.z is not None else "no measurement"
                     key = (rid, lead)

@@ -112,7 +112,8 @@ def summary_lines(form, s: dict) -> list[str]:
         ov = s["over_truth"].get(key, {}).get("vision")
         f = s["modes"][main]["followers"][key]
         out.append(f"robot {rid} (follows {', '.join(map(str, form.robot(rid).follows))}): " + "; ".join(parts)
-                   + ("" if not ov else "; vision/truth " + " ".join(f"{k} {v:.2f}" for k, v in ov.items()))
+                   + ("" if not ov else "; vision/truth " + " ".join(
+                       f"{k} {'n/a (truth error 0)' if v is None else f'{v:.2f}'}" for k, v in ov.items()))
                    + f"; occlusions {f['occlusions']} ({f['wholly_hidden']} wholly hidden), longest gap "
                      f"{f['longest_gap_s']:.2f} s, stops {len(f['stops'])}")
     ca = s["modes"][main]["closest_approach"]

@@ -49,7 +49,8 @@ def formation_record(form) -> dict:
         robots.append(d)
     return {"name": form.name, "duration": form.duration, "rate": form.rate, "seed": form.seed,
             "structure": form.structure, "camera": form.camera, "effects": form.effects, "hold_s": form.hold_s,
-            "stop_decel": form.stop_decel, "skip_s": form.skip_s, "modes": list(form.modes),
+            "stop_decel": form.stop_decel, "skip_s": form.skip_s, "velocity_window_s": form.velocity_window_s,
+            "modes": list(form.modes),
             "start_poses": {str(k): [float(x) for x in v] for k, v in form.start_poses().items()},
             "robots": robots}
 
