@@ -52,10 +52,11 @@ def stamp(path: Path) -> str:
     return h.hexdigest()
 
 
-def run_or_resume(name: str, out: Path, workers: int, seed: int | None = None) -> tuple[dict, float | None]:
-    """The summary of ``assets/formations/<name>.yaml`` (with ``seed`` in place of its own, if given) run into
-    ``out/<name>`` (``out/<name>-seed<seed>``); the wall clock when it ran here, None when an earlier run's
-    summary (of the same file and sources) was read back."""
+def run_or_resume(name: str, out: Path, workers: int, seed: int | None = None,
+                  window: float | None = None) -> tuple[dict, float | None]:
+    """The summary of ``assets/formations/<name>.yaml`` (with ``seed`` and ``velocity_window_s = window`` in
+    place of its own, if given) run into ``out/<name>[-seed<seed>][-window<window>]``; the wall clock when it
+    ran here, None when an earlier run's summary (of the same file and sources) was read back."""
     from fidtrack.vision.app.formation_run import run_formation
     from fidtrack.vision.formation.model import load_formation
 
@@ -63,8 +64,10 @@ def run_or_resume(name: str, out: Path, workers: int, seed: int | None = None) -
     form = load_formation(path)
     if seed is not None:
         form = form.with_(seed=seed)
-    d = out / (name if seed is None else f"{name}-seed{seed}")
-    done, mark, now = d / "summary.json", d / "stamp.txt", stamp(path) + f" seed {seed}"
+    if window is not None:
+        form = form.with_(velocity_window_s=window)
+    d = out / (name + ("" if seed is None else f"-seed{seed}") + ("" if window is None else f"-window{window:g}"))
+    done, mark, now = d / "summary.json", d / "stamp.txt", stamp(path) + f" seed {seed} window {window}"
     if done.is_file() and mark.is_file() and mark.read_text() == now:
         print(f"{name}: read back from {done} (an earlier run of the same file and sources)", flush=True)
         return json.loads(done.read_text()), None
@@ -182,8 +185,9 @@ def column(res, s: dict) -> None:
           f"{1000 * last['separation_rmse_m']:.2f} mm; closest approach {ca['distance_m']:.3f} m")
 
 
-def occlusion(res, runs: dict) -> None:
-    """``runs``: seed -> summary of occlusion.yaml run with that seed (the frames' noise draws differ)."""
+def occlusion(res, runs: dict, baseline: dict) -> None:
+    """``runs``: seed -> summary of occlusion.yaml run with that seed (the frames' noise draws differ);
+    ``baseline``: the first seed's run with ``velocity_window_s: 0`` (the filter's own prediction)."""
     rows, worst = [], None
     for seed, s in sorted(runs.items()):
         v = _vision(s)
@@ -211,6 +215,12 @@ def occlusion(res, runs: dict) -> None:
     res.figure("occlusion_over_steady", h["separation_over_steady"], "occlusion: separation RMS while hidden over "
                "the steady value, worst seed", unit="x", fmt="{:.2f}", target=2.0, op="<")
     res.figure("occlusion_worst_seed", seed, "occlusion: the worst seed", fmt="{:d}")
+    b = _hidden(baseline)
+    res.figure("occlusion_window0_over_steady", b["separation_over_steady"], "occlusion, first seed, "
+               "velocity_window_s 0 (the filter's own prediction across the gap): separation RMS while hidden over "
+               "the steady value", unit="x", fmt="{:.2f}")
+    print(f"occlusion, velocity_window_s 0: separation RMS hidden {1000 * b['separation_rms_m']:.2f} mm, "
+          f"{b['separation_over_steady']:.2f}x the steady value")
     res.figure("occlusion_stopped", sum(int(_hidden(s)["stopped"]) for s in runs.values()),
                "occlusion: runs in which the follower stopped instead of bridging the gap", fmt="{:d}", target=0,
                op="==")
@@ -253,7 +263,8 @@ def main() -> None:
             elif name == "column8":
                 column(res, runs[None])
             else:
-                occlusion(res, runs)
+                base, wall = run_or_resume(name, out, a.workers, seeds[0], window=0.0)
+                occlusion(res, runs, base)
             sys.stdout.flush()
     finally:
         if a.out is None:
