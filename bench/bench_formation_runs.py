@@ -185,9 +185,32 @@ def column(res, s: dict) -> None:
           f"{1000 * last['separation_rmse_m']:.2f} mm; closest approach {ca['distance_m']:.3f} m")
 
 
-def occlusion(res, runs: dict, baseline: dict) -> None:
+def velocity_scatter(run_dir: Path, skip_s: float, t_end: float) -> tuple:
+    """The DUKF's leader-velocity estimates of the vision mode's first follower in ``run_dir`` (a run with
+    ``velocity_window_s: 0``, so ``est`` is the filter's own), frames taken between ``skip_s`` and ``t_end``
+    (before its leader is first hidden): the std of ``v1`` (m/s) and ``w1`` (rad/s) and the lag-1
+    autocorrelation of ``v1``. The true leader is straight at constant speed, so the std is the scatter."""
+    import numpy as np
+
+    W = []
+    with open(run_dir / "steps.jsonl") as fh:
+        for line in fh:
+            row = json.loads(line)
+            if row["mode"] != "vision" or not skip_s < row["t"] < t_end:
+                continue
+            f = next(iter(row["followers"].values()))
+            (lead, e), = f["est"].items()
+            if e is not None and f["outcome"][lead] in ("accepted", "relocked"):
+                W.append(e["w"])
+    W = np.array(W)
+    v = W[:, 0] - W[:, 0].mean()
+    return float(W[:, 0].std()), float(W[:, 1].std()), float(np.sum(v[1:] * v[:-1]) / np.sum(v * v))
+
+
+def occlusion(res, runs: dict, baseline: dict, baseline_dir: Path) -> None:
     """``runs``: seed -> summary of occlusion.yaml run with that seed (the frames' noise draws differ);
-    ``baseline``: the first seed's run with ``velocity_window_s: 0`` (the filter's own prediction)."""
+    ``baseline``: the first seed's run with ``velocity_window_s: 0`` (the filter's own prediction), its
+    outputs in ``baseline_dir``."""
     rows, worst = [], None
     for seed, s in sorted(runs.items()):
         v = _vision(s)
@@ -195,7 +218,8 @@ def occlusion(res, runs: dict, baseline: dict) -> None:
             ls["hidden_events"] for ls in x["leaders_seen"].values())][:1]
         (lead, seen), = [(k, x) for k, x in f["leaders_seen"].items() if x["hidden_events"]][:1]
         h = seen["hidden_events"][0]
-        rows.append([str(seed), f"{h['duration_s']:.2f}", f"{seen['longest_gap_s']:.2f}", str(h["relock_frames"]),
+        rows.append([str(seed), f"{h['duration_s']:.2f}", f"{seen['longest_gap_s']:.2f}",
+                     "never" if h["relock_frames"] is None else str(h["relock_frames"]),
                      f"{1000 * h['separation_rms_m']:.2f}", f"{1000 * f['steady_separation_rms_m']:.2f}",
                      f"{h['separation_over_steady']:.2f}", "stopped" if h["stopped"] else "bridged"])
         print(f"occlusion, seed {seed}: robot {key}'s leader {lead} hidden {h['duration_s']:.2f} s, longest gap "
@@ -211,10 +235,20 @@ def occlusion(res, runs: dict, baseline: dict) -> None:
     res.figure("occlusion_hidden_s", h["duration_s"], "occlusion: the leader wholly hidden (worst seed)", unit="s",
                fmt="{:.2f}")
     res.figure("occlusion_relock_frames", max(_relock(s) for s in runs.values()), "occlusion: frames from the "
-               "leader's reappearance to the next measurement, most over the seeds", fmt="{:d}", target=3, op="<=")
+               f"leader's reappearance to the next measurement, most over the seeds ({NEVER}: never)", fmt="{:d}",
+               target=3, op="<=")
     res.figure("occlusion_over_steady", h["separation_over_steady"], "occlusion: separation RMS while hidden over "
                "the steady value, worst seed", unit="x", fmt="{:.2f}", target=2.0, op="<")
     res.figure("occlusion_worst_seed", seed, "occlusion: the worst seed", fmt="{:d}")
+    first = min(ev["t0"] for f in _vision(baseline)["followers"].values() for ls in f["leaders_seen"].values()
+                for ev in ls["occlusion_events"])
+    sv, sw, rho = velocity_scatter(baseline_dir, baseline["skip_s"], first)
+    res.figure("occlusion_v1_std_mm_s", 1000 * sv, "occlusion, velocity_window_s 0: the DUKF's v1 estimate's std "
+               "before the leader is first hidden (a straight leader at constant speed)", unit="mm/s", fmt="{:.1f}")
+    res.figure("occlusion_w1_std", sw, "the same for w1", unit="rad/s", fmt="{:.3f}")
+    res.figure("occlusion_v1_lag1", rho, "the same: the v1 estimates' lag-1 autocorrelation", fmt="{:.2f}")
+    print(f"occlusion, velocity_window_s 0: the DUKF's v1 estimate scatters by {1000 * sv:.1f} mm/s, w1 by "
+          f"{sw:.3f} rad/s (lag-1 autocorrelation of v1 {rho:.2f})")
     b = _hidden(baseline)
     res.figure("occlusion_window0_over_steady", b["separation_over_steady"], "occlusion, first seed, "
                "velocity_window_s 0 (the filter's own prediction across the gap): separation RMS while hidden over "
@@ -231,8 +265,13 @@ def _hidden(s: dict) -> dict:
                 for h in ls["hidden_events"])
 
 
+#: recorded for a follower never measured again after its leader was hidden (no re-lock at all)
+NEVER = 10**6
+
+
 def _relock(s: dict) -> int:
-    return int(_hidden(s)["relock_frames"])
+    r = _hidden(s)["relock_frames"]
+    return NEVER if r is None else int(r)
 
 
 def main() -> None:
@@ -247,24 +286,29 @@ def main() -> None:
     res = Results(__file__)
     for name in a.only:
         res.measures(str(ROOT / "assets" / "formations" / f"{name}.yaml"))
+    # the modes run in Dask worker processes, whose imports record.py does not see: one short run of every
+    # rendered mode here imports (and so records) every module a formation run uses
+    from fidtrack.vision.app.formation_run import run_mode
+    from fidtrack.vision.formation.model import load_formation
+
+    short = load_formation(ROOT / "assets" / "formations" / "wedge5.yaml").with_(duration=2 / 30, skip_s=0.0)
+    for mode in ("vision", "raw", "truth"):
+        run_mode(short, mode)
     out = a.out or Path(tempfile.mkdtemp(prefix="fidtrack-formations-"))
     try:
         for name in a.only:
             seeds = a.seeds if name == "occlusion" else [None]
-            runs, walls = {}, []
-            for seed in seeds:
-                runs[seed], wall = run_or_resume(name, out, a.workers, seed)
-                walls.append(wall)
-            if None not in walls:
-                res.figure(f"{name}_wall_s", sum(walls), f"{name}: the runs' wall clock", unit="s", fmt="{:.0f}",
-                           kind="timing")
+            runs = {seed: run_or_resume(name, out, a.workers, seed)[0] for seed in seeds}
+            base = run_or_resume(name, out, a.workers, seeds[0], window=0.0)[0] if name == "occlusion" else None
+            wall = sum(r["timings"]["total_wall_s"] for r in [*runs.values(), *([base] if base else [])])
+            res.figure(f"{name}_wall_s", wall, f"{name}: the runs' wall clock (their summary.json timings)", unit="s",
+                       fmt="{:.0f}", kind="timing")
             if name == "wedge5":
                 wedge(res, runs[None], out / name)
             elif name == "column8":
                 column(res, runs[None])
             else:
-                base, wall = run_or_resume(name, out, a.workers, seeds[0], window=0.0)
-                occlusion(res, runs, base)
+                occlusion(res, runs, base, out / f"{name}-seed{seeds[0]}-window0")
             sys.stdout.flush()
     finally:
         if a.out is None:

@@ -232,8 +232,8 @@ def test_string_stability_is_the_ratio_of_link_rms(tmp_path):
 
 
 def test_leader_velocity_window_mean_and_bridge_against_exact_arcs():
-    """LeaderVelocity: (1) window 0 gives the filter's own x and w, a first frame taken its own x and w; the
-    window's mean weighs each estimate by its Pw and starts anew with a new filter;
+    """LeaderVelocity: (1) window 0, or a frame whose measurement was taken, gives the filter's own x and w;
+    the window's mean weighs each estimate by its Pw, leaves gated frames out, starts anew with a new filter;
     (2) on a leader at constant (v1, w1) whose estimates scatter white (sigma 5 mm/s, 0.02 rad/s), the velocity
     carried across a gap (the 1 s window's mean) errs by about sigma / sqrt(30) (Monte Carlo over 400 trials:
     the RMS within 0.7-1.4x of it), the last estimate by sigma; (3) across a gap with exact estimates, the
@@ -252,8 +252,16 @@ def test_leader_velocity_window_mean_and_bridge_against_exact_arcs():
     lv.estimate("k", 0.0, Seen(x=x0, w=np.zeros(2), Pw=np.eye(2) * 0.25, outcome="started"), u, dt)
     for k in range(1, 30):
         lv.estimate("k", k * dt, Seen(x=x0, w=np.array([v1, w1]), Pw=np.eye(2) * 1e-5, outcome="accepted"), u, dt)
-    w_b = lv.estimate("k", 1.0, Seen(x=x0, w=np.zeros(2), outcome="gated"), u, dt)[1]
-    np.testing.assert_allclose(w_b, [v1, w1], rtol=1e-4)
+    w_b = lv.estimate("k", 1.0, Seen(x=x0, w=np.zeros(2), Pw=np.eye(2) * 1e-6, outcome="gated"), u, dt)[1]
+    np.testing.assert_allclose(w_b, [v1, w1], rtol=1e-4)  # and a gated frame's estimate is not in the window
+    lv = LeaderVelocity(1.0)  # a frame whose measurement is 1000x less precise (R) weighs 1000x less
+    for k in range(30):
+        good = k % 2 == 0
+        lv.estimate("k", k * dt, Seen(x=x0, w=np.array([v1, w1]) + (0 if good else 0.05),
+                                      R=np.eye(3) * (1e-6 if good else 1e-3), Pw=np.eye(2) * 1e-5,
+                                      outcome="accepted"), u, dt)
+    w_b = lv.estimate("k", 1.0, Seen(x=x0, w=np.zeros(2), outcome="none"), u, dt)[1]
+    np.testing.assert_allclose(w_b, np.array([v1, w1]) + 0.05 * 15 / 15015, rtol=1e-9)
     lv.estimate("k", 1.1, Seen(x=x0, w=np.array([0.1, 0.0]), Pw=np.eye(2), outcome="relocked"), u, dt)
     np.testing.assert_allclose(lv.estimate("k", 1.2, Seen(x=x0, w=np.zeros(2), outcome="none"), u, dt)[1],
                                [v1, w1], rtol=1e-3)  # the re-locked filter's estimate, Pw inflated, weighs little

@@ -74,11 +74,11 @@ def test_hidden_leader_bridged_by_prediction_and_relocked(bridged):
     assert {rows[i]["status"] for i in np.flatnonzero(hidden)} == {"predicting"}
     assert f["stops"] == [] and f["status_frames"]["stopped"] == 0
     assert ev[0]["relock_frames"] is not None and ev[0]["relock_frames"] <= 3
-    # the separation error while it is hidden, the state carried on at the leader's mean velocity of the last
-    # second (LeaderVelocity): measured 1.23 mm RMS here, 0.32x a steady 3.85 mm that still holds the start-up
+    # the separation error while it is hidden, the state carried on at the leader's mean velocity of the 2 s
+    # before (LeaderVelocity): measured 0.88 mm RMS here, 0.30x a steady 2.91 mm that still holds the start-up
     # transient (with the filter's own prediction, velocity_window_s 0: 8.4 mm, 1.9x); issue 28's bound is 2x
-    assert ev[0]["separation_rms_m"] < 0.004
-    assert ev[0]["separation_over_steady"] < 1.0
+    assert ev[0]["separation_rms_m"] < 0.0025
+    assert ev[0]["separation_over_steady"] < 0.9
     # the measurement, when there is one, is robot 0's (not robot 2's, also in view): within 2 cm of the truth
     m = [(r["meas"]["0"], r["truth"]["0"]) for r in rows if r["meas"]["0"] is not None]
     assert len(m) > 100
@@ -153,30 +153,46 @@ def test_formation_sweep_same_on_dask_and_cells_by_definition(tmp_path, capsys):
     assert (outs[0] / "table.md").is_file() and (outs[0] / "table.csv").is_file()
 
 
-def test_robots_out_of_view_left_out_of_the_scene_change_no_pixel(renderer):
+@pytest.mark.parametrize("dist", [None, (-0.3, 0.08, 0.0, 0.0, 0.0), (0.25, 0.0, 0.0, 0.0, 0.0)],
+                         ids=["pinhole", "barrel", "pincushion"])
+def test_robots_out_of_view_left_out_of_the_scene_change_no_pixel(renderer, dist):
     """The formation sensor leaves out of the scene every robot wholly outside a follower's view cone: the
-    frame equals, pixel for pixel, the one rendered with every robot, with robots ahead, beside, behind and
-    at the cone's edges; and robots are in fact left out (else the check would be empty)."""
+    frame equals, pixel for pixel, the one rendered with every robot, with robots all around, beside the view
+    and straddling its side edges (partly in view: a cone drawn too narrow would drop them), through a
+    pinhole and through distorting lenses (the renderer draws a padded pinhole and remaps); and robots are in
+    fact left out."""
     from fidtrack.assets import ASSET_DIR
     from fidtrack.vision.app.formation_run import RenderedFormationSensor, formation_context
     from fidtrack.vision.formation.model import load_formation
 
     form = load_formation(ASSET_DIR / "formations" / "wedge5.yaml")
     ctx = formation_context(form)
+    if dist is not None:
+        ctx = {**ctx, "camera": ctx["camera"].with_(dist=np.array(dist))}
+    cam = ctx["camera"]
     cam0, ss0 = renderer.camera, renderer.supersample
-    renderer.set_camera(ctx["camera"], supersample=form.supersample)
+    renderer.set_camera(cam, supersample=form.supersample)
     try:
         sensor = RenderedFormationSensor(renderer, ctx, form, "raw")
+        # the horizontal half-angles of the view at the image's mid-row (undistorted), left and right
+        mid = cam.pixels_to_normalised(np.array([[-0.5, cam.height / 2], [cam.width - 0.5, cam.height / 2]]))
+        edges = np.arctan(mid[:, 0])
         rng = np.random.default_rng(5)
         checked = 0
         for trial in range(12):
-            # the follower at the origin, the others scattered within 2.5 m, some at the view's edges
-            poses = {0: (0.0, 0.0, rng.uniform(-np.pi, np.pi))}
+            poses = {0: (0.0, 0.0, 0.0)}
             for rid in form.ids[1:]:
-                ang = rng.uniform(-np.pi, np.pi) if trial % 2 else rng.choice([-1, 1]) * rng.uniform(0.5, 0.8)
-                d = rng.uniform(0.5, 2.5)
-                a = poses[0][2] + ang
-                poses[rid] = (d * math.cos(a), d * math.sin(a), rng.uniform(-np.pi, np.pi))
+                d = rng.uniform(0.6, 2.5)
+                if trial % 3 == 0:  # anywhere around
+                    a = rng.uniform(-np.pi, np.pi)
+                elif trial % 3 == 1:  # beside the view
+                    a = rng.choice([-1, 1]) * rng.uniform(0.5, 0.8)
+                else:  # straddling a side edge: its centre within its footprint's half-angle of the edge
+                    edge = -edges[rng.choice([0, 1])]  # the edge's bearing, left positive (camera x is right)
+                    a = edge + rng.uniform(-1, 1) * np.arcsin(ctx["radius"] / d)
+                # the camera sits at the mount ahead of the body centre: aim from it, not from the centre
+                x_c = ctx["camera"].T_B_C[0, 3]
+                poses[rid] = (x_c + d * math.cos(a), d * math.sin(a), rng.uniform(-np.pi, np.pi))
             before = sensor.culled
             culled = sensor.render(poses, 0, np.random.default_rng(trial))
             full = sensor.render(poses, 0, np.random.default_rng(trial), cull=False)

@@ -93,10 +93,13 @@ class RenderedFormationSensor:
                       for rid in form.followers}
         self.seconds = dict.fromkeys(("render", "detect", "pose", "filter"), 0.0)
         self.frames = 0
-        #: a robot's bounding sphere in its body frame: the body and prism from the floor to the prism's top
-        spec, top = ctx["spec"], ctx["spec"].center_height + ctx["spec"].face_height / 2
-        self._sphere_c = np.array([0.0, 0.0, top / 2, 1.0])
-        self._sphere_r = math.hypot(ctx["radius"], top / 2) + 0.01
+        #: a robot's bounding sphere in its body frame: about the mid-height of its mesh's vertices (body, prism,
+        #: faces: every robot's mesh has the same shape), through the farthest one, 1 cm to spare
+        from fidtrack.render.meshes import robot_mesh
+
+        pts = np.vstack([p.positions for p in robot_mesh(ctx["spec"], ctx["spec"].robot_ids[0]).primitives])
+        self._sphere_c = np.array([0.0, 0.0, (pts[:, 2].min() + pts[:, 2].max()) / 2, 1.0])
+        self._sphere_r = float(np.max(np.linalg.norm(pts - self._sphere_c[:3], axis=1))) + 0.01
         self._planes = view_planes(ctx["camera"])
         self.culled = 0
         self.last_frame = {}
@@ -280,7 +283,8 @@ def run_formation(form, out_dir, workers: int = 1, scheduler: str | None = None,
     modes = {r["mode"]: r["summary"] for r in results}
     summary = {"formation": form.name, "robots": form.ids, "followers": form.followers,
                "graph": {str(r.id): list(r.follows) for r in form.robots}, "duration_s": form.duration,
-               "rate_hz": form.rate, "seed": form.seed, "hold_s": form.hold_s, "skip_s": form.skip_s,
+               "rate_hz": form.rate, "seed": form.seed, "hold_s": form.hold_s,
+               "velocity_window_s": form.velocity_window_s, "skip_s": form.skip_s,
                "modes": modes, "over_truth": compare(form, modes),
                "counts": {r["mode"]: r["counts"] for r in results},
                "timings": {**{r["mode"]: r["timings"] for r in results}, "total_wall_s": time.perf_counter() - t0,

@@ -14,7 +14,7 @@ One YAML file describes a formation (docs/formation.md, docs/formats.md "formati
     hold_s: 1.0             # a follower predicts across a hidden leader this long, then slows and stops
     stop_decel: 0.5         # m/s^2, the slowing down
     skip_s: 3.0             # error RMS counted after this time (the start-up transient)
-    velocity_window_s: 1.0  # the leader velocity steered by: the filter's estimates averaged over this long
+    velocity_window_s: 2.0  # across a gap: the leader velocity, the filter's estimates averaged over this long
     modes: [vision, truth, raw]
     lead: {profile: figure-eight, speed: 0.3, radius: 1.5}      # the lead robot's motion (with shape)
     shape: {kind: wedge, robots: 5, separation: 1.0, bearing_deg: 20}
@@ -146,7 +146,7 @@ class Formation:
     hold_s: float = 1.0
     stop_decel: float = 0.5
     skip_s: float = 3.0
-    velocity_window_s: float = 1.0
+    velocity_window_s: float = 2.0
     modes: tuple = MODES
     base: Path = field(default_factory=Path)
 
@@ -396,7 +396,7 @@ def formation_from_dict(d: dict, base: Path, where: str, stem: str = "formation"
                   effects=str(d.get("effects", "camera-like")), supersample=_num(d, "supersample", where, 1, int),
                   hold_s=_num(d, "hold_s", where, 1.0),
                   stop_decel=_num(d, "stop_decel", where, 0.5), skip_s=_num(d, "skip_s", where, 3.0),
-                  velocity_window_s=_num(d, "velocity_window_s", where, 1.0),
+                  velocity_window_s=_num(d, "velocity_window_s", where, 2.0),
                   modes=tuple(modes), base=Path(base))
     if not (f.duration > 0 and f.rate > 0 and f.hold_s > 0 and f.stop_decel > 0 and f.skip_s >= 0
             and f.velocity_window_s >= 0 and f.supersample >= 1):

@@ -67,33 +67,29 @@ class Seen:
 
 
 class LeaderVelocity:
-    """The leader velocity a vision-mode follower steers by, and its relative state across a gap.
+    """A vision-mode follower's relative state and leader velocity across a gap in its leader's measurements.
 
     The DUKF's leader-velocity estimate ``w = (v1, w1)`` follows each frame closely (its random-walk density
     is set for leaders that change speed in a step), so frame to frame it scatters about the true velocity
-    with little correlation (a straight leader at 0.2 m/s: 4.9 mm/s and 0.018 rad/s std on
-    assets/formations/occlusion.yaml, lag-1 autocorrelation -0.13). Fed forward as it is, that scatter moves
-    the follower; carried across a gap, the last frame's error in ``w`` drifts the prediction all the way.
-    With ``window_s > 0``:
-
-    * the follower steers by ``w_bar``, the mean of the filter's estimates over the frames taken in the last
-      ``window_s`` seconds, each weighted by its precision (``1 / diag(Pw)``, so the estimates of a filter
-      still converging from its prior weigh little): the velocity of a leader at constant ``(v, w)``, as on a
-      figure eight's arcs or a straight line; a change of velocity reaches it over about ``window_s``. A
-      filter that re-locks (its gate's runs of rejections, on a manoeuvre or on measurements a robot
-      beginning to hide the leader has biased) inflates ``Pw``, so its next estimates weigh little until they
-      settle; the window starts anew only with a new filter;
-    * while the filter takes no measurement (the leader hidden, out of view, or a measurement gated), the
-      relative state is carried on from the filter's estimate at the last measurement taken, with the
-      filter's motion model (:func:`fidtrack.vision.track.kinematics.propagate`, the follower's own command)
-      and ``w_bar`` of the frames before the gap, in place of the filter's prediction with its last ``w``.
-
-    ``window_s = 0``: the filter's own state and estimate. Measured in docs/formation.md ("Measured").
+    with little correlation (bench/bench_formation_runs.py measures it on assets/formations/occlusion.yaml),
+    and the filter's prediction across a gap carries the last frame's error in ``w`` all the way: the
+    relative state drifts by that error times the gap's length. While the filter takes measurements the
+    follower steers by the filter's own ``(x, w)`` (a mean over past frames would lag a leader whose speed
+    changes, and the lag builds up down a chain of followers). While it takes none (the leader hidden, out
+    of view, or a measurement gated), with ``window_s > 0`` the follower carries the relative state on from
+    the filter's estimate at the last measurement taken, with the filter's motion model
+    (:func:`fidtrack.vision.track.kinematics.propagate`, the follower's own command) and ``w_bar``, the mean
+    of the filter's estimates over the frames taken in the last ``window_s`` seconds before the gap, each
+    weighted by ``1 / diag(Pw)`` over the frame's measured separation variance ``R[0, 0]`` (the estimates of
+    a filter still converging from its prior or just re-locked on a manoeuvre, and those of frames whose
+    measurement is poorer, as when a robot coming between hides part of the leader, weigh little); it steers
+    by that state and ``w_bar``. The window
+    starts anew with a new filter. ``window_s = 0``: the filter's own prediction.
     """
 
     def __init__(self, window_s: float):
         self.window_s = float(window_s)
-        self.hist: dict = {}  # key -> [(t, w, 1 / diag(Pw)), ...] of the frames whose measurement was taken
+        self.hist: dict = {}  # key -> [(t, w, weight), ...] of the frames whose measurement was taken
         self.bridge: dict = {}  # key -> the relative state carried across the current gap
 
     def estimate(self, key, t: float, sn: Seen, u, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -107,16 +103,19 @@ class LeaderVelocity:
         if sn.outcome == "started":  # a new filter: the estimates before it are another filter's
             h.clear()
         if taken:  # the window ends at the last frame taken: across a gap it keeps the frames before it
-            h.append((t, w, np.ones(2) if sn.Pw is None else 1.0 / np.diag(np.asarray(sn.Pw, float))))
-            while h[0][0] < t - self.window_s + 1e-9:
+            prec = np.ones(2) if sn.Pw is None else 1.0 / np.diag(np.asarray(sn.Pw, float))
+            if sn.R is not None:  # a frame whose measurement is poorer (fewer faces, a face half hidden) weighs less
+                prec = prec / float(np.asarray(sn.R, float)[0, 0])
+            h.append((t, w, prec))
+            while len(h) > 1 and h[0][0] < t - self.window_s + 1e-9:
                 h.pop(0)
+        if taken or key not in self.bridge:
+            self.bridge[key] = x
+            return x, w
         w_bar = w
         if h:
             W = np.array([c for _, _, c in h])
             w_bar = np.sum(W * np.array([v for _, v, _ in h]), axis=0) / np.sum(W, axis=0)
-        if taken or key not in self.bridge:
-            self.bridge[key] = x
-            return x, w_bar
         self.bridge[key] = propagate(self.bridge[key], u, w_bar, dt)
         return self.bridge[key], w_bar
 
