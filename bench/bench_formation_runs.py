@@ -1,11 +1,11 @@
-"""The shipped formations run whole, as ``fidtrack formation`` runs them, and issue 28's targets computed
-from their ``summary.json``: the 5-robot wedge on the figure eight (60 s at 30 Hz), the 8-robot column on the
-same path and the follower whose leader a crossing robot hides for 2 s.
+"""The shipped formations run as ``fidtrack formation`` runs them, and issue 28's targets computed from their
+``summary.json``: the 5-robot wedge on the figure eight (60 s at 30 Hz), the 8-robot column on the same path
+and the follower whose leader a crossing robot hides for 2 s.
 
     python bench/bench_formation_runs.py [--out DIR] [--only wedge5 column8 occlusion] [--workers 2]
 
-Each formation runs with every setting of its file (``assets/formations/``); its outputs (steps.jsonl,
-summary.json, plots, report) go to ``DIR/<name>`` (default: a temporary folder, removed at the end). A
+Each formation runs with every setting of its file (``assets/formations/``) but the lengths of
+:data:`DURATIONS`; its outputs (steps.jsonl, summary.json, plots, report) go to ``DIR/<name>`` (default: a temporary folder, removed at the end). A
 formation whose ``DIR/<name>/summary.json`` exists from an earlier run of the same file is read back, not
 run again, so an interrupted bench resumes where it stopped (the same file: its text and every source file
 of the package, by their hashes, :func:`stamp`). The figures are the runs' own (deterministic:
@@ -37,6 +37,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATIONS = ("wedge5", "column8", "occlusion")
+#: run shorter than their files say (s): the column's 7 cameras over 60 s are 12,600 rendered frames; issue 28
+#: asks for the column's per-link amplification, not for its 60 s
+DURATIONS = {"column8": 20.0}
 
 
 def stamp(path: Path) -> str:
@@ -68,6 +71,10 @@ def run_or_resume(name: str, out: Path, workers: int, seed: int | None = None,
         form = form.with_(velocity_window_s=window)
     d = out / (name + ("" if seed is None else f"-seed{seed}") + ("" if window is None else f"-window{window:g}"))
     done, mark, now = d / "summary.json", d / "stamp.txt", stamp(path) + f" seed {seed} window {window}"
+    if name in DURATIONS:
+        form = form.with_(duration=DURATIONS[name])
+        d = d.with_name(d.name + f"-{DURATIONS[name]:g}s")
+        done, mark, now = d / "summary.json", d / "stamp.txt", now + f" duration {DURATIONS[name]}"
     if done.is_file() and mark.is_file() and mark.read_text() == now:
         print(f"{name}: read back from {done} (an earlier run of the same file and sources)", flush=True)
         return json.loads(done.read_text()), None

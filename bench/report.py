@@ -43,6 +43,9 @@ PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps
          "docs/formation.md")
 SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
+#: never quick: a bench whose recorded runtime can be that of a resumed run (it read back the runs an earlier
+#: invocation finished under its --out), not what a fresh run costs (its ``*_wall_s`` figures give that)
+NOT_QUICK = {"bench_formation_runs"}
 #: pages written with their markers whose results are not recorded yet, and why (--diff names them and skips them)
 PENDING: dict[str, str] = {}
 
@@ -216,7 +219,7 @@ def select(which: list[str], results: dict, root: Path = ROOT) -> list[str]:
         elif w == "stale":
             names |= {s[0] for s in stale(root, results)}
         elif w == "quick":
-            names |= {n for n, d in results.items() if d["runtime_s"] < QUICK_S}
+            names |= {n for n, d in results.items() if d["runtime_s"] < QUICK_S and n not in NOT_QUICK}
         elif w in results or w in COMMANDS:
             names.add(w)
         else:
