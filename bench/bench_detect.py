@@ -63,11 +63,11 @@ def timeit(fn, imgs, truth, repeats=3):
 
 def main() -> None:
     import cv2
-    import pupil_apriltags
 
     from fidtrack.markers.registry import Registry
     from fidtrack.markers.structure import load_structure
     from fidtrack.vision.camera.model import CameraModel
+    from fidtrack.vision.detect.backends import _safe_apriltag_detector
     from fidtrack.vision.detect.detector import Detector
     from fidtrack.vision.detect.grouping import group_faces
 
@@ -83,8 +83,8 @@ def main() -> None:
 
     ours_det = Detector(registry=reg)
     fam_det = Detector(family="tag36h11")
-    at_default = pupil_apriltags.Detector(families="tag36h11", nthreads=1)  # quad_decimate=2.0
-    at_full = pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=1.0)
+    at_default = _safe_apriltag_detector()(families="tag36h11", nthreads=1)  # quad_decimate=2.0
+    at_full = _safe_apriltag_detector()(families="tag36h11", nthreads=1, quad_decimate=1.0)
     cv_bare = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11),
                                       cv2.aruco.DetectorParameters())
 

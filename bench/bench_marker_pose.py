@@ -28,17 +28,16 @@ def heading(R) -> float:
 
 def run(folder: Path = DATA) -> dict:
     import cv2
-    import pupil_apriltags
 
     from fidtrack.vision.camera.files import load_camera
-    from fidtrack.vision.detect.backends import APRILTAG_TO_FIDTRACK
+    from fidtrack.vision.detect.backends import APRILTAG_TO_FIDTRACK, _safe_apriltag_detector
     from fidtrack.vision.detect.detector import Detector
     from fidtrack.vision.pose.marker import marker_pose
 
     cam = load_camera(folder / "camera.yaml")
     K = cam.K
     det = Detector(family="tag36h11")
-    at = pupil_apriltags.Detector(families="tag36h11")
+    at = _safe_apriltag_detector()(families="tag36h11")
     rows = []
     for f in sorted(folder.glob("test_image_rotation_*.png"), key=lambda p: int(re.findall(r"(-?\d+)$", p.stem)[0])):
         truth = -int(re.findall(r"(-?\d+)$", f.stem)[0])

@@ -131,3 +131,17 @@ def test_apriltag3_detector_is_destroyed_in_a_safe_order():
     det.__del__()
     det.tag_detector_ptr = None  # destroyed above; nothing left for the collector
     assert calls == ["apriltag_detector_clear_families", "tag36h11_destroy", "apriltag_detector_destroy"]
+
+
+def test_no_code_builds_pupil_apriltags_detector_but_through_the_safe_one():
+    """A bench that built ``pupil_apriltags.Detector`` itself crashed a CI worker (a bus error in its
+    ``__del__``, reproduced in 1 of 20 runs of bench_marker_pose with MALLOC_PERTURB_). Every peer
+    detector is built by ``backends._safe_apriltag_detector``; this finds any other construction in the repo."""
+    import re
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    direct = re.compile(r"pupil_apriltags\s*\.\s*Detector\s*\(|from\s+pupil_apriltags\s+import")
+    offenders = [str(p.relative_to(repo)) for d in ("vision", "render", "markers", "bench", "tests")
+                 for p in (repo / d).rglob("*.py") if p.name != "test_detect.py" and direct.search(p.read_text())]
+    assert offenders == []

@@ -61,12 +61,13 @@ def test_code_image_decodes_to_its_id(name):
 
 def test_apriltag3_decodes_the_same_id():
     """OpenCV's tag36h11 table is AprilTag's: pupil-apriltags reads the same id off our code image."""
-    import pupil_apriltags
+    from fidtrack.vision.detect.backends import _safe_apriltag_detector
 
     fam = get_family("tag36h11")
+    det = _safe_apriltag_detector()(families="tag36h11", nthreads=1)
     for mid in (0, 13, 586):
         page = np.pad(fam.code_image(mid, 12), 30, constant_values=255)
-        found = pupil_apriltags.Detector(families="tag36h11", nthreads=1).detect(page)
+        found = det.detect(page)
         assert [d.tag_id for d in found] == [mid]
 
 
