@@ -19,7 +19,8 @@ Commands::
     python bench/report.py --rerun stale missing   # after a merge: what changed, and what was never recorded
     python bench/report.py --check quick    # rerun the benches under a minute into a temporary folder: exit 1
                                             # when a deterministic figure moved, or a timing ratio beyond its
-                                            # noise (the results and the pages are left as they are)
+                                            # noise (the results and the pages are left as they are);
+                                            # --jobs 2 runs two deterministic ones at once
 
 A new bench adopts it as ``bench/record.py``'s docstring says.
 """
@@ -262,25 +263,47 @@ def compare(old: dict, new: dict) -> list[str]:
     return out
 
 
-def check(names: list[str], results: dict, root: Path = ROOT) -> int:
-    """Rerun ``names`` into a temporary folder and compare; prints one line per bench; 0 when none moved."""
+def _has_ratios(doc: dict) -> bool:
+    return any(f["kind"] == "ratio" for f in doc["figures"].values())
+
+
+def check(names: list[str], results: dict, root: Path = ROOT, jobs: int = 1) -> int:
+    """Rerun ``names`` into a temporary folder and compare; prints one line per bench as each ends; 0 when none
+    moved. The benches whose figures are all deterministic run ``jobs`` at once (each its own process and
+    folder, the longest started first); a bench with a timing ratio then runs alone: another bench's load
+    moved two of them beyond their noise (bench_filter's UKF ratio 1.26 -> 1.84, bench_formation's growth
+    9.65 -> 12.09 with two at once)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     bad = 0
     with tempfile.TemporaryDirectory(prefix="fidtrack-check-") as tmp:
-        for n in names:
-            code, dt, err = rerun(results[n], Path(tmp), root)
-            path = Path(tmp) / f"{n}.json"
+        def one(n):
+            out = Path(tmp) / n
+            out.mkdir()
+            return (n, out, *rerun(results[n], out, root))
+
+        def report(n, out, code, dt, err):
+            path = out / f"{n}.json"
             if code == SKIP:
-                print(f"{n}: skipped, its data is absent here ({err})")
-                continue
+                print(f"{n}: skipped, its data is absent here ({err})", flush=True)
+                return 0
             if code != 0 or not path.exists():
-                print(f"{n}: FAILED, exit {code} after {dt:.1f} s: {err}")
-                bad += 1
-                continue
+                print(f"{n}: FAILED, exit {code} after {dt:.1f} s: {err}", flush=True)
+                return 1
             moved = compare(results[n], json.loads(path.read_text()))
-            print(f"{n}: {'MOVED' if moved else 'same'} ({dt:.1f} s, recorded {results[n]['runtime_s']:.1f} s)")
+            print(f"{n}: {'MOVED' if moved else 'same'} ({dt:.1f} s, recorded {results[n]['runtime_s']:.1f} s)",
+                  flush=True)
             for m in moved:
-                print(f"  {m}")
-            bad += bool(moved)
+                print(f"  {m}", flush=True)
+            return int(bool(moved))
+
+        exact = sorted((n for n in names if not _has_ratios(results[n])), key=lambda n: -results[n]["runtime_s"])
+        with ThreadPoolExecutor(max(1, int(jobs))) as pool:
+            for r in pool.map(one, exact):
+                bad += report(*r)
+        for n in names:
+            if _has_ratios(results[n]):
+                bad += report(*one(n))
     return 1 if bad else 0
 
 
@@ -303,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--stale", action="store_true", help="list the results older than their sources")
     g.add_argument("--rerun", nargs="+", metavar="WHICH", help="stale, quick, missing, all or bench names")
     g.add_argument("--check", nargs="+", metavar="WHICH", help="quick (or names): rerun and compare")
+    ap.add_argument("--jobs", type=int, default=1, metavar="N",
+                    help="with --check: run N deterministic benches at once; one with a timing ratio runs alone (default %(default)s)")
     ap.add_argument("--root", type=Path, default=ROOT, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     root = a.root
@@ -324,8 +349,11 @@ def main(argv: list[str] | None = None) -> int:
             return 1 if s else 0
         if a.check:
             names = select(a.check, results, root)
-            print(f"rerunning {len(names)} bench(es): {', '.join(names)}")
-            return check(names, results, root)
+            if a.jobs < 1:
+                raise ReportError(f"--jobs must be at least 1 (got {a.jobs})")
+            print(f"rerunning {len(names)} bench(es) (the deterministic ones {a.jobs} at once): {', '.join(names)}",
+                  flush=True)
+            return check(names, results, root, a.jobs)
         if a.rerun:
             names = select(a.rerun, results, root)
             total, failed = time.perf_counter(), []

@@ -139,7 +139,9 @@ def test_check_quick_reruns_and_fails_on_a_planted_change(tmp_path):
     assert doc["command"] == "python bench/bench_faults.py --poses 50 --hostile 5"
     # "quick" is a recorded runtime under a minute (this small run is, on a machine that is not saturated)
     assert report.select(["quick"], {"a": {**doc, "runtime_s": 59.0}, "b": {**doc, "runtime_s": 61.0}}) == ["a"]
-    check = [sys.executable, str(root / "bench" / "report.py"), "--check", "bench_faults", "--root", str(root)]
+    # --jobs 2 as CI runs it (bench_faults' figures are deterministic: it goes through the pool)
+    check = [sys.executable, str(root / "bench" / "report.py"), "--check", "bench_faults", "--jobs", "2",
+             "--root", str(root)]
     p = subprocess.run(check, capture_output=True, text=True)
     assert p.returncode == 0 and "bench_faults: same" in p.stdout, p.stdout + p.stderr
     doc["figures"]["synthetic_ekf"].update(value=17, text="17")
@@ -198,3 +200,32 @@ def test_a_band_target_is_met_inside_it_only_and_rendered_as_lo_hi(value, verdic
         res.figure("one_sided", value, "x", target=3.65, op="in")
     with pytest.raises(ValueError, match="band"):
         res.figure("band_with_le", value, "x", target=(2.41, 3.65), op="<=")
+
+
+def test_check_runs_deterministic_benches_side_by_side_and_a_ratio_bench_alone(monkeypatch):
+    """``--check --jobs 2``: all-deterministic benches overlap; a bench with a timing ratio never has another
+    bench running beside it (another bench's load moved two ratios beyond their noise)."""
+    import time as _time
+
+    spans = {}
+
+    def fake_rerun(doc, out_dir, root=None):
+        t0 = _time.perf_counter()
+        _time.sleep(0.2)
+        (out_dir / f"{doc['name']}.json").write_text(json.dumps(doc))
+        spans[doc["name"]] = (t0, _time.perf_counter())
+        return 0, 0.2, ""
+
+    def doc(name, kind):
+        return {"name": name, "runtime_s": 1.0, "tables": {},
+                "figures": {"x": {"kind": kind, "value": 1.0, "text": "1", "label": "x", "noise": 0.2}}}
+
+    def beside(n):
+        a, b = spans[n]
+        return {m for m, (c, d) in spans.items() if m != n and c < b and a < d}
+
+    results = {n: doc(n, "exact") for n in "abc"} | {"r": doc("r", "ratio"), "q": doc("q", "ratio")}
+    monkeypatch.setattr(report, "rerun", fake_rerun)
+    assert report.check(sorted(results), results, jobs=2) == 0
+    assert beside("r") == set() and beside("q") == set()  # alone
+    assert all(beside(n) for n in "ab")  # the deterministic ones overlapped

@@ -239,9 +239,11 @@ def test_synthetic_office_200m_ekf_front_end_on_the_worst_seed(offices):
 @pytest.mark.xfail(strict=True, reason="the CI front end misses the 0.05 m ATE target on the worst seed (seed 2: "
                                        "1.16 m, docs/slam.md acceptance); strict: this fails once it is met")
 def test_synthetic_office_200m_ci_front_end_on_the_worst_seed(offices):
-    r = [_front_end(run, "ci") for run in offices]
-    print("ci front end per seed: " + "; ".join(f"ATE {x['ate']:.4f} m" for x in r))
-    assert max(x["ate"] for x in r) <= 0.05
+    """On the worst seed only (seed 2, 1.16 m; bench/bench_slam_lines.py prints every seed): the other four
+    cost CI 36 s and cannot turn this xfail into a pass while seed 2 misses."""
+    x = _front_end(offices[2], "ci")
+    print(f"ci front end, seed 2: ATE {x['ate']:.4f} m")
+    assert x["ate"] <= 0.05
 
 
 def test_synthetic_graph_back_end_meets_the_targets_where_the_front_end_failed(offices):
