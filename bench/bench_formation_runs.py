@@ -32,7 +32,6 @@ import json
 import shutil
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,6 +39,8 @@ FORMATIONS = ("wedge5", "column8", "occlusion")
 #: run shorter than their files say (s): the column's 7 cameras over 60 s are 12,600 rendered frames; issue 28
 #: asks for the column's per-link amplification, not for its 60 s
 DURATIONS = {"column8": 20.0}
+#: issue 28's bound on every wedge follower's separation and bearing error RMS, vision over truth
+RATIO_TARGET = 1.3
 
 
 def stamp(path: Path) -> str:
@@ -56,10 +57,10 @@ def stamp(path: Path) -> str:
 
 
 def run_or_resume(name: str, out: Path, workers: int, seed: int | None = None,
-                  window: float | None = None) -> tuple[dict, float | None]:
+                  window: float | None = None) -> dict:
     """The summary of ``assets/formations/<name>.yaml`` (with ``seed`` and ``velocity_window_s = window`` in
-    place of its own, if given) run into ``out/<name>[-seed<seed>][-window<window>]``; the wall clock when it
-    ran here, None when an earlier run's summary (of the same file and sources) was read back."""
+    place of its own, if given) run into ``out/<name>[-seed<seed>][-window<window>]``, or an earlier run's
+    summary of the same file and sources read back (its wall clock is in its ``timings``)."""
     from fidtrack.vision.app.formation_run import run_formation
     from fidtrack.vision.formation.model import load_formation
 
@@ -77,11 +78,10 @@ def run_or_resume(name: str, out: Path, workers: int, seed: int | None = None,
         done, mark, now = d / "summary.json", d / "stamp.txt", now + f" duration {DURATIONS[name]}"
     if done.is_file() and mark.is_file() and mark.read_text() == now:
         print(f"{name}: read back from {done} (an earlier run of the same file and sources)", flush=True)
-        return json.loads(done.read_text()), None
-    t0 = time.perf_counter()
+        return json.loads(done.read_text())
     res = run_formation(form, d, workers=workers, progress=True)
     mark.write_text(now)
-    return res["summary"], time.perf_counter() - t0
+    return res["summary"]
 
 
 def _vision(s: dict) -> dict:
@@ -119,8 +119,8 @@ def wedge(res, s: dict, run_dir: Path) -> None:
             r = ov[what]
             res.figure(f"wedge5_f{key}_{what}_ratio", r if r is not None else float("nan"),
                        f"wedge5, robot {key}: {what} error RMS, vision / truth", unit="x", fmt="{:.2f}",
-                       target=1.3, op="<=")
-            ok_ratio &= r is not None and r <= 1.3
+                       target=RATIO_TARGET, op="<=")
+            ok_ratio &= r is not None and r <= RATIO_TARGET
         mb, sb = bias.get(key, (float("nan"), float("nan")))
         res.figure(f"wedge5_f{key}_meas_bias_mm", 1000 * mb, f"wedge5, robot {key}: the separation measurement's "
                    "mean error (bias)", unit="mm", fmt="{:.2f}")
@@ -138,7 +138,7 @@ def wedge(res, s: dict, run_dir: Path) -> None:
                          "measured separation error mm, mean / std",
                          "bearing RMS deg, vision / truth", "ratio", "longest gap s", "occlusions",
                          "wholly hidden"], rows)
-    res.figure("wedge5_ratio_met", int(ok_ratio), "wedge5: every follower's vision / truth ratios <= 1.3 (1 yes, 0 no)",
+    res.figure("wedge5_ratio_met", int(ok_ratio), f"wedge5: every follower's vision / truth ratios <= {RATIO_TARGET} (1 yes, 0 no)",
                fmt="{:d}", target=1, op="==")
     gap = max(f["longest_gap_s"] for f in v["followers"].values())
     res.figure("wedge5_longest_gap_s", gap, "wedge5: the longest time a follower had no measurement of its leader",
@@ -305,8 +305,8 @@ def main() -> None:
     try:
         for name in a.only:
             seeds = a.seeds if name == "occlusion" else [None]
-            runs = {seed: run_or_resume(name, out, a.workers, seed)[0] for seed in seeds}
-            base = run_or_resume(name, out, a.workers, seeds[0], window=0.0)[0] if name == "occlusion" else None
+            runs = {seed: run_or_resume(name, out, a.workers, seed) for seed in seeds}
+            base = run_or_resume(name, out, a.workers, seeds[0], window=0.0) if name == "occlusion" else None
             wall = sum(r["timings"]["total_wall_s"] for r in [*runs.values(), *([base] if base else [])])
             res.figure(f"{name}_wall_s", wall, f"{name}: the runs' wall clock (their summary.json timings)", unit="s",
                        fmt="{:.0f}", kind="timing")
