@@ -45,8 +45,10 @@ PAGES = ("docs/benchmarks.md", "docs/slam.md", "docs/detection.md", "docs/sweeps
 SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
 #: never quick: a bench whose recorded runtime can be that of a resumed run (it read back the runs an earlier
-#: invocation finished under its --out), not what a fresh run costs (its ``*_wall_s`` figures give that)
-NOT_QUICK = {"bench_formation_runs"}
+#: invocation finished under its --out), not what a fresh run costs (its ``*_wall_s`` figures give that); and
+#: bench_formation, whose every figure is a timing and whose one checked figure, the growth ratio of rendered
+#: frames, moved past its 25 % noise with one other bench beside it (9.65 -> 12.09): 47 s of CI for a load check
+NOT_QUICK = {"bench_formation_runs", "bench_formation"}
 #: pages written with their markers whose results are not recorded yet, and why (--diff names them and skips them)
 PENDING: dict[str, str] = {}
 

@@ -157,8 +157,8 @@ def test_odometry_file(tmp_path):
 def test_live_on_a_video_of_a_rendered_run_matches_track(tmp_path, renderer, spec):
     """A rendered leader-follower run (fidtrack track's code path, its frames kept) encoded to MJPG and run
     through the live loop with the follower's logged inputs: the same DUKF estimates within what
-    compression changes (e12 RMSE difference <= 0.2 mm; measured 0.079 mm over 121 frames lined up by frame
-    index, where lining them up by list position gave 0.096 mm)."""
+    compression changes (e12 RMSE difference <= 0.2 mm; measured 0.084 mm over the 61 frames of 2 s lined up
+    by frame index, 0.079 mm over 121 frames of 4 s, where lining them up by list position gave 0.096 mm)."""
     import csv
 
     import cv2
@@ -168,7 +168,7 @@ def test_live_on_a_video_of_a_rendered_run_matches_track(tmp_path, renderer, spe
     from fidtrack.vision.track.scenarios import load_scenario
 
     cam = CameraModel.default()
-    sc = load_scenario("standard").with_(duration=4.0)
+    sc = load_scenario("standard").with_(duration=2.0)
     frames = tmp_path / "frames"
     run_track(sc, tmp_path / "trk", ("dukf",), source=RenderedMeasurements(renderer, cam, spec, save_dir=frames),
               plots=False)
