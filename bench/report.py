@@ -46,8 +46,9 @@ SKIP = 75  # bench/record.py's SKIP: a bench whose data is absent exits with it
 QUICK_S = 60.0  # a bench is "quick" when its recorded runtime is under this
 #: never quick: a bench whose recorded runtime can be that of a resumed run (it read back the runs an earlier
 #: invocation finished under its --out), not what a fresh run costs (its ``*_wall_s`` figures give that); and
-#: bench_formation, whose every figure is a timing and whose one checked figure, the growth ratio of rendered
-#: frames, moved past its 25 % noise with one other bench beside it (9.65 -> 12.09): 47 s of CI for a load check
+#: bench_formation, for CI's time alone: it is a third of the quick check (47 s of 138 s), for one ratio (the
+#: step time's growth from 2 to 8 robots, 25 % noise) beside 20 timings and one count; `--check bench_formation`
+#: still checks it
 NOT_QUICK = {"bench_formation_runs", "bench_formation"}
 #: pages written with their markers whose results are not recorded yet, and why (--diff names them and skips them)
 PENDING: dict[str, str] = {}
@@ -275,7 +276,7 @@ def check(names: list[str], results: dict, root: Path = ROOT, jobs: int = 1) -> 
     folder, the longest started first); a bench with a timing ratio then runs alone: another bench's load
     moved two of them beyond their noise (bench_filter's UKF ratio 1.26 -> 1.84, bench_formation's growth
     9.65 -> 12.09 with two at once)."""
-    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import ThreadPoolExecutor, as_completed
 
     bad = 0
     with tempfile.TemporaryDirectory(prefix="fidtrack-check-") as tmp:
@@ -301,8 +302,8 @@ def check(names: list[str], results: dict, root: Path = ROOT, jobs: int = 1) -> 
 
         exact = sorted((n for n in names if not _has_ratios(results[n])), key=lambda n: -results[n]["runtime_s"])
         with ThreadPoolExecutor(max(1, int(jobs))) as pool:
-            for r in pool.map(one, exact):
-                bad += report(*r)
+            for fut in as_completed([pool.submit(one, n) for n in exact]):
+                bad += report(*fut.result())
         for n in names:
             if _has_ratios(results[n]):
                 bad += report(*one(n))
@@ -328,12 +329,14 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--stale", action="store_true", help="list the results older than their sources")
     g.add_argument("--rerun", nargs="+", metavar="WHICH", help="stale, quick, missing, all or bench names")
     g.add_argument("--check", nargs="+", metavar="WHICH", help="quick (or names): rerun and compare")
-    ap.add_argument("--jobs", type=int, default=1, metavar="N",
-                    help="with --check: run N deterministic benches at once; one with a timing ratio runs alone (default %(default)s)")
+    ap.add_argument("--jobs", type=int, default=None, metavar="N",
+                    help="with --check: run N deterministic benches at once; one with a timing ratio runs alone (default 1)")
     ap.add_argument("--root", type=Path, default=ROOT, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     root = a.root
     try:
+        if a.jobs is not None and not a.check:
+            raise ReportError("--jobs goes with --check (the reruns of --rerun write bench/results one at a time)")
         results = load_results(root / "bench" / "results")
         if a.diff:
             d = page_diffs(root, results)
@@ -351,11 +354,12 @@ def main(argv: list[str] | None = None) -> int:
             return 1 if s else 0
         if a.check:
             names = select(a.check, results, root)
-            if a.jobs < 1:
-                raise ReportError(f"--jobs must be at least 1 (got {a.jobs})")
-            print(f"rerunning {len(names)} bench(es) (the deterministic ones {a.jobs} at once): {', '.join(names)}",
+            jobs = 1 if a.jobs is None else a.jobs
+            if jobs < 1:
+                raise ReportError(f"--jobs must be at least 1 (got {jobs})")
+            print(f"rerunning {len(names)} bench(es) (the deterministic ones {jobs} at once): {', '.join(names)}",
                   flush=True)
-            return check(names, results, root, a.jobs)
+            return check(names, results, root, jobs)
         if a.rerun:
             names = select(a.rerun, results, root)
             total, failed = time.perf_counter(), []

@@ -133,15 +133,19 @@ def test_apriltag3_detector_is_destroyed_in_a_safe_order():
     assert calls == ["apriltag_detector_clear_families", "tag36h11_destroy", "apriltag_detector_destroy"]
 
 
-def test_no_code_builds_pupil_apriltags_detector_but_through_the_safe_one():
-    """A bench that built ``pupil_apriltags.Detector`` itself crashed a CI worker (a bus error in its
-    ``__del__``, reproduced in 1 of 20 runs of bench_marker_pose with MALLOC_PERTURB_). Every peer
-    detector is built by ``backends._safe_apriltag_detector``; this finds any other construction in the repo."""
-    import re
+def test_the_peer_package_is_named_only_where_its_safe_detector_is_built():
+    """A bench that built pupil-apriltags' ``Detector`` itself crashed a CI worker (a bus error in its
+    ``__del__``, reproduced in 1 of 20 runs of bench_marker_pose with MALLOC_PERTURB_). Every peer detector is
+    built by ``backends._safe_apriltag_detector``: the package's import name appears in no source or page of
+    the repository but vision/detect/backends.py, so no alias, submodule import or copied docs example can
+    build one another way."""
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[1]
-    direct = re.compile(r"pupil_apriltags\s*\.\s*Detector\s*\(|from\s+pupil_apriltags\s+import")
-    offenders = [str(p.relative_to(repo)) for d in ("vision", "render", "markers", "bench", "tests")
-                 for p in (repo / d).rglob("*.py") if p.name != "test_detect.py" and direct.search(p.read_text())]
-    assert offenders == []
+    name = "pupil" + "_apriltags"  # spelled apart: this file is scanned too
+    files = [p for d in ("vision", "render", "markers", "bench", "tests", "docs", "assets") for p in (repo / d).rglob("*")
+             if p.suffix in (".py", ".md", ".yaml", ".txt") and "__pycache__" not in p.parts]
+    files += [repo / "README.md"]
+    offenders = [str(p.relative_to(repo)) for p in files
+                 if p != repo / "vision" / "detect" / "backends.py" and name in p.read_text(errors="replace")]
+    assert len(files) > 100 and offenders == []

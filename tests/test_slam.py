@@ -236,11 +236,14 @@ def test_synthetic_office_200m_ekf_front_end_on_the_worst_seed(offices):
     assert max(x["per_m"] for x in r) < 1.0  # measured 0.41-0.51 lines/m
 
 
-@pytest.mark.xfail(strict=True, reason="the CI front end misses the 0.05 m ATE target on the worst seed (seed 2: "
-                                       "1.16 m, docs/slam.md acceptance); strict: this fails once it is met")
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="the CI front end misses the 0.05 m ATE target on the worst seed (seed 2: "
+                          "1.16 m, docs/slam.md acceptance); strict: this fails once it is met")
 def test_synthetic_office_200m_ci_front_end_on_the_worst_seed(offices):
-    """On the worst seed only (seed 2, 1.16 m; bench/bench_slam_lines.py prints every seed): the other four
-    cost CI 36 s and cannot turn this xfail into a pass while seed 2 misses."""
+    """On the worst seed only: seed 2 (1.16 m) is the one of the five over 0.05 m (bench/bench_slam_lines.py
+    records 0.010, 0.027, 1.157, 0.013, 0.008 m); the other four cost CI 36 s and cannot turn this xfail into
+    a pass while seed 2 misses. Once it passes, the target (the worst of the five seeds) is checked over all of
+    them, as in the EKF test above, before the xfail goes."""
     x = _front_end(offices[2], "ci")
     print(f"ci front end, seed 2: ATE {x['ate']:.4f} m")
     assert x["ate"] <= 0.05
