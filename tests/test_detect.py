@@ -149,3 +149,15 @@ def test_the_peer_package_is_named_only_where_its_safe_detector_is_built():
     offenders = [str(p.relative_to(repo)) for p in files
                  if p != repo / "vision" / "detect" / "backends.py" and name in p.read_text(errors="replace")]
     assert len(files) > 100 and offenders == []
+
+
+def test_the_peer_runs_unsharpened_as_docs_commands_says():
+    """docs/commands.md: pupil-apriltags stores ``decode_sharpening`` through ``int()``, so AprilTag 3's 0.25
+    reaches the C detector as 0. Read back from the detector's own struct; a version of the bindings that
+    passes 0.25 on fails this, and the page's sentence must go."""
+    from fidtrack.vision.detect.backends import _safe_apriltag_detector
+
+    det = _safe_apriltag_detector()(families="tag36h11", nthreads=1, decode_sharpening=0.25)
+    assert det.tag_detector_ptr.contents.decode_sharpening == 0.0
+    det.tag_detector_ptr.contents.decode_sharpening = 0.25  # the struct holds a double: 0.25 can be written
+    assert det.tag_detector_ptr.contents.decode_sharpening == 0.25
