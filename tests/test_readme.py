@@ -110,17 +110,31 @@ def _run_block(tag: str, cwd: Path) -> str:
     return out
 
 
+@pytest.fixture(scope="module")
+def own_robot(tmp_path_factory):
+    """Steps 2-4 of "Your own robot" run once, exactly as the README writes them, in an empty folder: the
+    folder, the two blocks' outputs, and the repository's state before, after step 3 and after step 4 (both
+    tests below start from them; step 5 reads the calibration and the mount they leave)."""
+    d = tmp_path_factory.mktemp("own-robot")
+    states = [_repo_state()]
+    out_calib = _run_block("build-and-calibrate", d)
+    states.append(_repo_state())
+    out_mount = _run_block("mount", d)
+    states.append(_repo_state())
+    return d, out_calib, out_mount, states
+
+
 @pytest.mark.gl
-def test_build_and_calibrate_steps_as_written(tmp_path):
+def test_build_and_calibrate_steps_as_written(own_robot):
     """Steps 2-4 of "Your own robot" with rendered board views, run exactly as the README writes them in an
     empty folder: every command succeeds, the files they name are there, nothing lands in the repository,
     the calibration prints an RMS and an fx inside the ranges the README states, and the mount from the
     rendered floor photo the forward offset, height and pitch it states (the truth: the default mount)."""
-    before = _repo_state()
-    out = _run_block("build-and-calibrate", tmp_path)
+    tmp_path, out, out_mount, states = own_robot
+    before = states[0]
     for f in ("sheet.pdf", "board.pdf", "board.yaml", "camera.yaml", "calib-report/residuals.png"):
         assert (tmp_path / f).stat().st_size > 0, f
-    assert _repo_state() == before  # nothing written into the repository
+    assert states[1] == before  # nothing written into the repository
     rms = float(re.search(r"RMS ([0-9.]+) px", out).group(1))
     fx = float(re.search(r"fx ([0-9.]+) \+- ", out).group(1))
     m = re.search(r"prints `RMS [0-9.]+ px` \(expected ([0-9.]+) to ([0-9.]+) px\) and `fx [0-9.]+ \+- [0-9.]+` "
@@ -130,8 +144,8 @@ def test_build_and_calibrate_steps_as_written(tmp_path):
     assert lo <= rms <= hi and flo <= fx <= fhi, (rms, fx, m.groups())
 
     # step 4: the mount, from one rendered photo of the board on the floor, into the camera.yaml of step 3
-    out = _run_block("mount", tmp_path)
-    assert _repo_state() == before
+    out = out_mount
+    assert states[2] == before
     got = re.search(r"([-0-9.]+) m forward, ([-0-9.]+) m left, ([-0-9.]+) m up; pitch ([-+0-9.]+) deg", out)
     assert got, out
     fwd, _, up, pitch = map(float, got.groups())
@@ -149,14 +163,17 @@ def test_build_and_calibrate_steps_as_written(tmp_path):
 
 
 @pytest.mark.gl
-def test_run_on_board_steps_as_written(tmp_path):
+def test_run_on_board_steps_as_written(own_robot, tmp_path):
     """Step 5 of "Your own robot" on rendered frames of a leader, as the README writes it, after steps 3 and 4
-    in the same empty folder (the calibration and the mount they leave): track's rendered frames made a bag,
-    `live` over the bag, and the last filtered e12 inside the README's range and within 1 cm of the
-    renderer's truth at that time (track's `true_e`); nothing lands in the repository."""
-    before = _repo_state()
-    _run_block("build-and-calibrate", tmp_path)
-    _run_block("mount", tmp_path)
+    (a copy of the folder they ran in: the calibration and the mount they leave): track's rendered frames
+    made a bag, `live` over the bag, and the last filtered e12 inside the README's range and within 1 cm of
+    the renderer's truth at that time (track's `true_e`); nothing lands in the repository."""
+    import shutil
+
+    src, _, _, states = own_robot
+    before = states[0]
+    tmp_path = tmp_path / "own-robot"
+    shutil.copytree(src, tmp_path)
     t, e12 = map(float, _run_block("run-on-board", tmp_path).split())
     assert _repo_state() == before
     m = re.search(r"It prints `\S+ \S+`: at t = \S+ s the filtered e12 \(expected ([0-9.]+) to ([0-9.]+) m", README)
