@@ -138,7 +138,8 @@ def wedge(res, s: dict, run_dir: Path) -> None:
                          "measured separation error mm, mean / std",
                          "bearing RMS deg, vision / truth", "ratio", "longest gap s", "occlusions",
                          "wholly hidden"], rows)
-    res.figure("wedge5_ratio_met", int(ok_ratio), f"wedge5: every follower's vision / truth ratios <= {RATIO_TARGET} (1 yes, 0 no)",
+    res.figure("wedge5_ratio_met", int(ok_ratio),
+               f"wedge5: every follower's vision / truth ratios <= {RATIO_TARGET} (1 yes, 0 no)",
                fmt="{:d}", target=1, op="==")
     gap = max(f["longest_gap_s"] for f in v["followers"].values())
     res.figure("wedge5_longest_gap_s", gap, "wedge5: the longest time a follower had no measurement of its leader",

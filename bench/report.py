@@ -330,7 +330,8 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--rerun", nargs="+", metavar="WHICH", help="stale, quick, missing, all or bench names")
     g.add_argument("--check", nargs="+", metavar="WHICH", help="quick (or names): rerun and compare")
     ap.add_argument("--jobs", type=int, default=None, metavar="N",
-                    help="with --check: run N deterministic benches at once; one with a timing ratio runs alone (default 1)")
+                    help="with --check: run N deterministic benches at once; one with a timing ratio runs alone "
+                         "(default 1)")
     ap.add_argument("--root", type=Path, default=ROOT, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     root = a.root

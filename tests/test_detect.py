@@ -143,7 +143,8 @@ def test_the_peer_package_is_named_only_where_its_safe_detector_is_built():
 
     repo = Path(__file__).resolve().parents[1]
     name = "pupil" + "_apriltags"  # spelled apart: this file is scanned too
-    files = [p for d in ("vision", "render", "markers", "bench", "tests", "docs", "assets") for p in (repo / d).rglob("*")
+    folders = ("vision", "render", "markers", "bench", "tests", "docs", "assets")
+    files = [p for d in folders for p in (repo / d).rglob("*")
              if p.suffix in (".py", ".md", ".yaml", ".txt") and "__pycache__" not in p.parts]
     files += [repo / "README.md"]
     offenders = [str(p.relative_to(repo)) for p in files
