@@ -135,10 +135,10 @@ def test_apriltag3_detector_is_destroyed_in_a_safe_order():
 
 def test_the_peer_package_is_named_only_where_its_safe_detector_is_built():
     """A bench that built pupil-apriltags' ``Detector`` itself crashed a CI worker (a bus error in its
-    ``__del__``, reproduced in 1 of 20 runs of bench_marker_pose with MALLOC_PERTURB_). Every peer detector is
-    built by ``backends._safe_apriltag_detector``: the package's import name appears in no source or page of
-    the repository but vision/detect/backends.py, so no alias, submodule import or copied docs example can
-    build one another way."""
+    ``__del__``, reproduced within 20 in-process runs of bench_marker_pose with MALLOC_PERTURB_). Every peer
+    detector is built by ``backends._safe_apriltag_detector``: the package's import name appears in no source
+    or page of the repository but vision/detect/backends.py, so no alias, submodule import or copied docs
+    example can build one another way."""
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[1]
