@@ -5,10 +5,11 @@ and the follower whose leader a crossing robot hides for 2 s.
     python bench/bench_formation_runs.py [--out DIR] [--only wedge5 column8 occlusion] [--workers 2]
 
 Each formation runs with every setting of its file (``assets/formations/``) but the lengths of
-:data:`DURATIONS`; its outputs (steps.jsonl, summary.json, plots, report) go to ``DIR/<name>`` (default: a temporary folder, removed at the end). A
-formation whose ``DIR/<name>/summary.json`` exists from an earlier run of the same file is read back, not
-run again, so an interrupted bench resumes where it stopped (the same file: its text and every source file
-of the package, by their hashes, :func:`stamp`). The figures are the runs' own (deterministic:
+:data:`DURATIONS`; its outputs (steps.jsonl, summary.json, plots, report) go to ``DIR/<name>`` (default: a
+temporary folder, removed at the end; :func:`run_dir`). A formation whose ``DIR/<name>/summary.json``
+exists from an earlier run of the same file is read back, not run again, so an interrupted bench resumes
+where it stopped (the same file: its text and every source file of the package, by their hashes,
+:func:`stamp`). The figures are the runs' own (deterministic:
 the same on a rerun), so they are recorded as exact; only the wall clock is a timing.
 
 What is computed, per formation:
@@ -56,10 +57,16 @@ def stamp(path: Path) -> str:
     return h.hexdigest()
 
 
+def run_dir(name: str, out: Path, seed: int | None = None, window: float | None = None) -> Path:
+    """Where :func:`run_or_resume` runs ``name``: ``out/<name>[-seed<seed>][-window<window>][-<duration>s]``."""
+    return out / (name + ("" if seed is None else f"-seed{seed}") + ("" if window is None else f"-window{window:g}")
+                  + (f"-{DURATIONS[name]:g}s" if name in DURATIONS else ""))
+
+
 def run_or_resume(name: str, out: Path, workers: int, seed: int | None = None,
                   window: float | None = None) -> dict:
     """The summary of ``assets/formations/<name>.yaml`` (with ``seed`` and ``velocity_window_s = window`` in
-    place of its own, if given) run into ``out/<name>[-seed<seed>][-window<window>]``, or an earlier run's
+    place of its own, if given) run into :func:`run_dir`, or an earlier run's
     summary of the same file and sources read back (its wall clock is in its ``timings``)."""
     from fidtrack.vision.app.formation_run import run_formation
     from fidtrack.vision.formation.model import load_formation
@@ -70,12 +77,12 @@ def run_or_resume(name: str, out: Path, workers: int, seed: int | None = None,
         form = form.with_(seed=seed)
     if window is not None:
         form = form.with_(velocity_window_s=window)
-    d = out / (name + ("" if seed is None else f"-seed{seed}") + ("" if window is None else f"-window{window:g}"))
-    done, mark, now = d / "summary.json", d / "stamp.txt", stamp(path) + f" seed {seed} window {window}"
+    d = run_dir(name, out, seed, window)
+    now = stamp(path) + f" seed {seed} window {window}"
     if name in DURATIONS:
         form = form.with_(duration=DURATIONS[name])
-        d = d.with_name(d.name + f"-{DURATIONS[name]:g}s")
-        done, mark, now = d / "summary.json", d / "stamp.txt", now + f" duration {DURATIONS[name]}"
+        now += f" duration {DURATIONS[name]}"
+    done, mark = d / "summary.json", d / "stamp.txt"
     if done.is_file() and mark.is_file() and mark.read_text() == now:
         print(f"{name}: read back from {done} (an earlier run of the same file and sources)", flush=True)
         return json.loads(done.read_text())
@@ -312,11 +319,11 @@ def main() -> None:
             res.figure(f"{name}_wall_s", wall, f"{name}: the runs' wall clock (their summary.json timings)", unit="s",
                        fmt="{:.0f}", kind="timing")
             if name == "wedge5":
-                wedge(res, runs[None], out / name)
+                wedge(res, runs[None], run_dir(name, out))
             elif name == "column8":
                 column(res, runs[None])
             else:
-                occlusion(res, runs, base, out / f"{name}-seed{seeds[0]}-window0")
+                occlusion(res, runs, base, run_dir(name, out, seeds[0], window=0.0))
             sys.stdout.flush()
     finally:
         if a.out is None:
